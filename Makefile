@@ -1,0 +1,31 @@
+# The two entry points of the project: `make demo` and `make test`.
+# Each creates the virtual environment and installs the project on first use.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: demo test lint typecheck unit reproduce bench clean
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/orthosis demo
+
+test: $(STAMP)
+	bash scripts/ensure-chromium.sh
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy control_core
+	$(VENV)/bin/pytest
+
+reproduce: $(STAMP)
+	$(VENV)/bin/orthosis reproduce --out out/reproduce
+
+bench: $(STAMP)
+	for b in benchmarks/*.py; do $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,42 @@
+"""Backends by name, imported only when chosen (hardware drivers stay unloaded otherwise).
+
+``create_actuator("sim", plant=..., period_s=..., initial_angle_rad=...)`` returns a
+ready (not yet started) :class:`~control_core.actuators.base.Actuator`. Extra keyword
+options go to the backend's factory, e.g. ``interface``, ``channel``, ``bitrate``,
+``motor_id``, ``model`` for ``can``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+from control_core.actuators.base import Actuator
+
+# name -> "module:factory"; the factory has the signature of ``create_actuator`` minus name.
+BACKENDS: dict[str, str] = {
+    "sim": "control_core.actuators.sim:create",
+    "can": "control_core.actuators.can_mit:create",
+    "can-emulated": "control_core.actuators.can_emulator:create",
+}
+
+
+class UnknownBackendError(KeyError):
+    """No backend is registered under that name."""
+
+
+def backend_names() -> list[str]:
+    """Registered backend names."""
+    return sorted(BACKENDS)
+
+
+def create_actuator(name: str, **options: Any) -> Actuator:
+    """Build the backend registered as ``name`` with ``options``."""
+    try:
+        target = BACKENDS[name]
+    except KeyError:
+        raise UnknownBackendError(f"unknown backend {name!r}; known: {', '.join(backend_names())}") from None
+    module_name, _, attr = target.partition(":")
+    factory: Callable[..., Actuator] = getattr(importlib.import_module(module_name), attr)
+    return factory(**options)

@@ -1,0 +1,91 @@
+"""The simulated leg: the plant of eq. 1 stepped once per tick, seen through an encoder.
+
+Each :meth:`write` advances the plant by one control period with the commanded torque
+and the simulated wearer's torque; :meth:`read` returns the quantised angle and the
+numerically derived velocity, as the bench's incremental encoder would.
+"""
+
+from __future__ import annotations
+
+import time
+
+from control_core.actuators.base import Actuator, ActuatorReading
+from control_core.plant import (
+    EncoderParams,
+    MeasurementState,
+    PlantState,
+    measure_init,
+    measure_step,
+    plant_step,
+)
+from control_core.subject import PlantParams
+
+
+class SimulatedLeg(Actuator):
+    """A simulated shank-orthosis joint.
+
+    Args:
+        plant: Plant parameters.
+        period_s: Time the plant advances per write (the loop period).
+        initial_angle_rad: Starting angle, at rest.
+        torque_limit_nm: Command clamp; defaults to the plant's actuator limit.
+        encoder: Measurement model.
+        substeps: Plant integration sub-steps per period.
+    """
+
+    name = "sim"
+
+    def __init__(
+        self,
+        plant: PlantParams,
+        *,
+        period_s: float = 0.001,
+        initial_angle_rad: float = -1.5,
+        torque_limit_nm: float | None = None,
+        encoder: EncoderParams | None = None,
+        substeps: int = 4,
+    ) -> None:
+        super().__init__(torque_limit_nm=torque_limit_nm or plant.torque_limit_nm)
+        self.plant = plant
+        self.period_s = period_s
+        self.encoder = encoder or EncoderParams()
+        self.substeps = substeps
+        self.state = PlantState(initial_angle_rad, 0.0)
+        self._meas: MeasurementState = measure_init(self.encoder, initial_angle_rad)
+        self._tau_h_nm = 0.0
+
+    def set_wearer_torque(self, tau_h_nm: float) -> None:
+        self._tau_h_nm = tau_h_nm
+
+    def _reading(self) -> ActuatorReading:
+        return ActuatorReading(
+            angle_rad=self._meas.angle_rad,
+            velocity_rad_s=self._meas.velocity_rad_s,
+            torque_nm=self.last_command_nm,
+            timestamp_s=time.monotonic(),
+        )
+
+    def _start(self) -> ActuatorReading:
+        return self._reading()
+
+    def _read(self) -> ActuatorReading:
+        return self._reading()
+
+    def _write(self, torque_nm: float) -> None:
+        self.state = plant_step(self.plant, self.state, torque_nm, self._tau_h_nm, self.period_s, self.substeps)
+        self._meas, _ = measure_step(self.encoder, self._meas, self.state.angle_rad, self.period_s)
+
+    def _stop(self) -> None:
+        self.last_command_nm = 0.0
+
+
+def create(
+    *,
+    plant: PlantParams,
+    period_s: float = 0.001,
+    initial_angle_rad: float = -1.5,
+    torque_limit_nm: float | None = None,
+    **_: object,
+) -> SimulatedLeg:
+    """Registry factory for ``sim``."""
+    return SimulatedLeg(plant, period_s=period_s, initial_angle_rad=initial_angle_rad, torque_limit_nm=torque_limit_nm)

@@ -1,0 +1,223 @@
+"""Subject and plant parameters of the shank-orthosis system.
+
+The paper (Ding et al., "Robust and Safe Control of a Knee Joint Orthosis") gives the
+model but no numbers. Inertia and gravity torque are derived here from body mass and
+height with Winter's anthropometric table (Biomechanics and Motor Control of Human
+Movement): the leg+foot segment has mass 0.061 M, shank length is 0.246 H, its centre of
+mass lies 0.606 of that length from the knee and its radius of gyration about the knee is
+0.735 of it. So ``J_s = 0.061 M (0.735 L)^2`` and ``tau_g,s = 0.061 M g (0.606 L)``; the
+orthosis adds its own ``J_o`` and ``m_o l_o g``.
+
+Coulomb friction A, viscous friction B, stiffness K and rest angle q_r cannot be
+derived: the defaults below are assumptions of plausible order (0.3 N m, 1 N m s/rad,
+2-4 N m/rad, q_r near the hanging position). Subject B is given stiffer, more viscous
+passive tissue than A so that fixed-gain controllers degrade on B, as in the paper's
+Table II. Every field can be overridden (a therapist's or an identification's values).
+
+Angle convention (seated): q = -pi/2 is the shank hanging straight down, q = 0 is the
+shank horizontal (full extension); gravity torque is largest at q = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+from control_core.validation import (
+    ParameterError,
+    require_non_negative,
+    require_ordered,
+    require_positive,
+    require_range,
+)
+
+GRAVITY_M_S2 = 9.81
+LEG_FOOT_MASS_FRACTION = 0.061
+SHANK_LENGTH_FRACTION = 0.246
+SHANK_COM_FRACTION = 0.606
+SHANK_GYRATION_FRACTION = 0.735
+
+
+@dataclass(frozen=True, slots=True)
+class PlantParams:
+    """Parameters of paper eq. 1, in SI units.
+
+    ``J q'' = -tau_g cos(q) - A sgn(q') - B q' - K (q - q_r) + tau + tau_h``
+
+    Attributes:
+        inertia_kgm2: J, shank plus orthosis about the knee.
+        gravity_torque_nm: tau_g, the gravity torque with the shank horizontal.
+        coulomb_nm: A, dry friction torque.
+        viscous_nm_s_rad: B, viscous friction.
+        stiffness_nm_rad: K, passive stiffness about the rest angle.
+        rest_angle_rad: q_r, angle of zero passive elastic torque.
+        torque_limit_nm: Saturation of the actuator (paper: about 18 N m).
+        coulomb_smoothing_rad_s: Velocity scale eps of ``tanh(q'/eps)`` replacing sgn.
+        stick_slip: Use a stick-slip (Karnopp) friction model instead of tanh.
+        stick_velocity_rad_s: Below this speed the joint sticks when the net torque is
+            below the Coulomb level (stick-slip model only).
+    """
+
+    inertia_kgm2: float
+    gravity_torque_nm: float
+    coulomb_nm: float = 0.3
+    viscous_nm_s_rad: float = 1.0
+    stiffness_nm_rad: float = 3.0
+    rest_angle_rad: float = -1.4
+    torque_limit_nm: float = 18.0
+    coulomb_smoothing_rad_s: float = 0.02
+    stick_slip: bool = False
+    stick_velocity_rad_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        require_positive("inertia_kgm2", self.inertia_kgm2)
+        require_non_negative("gravity_torque_nm", self.gravity_torque_nm)
+        require_non_negative("coulomb_nm", self.coulomb_nm)
+        require_non_negative("viscous_nm_s_rad", self.viscous_nm_s_rad)
+        require_non_negative("stiffness_nm_rad", self.stiffness_nm_rad)
+        require_range("rest_angle_rad", self.rest_angle_rad, -math.pi, math.pi)
+        require_positive("torque_limit_nm", self.torque_limit_nm)
+        require_positive("coulomb_smoothing_rad_s", self.coulomb_smoothing_rad_s)
+        require_positive("stick_velocity_rad_s", self.stick_velocity_rad_s)
+
+    def paper_symbols(self) -> dict[str, float]:
+        """The parameters under the paper's symbols ``J, tau_g, A, B, K, q_r`` (SI)."""
+        return {
+            "J": self.inertia_kgm2,
+            "tau_g": self.gravity_torque_nm,
+            "A": self.coulomb_nm,
+            "B": self.viscous_nm_s_rad,
+            "K": self.stiffness_nm_rad,
+            "q_r": self.rest_angle_rad,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class SubjectParams:
+    """A subject wearing the orthosis: anthropometry, orthosis and limits.
+
+    Attributes:
+        code: Pseudonymous subject code (never a name).
+        body_mass_kg: Body mass M.
+        height_m: Body height H.
+        orthosis_mass_kg: m_o, moving mass of the orthosis' shank part.
+        orthosis_com_m: l_o, distance of that mass from the knee axis.
+        orthosis_inertia_kgm2: J_o about the knee axis.
+        coulomb_nm, viscous_nm_s_rad, stiffness_nm_rad, rest_angle_rad: A, B, K, q_r.
+        inertia_override_kgm2: Replaces the derived J when set.
+        gravity_torque_override_nm: Replaces the derived tau_g when set.
+        rom_min_rad, rom_max_rad: Range of motion allowed for this subject.
+        velocity_limit_rad_s: Largest joint speed a trajectory may ask for.
+        torque_limit_nm: Actuator saturation.
+    """
+
+    code: str
+    body_mass_kg: float
+    height_m: float
+    orthosis_mass_kg: float = 1.0
+    orthosis_com_m: float = 0.15
+    orthosis_inertia_kgm2: float = 0.03
+    coulomb_nm: float = 0.3
+    viscous_nm_s_rad: float = 1.0
+    stiffness_nm_rad: float = 2.0
+    rest_angle_rad: float = -1.4
+    inertia_override_kgm2: float | None = None
+    gravity_torque_override_nm: float | None = None
+    rom_min_rad: float = -1.75
+    rom_max_rad: float = 0.05
+    velocity_limit_rad_s: float = 6.0
+    torque_limit_nm: float = 18.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.code, str) or not self.code.strip():
+            raise ParameterError("code", "must be a non-empty pseudonymous code")
+        require_range("body_mass_kg", self.body_mass_kg, 10.0, 250.0)
+        require_range("height_m", self.height_m, 0.8, 2.5)
+        require_non_negative("orthosis_mass_kg", self.orthosis_mass_kg)
+        require_non_negative("orthosis_com_m", self.orthosis_com_m)
+        require_non_negative("orthosis_inertia_kgm2", self.orthosis_inertia_kgm2)
+        require_non_negative("coulomb_nm", self.coulomb_nm)
+        require_non_negative("viscous_nm_s_rad", self.viscous_nm_s_rad)
+        require_non_negative("stiffness_nm_rad", self.stiffness_nm_rad)
+        require_range("rest_angle_rad", self.rest_angle_rad, -math.pi, math.pi)
+        if self.inertia_override_kgm2 is not None:
+            require_positive("inertia_override_kgm2", self.inertia_override_kgm2)
+        if self.gravity_torque_override_nm is not None:
+            require_non_negative("gravity_torque_override_nm", self.gravity_torque_override_nm)
+        require_ordered("rom", self.rom_min_rad, self.rom_max_rad)
+        require_range("rom_min_rad", self.rom_min_rad, -math.pi, math.pi)
+        require_range("rom_max_rad", self.rom_max_rad, -math.pi, math.pi)
+        require_positive("velocity_limit_rad_s", self.velocity_limit_rad_s)
+        require_positive("torque_limit_nm", self.torque_limit_nm)
+
+    @property
+    def shank_length_m(self) -> float:
+        """Knee-to-ankle length from Winter's table."""
+        return SHANK_LENGTH_FRACTION * self.height_m
+
+    def derived_inertia_kgm2(self) -> float:
+        """J = J_s + J_o with J_s = 0.061 M (0.735 L)^2."""
+        length_m = self.shank_length_m
+        shank = LEG_FOOT_MASS_FRACTION * self.body_mass_kg * (SHANK_GYRATION_FRACTION * length_m) ** 2
+        return shank + self.orthosis_inertia_kgm2
+
+    def derived_gravity_torque_nm(self) -> float:
+        """tau_g = (m_s l_s + m_o l_o) g with m_s = 0.061 M and l_s = 0.606 L."""
+        shank = LEG_FOOT_MASS_FRACTION * self.body_mass_kg * SHANK_COM_FRACTION * self.shank_length_m
+        return (shank + self.orthosis_mass_kg * self.orthosis_com_m) * GRAVITY_M_S2
+
+    def plant(self, **overrides: Any) -> PlantParams:
+        """The plant of this subject (eq. 1), with optional field overrides."""
+        inertia = self.inertia_override_kgm2 or self.derived_inertia_kgm2()
+        gravity = self.gravity_torque_override_nm
+        if gravity is None:
+            gravity = self.derived_gravity_torque_nm()
+        base = PlantParams(
+            inertia_kgm2=inertia,
+            gravity_torque_nm=gravity,
+            coulomb_nm=self.coulomb_nm,
+            viscous_nm_s_rad=self.viscous_nm_s_rad,
+            stiffness_nm_rad=self.stiffness_nm_rad,
+            rest_angle_rad=self.rest_angle_rad,
+            torque_limit_nm=self.torque_limit_nm,
+        )
+        return replace(base, **overrides) if overrides else base
+
+    def with_overrides(self, **overrides: Any) -> SubjectParams:
+        """A copy with some fields replaced (validated again)."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ParameterError(unknown[0], "is not a subject parameter")
+        return replace(self, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form of the parameters."""
+        return asdict(self)
+
+
+SUBJECT_PRESETS: dict[str, SubjectParams] = {
+    "A": SubjectParams(code="A", body_mass_kg=58.0, height_m=1.72),
+    "B": SubjectParams(
+        code="B",
+        body_mass_kg=63.0,
+        height_m=1.80,
+        coulomb_nm=0.45,
+        viscous_nm_s_rad=1.6,
+        stiffness_nm_rad=4.0,
+        rest_angle_rad=-1.3,
+    ),
+}
+"""The paper's two subjects (Table I): A 58 kg, 172 cm; B 63 kg, 180 cm.
+
+B's friction, viscosity and stiffness (assumed, not measured) are higher than A's.
+"""
+
+
+def subject_preset(name: str) -> SubjectParams:
+    """Return the preset subject ``name`` ("A" or "B")."""
+    try:
+        return SUBJECT_PRESETS[name]
+    except KeyError:
+        raise ParameterError("subject", f"unknown preset {name!r}; known: A, B") from None
