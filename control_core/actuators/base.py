@@ -117,6 +117,7 @@ class Actuator(ABC):
 
         Real hardware ignores it: there the wearer is real.
         """
+        return None
 
     def stop(self) -> None:
         """Command zero torque and leave the active mode. Safe to call twice."""

@@ -1,0 +1,146 @@
+"""Closed-loop batch simulation: any controller on any subject and trajectory.
+
+The loop is the one the real-time runner runs, without a clock: measurement ->
+controller -> plant, once per sample time, with the wearer's torque as a disturbance.
+Everything is pure Python over the pure step functions; a 10-minute session at 1 kHz
+takes a few seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from control_core.controllers import ControllerParams, initial_state, step_function
+from control_core.plant import EncoderParams, PlantState, measure_init, measure_step, plant_step
+from control_core.subject import PlantParams
+from control_core.trajectories import Trajectory
+from control_core.wearer import RELAXED, WearerParams, WearerState, wearer_step
+
+FloatArray = npt.NDArray[np.float64]
+
+SERIES_COLUMNS: tuple[str, ...] = (
+    "t_s",
+    "q_des_rad",
+    "q_rad",
+    "q_meas_rad",
+    "qd_rad_s",
+    "proxy_rad",
+    "tau_nm",
+    "kp",
+    "ki",
+    "kd",
+    "tau_h_nm",
+    "emg_mv",
+    "limit_bits",
+    "saturated",
+)
+"""Columns of :attr:`SimulationResult.series`, in CSV order."""
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Time series of one closed-loop run (arrays of equal length, one row per step)."""
+
+    series: dict[str, FloatArray]
+    dt_s: float
+    controller: ControllerParams
+    plant: PlantParams
+    gain_limit_hits: dict[str, int] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> FloatArray:
+        return self.series[name]
+
+    @property
+    def error_rad(self) -> FloatArray:
+        """q_des - q (true angle)."""
+        return self.series["q_des_rad"] - self.series["q_rad"]
+
+    def rmse_rad(self, t_from_s: float = 0.0) -> float:
+        """Root-mean-square tracking error from ``t_from_s`` on."""
+        mask = self.series["t_s"] >= t_from_s
+        return float(np.sqrt(np.mean(self.error_rad[mask] ** 2)))
+
+    def max_abs_torque_nm(self) -> float:
+        """Largest commanded torque magnitude."""
+        return float(np.max(np.abs(self.series["tau_nm"])))
+
+
+def simulate(
+    plant: PlantParams,
+    controller: ControllerParams,
+    trajectory: Trajectory,
+    *,
+    dt_s: float = 0.001,
+    duration_s: float | None = None,
+    wearer: WearerParams = RELAXED,
+    encoder: EncoderParams | None = None,
+    initial_angle_rad: float | None = None,
+    initial_velocity_rad_s: float = 0.0,
+    substeps: int = 4,
+) -> SimulationResult:
+    """Run ``controller`` on ``plant`` tracking ``trajectory``.
+
+    Args:
+        plant: Plant parameters (eq. 1).
+        controller: Law and its parameters.
+        trajectory: Desired angle.
+        dt_s: Control period (the plant takes ``substeps`` steps within it).
+        duration_s: Simulated time; the trajectory's duration when None.
+        wearer: Wearer torque model (relaxed by default).
+        encoder: Measurement model (default 16384 counts/rev, backward difference).
+        initial_angle_rad: Starting angle; the trajectory's start when None.
+        initial_velocity_rad_s: Starting velocity (0: the leg starts at rest).
+        substeps: Plant integration sub-steps per period.
+
+    Returns:
+        The time series; the measurement of step k is taken before the torque of step k
+        is applied, as on the bench.
+    """
+    duration = trajectory.duration_s if duration_s is None else duration_s
+    n = round(duration / dt_s) + 1
+    enc = encoder or EncoderParams()
+    q0 = trajectory.position(0.0) if initial_angle_rad is None else initial_angle_rad
+    pstate = PlantState(q0, initial_velocity_rad_s)
+    mstate = measure_init(enc, q0)
+    cstate = initial_state(controller)
+    wstate = WearerState(0.0)
+    step = step_function(controller.kind)
+    rows = np.empty((n, len(SERIES_COLUMNS)), dtype=np.float64)
+    hits = {"kp": 0, "ki": 0, "kd": 0}
+    position = trajectory.position
+    for k in range(n):
+        t = k * dt_s
+        mstate, meas = measure_step(enc, mstate, pstate.angle_rad, dt_s)
+        q_des = position(t)
+        cstate, out = step(controller, cstate, q_des, meas.angle_rad, dt_s)
+        wstate, wout = wearer_step(wearer, wstate, t, dt_s)
+        rows[k] = (
+            t,
+            q_des,
+            pstate.angle_rad,
+            meas.angle_rad,
+            meas.velocity_rad_s,
+            out.proxy_rad,
+            out.torque_nm,
+            out.kp,
+            out.ki,
+            out.kd,
+            wout.torque_nm,
+            wout.emg_mv,
+            out.limit_bits,
+            1.0 if out.saturated else 0.0,
+        )
+        if out.limit_bits:
+            bits = out.limit_bits
+            hits["kp"] += bits >> 1 & 1
+            hits["ki"] += bits >> 2 & 1
+            hits["kd"] += bits >> 3 & 1
+        pstate = plant_step(plant, pstate, out.torque_nm, wout.torque_nm, dt_s, substeps)
+        if not (math.isfinite(pstate.angle_rad) and math.isfinite(pstate.velocity_rad_s)):
+            raise FloatingPointError(f"simulation diverged at t = {t:.3f} s")
+    series = {name: rows[:, i].copy() for i, name in enumerate(SERIES_COLUMNS)}
+    return SimulationResult(series=series, dt_s=dt_s, controller=controller, plant=plant, gain_limit_hits=hits)
