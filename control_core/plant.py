@@ -150,7 +150,7 @@ class Measurement(NamedTuple):
 def quantise(params: EncoderParams, angle_rad: float) -> float:
     """The angle the encoder reports for a true ``angle_rad``."""
     res = params.resolution_rad
-    if res == 0.0:
+    if res == 0.0 or not math.isfinite(angle_rad):
         return angle_rad
     return math.floor(angle_rad / res + 0.5) * res
 

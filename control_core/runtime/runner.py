@@ -23,6 +23,7 @@ with its reason).
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import queue
 import threading
@@ -268,6 +269,11 @@ class SessionRunner:
         wstate = WearerState(0.0)
         duration = traj.duration_s
         set_switch_interval()
+        # A full collection over a large heap (a server, a test runner) can hold the GIL
+        # for tens of milliseconds. Objects alive at session start are moved out of the
+        # collector's reach so its passes during the session stay short.
+        gc.collect()
+        gc.freeze()
         if cfg.realtime_priority:
             pacer.realtime_priority = request_realtime_priority()
         tick = 0
@@ -395,11 +401,13 @@ class SessionRunner:
             self.reason = f"control loop error: {type(exc).__name__}: {exc}"
             self._emit(EventKind.SAFETY_TRIP, tick, tick * period, self.reason)
         finally:
-            with contextlib.suppress(ActuatorError):
+            # Whatever went wrong above, the motor is commanded to zero and leaves its
+            # active mode; a failure here must not kill the thread before END is sent.
+            with contextlib.suppress(Exception):
                 act.write(0.0)
             try:
                 act.stop()
-            except ActuatorError as exc:
+            except Exception as exc:
                 self.reason = f"{self.reason}; actuator stop failed: {exc}"
             self.end_tick = tick - 1
             self._state = _STATE_FINISHED

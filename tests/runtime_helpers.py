@@ -1,0 +1,80 @@
+"""Helpers shared by the runtime tests: build a runner on a backend and collect its output."""
+
+from __future__ import annotations
+
+import queue
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from control_core.actuators.base import Actuator
+from control_core.actuators.registry import create_actuator
+from control_core.controllers import controller_preset
+from control_core.runtime.runner import RunConfig, SessionRunner
+from control_core.runtime.telemetry import SAMPLE_FIELDS, Event, EventKind
+from control_core.safety import SafetyLimits
+from control_core.subject import subject_preset
+from control_core.trajectories import BaseTrajectory, Sine
+
+
+def drain(q: queue.Queue[Any]) -> list[Any]:
+    """Everything in a queue now."""
+    items = []
+    while True:
+        try:
+            items.append(q.get_nowait())
+        except queue.Empty:
+            return items
+
+
+@dataclass
+class RunOutput:
+    """Samples (as named numpy columns) and events of a finished run."""
+
+    samples: dict[str, np.ndarray]
+    events: list[Event]
+    runner: SessionRunner
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def events_of(self, kind: EventKind) -> list[Event]:
+        return [e for e in self.events if e.kind == kind]
+
+    @property
+    def end(self) -> Event:
+        ends = self.events_of(EventKind.END)
+        assert len(ends) == 1, self.events
+        return ends[0]
+
+
+def collect(runner: SessionRunner, timeout_s: float = 30.0) -> RunOutput:
+    """Wait for the runner to finish and gather what it produced."""
+    assert runner.join(timeout_s), "runner did not finish in time"
+    rows = drain(runner.samples)
+    arr = np.array(rows, dtype=np.float64) if rows else np.zeros((0, len(SAMPLE_FIELDS)))
+    samples = {name: arr[:, i] for i, name in enumerate(SAMPLE_FIELDS)}
+    return RunOutput(samples=samples, events=drain(runner.events), runner=runner)
+
+
+def make_runner(
+    *,
+    backend: str = "sim",
+    controller: str = "apsmc",
+    trajectory: BaseTrajectory | None = None,
+    safety: SafetyLimits | None = None,
+    actuator: Actuator | None = None,
+    subject: str = "A",
+    initial_angle_rad: float = -0.8,
+    sample_queue_size: int = 100000,
+    **config: Any,
+) -> SessionRunner:
+    """A runner on ``backend`` for preset subject ``subject`` (not started)."""
+    plant = subject_preset(subject).plant()
+    act = actuator or create_actuator(backend, plant=plant, initial_angle_rad=initial_angle_rad)
+    cfg = RunConfig(
+        controller=controller_preset(controller),
+        trajectory=trajectory or Sine(duration_s=2.0),
+        safety=safety or SafetyLimits(),
+        **config,
+    )
+    return SessionRunner(act, cfg, sample_queue=queue.Queue(maxsize=sample_queue_size))
