@@ -1,0 +1,121 @@
+"""Trajectory kinds, the fade-in and the range-of-motion check."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from control_core.subject import subject_preset
+from control_core.trajectories import (
+    FadeIn,
+    Hold,
+    MinimumJerk,
+    SafetyStep,
+    Sine,
+    TrajectoryLimitError,
+    check_trajectory,
+    make_trajectory,
+    min_jerk_shape,
+    trajectory_dict,
+)
+from control_core.validation import ParameterError
+
+
+def _numeric_velocity(traj: object, t: float, h: float = 1e-6) -> float:
+    return (traj.position(t + h) - traj.position(t - h)) / (2 * h)  # type: ignore[attr-defined]
+
+
+def test_sine_values() -> None:
+    s = Sine()  # the paper's: -0.8 + 0.6 sin(2 pi t / 1 s)
+    np.testing.assert_allclose([s.position(t) for t in (0, 0.25, 0.5, 0.75)], [-0.8, -0.2, -0.8, -1.4], atol=1e-12)
+    np.testing.assert_allclose(s.velocity(0.0), 0.6 * 2 * math.pi, rtol=1e-12)
+    for t in (0.1, 0.37, 0.9):
+        np.testing.assert_allclose(s.velocity(t), _numeric_velocity(s, t), rtol=1e-6)
+
+
+def test_safety_step_values() -> None:
+    s = SafetyStep()
+    sine = Sine()
+    for t in (0.0, 1.3, 2.49):
+        assert s.position(t) == sine.position(t) and s.velocity(t) == sine.velocity(t)
+    assert s.position(2.5) == -0.2 and s.position(4.0) == -0.2 and s.velocity(3.0) == 0.0
+    np.testing.assert_allclose(s.position(2.5 - 1e-9) - s.position(2.5), -0.6, atol=1e-6)  # the intended 0.6 rad jump
+
+
+def test_hold_values() -> None:
+    h = Hold(angle_rad=-1.0, duration_s=3.0)
+    assert h.position(0.0) == h.position(2.0) == -1.0 and h.velocity(1.0) == 0.0
+
+
+def test_minimum_jerk_values() -> None:
+    m = MinimumJerk(start_rad=-1.2, end_rad=-0.4, move_time_s=2.0, start_time_s=0.5, duration_s=4.0)
+    assert m.position(0.0) == -1.2 and m.position(0.5) == -1.2 and m.velocity(0.2) == 0.0
+    np.testing.assert_allclose(m.position(1.5), -0.8, rtol=1e-12)  # s(1/2) = 1/2: the midpoint
+    np.testing.assert_allclose(m.velocity(1.5), 1.875 * 0.8 / 2.0, rtol=1e-12)  # peak speed
+    assert m.position(2.5) == -0.4 and m.position(3.9) == -0.4 and m.velocity(3.0) == 0.0
+    # s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 at tau = 0.25
+    s, ds = min_jerk_shape(0.25)
+    np.testing.assert_allclose(s, 10 * 0.25**3 - 15 * 0.25**4 + 6 * 0.25**5, rtol=1e-12)
+    np.testing.assert_allclose(ds, 30 * 0.25**2 - 60 * 0.25**3 + 30 * 0.25**4, rtol=1e-12)
+    for t in (0.7, 1.1, 2.3):
+        np.testing.assert_allclose(m.velocity(t), _numeric_velocity(m, t), rtol=1e-6)
+
+
+def test_fade_in_starts_at_start_angle_without_jump_and_joins_inner() -> None:
+    inner = Sine(duration_s=5.0)
+    f = FadeIn(inner, start_angle_rad=-1.5, fade_s=1.0)
+    assert f.position(0.0) == -1.5 and f.velocity(0.0) == 0.0
+    assert f.fading(0.5) and not f.fading(1.0)
+    ts = np.arange(0.0, 2.0, 0.001)
+    q = np.array([f.position(t) for t in ts])
+    assert np.max(np.abs(np.diff(q))) < 0.01  # no jump anywhere (max inner slope 3.8 rad/s * 1 ms)
+    for t in (1.0, 1.3, 4.9):
+        assert f.position(t) == inner.position(t) and f.velocity(t) == inner.velocity(t)
+    for t in (0.2, 0.6, 0.99):
+        np.testing.assert_allclose(f.velocity(t), _numeric_velocity(f, t), rtol=1e-5, atol=1e-6)
+    assert f.kind == "sine" and f.duration_s == 5.0
+
+
+def test_fade_in_of_zero_length_is_the_inner_trajectory() -> None:
+    inner = Hold(angle_rad=-0.9)
+    assert FadeIn(inner, start_angle_rad=-1.5, fade_s=0.0).position(0.0) == -0.9
+
+
+def test_check_accepts_the_paper_trajectories() -> None:
+    subj = subject_preset("A")
+    for traj in (Sine(), SafetyStep(), Hold(), MinimumJerk(), FadeIn(Sine(), start_angle_rad=-1.57, fade_s=2.0)):
+        check_trajectory(traj, subj.rom_min_rad, subj.rom_max_rad, subj.velocity_limit_rad_s)
+
+
+def test_check_refuses_leaving_the_rom_and_says_where() -> None:
+    subj = subject_preset("A")  # ROM [-1.75, 0.05]
+    with pytest.raises(TrajectoryLimitError) as err:
+        check_trajectory(Sine(amplitude_rad=1.0), subj.rom_min_rad, subj.rom_max_rad, 100.0)
+    e = err.value
+    assert e.field == "trajectory"
+    assert "range of motion [-1.750, 0.050]" in e.reason and "above the maximum" in e.reason
+    assert 0.0 < e.t_s < 0.25 and e.value > 0.05
+    assert f"t = {e.t_s:.3f} s" in e.reason
+    with pytest.raises(TrajectoryLimitError, match="below the minimum"):
+        check_trajectory(Sine(centre_rad=-1.2, amplitude_rad=0.6), subj.rom_min_rad, subj.rom_max_rad, 100.0)
+
+
+def test_check_refuses_excess_speed() -> None:
+    with pytest.raises(TrajectoryLimitError, match="above the velocity limit") as err:
+        check_trajectory(Sine(period_s=0.5), -1.75, 0.05, 6.0)  # 0.6 * 4 pi = 7.5 rad/s
+    assert err.value.t_s == 0.0
+
+
+def test_make_trajectory_round_trip_and_errors() -> None:
+    m = MinimumJerk(start_rad=-1.0, end_rad=-0.5)
+    assert make_trajectory(**trajectory_dict(m)) == m
+    with pytest.raises(ParameterError, match="unknown trajectory"):
+        make_trajectory("spiral")
+    with pytest.raises(ParameterError) as err:
+        make_trajectory("hold", amplitude_rad=0.3)
+    assert err.value.field == "trajectory"
+    with pytest.raises(ParameterError) as err:
+        Sine(period_s=0.0)
+    assert err.value.field == "period_s"
