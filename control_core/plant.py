@@ -113,6 +113,10 @@ def static_torque_nm(params: PlantParams, angle_rad: float) -> float:
 class EncoderParams:
     """Measurement model of the bench.
 
+    The default, 2^17 counts per joint revolution, is a 14-bit encoder on the motor side
+    of a 9:1 reduction (as on an AK80-9); a coarser encoder makes the derivative term
+    ripple by Kd * (2 pi / counts) / T per count.
+
     Attributes:
         counts_per_rev: Encoder counts per revolution at the joint (0 disables
             quantisation).
@@ -120,7 +124,7 @@ class EncoderParams:
             (0 disables the filter: plain backward difference).
     """
 
-    counts_per_rev: int = 16384
+    counts_per_rev: int = 131072
     velocity_cutoff_hz: float = 0.0
 
     def __post_init__(self) -> None:

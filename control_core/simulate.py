@@ -91,7 +91,7 @@ def simulate(
         dt_s: Control period (the plant takes ``substeps`` steps within it).
         duration_s: Simulated time; the trajectory's duration when None.
         wearer: Wearer torque model (relaxed by default).
-        encoder: Measurement model (default 16384 counts/rev, backward difference).
+        encoder: Measurement model (default 2^17 counts/rev, backward difference).
         initial_angle_rad: Starting angle; the trajectory's start when None.
         initial_velocity_rad_s: Starting velocity (0: the leg starts at rest).
         substeps: Plant integration sub-steps per period.

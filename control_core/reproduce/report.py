@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from control_core.controllers import CONTROLLER_KINDS
+from control_core.plant import EncoderParams
 from control_core.reproduce.claims import NAMES, Claim
 from control_core.reproduce.experiments import PAPER_TABLE_II, PRESETS, SUBJECTS
 from control_core.reproduce.figures import FIGURE_FILES
@@ -177,10 +179,13 @@ def _equivalence_notes(results: dict[str, Any]) -> list[str]:
                 f"{tr[proxy]['saturated_fraction']:.1%} of the steps)"
             )
         lines.append(f"- subject {s}: " + "; ".join(parts) + ".")
+    counts = EncoderParams().counts_per_rev
+    ripple_nm = 7.0 * (2.0 * math.pi / counts) / 0.001
     lines += [
         "",
         "The RMS torque step is the step-to-step change of the commanded torque: with Kd = 7 N m s/rad one encoder "
-        "count (2 pi / 16384 rad) in one 1 ms sample is 2.7 N m, so the quantised angle makes the torque ripple.",
+        f"count (2 pi / {counts} rad) in one 1 ms sample is {ripple_nm:.2f} N m, so the quantised angle makes the "
+        "torque ripple by about that much.",
     ]
     return lines
 
