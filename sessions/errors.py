@@ -1,0 +1,50 @@
+"""Errors of the session store.
+
+One base, :class:`StoreError`, then one class per thing a caller may want to handle
+differently (a CLI shows the message; an HTTP layer maps them to 404 / 409 / 500).
+"""
+
+from __future__ import annotations
+
+
+class StoreError(Exception):
+    """Base of every error the session store raises on purpose."""
+
+
+class NotFoundError(StoreError, LookupError):
+    """A subject, session or database file does not exist.
+
+    Attributes:
+        kind: What was looked up ("subject", "session", "database").
+        key: The id, code or path that was not found.
+    """
+
+    def __init__(self, kind: str, key: object) -> None:
+        super().__init__(f"no {kind} {key!r}")
+        self.kind = kind
+        self.key = key
+
+
+class DuplicateSubjectError(StoreError, ValueError):
+    """A subject with this code already exists (codes are unique, case-insensitive)."""
+
+    def __init__(self, code: str) -> None:
+        super().__init__(f"a subject with code {code!r} already exists")
+        self.code = code
+
+
+class SubjectHasSessionsError(StoreError):
+    """A subject still has sessions and ``cascade=True`` was not given."""
+
+    def __init__(self, subject_id: int, n_sessions: int) -> None:
+        super().__init__(f"subject {subject_id} has {n_sessions} session(s); delete them first or pass cascade=True")
+        self.subject_id = subject_id
+        self.n_sessions = n_sessions
+
+
+class SchemaError(StoreError):
+    """The database file was written by a newer version of this software."""
+
+
+class InvalidValueError(StoreError, ValueError):
+    """An argument is out of its domain (empty subject code, negative mass...)."""

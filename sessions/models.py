@@ -1,0 +1,234 @@
+"""Typed records the store returns (frozen dataclasses with a ``to_dict`` for JSON)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+
+from control_core.runtime.telemetry import EventKind, SessionStatus
+from sessions.layout import ChunkStats, rmse
+
+
+@dataclass(frozen=True, slots=True)
+class SessionSummary:
+    """Summary metrics of a session (from every recorded sample).
+
+    Attributes:
+        n_samples: Samples recorded.
+        rmse_rad: RMS of ``q_des_rad - q_rad`` over the samples where it is finite
+            (None without samples).
+        max_abs_error_rad: Largest ``|q_des_rad - q_rad|`` (None without samples).
+        max_abs_torque_nm: Largest ``|tau_nm|`` (None without samples).
+        kp_limit_s: Time with the KP_LIMIT flag set (samples times the period).
+        ki_limit_s: Same for KI_LIMIT.
+        kd_limit_s: Same for KD_LIMIT.
+    """
+
+    n_samples: int = 0
+    rmse_rad: float | None = None
+    max_abs_error_rad: float | None = None
+    max_abs_torque_nm: float | None = None
+    kp_limit_s: float = 0.0
+    ki_limit_s: float = 0.0
+    kd_limit_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "n_samples": self.n_samples,
+            "rmse_rad": self.rmse_rad,
+            "max_abs_error_rad": self.max_abs_error_rad,
+            "max_abs_torque_nm": self.max_abs_torque_nm,
+            "kp_limit_s": self.kp_limit_s,
+            "ki_limit_s": self.ki_limit_s,
+            "kd_limit_s": self.kd_limit_s,
+        }
+
+
+@dataclass(slots=True)
+class SummaryAccumulator:
+    """Running totals of :class:`ChunkStats`; :meth:`summary` gives the metrics.
+
+    Not thread-safe: one recorder thread adds; others read :meth:`summary` snapshots
+    (each field is replaced atomically, so a reader sees a slightly stale total).
+    """
+
+    period_s: float
+    n: int = 0
+    err_n: int = 0
+    err_sq_sum_rad2: float = 0.0
+    max_abs_err_rad: float = 0.0
+    max_abs_tau_nm: float = 0.0
+    n_kp_limit: int = 0
+    n_ki_limit: int = 0
+    n_kd_limit: int = 0
+
+    def add(self, stats: ChunkStats) -> None:
+        """Fold one chunk in."""
+        self.n += stats.n
+        self.err_n += stats.err_n
+        self.err_sq_sum_rad2 += stats.err_sq_sum_rad2
+        self.max_abs_err_rad = max(self.max_abs_err_rad, stats.max_abs_err_rad)
+        self.max_abs_tau_nm = max(self.max_abs_tau_nm, stats.max_abs_tau_nm)
+        self.n_kp_limit += stats.n_kp_limit
+        self.n_ki_limit += stats.n_ki_limit
+        self.n_kd_limit += stats.n_kd_limit
+
+    def summary(self) -> SessionSummary:
+        """The metrics so far."""
+        error = rmse(self.err_sq_sum_rad2, self.err_n)
+        return SessionSummary(
+            n_samples=self.n,
+            rmse_rad=None if math.isnan(error) else error,
+            max_abs_error_rad=self.max_abs_err_rad if self.err_n else None,
+            max_abs_torque_nm=self.max_abs_tau_nm if self.n else None,
+            kp_limit_s=self.n_kp_limit * self.period_s,
+            ki_limit_s=self.n_ki_limit * self.period_s,
+            kd_limit_s=self.n_kd_limit * self.period_s,
+        )
+
+
+def _iso(moment: datetime | None) -> str | None:
+    return None if moment is None else moment.isoformat()
+
+
+@dataclass(frozen=True, slots=True)
+class Subject:
+    """A pseudonymous subject (a code, never a name)."""
+
+    id: int
+    code: str
+    body_mass_kg: float | None
+    height_m: float | None
+    plant_overrides: dict[str, Any]
+    notes: str
+    created_at: datetime
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "id": self.id,
+            "code": self.code,
+            "body_mass_kg": self.body_mass_kg,
+            "height_m": self.height_m,
+            "plant_overrides": dict(self.plant_overrides),
+            "notes": self.notes,
+            "created_at": _iso(self.created_at),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class SessionInfo:
+    """One session's row: what ran, how it ended, its summary.
+
+    ``duration_s`` is the session time covered by the samples (last minus first
+    ``t_s`` plus one period), or the wall-clock time when no sample was recorded; None
+    while running.
+    """
+
+    id: int
+    subject_id: int | None
+    subject_code: str | None
+    status: SessionStatus
+    reason: str
+    controller: str | None
+    trajectory_kind: str | None
+    backend: str | None
+    software_version: str | None
+    period_s: float
+    started_at: datetime
+    ended_at: datetime | None
+    duration_s: float | None
+    summary: SessionSummary
+    timing: dict[str, Any]
+    config: dict[str, Any] = field(repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "id": self.id,
+            "subject_id": self.subject_id,
+            "subject_code": self.subject_code,
+            "status": str(self.status),
+            "reason": self.reason,
+            "controller": self.controller,
+            "trajectory_kind": self.trajectory_kind,
+            "backend": self.backend,
+            "software_version": self.software_version,
+            "period_s": self.period_s,
+            "started_at": _iso(self.started_at),
+            "ended_at": _iso(self.ended_at),
+            "duration_s": self.duration_s,
+            "summary": self.summary.to_dict(),
+            "timing": self.timing,
+            "config": self.config,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class EventRecord:
+    """A stored event. ``kind`` is an :class:`EventKind` when known, else the text."""
+
+    id: int
+    session_id: int
+    kind: EventKind | str
+    tick: int
+    t_s: float
+    reason: str
+    data: dict[str, Any]
+    wall_time_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "id": self.id,
+            "session_id": self.session_id,
+            "kind": str(self.kind),
+            "tick": self.tick,
+            "t_s": self.t_s,
+            "reason": self.reason,
+            "data": self.data,
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+def _jsonable(array: np.ndarray) -> list[Any]:
+    if array.dtype.kind == "f":
+        return [None if math.isnan(v) else v for v in array.tolist()]
+    return list(array.tolist())
+
+
+@dataclass(frozen=True, slots=True)
+class SampleColumns:
+    """Sample arrays by field name, all of one length.
+
+    Full-resolution windows hold every :data:`SAMPLE_FIELDS` name (``tick`` and
+    ``flags`` int64, the rest float64; float32-stored values are widened exactly).
+
+    Decimated results (``decimated`` true) hold ``tick``, ``t_s``, ``flags`` and the
+    fields of :data:`sessions.overview.OVERVIEW_FIELDS`, two points per bucket: see
+    :meth:`sessions.queries.SessionReader.get_samples_decimated`.
+
+    Attributes:
+        columns: The arrays.
+        decimated: True when the points are bucket minima/maxima, not samples.
+        source_samples: Samples the points were computed from.
+    """
+
+    columns: dict[str, np.ndarray]
+    decimated: bool = False
+    source_samples: int = 0
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def __len__(self) -> int:
+        return len(self.columns["tick"]) if self.columns else 0
+
+    def to_lists(self) -> dict[str, list[Any]]:
+        """Plain-JSON form: lists, NaN as None."""
+        return {name: _jsonable(values) for name, values in self.columns.items()}

@@ -1,0 +1,387 @@
+"""The session store: subjects and sessions, over the one writer connection.
+
+Layers: :class:`~sessions.writer.Writer` (the connection, migrations, transactions,
+readers), :class:`~sessions.recording.RecordingWriter` (appending samples and events),
+:class:`SessionStore` (subjects, session lifecycle, deletion, and shortcuts to the
+shared reader's queries).
+
+Concurrency: a :class:`SessionStore` is thread-safe (see :mod:`sessions.writer`).
+
+Only one process should record into a file at a time (two would each be consistent,
+SQLite serialises them, but ``mark_unfinished_aborted`` in one would abort the other's
+live session).
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+from datetime import datetime
+from typing import IO, Any
+
+from control_core.runtime.telemetry import SessionStatus
+from sessions.checks import check_code, check_number, check_overrides, check_period, installed_version
+from sessions.errors import (
+    DuplicateSubjectError,
+    InvalidValueError,
+    NotFoundError,
+    StoreError,
+    SubjectHasSessionsError,
+)
+from sessions.models import EventRecord, SampleColumns, SessionInfo, SessionSummary, Subject
+from sessions.recording import RecordingWriter
+from sessions.sql import (
+    NumberedChunk,
+    require,
+    summary_from_chunks,
+    write_summary,
+)
+from sessions.values import dumps_json, to_db_time, utc_now
+
+ABORTED_REASON = "process ended before the session finished (found running at startup)"
+
+
+class _Unset:
+    pass
+
+
+_UNSET: Any = _Unset()
+
+
+class SessionStore(RecordingWriter):
+    """Subjects, sessions, samples and events in one SQLite file.
+
+    Args:
+        path: Database file; created (with its folders) on first use unless ``create``
+            is false. Pending migrations are applied on open.
+        create: Create a missing file. When false, a missing file raises
+            :class:`NotFoundError`.
+
+    Raises:
+        SchemaError: The file was written by newer software.
+    """
+
+    # -- subjects --------------------------------------------------------------------
+
+    def create_subject(
+        self,
+        code: str,
+        *,
+        body_mass_kg: float | None = None,
+        height_m: float | None = None,
+        plant_overrides: dict[str, Any] | None = None,
+        notes: str = "",
+    ) -> Subject:
+        """Add a subject.
+
+        Args:
+            code: Pseudonymous code (never a name), unique ignoring case, 1-64 chars.
+            body_mass_kg: Body mass, 10-250 kg, optional.
+            height_m: Body height, 0.8-2.5 m, optional.
+            plant_overrides: Plant parameter overrides (JSON-serialisable mapping).
+            notes: Free text (keep identifying details out of it).
+
+        Raises:
+            DuplicateSubjectError: The code is taken.
+            InvalidValueError: A value is out of its domain.
+        """
+        values = (
+            check_code(code),
+            check_number("body_mass_kg", body_mass_kg, 10.0, 250.0),
+            check_number("height_m", height_m, 0.8, 2.5),
+            check_overrides(plant_overrides),
+            str(notes),
+            to_db_time(utc_now()),
+        )
+        try:
+            with self._transaction() as conn:
+                cursor = conn.execute(
+                    "INSERT INTO subjects (code, body_mass_kg, height_m, plant_overrides, notes,"
+                    " created_at) VALUES (?, ?, ?, ?, ?, ?)",
+                    values,
+                )
+        except sqlite3.IntegrityError:
+            raise DuplicateSubjectError(values[0]) from None
+        return self.queries.get_subject(int(cursor.lastrowid or 0))
+
+    def update_subject(
+        self,
+        subject_id: int,
+        *,
+        code: str = _UNSET,
+        body_mass_kg: float | None = _UNSET,
+        height_m: float | None = _UNSET,
+        plant_overrides: dict[str, Any] | None = _UNSET,
+        notes: str = _UNSET,
+    ) -> Subject:
+        """Change some fields of a subject (the others stay); returns the new record.
+
+        Raises:
+            NotFoundError: No such subject.
+            DuplicateSubjectError: The new code is taken.
+            InvalidValueError: A value is out of its domain.
+        """
+        changes: dict[str, Any] = {}
+        if code is not _UNSET:
+            changes["code"] = check_code(code)
+        if body_mass_kg is not _UNSET:
+            changes["body_mass_kg"] = check_number("body_mass_kg", body_mass_kg, 10.0, 250.0)
+        if height_m is not _UNSET:
+            changes["height_m"] = check_number("height_m", height_m, 0.8, 2.5)
+        if plant_overrides is not _UNSET:
+            changes["plant_overrides"] = check_overrides(plant_overrides)
+        if notes is not _UNSET:
+            changes["notes"] = str(notes)
+        try:
+            with self._transaction() as conn:
+                require(conn, "subjects", "subject", subject_id)
+                if changes:
+                    # Column names come from the fixed keys above, values are parameters.
+                    assignments = ", ".join(f"{column} = ?" for column in changes)
+                    conn.execute(
+                        f"UPDATE subjects SET {assignments} WHERE id = ?",
+                        (*changes.values(), subject_id),
+                    )
+        except sqlite3.IntegrityError:
+            raise DuplicateSubjectError(str(changes.get("code"))) from None
+        return self.queries.get_subject(subject_id)
+
+    def delete_subject(self, subject_id: int, *, cascade: bool = False) -> int:
+        """Delete a subject; with ``cascade`` also its sessions, samples and events.
+
+        Returns:
+            The number of sessions deleted with it.
+
+        Raises:
+            NotFoundError: No such subject.
+            SubjectHasSessionsError: It has sessions and ``cascade`` is false.
+            StoreError: One of its sessions is being recorded right now.
+        """
+        with self._transaction() as conn:
+            require(conn, "subjects", "subject", subject_id)
+            ids = [r[0] for r in conn.execute("SELECT id FROM sessions WHERE subject_id = ?", (subject_id,))]
+            if ids and not cascade:
+                raise SubjectHasSessionsError(subject_id, len(ids))
+            busy = self._recording.intersection(ids)
+            if busy:
+                raise StoreError(f"session {min(busy)} of subject {subject_id} is being recorded")
+            conn.execute("DELETE FROM sessions WHERE subject_id = ?", (subject_id,))
+            conn.execute("DELETE FROM subjects WHERE id = ?", (subject_id,))
+        self._reclaim_space()
+        return len(ids)
+
+    # -- sessions --------------------------------------------------------------------
+
+    def create_session(
+        self,
+        subject_id: int | None,
+        config: dict[str, Any],
+        *,
+        controller: str | None = None,
+        trajectory_kind: str | None = None,
+        backend: str | None = None,
+        software_version: str | None = None,
+        period_s: float | None = None,
+        started_at: datetime | None = None,
+    ) -> int:
+        """Open a session in status ``running``; returns its id.
+
+        The searchable columns default to the same-named top-level entries of
+        ``config`` when they are not given (``period_s`` finally to 0.001 s).
+
+        Args:
+            subject_id: The subject, or None for a session without one (demo, bench).
+            config: Everything needed to know what ran (JSON-serialisable).
+            controller: Controller name ("APSMC", "PID"...).
+            trajectory_kind: Trajectory name ("sine", ...).
+            backend: Actuator backend name ("sim", "can"...).
+            software_version: Defaults to the installed package version.
+            period_s: Loop period; ``t_s`` of samples is stored relative to it.
+            started_at: Wall-clock start (default: now).
+
+        Raises:
+            NotFoundError: ``subject_id`` does not exist.
+            InvalidValueError: ``config`` is not a mapping or ``period_s`` not positive.
+        """
+        if not isinstance(config, dict):
+            raise InvalidValueError("config must be a mapping")
+
+        def pick(value: Any, key: str) -> Any:
+            return config.get(key) if value is None else value
+
+        period = check_period(pick(period_s, "period_s") or 0.001)
+        named = ((controller, "controller"), (trajectory_kind, "trajectory_kind"), (backend, "backend"))
+        texts = [pick(value, key) for value, key in named]
+        row = (
+            subject_id,
+            dumps_json(config),
+            *(None if t is None else str(t) for t in texts),
+            software_version or str(config.get("software_version") or installed_version()),
+            period,
+            str(SessionStatus.RUNNING),
+            to_db_time(started_at or utc_now()),
+        )
+        with self._transaction() as conn:
+            if subject_id is not None:
+                require(conn, "subjects", "subject", subject_id)
+            cursor = conn.execute(
+                "INSERT INTO sessions (subject_id, config, controller, trajectory_kind, backend,"
+                " software_version, period_s, status, started_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                row,
+            )
+        return int(cursor.lastrowid or 0)
+
+    def finish_session(
+        self,
+        session_id: int,
+        status: SessionStatus | str,
+        reason: str = "",
+        *,
+        summary: SessionSummary | None = None,
+        timing: dict[str, Any] | None = None,
+        ended_at: datetime | None = None,
+    ) -> SessionInfo:
+        """Close a running session with its final status and summary.
+
+        Args:
+            session_id: The session.
+            status: Any status but ``running``.
+            reason: Why it ended (free text: "completed", the fault...).
+            summary: The metrics; None computes them from the recorded chunks.
+            timing: Loop timing statistics (stored as JSON).
+            ended_at: Wall-clock end (default: now).
+
+        Raises:
+            NotFoundError: No such session.
+            StoreError: The session is not running any more.
+            InvalidValueError: ``status`` is ``running`` or unknown.
+        """
+        try:
+            final = SessionStatus(status)
+        except ValueError:
+            raise InvalidValueError(f"unknown session status {status!r}") from None
+        if final is SessionStatus.RUNNING:
+            raise InvalidValueError("a session cannot be finished as 'running'")
+        end = to_db_time(ended_at or utc_now())
+        with self._transaction() as conn:
+            self._finish(conn, session_id, final, reason, summary, timing, end)
+        return self.queries.get_session(session_id)
+
+    def _finish(
+        self,
+        conn: sqlite3.Connection,
+        session_id: int,
+        status: SessionStatus,
+        reason: str,
+        summary: SessionSummary | None,
+        timing: dict[str, Any] | None,
+        ended_at: str | None,
+    ) -> None:
+        row = conn.execute("SELECT status, period_s, started_at FROM sessions WHERE id = ?", (session_id,)).fetchone()
+        if row is None:
+            raise NotFoundError("session", session_id)
+        current, period_s, started_at = row
+        if current != SessionStatus.RUNNING:
+            raise StoreError(f"session {session_id} is already {current}")
+        computed, span_s = summary_from_chunks(conn, session_id, period_s)
+        summary = summary or computed
+        if ended_at is None:  # aborted: estimate the end from the samples
+            start = datetime.fromisoformat(started_at).timestamp()
+            ended_at = to_db_time(start + (span_s or 0.0))
+        if span_s is None:
+            span_s = datetime.fromisoformat(ended_at).timestamp() - datetime.fromisoformat(started_at).timestamp()
+        write_summary(conn, session_id, summary)
+        conn.execute(
+            "UPDATE sessions SET status = ?, reason = ?, ended_at = ?, duration_s = ?, timing = ? WHERE id = ?",
+            (str(status), str(reason), ended_at, span_s, dumps_json(timing or {}), session_id),
+        )
+
+    def mark_unfinished_aborted(self, reason: str = ABORTED_REASON) -> list[int]:
+        """Mark every session still ``running`` as ``aborted`` (call once at startup).
+
+        The samples stay; the summary is recomputed from them and ``ended_at`` is
+        estimated as start plus the recorded span. Sessions this store is recording
+        right now are left alone.
+
+        Returns:
+            The ids of the sessions marked.
+        """
+        with self._transaction() as conn:
+            ids = [r[0] for r in conn.execute("SELECT id FROM sessions WHERE status = 'running'")]
+            ids = [i for i in ids if i not in self._recording]
+            for session_id in ids:
+                self._finish(conn, session_id, SessionStatus.ABORTED, reason, None, None, None)
+        return ids
+
+    def delete_session(self, session_id: int) -> None:
+        """Delete a session with its samples and events.
+
+        Raises:
+            NotFoundError: No such session.
+            StoreError: It is being recorded right now.
+        """
+        with self._transaction() as conn:
+            require(conn, "sessions", "session", session_id)
+            if session_id in self._recording:
+                raise StoreError(f"session {session_id} is being recorded")
+            conn.execute("DELETE FROM sessions WHERE id = ?", (session_id,))
+        self._reclaim_space()
+
+    # -- reads (delegated to the shared reader) --------------------------------------
+
+    def get_subject(self, subject_id: int) -> Subject:
+        """See :meth:`SessionReader.get_subject`."""
+        return self.queries.get_subject(subject_id)
+
+    def get_subject_by_code(self, code: str) -> Subject:
+        """See :meth:`SessionReader.get_subject_by_code`."""
+        return self.queries.get_subject_by_code(code)
+
+    def list_subjects(self, *, limit: int = 100, offset: int = 0) -> list[Subject]:
+        """See :meth:`SessionReader.list_subjects`."""
+        return self.queries.list_subjects(limit=limit, offset=offset)
+
+    def get_session(self, session_id: int) -> SessionInfo:
+        """See :meth:`SessionReader.get_session`."""
+        return self.queries.get_session(session_id)
+
+    def list_sessions(
+        self,
+        *,
+        subject_id: int | None = None,
+        status: SessionStatus | str | None = None,
+        controller: str | None = None,
+        since: datetime | str | float | None = None,
+        until: datetime | str | float | None = None,
+        limit: int = 50,
+        offset: int = 0,
+    ) -> list[SessionInfo]:
+        """See :meth:`SessionReader.list_sessions`."""
+        return self.queries.list_sessions(
+            subject_id=subject_id,
+            status=status,
+            controller=controller,
+            since=since,
+            until=until,
+            limit=limit,
+            offset=offset,
+        )
+
+    def list_events(self, session_id: int) -> list[EventRecord]:
+        """See :meth:`SessionReader.list_events`."""
+        return self.queries.list_events(session_id)
+
+    def get_samples_decimated(self, session_id: int, points: int = 2000) -> SampleColumns:
+        """See :meth:`SessionReader.get_samples_decimated`."""
+        return self.queries.get_samples_decimated(session_id, points=points)
+
+    def get_samples_window(self, session_id: int, t0_s: float, t1_s: float) -> SampleColumns:
+        """See :meth:`SessionReader.get_samples_window`."""
+        return self.queries.get_samples_window(session_id, t0_s, t1_s)
+
+    def export_csv(self, session_id: int, dest: str | os.PathLike[str] | IO[str]) -> int:
+        """See :meth:`SessionReader.export_csv`."""
+        return self.queries.export_csv(session_id, dest)
+
+
+__all__ = ["ABORTED_REASON", "NumberedChunk", "SessionStore"]
