@@ -42,15 +42,14 @@ def add_sessions_commands(subparsers: SubParsers) -> argparse.ArgumentParser:
         The ``sessions`` parser.
     """
     parser = subparsers.add_parser("sessions", help="recorded clinical sessions")
-    parser.add_argument(
-        "--db",
-        type=Path,
-        default=None,
-        help=f"session database (default: $ORTHOSIS_DB or {default_db_path({})})",
-    )
+    db_help = f"session database (default: $ORTHOSIS_DB or {default_db_path({})})"
+    parser.add_argument("--db", type=Path, default=None, help=db_help)
+    # --db is accepted after the command too (`orthosis sessions list --db FILE`).
+    db_option = argparse.ArgumentParser(add_help=False)
+    db_option.add_argument("--db", type=Path, default=argparse.SUPPRESS, help=db_help)
     commands = parser.add_subparsers(dest="sessions_command", metavar="COMMAND", required=True)
 
-    listing = commands.add_parser("list", help="sessions, newest first")
+    listing = commands.add_parser("list", help="sessions, newest first", parents=[db_option])
     listing.add_argument("--subject", metavar="CODE", help="only this subject's sessions")
     listing.add_argument("--status", choices=[str(s) for s in SessionStatus])
     listing.add_argument("--controller")
@@ -61,12 +60,12 @@ def add_sessions_commands(subparsers: SubParsers) -> argparse.ArgumentParser:
     listing.add_argument("--json", action="store_true", help="JSON instead of a table")
     listing.set_defaults(func=run_list)
 
-    show = commands.add_parser("show", help="one session: configuration, summary, events")
+    show = commands.add_parser("show", help="one session: configuration, summary, events", parents=[db_option])
     show.add_argument("id", type=int)
     show.add_argument("--json", action="store_true", help="JSON instead of text")
     show.set_defaults(func=run_show)
 
-    export = commands.add_parser("export", help="write a session's samples")
+    export = commands.add_parser("export", help="write a session's samples", parents=[db_option])
     export.add_argument("id", type=int)
     export.add_argument("--csv", required=True, metavar="FILE", help="CSV file ('-': stdout)")
     export.set_defaults(func=run_export)
