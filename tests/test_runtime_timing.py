@@ -93,8 +93,24 @@ def test_percentiles_reflect_lateness() -> None:
         pacer.wait()
         clock.now_s += 0.0011 if k == 50 else 0.0001
     stats = pacer.stats()
-    assert stats.lateness_p50_us == pytest.approx(0.0, abs=1e-6)
+    assert stats.lateness_p50_us == pytest.approx(0.0, abs=1.0)
+    assert stats.lateness_p99_us == pytest.approx(0.0, abs=1.0)
     assert stats.lateness_max_us == pytest.approx(100.0)
+
+
+def test_percentiles_come_from_the_whole_run_to_one_bin() -> None:
+    pacer, clock = make()
+    pacer.start()
+    start = clock.now_s
+    lateness_us = [5.0] * 900 + [50.0] * 90 + [400.0] * 10
+    pacer.wait()
+    for k, late in enumerate(lateness_us, start=1):
+        clock.now_s = start + k * 0.001 + late * 1e-6  # tick k starts ``late`` after its deadline
+        assert pacer.wait() == pytest.approx(late * 1e-6)
+    stats = pacer.stats()
+    assert stats.lateness_p50_us == pytest.approx(5.0, abs=1.0)
+    assert stats.lateness_p99_us == pytest.approx(50.0, abs=1.0)
+    assert stats.lateness_max_us == pytest.approx(400.0)
 
 
 def test_rejects_bad_period() -> None:

@@ -83,7 +83,10 @@ class DeadlinePacer:
         late_threshold_s: A tick starting later than this counts as late (default:
             half a period).
         spin_s: Final part of each wait spent spinning instead of sleeping.
-        window: Number of most recent lateness values kept for percentiles.
+        histogram_bin_s: Width of the lateness histogram's bins (percentiles are exact
+            to one bin).
+        histogram_range_s: Lateness covered by the histogram; later ticks fall in its
+            last bin (the maximum is kept exactly).
         clock: Monotonic clock in seconds.
         sleep: Sleep function.
 
@@ -97,7 +100,8 @@ class DeadlinePacer:
         *,
         late_threshold_s: float | None = None,
         spin_s: float = 0.0002,
-        window: int = 65536,
+        histogram_bin_s: float = 1e-6,
+        histogram_range_s: float = 0.02,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
@@ -108,8 +112,14 @@ class DeadlinePacer:
         self.spin_s = spin_s
         self._clock = clock
         self._sleep = sleep
-        self._lateness = np.zeros(window, dtype=np.float64)
-        self._window = window
+        # Lateness is kept as a histogram over the whole run: O(1) per tick, and a
+        # percentile query is a cumulative sum over the bins (tens of microseconds),
+        # where sorting a long window of values holds the GIL for milliseconds.
+        self._bin_s = histogram_bin_s
+        self._inv_bin = 1.0 / histogram_bin_s
+        self._nbins = round(histogram_range_s / histogram_bin_s) + 1
+        self._hist = np.zeros(self._nbins, dtype=np.int64)
+        self._last_bin = self._nbins - 1
         self._start_s: float | None = None
         self._next_s = 0.0
         self.ticks = 0
@@ -154,18 +164,27 @@ class DeadlinePacer:
             self.late_ticks += 1
         if lateness > self.max_lateness_s:
             self.max_lateness_s = lateness
-        self._lateness[self.ticks % self._window] = lateness
+        b = int(lateness * self._inv_bin)
+        self._hist[b if b < self._last_bin else self._last_bin] += 1
         self.ticks += 1
         return lateness
 
+    def _percentiles(self, *qs: float) -> list[float]:
+        """Upper edge of the bin holding each q-quantile, capped at the exact maximum."""
+        cumulative = np.cumsum(self._hist)
+        total = int(cumulative[-1])
+        if total == 0:
+            return [0.0 for _ in qs]
+        out = []
+        for q in qs:
+            rank = max(1, math.ceil(q * total))
+            index = int(np.searchsorted(cumulative, rank))
+            out.append(min((index + 1) * self._bin_s, self.max_lateness_s))
+        return out
+
     def stats(self) -> TimingStats:
-        """Timing figures so far."""
-        n = min(self.ticks, self._window)
-        if n:
-            lat = self._lateness[:n]
-            p50, p99 = np.percentile(lat, [50, 99])
-        else:
-            p50 = p99 = 0.0
+        """Timing figures so far (cheap enough to call from another thread while the loop runs)."""
+        p50, p99 = self._percentiles(0.50, 0.99)
         elapsed = (self._clock() - self._start_s) if self._start_s is not None else 0.0
         rate = self.ticks / elapsed if elapsed > 0 else 0.0
         return TimingStats(
