@@ -12,6 +12,9 @@ Cases, each run for ``--seconds``:
   writes of packed sample chunks (4 transactions per second) drained from the loop's
   queue.
 
+- ``process:sim+load`` / ``process:can-emulated+load``: the loop in a child process of
+  its own (:class:`ProcessSessionRunner`, as the server runs it) with the same load
+  threads in this process;
 - ``bare+load``: the reference loop with the same load threads, which separates what
   the load does to any loop in this process from what the control work adds.
 
@@ -41,6 +44,7 @@ import numpy as np
 
 from control_core.actuators.registry import create_actuator
 from control_core.controllers import controller_preset
+from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import RunConfig, SessionRunner
 from control_core.runtime.timing import DeadlinePacer, request_realtime_priority, set_switch_interval
 from control_core.subject import subject_preset
@@ -74,7 +78,7 @@ def bare_loop(seconds: float, load: Load | None = None) -> dict[str, Any]:
 class Load:
     """Server-like load threads: JSON encoding and SQLite chunk writes."""
 
-    def __init__(self, runner: SessionRunner | None, db_path: Path) -> None:
+    def __init__(self, runner: Any, db_path: Path) -> None:
         self.runner = runner
         self.samples: queue.Queue[Any] = runner.samples if runner is not None else queue.Queue()
         self.db_path = db_path
@@ -141,12 +145,23 @@ class Load:
         con.close()
 
 
-def run_case(backend: str, seconds: float, loaded: bool, tmp: Path) -> dict[str, Any]:
-    """The real runner on ``backend`` for ``seconds``, with or without load."""
+def run_case(backend: str, seconds: float, loaded: bool, tmp: Path, *, child_process: bool = False) -> dict[str, Any]:
+    """The real runner on ``backend`` for ``seconds``, with or without load.
+
+    With ``child_process`` the loop runs in a process of its own
+    (:class:`ProcessSessionRunner`) and the load threads stay in this one, as in the
+    server.
+    """
     plant = subject_preset("A").plant()
-    act = create_actuator(backend, plant=plant, initial_angle_rad=-0.8)
     cfg = RunConfig(controller=controller_preset("apsmc"), trajectory=Sine(duration_s=seconds + 5.0))
-    runner = SessionRunner(act, cfg, sample_queue=queue.Queue(maxsize=200000))
+    runner: Any
+    if child_process:
+        runner = ProcessSessionRunner(
+            backend, {"plant": plant, "initial_angle_rad": -0.8}, cfg, sample_queue=queue.Queue(maxsize=200000)
+        )
+    else:
+        act = create_actuator(backend, plant=plant, initial_angle_rad=-0.8)
+        runner = SessionRunner(act, cfg, sample_queue=queue.Queue(maxsize=200000))
     load = Load(runner, tmp / f"{backend}.sqlite3") if loaded else None
     runner.start()
     if load is not None:
@@ -155,9 +170,9 @@ def run_case(backend: str, seconds: float, loaded: bool, tmp: Path) -> dict[str,
         drainer = threading.Thread(target=_drain, args=(runner,), daemon=True)
         drainer.start()
     time.sleep(seconds)
-    stats = runner.timing().as_dict()
     runner.stop("benchmark done")
     runner.join(10.0)
+    stats = runner.timing().as_dict()
     if load is not None:
         load.join()
         stats["load_counts"] = dict(load.counts)
@@ -166,7 +181,7 @@ def run_case(backend: str, seconds: float, loaded: bool, tmp: Path) -> dict[str,
     return stats
 
 
-def _drain(runner: SessionRunner) -> None:
+def _drain(runner: Any) -> None:
     while not runner.finished.is_set():
         with contextlib.suppress(queue.Empty):
             runner.samples.get(timeout=0.1)
@@ -185,6 +200,7 @@ def main() -> None:
         for backend in args.backends.split(","):
             results[backend] = run_case(backend, args.seconds, False, tmp)
             results[f"{backend}+load"] = run_case(backend, args.seconds, True, tmp)
+            results[f"process:{backend}+load"] = run_case(backend, args.seconds, True, tmp, child_process=True)
     bare_p99 = max(results["bare"]["lateness_p99_us"], 1e-3)
     bare_load_p99 = max(results["bare+load"]["lateness_p99_us"], 1e-3)
     print(

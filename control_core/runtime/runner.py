@@ -30,7 +30,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from control_core.actuators.base import Actuator, ActuatorError, ActuatorReading
 from control_core.controllers import Controller, ControllerParams, GainLimits
@@ -48,6 +48,24 @@ from control_core.wearer import WearerParams, WearerState, wearer_step
 
 class StartRefusedError(RuntimeError):
     """The session cannot start; the message says why."""
+
+
+class SampleSink(Protocol):
+    """Where the loop puts each tick's sample: never blocks, raises ``queue.Full`` when full."""
+
+    def put_nowait(self, item: Sample, /) -> None: ...
+
+
+class EventSink(Protocol):
+    """Where the loop puts events (rare; must not block for long)."""
+
+    def put(self, item: Event, /) -> None: ...
+
+
+class SharedFlag(Protocol):
+    """A flag another process can raise (``multiprocessing.Value``); non-zero means set."""
+
+    value: int
 
 
 @dataclass(frozen=True)
@@ -85,8 +103,11 @@ class SessionRunner:
     Args:
         actuator: The backend, not yet started; the runner owns it from now on.
         config: What to run.
-        sample_queue: Where per-tick samples go (bounded; created when None).
+        sample_queue: Where per-tick samples go (bounded; created when None). Any
+            object with a non-blocking ``put_nowait`` that raises ``queue.Full`` will do.
         event_queue: Where events go (unbounded; created when None).
+        estop_flag: A shared flag checked at every tick, so an e-stop from another
+            process acts without any thread of this one having to run first.
         clock: Monotonic clock.
         on_finish: Called from the loop thread with the final status and reason.
 
@@ -100,15 +121,17 @@ class SessionRunner:
         actuator: Actuator,
         config: RunConfig,
         *,
-        sample_queue: queue.Queue[Sample] | None = None,
-        event_queue: queue.Queue[Event] | None = None,
+        sample_queue: SampleSink | None = None,
+        event_queue: EventSink | None = None,
+        estop_flag: SharedFlag | None = None,
         clock: Callable[[], float] = time.monotonic,
         on_finish: Callable[[SessionStatus, str], None] | None = None,
     ) -> None:
         self.actuator = actuator
         self.config = config
-        self.samples: queue.Queue[Sample] = sample_queue if sample_queue is not None else queue.Queue(maxsize=60000)
-        self.events: queue.Queue[Event] = event_queue if event_queue is not None else queue.Queue()
+        self.samples: SampleSink = sample_queue if sample_queue is not None else queue.Queue(maxsize=60000)
+        self.events: EventSink = event_queue if event_queue is not None else queue.Queue()
+        self._estop_flag = estop_flag
         self._clock = clock
         self._on_finish = on_finish
         self._commands: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
@@ -198,6 +221,11 @@ class SessionRunner:
     def running(self) -> bool:
         """True while the loop thread is alive."""
         return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def safety_limits(self) -> SafetyLimits:
+        """The limits the supervisor enforces now."""
+        return self.supervisor.limits
 
     def timing(self) -> TimingStats:
         """The loop's timing statistics so far."""
@@ -297,7 +325,9 @@ class SessionRunner:
                 now = clock()
                 t = tick * period
                 # Commands and e-stop, taken at the start of the tick.
-                if self._estop_requested and not sup.estop:
+                if (
+                    self._estop_requested or (self._estop_flag is not None and self._estop_flag.value)
+                ) and not sup.estop:
                     # E-stop overrides any stop already under way (shorter profile).
                     sup.trip(self._estop_reason, now, last_tau, estop=True)
                     self.status = SessionStatus.FAULTED

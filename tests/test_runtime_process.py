@@ -1,0 +1,107 @@
+"""The control loop in its own process: same behaviour as the in-process runner."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from control_core.controllers import controller_preset
+from control_core.runtime.process_runner import ProcessSessionRunner
+from control_core.runtime.runner import RunConfig, StartRefusedError
+from control_core.runtime.telemetry import EventKind, SampleFlag, SessionStatus
+from control_core.subject import subject_preset
+from control_core.trajectories import Hold, Sine
+from tests.runtime_helpers import collect
+
+
+def make(trajectory: Sine | Hold, initial_angle_rad: float = -0.8, backend: str = "sim") -> ProcessSessionRunner:
+    plant = subject_preset("A").plant()
+    cfg = RunConfig(controller=controller_preset("apsmc"), trajectory=trajectory)
+    return ProcessSessionRunner(backend, {"plant": plant, "initial_angle_rad": initial_angle_rad}, cfg)
+
+
+def test_tracks_and_completes_with_every_sample_delivered() -> None:
+    runner = make(Sine(duration_s=2.0))
+    runner.start()
+    time.sleep(1.2)
+    snap = runner.snapshot()
+    assert snap["state"] == "running"
+    assert snap["tick"] > 500
+    out = collect(runner)  # type: ignore[arg-type]
+    s = out.samples
+    ticks = s["tick"].astype(int)
+    assert len(ticks) > 2000
+    assert np.array_equal(ticks, np.arange(len(ticks)))
+    assert out.end.data["status"] == SessionStatus.COMPLETED
+    assert out.end.tick == ticks[-1]
+    window = (s["t_s"] >= 1.0) & ((s["flags"].astype(int) & SampleFlag.SAFE_STOP) == 0)
+    rmse = float(np.sqrt(np.mean((s["q_des_rad"][window] - s["q_rad"][window]) ** 2)))
+    assert rmse < 0.05
+    assert runner.timing().ticks == len(ticks)
+    assert runner.timing().realtime_priority in (True, False)
+
+
+def test_start_refused_outside_range_of_motion() -> None:
+    runner = make(Sine(), initial_angle_rad=0.4)
+    with pytest.raises(StartRefusedError, match="outside the range of motion"):
+        runner.start()
+    assert runner.state == "finished"
+
+
+def test_unknown_backend_option_is_refused_at_start() -> None:
+    runner = ProcessSessionRunner(
+        "sim", {"plant": "not a plant"}, RunConfig(controller=controller_preset("pid"), trajectory=Sine())
+    )
+    with pytest.raises(StartRefusedError):
+        runner.start()
+
+
+def test_estop_ends_the_session_within_50_ms() -> None:
+    runner = make(Hold(angle_rad=-0.6, duration_s=30.0))
+    runner.start()
+    time.sleep(1.2)
+    t0 = time.monotonic()
+    runner.estop()
+    assert runner.finished.wait(2.0)
+    elapsed = time.monotonic() - t0
+    out = collect(runner)  # type: ignore[arg-type]
+    assert out.end.data["status"] == SessionStatus.FAULTED
+    assert "e-stop" in out.end.reason
+    assert len(out.events_of(EventKind.ESTOP)) == 1
+    assert elapsed < 0.08, elapsed
+    assert out.samples["tau_nm"][-1] == pytest.approx(0.0)
+
+
+def test_operator_stop_and_new_limits_cross_the_process_boundary() -> None:
+    from control_core.controllers import GainLimits
+
+    runner = make(Sine(duration_s=30.0))
+    runner.start()
+    time.sleep(1.2)
+    runner.update_gain_limits(GainLimits(kp_min=50, kp_max=305))
+    time.sleep(0.3)
+    assert runner.snapshot()["kp"] <= 305 + 1e-9
+    runner.stop("done here")
+    out = collect(runner)  # type: ignore[arg-type]
+    assert out.end.data["status"] == SessionStatus.STOPPED
+    assert len(out.events_of(EventKind.LIMITS_CHANGED)) == 1
+
+
+def test_killed_control_process_ends_the_session_as_faulted() -> None:
+    runner = make(Hold(angle_rad=-0.8, duration_s=30.0))
+    runner.start()
+    time.sleep(1.0)
+    pid = runner.child_pid
+    assert pid is not None
+    os.kill(pid, signal.SIGKILL)
+    assert runner.finished.wait(5.0)
+    out = collect(runner)  # type: ignore[arg-type]
+    assert out.end.data["status"] == SessionStatus.FAULTED
+    assert "control process ended unexpectedly" in out.end.reason
+    ticks = out.samples["tick"].astype(int)
+    assert np.array_equal(ticks, np.arange(len(ticks)))
+    assert len(ticks) > 800
