@@ -177,8 +177,8 @@ class ProcessSessionRunner:
         self._ctx = multiprocessing.get_context("spawn")
         self._ring_buffer = self._ctx.RawArray("d", RING_ROWS * N_FIELDS)
         self._ring = np.frombuffer(self._ring_buffer, dtype=np.float64).reshape(RING_ROWS, N_FIELDS)
-        self._ring_counter: Synchronized[int] = self._ctx.Value("q", 0, lock=False)  # type: ignore[assignment]
-        self._estop_flag: Synchronized[int] = self._ctx.Value("i", 0, lock=False)  # type: ignore[assignment]
+        self._ring_counter: Synchronized[int] = self._ctx.Value("q", 0, lock=False)
+        self._estop_flag: Synchronized[int] = self._ctx.Value("i", 0, lock=False)
         self._cmd_send: multiprocessing.connection.Connection | None = None
         self._evt_recv: multiprocessing.connection.Connection | None = None
         self._process: multiprocessing.process.BaseProcess | None = None
@@ -375,7 +375,7 @@ class ProcessSessionRunner:
         put = self.samples.put_nowait
         full = False
         for r in rows:
-            sample: Sample = (int(r[0]), *r[1:11], int(r[11]))  # type: ignore[assignment]
+            sample: Sample = (int(r[0]), *r[1:11], int(r[11]))
             try:
                 put(sample)
             except queue.Full:
