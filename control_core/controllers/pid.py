@@ -8,13 +8,13 @@ With e = q_d - q, the integral by rectangles and the derivative by backward diff
 APID adapts the gains by the paper's eq. 22 applied to the PID error (the
 "adaptive interaction" rule): Kp' = lambda e e, Ki' = lambda e I, Kd' = lambda e e',
 integrated once per step after the output is computed, within the gain limits
-(:func:`~control_core.controllers.gains.bounded_update`). The new gains act from the
+(:func:`~control_core.controllers.adaptation.adapt_gains`). The new gains act from the
 next step on. There is no anti-windup: the paper's PID has none.
 """
 
 from __future__ import annotations
 
-from control_core.controllers.gains import KD_LIMIT_BIT, KI_LIMIT_BIT, KP_LIMIT_BIT, bounded_update
+from control_core.controllers.adaptation import adapt_gains
 from control_core.controllers.types import ControllerOutput, ControllerParams, ControllerState
 
 
@@ -49,17 +49,7 @@ def pid_step(
         saturated = True
     bits = 0
     if params.kind == "apid":
-        lam = params.adaptation
-        lim = params.gain_limits
-        kp, held = bounded_update(kp, lam.kp * e * e, dt_s, lim.kp_min, lim.kp_max, lim.kp_rate_max_per_s)
-        if held:
-            bits |= KP_LIMIT_BIT
-        ki, held = bounded_update(ki, lam.ki * e * integral, dt_s, lim.ki_min, lim.ki_max, lim.ki_rate_max_per_s)
-        if held:
-            bits |= KI_LIMIT_BIT
-        kd, held = bounded_update(kd, lam.kd * e * de, dt_s, lim.kd_min, lim.kd_max, lim.kd_rate_max_per_s)
-        if held:
-            bits |= KD_LIMIT_BIT
+        kp, ki, kd, bits = adapt_gains(params, kp, ki, kd, e, e, integral, de, dt_s)
     return (
         ControllerState(integral, 0.0, e, kp, ki, kd, True),
         ControllerOutput(u, q_des_rad, kp, ki, kd, bits, saturated),

@@ -33,7 +33,7 @@ like after a jump in the target. The previous error is taken equal to the first 
 
 from __future__ import annotations
 
-from control_core.controllers.gains import KD_LIMIT_BIT, KI_LIMIT_BIT, KP_LIMIT_BIT, bounded_update
+from control_core.controllers.adaptation import adapt_gains
 from control_core.controllers.types import ControllerOutput, ControllerParams, ControllerState
 
 
@@ -89,17 +89,7 @@ def psmc_step(
     bits = 0
     if params.kind == "apsmc":
         dda = (a - 2.0 * a1 + a2) / T2
-        lam = params.adaptation
-        lim = params.gain_limits
-        kp, held = bounded_update(kp, lam.kp * da * da, T, lim.kp_min, lim.kp_max, lim.kp_rate_max_per_s)
-        if held:
-            bits |= KP_LIMIT_BIT
-        ki, held = bounded_update(ki, lam.ki * da * a, T, lim.ki_min, lim.ki_max, lim.ki_rate_max_per_s)
-        if held:
-            bits |= KI_LIMIT_BIT
-        kd, held = bounded_update(kd, lam.kd * da * dda, T, lim.kd_min, lim.kd_max, lim.kd_rate_max_per_s)
-        if held:
-            bits |= KD_LIMIT_BIT
+        kp, ki, kd, bits = adapt_gains(params, kp, ki, kd, da, da, a, dda, T)
     return (
         ControllerState(a, a1, e, kp, ki, kd, True),
         ControllerOutput(f, q_meas_rad + da, kp, ki, kd, bits, saturated),

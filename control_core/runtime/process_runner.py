@@ -42,7 +42,15 @@ import numpy as np
 
 from control_core.controllers import GainLimits
 from control_core.runtime.runner import RunConfig, SessionRunner, StartRefusedError
-from control_core.runtime.telemetry import SAMPLE_FIELDS, Event, EventKind, Sample, SampleFlag, SessionStatus
+from control_core.runtime.telemetry import (
+    SAMPLE_FIELDS,
+    Event,
+    EventKind,
+    Sample,
+    SampleFlag,
+    SessionStatus,
+    snapshot_dict,
+)
 from control_core.runtime.timing import TimingStats
 from control_core.safety import SafetyLimits
 
@@ -325,29 +333,7 @@ class ProcessSessionRunner:
 
     def snapshot(self) -> dict[str, Any]:
         """The latest tick's state and the loop state (same keys as SessionRunner's)."""
-        base: dict[str, Any] = {"state": self._state, "status": self.status.value, "reason": self.reason}
-        row = self._latest_row()
-        if row is None:
-            return base
-        tick, t, q_des, q, qd, tau, proxy, kp, ki, kd, tau_h, flags = row
-        base.update(
-            tick=tick,
-            t_s=t,
-            q_des_rad=q_des,
-            q_rad=q,
-            qd_rad_s=qd,
-            tau_nm=tau,
-            proxy_rad=proxy,
-            kp=kp,
-            ki=ki,
-            kd=kd,
-            tau_h_nm=tau_h,
-            flags=flags,
-            error_rad=q_des - q,
-            safety_reason=self.reason,
-            dropped_samples=self.dropped_samples,
-        )
-        return base
+        return snapshot_dict(self._state, self.status.value, self.reason, self._latest_row(), self.dropped_samples)
 
     def _latest_row(self) -> tuple[Any, ...] | None:
         n = self._ring_counter.value

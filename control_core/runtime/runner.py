@@ -34,7 +34,7 @@ from typing import Any, Protocol
 
 from control_core.actuators.base import Actuator, ActuatorError, ActuatorReading
 from control_core.controllers import Controller, ControllerParams, GainLimits
-from control_core.runtime.telemetry import Event, EventKind, Sample, SampleFlag, SessionStatus
+from control_core.runtime.telemetry import Event, EventKind, Sample, SampleFlag, SessionStatus, snapshot_dict
 from control_core.runtime.timing import (
     DeadlinePacer,
     TimingStats,
@@ -142,7 +142,7 @@ class SessionRunner:
         self.controller = Controller(config.controller)
         self._thread: threading.Thread | None = None
         self._state = _STATE_IDLE
-        self._snapshot: tuple[Any, ...] | None = None
+        self._snapshot: Sample | None = None
         self.status = SessionStatus.RUNNING
         self.reason = ""
         self.dropped_samples = 0
@@ -234,28 +234,8 @@ class SessionRunner:
     def snapshot(self) -> dict[str, Any]:
         """The latest tick's state (angles, torque, gains, flags) and the loop state."""
         snap = self._snapshot
-        base: dict[str, Any] = {"state": self._state, "status": self.status.value, "reason": self.reason}
-        if snap is None:
-            return base
-        (tick, t, q_des, q, qd, tau, proxy, kp, ki, kd, tau_h, flags, supervisor_reason) = snap
-        base.update(
-            tick=tick,
-            t_s=t,
-            q_des_rad=q_des,
-            q_rad=q,
-            qd_rad_s=qd,
-            tau_nm=tau,
-            proxy_rad=proxy,
-            kp=kp,
-            ki=ki,
-            kd=kd,
-            tau_h_nm=tau_h,
-            flags=flags,
-            error_rad=q_des - q,
-            safety_reason=supervisor_reason,
-            dropped_samples=self.dropped_samples,
-        )
-        return base
+        reason = self.reason or self.supervisor.reason
+        return snapshot_dict(self._state, self.status.value, reason, snap, self.dropped_samples)
 
     # ----- the loop thread -----------------------------------------------------------
 
@@ -422,7 +402,7 @@ class SessionRunner:
                     if not overflowing:
                         overflowing = True
                         self._emit(EventKind.QUEUE_OVERFLOW, tick, t, "sample queue full: samples dropped")
-                self._snapshot = (*sample, sup.reason)
+                self._snapshot = sample
                 tick += 1
                 if done:
                     break

@@ -52,6 +52,20 @@ def sample_dict(sample: Sample) -> dict[str, float | int]:
     return dict(zip(SAMPLE_FIELDS, sample, strict=True))
 
 
+def snapshot_dict(
+    state: str, status: str, reason: str, sample: Sample | None, dropped_samples: int
+) -> dict[str, Any]:
+    """The snapshot both runners publish: loop state, the latest sample, its error."""
+    snap: dict[str, Any] = {"state": state, "status": status, "reason": reason}
+    if sample is None:
+        return snap
+    snap.update(sample_dict(sample))
+    snap["error_rad"] = sample[2] - sample[3]
+    snap["safety_reason"] = reason
+    snap["dropped_samples"] = dropped_samples
+    return snap
+
+
 class EventKind(enum.StrEnum):
     """Kinds of session event."""
 
