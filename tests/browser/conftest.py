@@ -1,0 +1,251 @@
+"""Fixtures of the browser tests: the real app in a subprocess, Debian's chromium, a page
+that records console errors.
+
+The app is started as a user would (``orthosis serve``) on free loopback ports with a
+fresh database, once for the whole module run; each test gets a new browser context.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+import pytest
+from playwright.sync_api import Browser, ConsoleMessage, Page, Playwright, sync_playwright
+
+REPO = Path(__file__).resolve().parents[2]
+SCREENSHOTS = REPO / "test-output" / "screenshots"
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
+
+# Console output that is not an error of the page. Each entry is justified:
+IGNORED_CONSOLE = [
+    # Software WebGL in the viser iframe: chromium warns (sometimes at "error" level)
+    # that it falls back to SwiftShader / that a GL call is slow. Headless chromium has
+    # no GPU; this says nothing about the page.
+    re.compile(r"swiftshader|WebGL|GL_|GPU stall|GroupMarkerNotSet|Automatic fallback to software", re.I),
+]
+
+
+# The machines these tests run on (CI runners, a 2-CPU container shared with other
+# jobs) also run chromium with software WebGL for the viser view. There the 1 kHz loop
+# sometimes misses more than the default 10 deadlines in a row and the supervisor
+# (rightly) faults the session. These tests check the page, not the loop's timing
+# (which has its own tests), so the sessions they start tolerate long streaks of
+# missed deadlines; every other safety limit keeps its default.
+TOLERANT_SAFETY = {"max_missed_streak": 1000}
+
+
+def _orthosis() -> str:
+    exe = Path(sys.executable).with_name("orthosis")
+    return str(exe) if exe.exists() else str(REPO / ".venv" / "bin" / "orthosis")
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class App:
+    """The running app: its base URL and a plain HTTP client on it."""
+
+    base_url: str
+    http: httpx.Client
+    log_path: Path
+    token: str | None = None
+    tolerant_safety: dict = field(default_factory=lambda: dict(TOLERANT_SAFETY))
+
+    def create_subject(self, code: str, mass: float = 64.0, height: float = 1.76) -> dict:
+        r = self.http.post("/api/subjects", json={"code": code, "body_mass_kg": mass, "height_m": height})
+        assert r.status_code == 201, r.text
+        return r.json()
+
+    def session_total(self) -> int:
+        r = self.http.get("/api/sessions", params={"limit": 1})
+        assert r.status_code == 200, r.text
+        return int(r.json()["total"])
+
+    def wait_idle(self, timeout_s: float = 20.0) -> dict:
+        """Wait until no session runs (state idle or faulted)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            status = self.http.get("/api/status").json()
+            if status["state"] in ("idle", "faulted"):
+                return status
+            assert time.monotonic() < deadline, f"a session still runs: {status}"
+            time.sleep(0.05)
+
+    def run_session(self, subject_id: int, duration_s: float = 2.0, **extra: object) -> dict:
+        """Start a short sine session and wait for it to end."""
+        self.wait_idle()
+        body = {
+            "subject_id": subject_id,
+            "controller": {"kind": "apsmc", "preset": "default"},
+            "trajectory": {"kind": "sine", "duration_s": duration_s},
+            "backend": "sim",
+            "safety": self.tolerant_safety,
+            **extra,
+        }
+        r = self.http.post("/api/sessions", json=body)
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        self.wait_idle(duration_s + 20)
+        return self.http.get(f"/api/sessions/{sid}").json()
+
+    def session(self, sid: int) -> dict:
+        r = self.http.get(f"/api/sessions/{sid}")
+        assert r.status_code == 200, r.text
+        return r.json()
+
+
+@contextlib.contextmanager
+def run_app(tmp: Path, *extra: str) -> Iterator[App]:
+    """``orthosis serve`` on free loopback ports with a fresh database in ``tmp``."""
+    port, viser_port = _free_port(), _free_port()
+    log_path = tmp / "server.log"
+    log = log_path.open("wb")
+    cmd = [
+        _orthosis(), "serve", "--host", "127.0.0.1", "--port", str(port),
+        "--db", str(tmp / "o.sqlite3"), "--viser-port", str(viser_port), *extra,
+    ]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    base = f"http://127.0.0.1:{port}"
+    http = httpx.Client(base_url=base, timeout=10.0)
+    try:
+        deadline = time.monotonic() + 60.0
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"orthosis serve exited with {proc.returncode}:\n{log_path.read_text()}")
+            with contextlib.suppress(httpx.HTTPError):
+                if http.get("/api/health").status_code == 200:
+                    break
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"orthosis serve did not answer /api/health:\n{log_path.read_text()}")
+            time.sleep(0.1)
+        token = extra[extra.index("--token") + 1] if "--token" in extra else None
+        yield App(base_url=base, http=http, log_path=log_path, token=token)
+    finally:
+        http.close()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=5)
+        log.close()
+
+
+@pytest.fixture(scope="session")
+def app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[App]:
+    """The app shared by the tests (no token: loopback)."""
+    with run_app(tmp_path_factory.mktemp("app")) as running:
+        yield running
+
+
+@pytest.fixture
+def token_app(tmp_path: Path) -> Iterator[App]:
+    """A second app that requires a token (and runs without the 3D view)."""
+    with run_app(tmp_path, "--token", "bedside-" + os.urandom(6).hex(), "--no-viewer") as running:
+        yield running
+
+
+@pytest.fixture(scope="session")
+def playwright_instance() -> Iterator[Playwright]:
+    with sync_playwright() as p:
+        yield p
+
+
+@pytest.fixture(scope="session")
+def browser(playwright_instance: Playwright) -> Iterator[Browser]:
+    b = playwright_instance.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+    yield b
+    b.close()
+
+
+@dataclass
+class ConsoleLog:
+    """Console errors and uncaught page errors seen during a test."""
+
+    errors: list[str] = field(default_factory=list)
+    allowed: list[re.Pattern[str]] = field(default_factory=list)
+
+    def allow(self, pattern: str) -> None:
+        """Accept console errors matching ``pattern`` (for errors the test provokes)."""
+        self.allowed.append(re.compile(pattern))
+
+    def on_console(self, msg: ConsoleMessage) -> None:
+        if msg.type != "error":
+            return
+        loc = msg.location or {}
+        text = f"{msg.text} ({loc.get('url', '')}:{loc.get('lineNumber', '')})"
+        self.errors.append(text)
+
+    def unexpected(self) -> list[str]:
+        return [
+            e for e in self.errors
+            if not any(p.search(e) for p in IGNORED_CONSOLE) and not any(p.search(e) for p in self.allowed)
+        ]
+
+
+@pytest.fixture
+def console() -> ConsoleLog:
+    return ConsoleLog()
+
+
+@contextlib.contextmanager
+def open_page(browser: Browser, base_url: str, console: ConsoleLog) -> Iterator[Page]:
+    """A page in a fresh context; fails if the page logged an unexpected error."""
+    context = browser.new_context(base_url=base_url, viewport={"width": 1400, "height": 1000}, accept_downloads=True)
+    pg = context.new_page()
+    pg.set_default_timeout(10_000)
+    pg.on("console", console.on_console)
+    pg.on("pageerror", lambda exc: console.errors.append(f"page error: {exc}"))
+    try:
+        yield pg
+        errors = console.unexpected()
+        assert not errors, "console errors:\n" + "\n".join(errors)
+    finally:
+        context.close()
+
+
+@pytest.fixture
+def page(browser: Browser, app: App, console: ConsoleLog) -> Iterator[Page]:
+    """A fresh page on the shared app."""
+    with open_page(browser, app.base_url, console) as pg:
+        yield pg
+
+
+@pytest.fixture
+def token_page(browser: Browser, token_app: App, console: ConsoleLog) -> Iterator[Page]:
+    """A fresh page on the app that requires a token."""
+    with open_page(browser, token_app.base_url, console) as pg:
+        yield pg
+
+
+@pytest.fixture(scope="session")
+def screenshots() -> Path:
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    return SCREENSHOTS

@@ -1,0 +1,130 @@
+// Plotly figures: trajectory preview and the session plots (with zoom-to-full-resolution).
+// plotly.js is loaded by index.html from /vendor/plotly.min.js (the installed plotly package).
+
+const CONFIG = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["select2d", "lasso2d"] };
+const FONT = { family: "system-ui, sans-serif", size: 12 };
+
+export function plotlyReady() {
+  return typeof window.Plotly !== "undefined";
+}
+
+function missing(node) {
+  node.textContent = "Plot library not available (the server should serve /vendor/plotly.min.js).";
+  node.classList.add("plot-missing");
+}
+
+/** The planned angle against the subject's range of motion. */
+export function drawPreview(node, res, romMin, romMax) {
+  if (!plotlyReady()) return missing(node);
+  const t = res.t_s || [];
+  const q = res.q_des_rad || [];
+  const t1 = t.length ? t[t.length - 1] : 1;
+  const band = (y0, y1) => ({ type: "rect", xref: "paper", x0: 0, x1: 1, y0, y1, fillcolor: "rgba(200,30,30,0.10)", line: { width: 0 }, layer: "below" });
+  const line = (y) => ({ type: "line", xref: "paper", x0: 0, x1: 1, y0: y, y1: y, line: { color: "#b3261e", width: 1.5, dash: "dash" } });
+  const lo = Math.min(romMin, ...q) - 0.2;
+  const hi = Math.max(romMax, ...q) + 0.2;
+  const shapes = [];
+  if (Number.isFinite(romMin) && Number.isFinite(romMax)) {
+    shapes.push(band(lo, romMin), band(romMax, hi), line(romMin), line(romMax));
+  }
+  const data = [
+    { x: t, y: q, type: "scatter", mode: "lines", name: "planned angle", line: { color: res.ok === false ? "#b3261e" : "#1f5fa8", width: 2 } },
+  ];
+  const layout = {
+    font: FONT,
+    margin: { l: 55, r: 15, t: 10, b: 40 },
+    xaxis: { title: { text: "time (s)" }, range: [0, t1] },
+    yaxis: { title: { text: "knee angle (rad)" }, range: [lo, hi], zeroline: false },
+    shapes,
+    showlegend: false,
+    annotations: Number.isFinite(romMin) ? [
+      { xref: "paper", x: 1, y: romMax, yanchor: "bottom", xanchor: "right", text: `ROM max ${romMax.toFixed(2)}`, showarrow: false, font: { color: "#b3261e", size: 11 } },
+      { xref: "paper", x: 1, y: romMin, yanchor: "top", xanchor: "right", text: `ROM min ${romMin.toFixed(2)}`, showarrow: false, font: { color: "#b3261e", size: 11 } },
+    ] : [],
+  };
+  window.Plotly.react(node, data, layout, CONFIG);
+}
+
+const ROWS = [
+  { key: "angle", title: "angle (rad)" },
+  { key: "error", title: "error (rad)" },
+  { key: "torque", title: "torque (N·m)" },
+  { key: "gains", title: "Kp" },
+];
+
+function errorOf(s) {
+  if (Array.isArray(s.error_rad)) return s.error_rad;
+  const qd = s.q_des_rad || [];
+  const q = s.q_rad || [];
+  return qd.map((v, i) => v - q[i]);
+}
+
+function traces(s, { label, dash, colors }) {
+  const t = s.t_s || [];
+  const mk = (y, name, axis, color, extra = {}) => ({
+    x: t, y, name: `${label}${name}`, type: "scatter", mode: "lines", yaxis: axis,
+    line: { color, width: 1.4, dash }, legendgroup: label, ...extra,
+  });
+  return [
+    mk(s.q_des_rad || [], "desired", "y", colors.des),
+    mk(s.q_rad || [], "angle", "y", colors.q),
+    mk(errorOf(s), "error", "y2", colors.err),
+    mk(s.tau_nm || [], "torque", "y3", colors.tau),
+    mk(s.kp || [], "Kp", "y4", colors.kp),
+    mk(s.ki || [], "Ki", "y5", colors.ki),
+    mk(s.kd || [], "Kd", "y5", colors.kd),
+  ];
+}
+
+const MAIN = { des: "#7a7a7a", q: "#1f5fa8", err: "#b3261e", tau: "#2e7d32", kp: "#6a1b9a", ki: "#ef6c00", kd: "#00838f" };
+const OTHER = { des: "#9e9e9e", q: "#ff6f00", err: "#6d4c41", tau: "#c2185b", kp: "#283593", ki: "#9e9d24", kd: "#4e342e" };
+
+/** The session figure: 4 stacked panels sharing the time axis. */
+export function drawSession(node, main, compare, { mainId, compareId, range } = {}) {
+  if (!plotlyReady()) return missing(node);
+  const data = traces(main, { label: compare ? `#${mainId} ` : "", colors: MAIN });
+  if (compare) data.push(...traces(compare, { label: `#${compareId} `, dash: "dash", colors: OTHER }));
+  const gap = 0.04;
+  const h = (1 - gap * (ROWS.length - 1)) / ROWS.length;
+  const domain = (i) => {
+    const top = 1 - i * (h + gap);
+    return [Math.max(0, top - h), top];
+  };
+  const layout = {
+    font: FONT,
+    margin: { l: 60, r: 60, t: 10, b: 40 },
+    height: 720,
+    uirevision: "session",
+    hovermode: "x unified",
+    legend: { orientation: "h", y: -0.08 },
+    xaxis: { title: { text: "time (s)" }, anchor: "y4", ...(range ? { range, autorange: false } : { autorange: true }) },
+    yaxis: { domain: domain(0), title: { text: ROWS[0].title } },
+    yaxis2: { domain: domain(1), title: { text: ROWS[1].title } },
+    yaxis3: { domain: domain(2), title: { text: ROWS[2].title } },
+    yaxis4: { domain: domain(3), title: { text: ROWS[3].title } },
+    yaxis5: { overlaying: "y4", side: "right", title: { text: "Ki, Kd" } },
+  };
+  node._drawing = true;
+  return Promise.resolve(window.Plotly.react(node, data, layout, CONFIG)).finally(() => {
+    node._drawing = false;
+  });
+}
+
+/**
+ * Call `onZoom([t0, t1])` when the user zooms the time axis, `onZoom(null)` when the
+ * view is reset (autorange).
+ */
+export function onTimeZoom(node, onZoom) {
+  if (!plotlyReady() || node._zoomBound) return;
+  node._zoomBound = true;
+  node.on("plotly_relayout", (ev) => {
+    if (!ev || node._drawing) return;
+    if (ev["xaxis.autorange"] === true) {
+      onZoom(null);
+      return;
+    }
+    const r0 = ev["xaxis.range[0]"] ?? (Array.isArray(ev["xaxis.range"]) ? ev["xaxis.range"][0] : undefined);
+    const r1 = ev["xaxis.range[1]"] ?? (Array.isArray(ev["xaxis.range"]) ? ev["xaxis.range"][1] : undefined);
+    if (r0 !== undefined && r1 !== undefined) onZoom([Number(r0), Number(r1)]);
+  });
+}

@@ -1,0 +1,167 @@
+// Small DOM and formatting helpers shared by the views.
+
+export const $ = (sel, root = document) => root.querySelector(sel);
+export const $$ = (sel, root = document) => Array.from(root.querySelectorAll(sel));
+
+/** Create an element: el("td", {class: "x", text: "..."}, child, ...). */
+export function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (v === undefined || v === null || v === false) continue;
+    if (k === "text") node.textContent = v;
+    else if (k === "class") node.className = v;
+    else if (k === "dataset") Object.assign(node.dataset, v);
+    else if (k.startsWith("on")) node.addEventListener(k.slice(2), v);
+    else node.setAttribute(k, v === true ? "" : v);
+  }
+  for (const c of children) {
+    if (c === null || c === undefined) continue;
+    node.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  }
+  return node;
+}
+
+export function isNum(x) {
+  return typeof x === "number" && Number.isFinite(x);
+}
+
+export function fmt(x, digits = 3) {
+  return isNum(x) ? x.toFixed(digits) : "—";
+}
+
+export const RAD2DEG = 180 / Math.PI;
+
+/** "0.123 rad (7.0°)" */
+export function fmtRad(x, digits = 3) {
+  return isNum(x) ? `${x.toFixed(digits)} rad (${(x * RAD2DEG).toFixed(1)}°)` : "—";
+}
+
+export function fmtDuration(s) {
+  if (!isNum(s)) return "—";
+  if (s < 60) return `${s.toFixed(1)} s`;
+  const m = Math.floor(s / 60);
+  return `${m} min ${(s - 60 * m).toFixed(0).padStart(2, "0")} s`;
+}
+
+/** Dates may come as ISO strings or epoch seconds. */
+export function parseDate(v) {
+  if (v === null || v === undefined || v === "") return null;
+  if (typeof v === "number") return new Date(v > 1e12 ? v : v * 1000);
+  const d = new Date(v);
+  return Number.isNaN(d.getTime()) ? null : d;
+}
+
+export function fmtDate(v) {
+  const d = parseDate(v);
+  if (!d) return v ? String(v) : "—";
+  const pad = (n) => String(n).padStart(2, "0");
+  return `${d.getFullYear()}-${pad(d.getMonth() + 1)}-${pad(d.getDate())} ${pad(d.getHours())}:${pad(d.getMinutes())}:${pad(d.getSeconds())}`;
+}
+
+export function debounce(fn, ms) {
+  let timer = null;
+  return (...args) => {
+    clearTimeout(timer);
+    timer = setTimeout(() => fn(...args), ms);
+  };
+}
+
+/** Human label of a parameter name: "amplitude_rad" -> "Amplitude (rad)". */
+const LABELS = {
+  kp: "Kp (N·m/rad)",
+  ki: "Ki (N·m/(rad·s))",
+  kd: "Kd (N·m·s/rad)",
+  h_s: "H (s)",
+  force_limit_nm: "F, force limit (N·m)",
+  torque_limit_nm: "Torque limit (N·m)",
+  centre_rad: "Centre (rad)",
+  amplitude_rad: "Amplitude (rad)",
+  period_s: "Period (s)",
+  duration_s: "Duration (s)",
+  switch_time_s: "Switch time (s)",
+  final_rad: "Final angle (rad)",
+  angle_rad: "Angle (rad)",
+  start_rad: "Start angle (rad)",
+  end_rad: "End angle (rad)",
+  move_time_s: "Move time (s)",
+  start_time_s: "Start time (s)",
+  rom_min_rad: "ROM min (rad)",
+  rom_max_rad: "ROM max (rad)",
+  rom_margin_rad: "ROM margin (rad)",
+  velocity_limit_rad_s: "Velocity limit (rad/s)",
+  tracking_error_limit_rad: "Tracking error limit (rad)",
+  feedback_timeout_s: "Feedback timeout (s)",
+  max_missed_streak: "Max missed ticks in a row",
+  damping_nm_s_rad: "Safe-stop damping (N·m·s/rad)",
+  damping_torque_max_nm: "Safe-stop damping torque max (N·m)",
+  ramp_s: "Safe-stop ramp (s)",
+  damping_s: "Safe-stop damping hold (s)",
+  estop_damping_s: "E-stop damping hold (s)",
+  estop_ramp_s: "E-stop ramp (s)",
+  kp_min: "Kp min",
+  kp_max: "Kp max",
+  ki_min: "Ki min",
+  ki_max: "Ki max",
+  kd_min: "Kd min",
+  kd_max: "Kd max",
+  kp_rate_max_per_s: "Kp max rate (/s)",
+  ki_rate_max_per_s: "Ki max rate (/s)",
+  kd_rate_max_per_s: "Kd max rate (/s)",
+};
+
+export function labelFor(name) {
+  if (LABELS[name]) return LABELS[name];
+  const m = name.match(/^(.*?)_(rad_s|rad|s|nm|kg|m|kgm2|nm_s_rad|nm_rad|hz|us)$/);
+  const units = { rad_s: "rad/s", rad: "rad", s: "s", nm: "N·m", kg: "kg", m: "m", kgm2: "kg·m²", nm_s_rad: "N·m·s/rad", nm_rad: "N·m/rad", hz: "Hz", us: "µs" };
+  const base = (m ? m[1] : name).replace(/_/g, " ");
+  const nice = base.charAt(0).toUpperCase() + base.slice(1);
+  return m ? `${nice} (${units[m[2]]})` : nice;
+}
+
+let idCounter = 0;
+
+/**
+ * A labelled number (or text/checkbox) input with its own error slot.
+ * `path` is the dotted request path (e.g. "trajectory.amplitude_rad") used to map
+ * the server's 422 `loc` back to this input.
+ */
+export function field(path, label, value, { type, step = "any", hint, testid } = {}) {
+  const id = `f-${path.replace(/[^a-z0-9]+/gi, "-")}-${++idCounter}`;
+  const kind = type || (typeof value === "boolean" ? "checkbox" : typeof value === "number" || value === null ? "number" : "text");
+  const input = el("input", { id, type: kind, "data-path": path, "data-testid": testid || `in-${path}` });
+  if (kind === "number") {
+    input.step = step;
+    input.inputMode = "decimal";
+    if (isNum(value)) input.value = String(value);
+  } else if (kind === "checkbox") {
+    input.checked = Boolean(value);
+  } else if (value !== undefined && value !== null) {
+    input.value = String(value);
+  }
+  const wrap = el(
+    "div",
+    { class: "field" },
+    el("label", { for: id, text: label }),
+    input,
+    hint ? el("small", { class: "hint", text: hint }) : null,
+    el("div", { class: "field-error", "data-error-for": path, id: `${id}-err` }),
+  );
+  input.setAttribute("aria-describedby", `${id}-err`);
+  return wrap;
+}
+
+/** Read an input created by `field`: number, boolean, string, or undefined when empty. */
+export function readInput(input) {
+  if (input.type === "checkbox") return input.checked;
+  if (input.type === "number") {
+    if (input.value.trim() === "") return undefined;
+    const v = Number(input.value);
+    return Number.isFinite(v) ? v : NaN;
+  }
+  return input.value;
+}
+
+export function setInput(input, value) {
+  if (input.type === "checkbox") input.checked = Boolean(value);
+  else input.value = value === null || value === undefined ? "" : String(value);
+}
