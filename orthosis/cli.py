@@ -111,8 +111,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """``orthosis demo``: for now, the reproduction into ./out/demo."""
-    return _run_reproduction(args.out, None, args.quiet)
+    """``orthosis demo``: the dashboard server on the simulated leg (``server.cli.run_demo``)."""
+    from server.cli import run_demo
+
+    return run_demo(args)
 
 
 def _add_reproduce(sub: argparse._SubParsersAction[_Parser]) -> None:
@@ -130,9 +132,12 @@ def _add_reproduce(sub: argparse._SubParsersAction[_Parser]) -> None:
 
 
 def _add_demo(sub: argparse._SubParsersAction[_Parser]) -> None:
-    p = sub.add_parser("demo", help="run the demo (currently: the reproduction into ./out/demo)")
-    p.add_argument("--out", default="out/demo", metavar="DIR", help="output directory (default out/demo)")
+    p = sub.add_parser("demo", help="run the dashboard on the simulated leg (subjects A and B ready)")
+    p.add_argument("--out", default="out/demo", metavar="DIR", help="folder of the demo database (default out/demo)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from server.cli import add_demo_options
+
+    add_demo_options(p)
     p.set_defaults(func=cmd_demo)
 
 

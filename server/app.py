@@ -1,0 +1,184 @@
+"""The app factory: ``create_app(settings)``.
+
+One process holds everything, started and stopped by the app's lifespan (no module-level
+state: two apps in one process are independent):
+
+1. the :class:`~sessions.store.SessionStore` (sessions found ``running`` from a
+   previous process are marked ``aborted``);
+2. the :class:`~server.service.ControlService` (runner and recorder per session);
+3. the :class:`~server.telemetry.TelemetryHub` task (50 Hz WebSocket fan-out);
+4. the :class:`~server.viewer.LegViewer` (viser on loopback, relayed at ``/viser/``).
+
+On shutdown (Ctrl+C, SIGTERM through uvicorn) the order is reversed: telemetry ends,
+a running session is stopped through the safe stop and closed as ``stopped`` by its
+recorder, viser stops, the database is closed.
+
+Routes: ``/api/health`` and ``/api/login`` are open; every other API route, the
+WebSockets and the viser relay need the token when one is set (router dependencies).
+The static page (``web/``) is mounted at ``/`` and open (it holds no data and must load
+to ask for the token); ``/vendor/plotly.min.js`` is served from the installed
+``plotly`` package. ``/docs`` and ``/openapi.json`` need the token.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import importlib.util
+import logging
+import sys
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+import httpx
+from fastapi import Depends, FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+
+from control_core.subject import SUBJECT_PRESETS, SubjectParams
+from server import __version__
+from server.auth import require_token
+from server.errors import install_error_handlers
+from server.routes import access, control, sessions, subjects, telemetry, viser_relay
+from server.service import ControlService
+from server.settings import Settings
+from server.telemetry import TelemetryHub
+from server.viewer import LegViewer
+from sessions.errors import NotFoundError
+from sessions.store import SessionStore
+
+log = logging.getLogger("orthosis.server")
+
+_DEFAULT_SUBJECT = SubjectParams(code="default", body_mass_kg=70.0, height_m=1.75)
+
+
+def _plotly_js() -> Path | None:
+    spec = importlib.util.find_spec("plotly")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    path = Path(next(iter(spec.submodule_search_locations))) / "package_data" / "plotly.min.js"
+    return path if path.is_file() else None
+
+
+def _seed_demo_subjects(store: SessionStore) -> None:
+    """Create the paper's subjects A and B (codes ``A``, ``B``) when missing."""
+    for preset in SUBJECT_PRESETS.values():
+        try:
+            store.get_subject_by_code(preset.code)
+        except NotFoundError:
+            overrides = {
+                k: v
+                for k, v in preset.to_dict().items()
+                if k not in ("code", "body_mass_kg", "height_m") and v != getattr(_DEFAULT_SUBJECT, k)
+            }
+            store.create_subject(
+                preset.code,
+                body_mass_kg=preset.body_mass_kg,
+                height_m=preset.height_m,
+                plant_overrides=overrides,
+                notes="paper subject (demo)",
+            )
+
+
+@asynccontextmanager
+async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
+    settings: Settings = app.state.settings
+    previous_switch_interval_s = sys.getswitchinterval()
+    if settings.switch_interval_s is not None:
+        # The loop thread must get the GIL back quickly (see Settings.switch_interval_s).
+        sys.setswitchinterval(settings.switch_interval_s)
+    store = await asyncio.to_thread(SessionStore, settings.db_path)
+    aborted = await asyncio.to_thread(store.mark_unfinished_aborted)
+    if aborted:
+        log.warning("sessions left running by a previous process marked aborted: %s", aborted)
+    if settings.demo_subjects:
+        await asyncio.to_thread(_seed_demo_subjects, store)
+    service = ControlService(store, settings.backend)
+    hub = TelemetryHub(service)
+    viewer: LegViewer | None = None
+    if settings.viewer:
+        viewer = LegViewer(lambda: {**service.live_state(), "timing": service.timing}, port=settings.viser_port)
+        await asyncio.to_thread(viewer.start)
+    app.state.store = store
+    app.state.service = service
+    app.state.hub = hub
+    app.state.viewer = viewer
+    app.state.viser_http = httpx.AsyncClient(timeout=10.0, headers={"Accept-Encoding": "identity"})
+    hub.start()
+    log.info("orthosis server ready (db %s, backend %s)", settings.db_path, settings.backend)
+    try:
+        yield
+    finally:
+        log.info("shutting down")
+        await hub.stop()
+        await asyncio.to_thread(service.shutdown, settings.shutdown_timeout_s)
+        if viewer is not None:
+            await asyncio.to_thread(viewer.stop)
+        await app.state.viser_http.aclose()
+        await asyncio.to_thread(store.close)
+        sys.setswitchinterval(previous_switch_interval_s)
+        log.info("shut down cleanly")
+
+
+def create_app(settings: Settings) -> FastAPI:
+    """Build the app for ``settings`` (checked first).
+
+    Raises:
+        SettingsError: Unsafe or inconsistent settings (e.g. a public host without token).
+    """
+    settings.check()
+    app = FastAPI(
+        title="Knee orthosis",
+        version=__version__,
+        description="Control and history API of the powered knee orthosis (see docs/api.md).",
+        lifespan=_lifespan,
+        docs_url=None,
+        redoc_url=None,
+        openapi_url=None,
+    )
+    app.state.settings = settings
+    app.state.viewer = None
+    install_error_handlers(app)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=list(settings.cors_origins),
+            allow_credentials=True,
+            allow_methods=["GET", "POST", "PATCH", "DELETE"],
+            allow_headers=["Authorization", "Content-Type"],
+        )
+    protected = [Depends(require_token)]
+    app.include_router(access.router)
+    for module in (control, subjects, sessions, telemetry, viser_relay):
+        app.include_router(module.router, dependencies=protected)
+
+    @app.get("/openapi.json", include_in_schema=False, dependencies=protected)
+    async def openapi() -> JSONResponse:
+        return JSONResponse(app.openapi())
+
+    @app.get("/docs", include_in_schema=False, dependencies=protected)
+    async def docs() -> HTMLResponse:
+        return get_swagger_ui_html(openapi_url="/openapi.json", title="Knee orthosis API")
+
+    plotly = _plotly_js()
+
+    @app.get("/vendor/plotly.min.js", include_in_schema=False)
+    async def plotly_js() -> Response:
+        if plotly is None:
+            return Response("plotly is not installed", status_code=404, media_type="text/plain")
+        return FileResponse(plotly, media_type="application/javascript")
+
+    web = settings.resolved_web_dir()
+    if web.is_dir():
+        app.mount("/", StaticFiles(directory=web, html=True), name="web")
+    else:
+        log.warning("no web page folder at %s; only the API is served", web)
+    return app
+
+
+def app_state(app: FastAPI) -> dict[str, Any]:
+    """The objects the lifespan created (for tests and benchmarks in the same process)."""
+    return {name: getattr(app.state, name, None) for name in ("store", "service", "hub", "viewer", "settings")}

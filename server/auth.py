@@ -1,0 +1,70 @@
+"""Access token: one shared secret for the REST API, the WebSockets and the viser relay.
+
+With a token configured, a request is let through when it carries the token in one of:
+
+- ``Authorization: Bearer <token>`` (scripts);
+- the HttpOnly cookie :data:`COOKIE_NAME`, set by ``POST /api/login`` (browsers, which
+  cannot put a header on a WebSocket or an iframe);
+- a ``?token=`` query parameter (scripts that cannot set headers).
+
+The check runs before a WebSocket is accepted (a refused handshake answers 403).
+Without a token configured (loopback only) everything is let through.
+
+Not protected, on purpose: ``GET /api/health``, ``POST /api/login`` and the static
+page (it holds no data and must load to ask for the token).
+"""
+
+from __future__ import annotations
+
+import hmac
+
+from fastapi import HTTPException, WebSocketException, status
+from starlette.requests import HTTPConnection
+
+COOKIE_NAME = "orthosis_token"
+
+
+def presented_token(conn: HTTPConnection) -> str | None:
+    """The token a request or WebSocket handshake carries, if any."""
+    header = conn.headers.get("authorization", "")
+    scheme, _, value = header.partition(" ")
+    if scheme.lower() == "bearer" and value.strip():
+        return value.strip()
+    cookie = conn.cookies.get(COOKIE_NAME)
+    if cookie:
+        return cookie
+    query = conn.query_params.get("token")
+    return query or None
+
+
+def token_matches(expected: str | None, presented: str | None) -> bool:
+    """Constant-time comparison; True when no token is configured."""
+    if not expected:
+        return True
+    if presented is None:
+        return False
+    return hmac.compare_digest(expected.encode(), presented.encode())
+
+
+def connection_allowed(conn: HTTPConnection) -> bool:
+    """True when the connection may use the protected API."""
+    return token_matches(conn.app.state.settings.token, presented_token(conn))
+
+
+async def require_token(conn: HTTPConnection) -> None:
+    """Dependency of every protected router.
+
+    Raises:
+        HTTPException: 401 for HTTP requests without the right token.
+        WebSocketException: Policy violation (1008) for WebSockets without it; the
+            handshake is refused before it is accepted.
+    """
+    if connection_allowed(conn):
+        return
+    if conn.scope["type"] == "websocket":
+        raise WebSocketException(code=status.WS_1008_POLICY_VIOLATION, reason="token required")
+    raise HTTPException(
+        status_code=status.HTTP_401_UNAUTHORIZED,
+        detail="a valid token is required (Authorization: Bearer, the login cookie or ?token=)",
+        headers={"WWW-Authenticate": "Bearer"},
+    )

@@ -1,0 +1,44 @@
+"""Dependencies shared by the routers: the objects the lifespan put on ``app.state``.
+
+They are ``async`` on purpose: FastAPI runs plain-function dependencies in its thread
+pool, a thread hop per dependency per request that cost more than the whole status
+route.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends
+from starlette.requests import HTTPConnection
+
+from server.service import ControlService
+from server.settings import Settings
+from server.telemetry import TelemetryHub
+from sessions.store import SessionStore
+
+
+async def get_settings(conn: HTTPConnection) -> Settings:
+    """The app's settings."""
+    return conn.app.state.settings  # type: ignore[no-any-return]
+
+
+async def get_store(conn: HTTPConnection) -> SessionStore:
+    """The session store."""
+    return conn.app.state.store  # type: ignore[no-any-return]
+
+
+async def get_service(conn: HTTPConnection) -> ControlService:
+    """The control service."""
+    return conn.app.state.service  # type: ignore[no-any-return]
+
+
+async def get_hub(conn: HTTPConnection) -> TelemetryHub:
+    """The telemetry broadcaster."""
+    return conn.app.state.hub  # type: ignore[no-any-return]
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+StoreDep = Annotated[SessionStore, Depends(get_store)]
+ServiceDep = Annotated[ControlService, Depends(get_service)]
+HubDep = Annotated[TelemetryHub, Depends(get_hub)]

@@ -1,0 +1,1 @@
+"""One router per resource; every router but :mod:`server.routes.access` requires the token."""

@@ -1,0 +1,99 @@
+"""Live control state: status, e-stop, presets and the trajectory preview."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter, Query, Request, status
+from fastapi.exceptions import RequestValidationError
+from pydantic import ConfigDict, Field
+
+from control_core.actuators.registry import backend_names
+from control_core.controllers import CONTROLLER_PRESETS
+from control_core.safety import SafetyLimits
+from control_core.subject import SUBJECT_PRESETS, SubjectParams
+from control_core.trajectories import TRAJECTORY_KINDS
+from control_core.wearer import WEARER_PRESETS
+from server.build import build_trajectory, check_against_limits, subject_params
+from server.deps import ServiceDep, SettingsDep, StoreDep
+from server.schemas.sessions import StopAnswer, TrajectoryBody
+from server.schemas.status import StatusOut
+
+router = APIRouter(prefix="/api", tags=["control"])
+
+
+@router.get("/status", response_model=StatusOut)
+async def get_status(request: Request, service: ServiceDep, settings: SettingsDep) -> dict[str, Any]:
+    """The live state: angles, torque, gains, flags, RMSE, loop timing (about 1 s old)."""
+    out = service.live_state()
+    active = service.active
+    out["timing"] = service.timing
+    out["backend"] = active.plan.backend if active is not None else settings.backend
+    viewer = request.app.state.viewer
+    out["viewer"] = viewer.info if viewer is not None else {"enabled": False}
+    return out
+
+
+@router.post("/estop", status_code=status.HTTP_202_ACCEPTED, response_model=StopAnswer)
+async def estop(service: ServiceDep) -> StopAnswer:
+    """Emergency stop: always accepted, idempotent, acts at the loop's next tick."""
+    session_id = service.estop()
+    return StopAnswer(id=session_id, state=service.state())
+
+
+@router.get("/presets")
+async def presets() -> dict[str, Any]:
+    """Controller, subject, trajectory and safety defaults, and the backends."""
+    return {
+        "controllers": {name: asdict(p) for name, p in CONTROLLER_PRESETS.items()},
+        "subjects": {name: s.to_dict() for name, s in SUBJECT_PRESETS.items()},
+        "trajectories": {kind: asdict(cls()) for kind, cls in TRAJECTORY_KINDS.items()},
+        "safety": asdict(SafetyLimits()),
+        "backends": backend_names(),
+        "wearers": list(WEARER_PRESETS),
+    }
+
+
+class PreviewQuery(TrajectoryBody):
+    """Query of the preview: a trajectory, optionally a subject, and the number of points."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    subject_id: int | None = Field(None, ge=1)
+    points: int = Field(500, ge=2, le=20000)
+
+
+@router.get("/trajectories/preview")
+def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[str, Any]:
+    """The planned desired angle, and whether it fits the subject's limits.
+
+    422 for parameters that are not valid at all; ``ok: false`` with the field and the
+    reason when the trajectory is valid but leaves the range of motion or is too fast.
+    The fade-in from the leg's angle at start is not included.
+    """
+    given = query.model_dump(exclude_unset=True, exclude={"subject_id", "points"})
+    traj = build_trajectory(TrajectoryBody.model_validate(given), ("query",))
+    if query.subject_id is not None:
+        record = store.get_subject(query.subject_id)
+        subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
+    else:
+        subject = SubjectParams(code="preview", body_mass_kg=70.0, height_m=1.75)
+    t = np.linspace(0.0, traj.duration_s, query.points)
+    error = None
+    try:
+        check_against_limits(traj, (subject.rom_min_rad, subject.rom_max_rad), subject.velocity_limit_rad_s, ("query",))
+    except RequestValidationError as exc:
+        first = exc.errors()[0]
+        error = {"field": first["loc"][-1], "reason": first["msg"]}
+    return {
+        "kind": traj.kind,
+        "t_s": t.tolist(),
+        "q_des_rad": [traj.position(float(x)) for x in t],
+        "rom_min_rad": subject.rom_min_rad,
+        "rom_max_rad": subject.rom_max_rad,
+        "velocity_limit_rad_s": subject.velocity_limit_rad_s,
+        "ok": error is None,
+        "error": error,
+    }

@@ -1,0 +1,138 @@
+"""Sessions: start, stop, limit changes, history, samples and CSV export."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Iterator
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, status
+from fastapi.responses import StreamingResponse
+
+from control_core.runtime.telemetry import SAMPLE_FIELDS, SessionStatus
+from server.convert import event_out, session_out
+from server.deps import ServiceDep, StoreDep
+from server.errors import field_error
+from server.schemas.sessions import LimitsPatch, SessionList, SessionOut, SessionStart, StopAnswer
+from sessions.export import write_csv
+from sessions.queries import SessionReader
+from sessions.store import SessionStore
+from sessions.values import to_db_time
+
+router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+
+
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=SessionOut)
+def start_session(body: SessionStart, service: ServiceDep) -> dict[str, Any]:
+    """Start a session (409 when one runs or the start is refused, 422 naming a bad field)."""
+    return session_out(service.start(body))
+
+
+@router.get("", response_model=SessionList)
+def list_sessions(
+    store: StoreDep,
+    subject_id: Annotated[int | None, Query(ge=1)] = None,
+    status_: Annotated[SessionStatus | None, Query(alias="status")] = None,
+    controller: str | None = None,
+    since: str | None = None,
+    until: str | None = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> dict[str, Any]:
+    """Sessions, newest first, filtered (``since``/``until``: ISO 8601 or Unix seconds) and paged."""
+    filters: dict[str, Any] = {"subject_id": subject_id, "status": status_, "controller": controller}
+    filters["since"] = _time(since, "since")
+    filters["until"] = _time(until, "until")
+    items = store.list_sessions(**filters, limit=limit, offset=offset)
+    with store.reader() as reader:
+        total = reader.count_sessions(**filters)
+    return {"items": [session_out(s) for s in items], "total": total}
+
+
+def _time(value: str | None, name: str) -> str | float | None:
+    if value is None:
+        return None
+    try:
+        return float(value)
+    except ValueError:
+        pass
+    try:
+        to_db_time(value)
+    except ValueError:
+        raise field_error(("query", name), "is neither an ISO 8601 time nor Unix seconds", value) from None
+    return value
+
+
+@router.get("/{session_id}", response_model=SessionOut)
+def get_session(session_id: int, store: StoreDep) -> dict[str, Any]:
+    """One session (404 when missing)."""
+    return session_out(store.get_session(session_id))
+
+
+@router.post("/{session_id}/stop", status_code=status.HTTP_202_ACCEPTED, response_model=StopAnswer)
+def stop_session(session_id: int, service: ServiceDep) -> StopAnswer:
+    """Stop the running session through the safe stop (409 when it is not running)."""
+    return StopAnswer(id=session_id, state=service.stop(session_id))
+
+
+@router.patch("/{session_id}/limits")
+def patch_limits(session_id: int, body: LimitsPatch, service: ServiceDep) -> dict[str, Any]:
+    """Change gain and/or safety limits of the running session; applied at the next tick."""
+    return service.update_limits(session_id, body)
+
+
+@router.get("/{session_id}/events")
+def list_events(session_id: int, store: StoreDep) -> list[dict[str, Any]]:
+    """A session's events in tick order."""
+    return [event_out(e) for e in store.list_events(session_id)]
+
+
+@router.get("/{session_id}/samples")
+def get_samples(
+    session_id: int,
+    store: StoreDep,
+    points: Annotated[int, Query(ge=4, le=200_000)] = 2000,
+    t0: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+    t1: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+) -> dict[str, Any]:
+    """Samples: decimated to ``points`` (min/max kept), or full resolution within ``[t0, t1]`` s."""
+    if (t0 is None) != (t1 is None):
+        raise field_error(("query", "t1" if t1 is None else "t0"), "t0 and t1 go together")
+    if t0 is not None and t1 is not None:
+        if t1 < t0:
+            raise field_error(("query", "t1"), "must not be before t0", t1)
+        cols = store.get_samples_window(session_id, t0, t1)
+    else:
+        cols = store.get_samples_decimated(session_id, points)
+    out: dict[str, Any] = cols.to_lists()
+    if "error_rad" not in out and "q_des_rad" in out:
+        out["error_rad"] = [
+            None if a is None or b is None else a - b for a, b in zip(out["q_des_rad"], out["q_rad"], strict=True)
+        ]
+    out["decimated"] = cols.decimated
+    out["source_samples"] = cols.source_samples
+    return out
+
+
+def _csv_chunks(store: SessionStore, reader: SessionReader, session_id: int) -> Iterator[str]:
+    try:
+        yield ",".join(SAMPLE_FIELDS) + "\n"
+        for cols in reader.iter_chunks(session_id):
+            buf = io.StringIO()
+            write_csv([cols], buf)
+            text = buf.getvalue()
+            yield text[text.index("\n") + 1 :]
+    finally:
+        reader.close()
+
+
+@router.get("/{session_id}/export.csv", response_class=StreamingResponse)
+def export_csv(session_id: int, store: StoreDep) -> StreamingResponse:
+    """All samples as CSV, streamed one chunk at a time (header: the sample field names)."""
+    store.get_session(session_id)
+    reader = store.reader()
+    return StreamingResponse(
+        _csv_chunks(store, reader, session_id),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="session-{session_id}.csv"'},
+    )

@@ -1,0 +1,71 @@
+"""Subjects: pseudonymous codes, anthropometry and plant overrides."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, status
+
+from server.build import subject_params
+from server.convert import subject_out
+from server.deps import StoreDep
+from server.errors import ConflictError
+from server.schemas.common import set_fields
+from server.schemas.subjects import SubjectCreate, SubjectOut, SubjectPatch
+from sessions.errors import NotFoundError, StoreError, SubjectHasSessionsError
+
+router = APIRouter(prefix="/api/subjects", tags=["subjects"])
+
+
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=SubjectOut)
+def create_subject(body: SubjectCreate, store: StoreDep) -> dict[str, Any]:
+    """Add a subject (409 when the code is taken; 422 when its parameters do not fit together)."""
+    overrides = set_fields(body.plant_overrides)
+    subject_params(body.code, body.body_mass_kg, body.height_m, overrides)
+    record = store.create_subject(
+        body.code, body_mass_kg=body.body_mass_kg, height_m=body.height_m, plant_overrides=overrides, notes=body.notes
+    )
+    return subject_out(record)
+
+
+@router.get("", response_model=list[SubjectOut])
+def list_subjects(
+    store: StoreDep,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> list[dict[str, Any]]:
+    """Subjects, by code."""
+    return [subject_out(s) for s in store.list_subjects(limit=limit, offset=offset)]
+
+
+@router.get("/{subject_id}", response_model=SubjectOut)
+def get_subject(subject_id: int, store: StoreDep) -> dict[str, Any]:
+    """One subject (404 when missing)."""
+    return subject_out(store.get_subject(subject_id))
+
+
+@router.patch("/{subject_id}", response_model=SubjectOut)
+def patch_subject(subject_id: int, body: SubjectPatch, store: StoreDep) -> dict[str, Any]:
+    """Change some fields; ``plant_overrides`` replaces the whole set of overrides."""
+    current = store.get_subject(subject_id)
+    changes: dict[str, Any] = {k: v for k, v in body.model_dump(exclude_unset=True).items() if v is not None}
+    if body.plant_overrides is not None:
+        changes["plant_overrides"] = set_fields(body.plant_overrides)
+    subject_params(
+        changes.get("code", current.code),
+        changes.get("body_mass_kg", current.body_mass_kg),
+        changes.get("height_m", current.height_m),
+        changes.get("plant_overrides", current.plant_overrides),
+    )
+    return subject_out(store.update_subject(subject_id, **changes))
+
+
+@router.delete("/{subject_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_subject(subject_id: int, store: StoreDep, cascade: bool = False) -> None:
+    """Delete a subject (409 when it has sessions, unless ``cascade=true``, or one is recording)."""
+    try:
+        store.delete_subject(subject_id, cascade=cascade)
+    except (NotFoundError, SubjectHasSessionsError):
+        raise
+    except StoreError as exc:
+        raise ConflictError(str(exc)) from None

@@ -1,0 +1,164 @@
+"""Session start, limit changes and the session records."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+from server.schemas.common import Body, Finite
+
+ControllerKind = Literal["pid", "apid", "psmc", "apsmc"]
+TrajectoryKind = Literal["sine", "safety_step", "hold", "min_jerk"]
+WearerName = Literal["relaxed", "paper_disturbance"]
+
+
+class AdaptationBody(Body):
+    """Adaptation rate lambda per gain (APID/APSMC); unset fields keep the preset's."""
+
+    kp: Finite | None = Field(None, ge=0, le=1e7)
+    ki: Finite | None = Field(None, ge=0, le=1e7)
+    kd: Finite | None = Field(None, ge=0, le=1e7)
+
+
+class GainLimitsBody(Body):
+    """Gain limits ([min, max] and largest rate per gain); unset fields keep the current ones."""
+
+    kp_min: Finite | None = Field(None, ge=0)
+    kp_max: Finite | None = Field(None, ge=0)
+    ki_min: Finite | None = Field(None, ge=0)
+    ki_max: Finite | None = Field(None, ge=0)
+    kd_min: Finite | None = Field(None, ge=0)
+    kd_max: Finite | None = Field(None, ge=0)
+    kp_rate_max_per_s: Finite | None = Field(None, gt=0)
+    ki_rate_max_per_s: Finite | None = Field(None, gt=0)
+    kd_rate_max_per_s: Finite | None = Field(None, gt=0)
+
+
+class ControllerBody(Body):
+    """The control law; unset gains and options come from ``preset``."""
+
+    kind: ControllerKind = "apsmc"
+    preset: Literal["paper", "default"] = "default"
+    kp: Finite | None = Field(None, ge=0, le=1e5)
+    ki: Finite | None = Field(None, ge=0, le=1e5)
+    kd: Finite | None = Field(None, ge=0, le=1e4)
+    h_s: Finite | None = Field(None, gt=0, le=10)
+    force_limit_nm: Finite | None = Field(None, gt=0, le=100)
+    adaptation: AdaptationBody = Field(default_factory=lambda: AdaptationBody())
+    gain_limits: GainLimitsBody = Field(default_factory=lambda: GainLimitsBody())
+
+
+class TrajectoryBody(Body):
+    """A desired-angle trajectory: ``kind`` and that kind's parameters (rad, s).
+
+    ``sine``: centre_rad, amplitude_rad, period_s, duration_s. ``safety_step``: the
+    sine's, plus switch_time_s and final_rad. ``hold``: angle_rad, duration_s.
+    ``min_jerk``: start_rad, end_rad, move_time_s, start_time_s, duration_s. Unset
+    parameters take the kind's defaults; a parameter of another kind answers 422.
+    """
+
+    kind: TrajectoryKind = "sine"
+    centre_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
+    amplitude_rad: Finite | None = Field(None, ge=0, le=math.pi)
+    period_s: Finite | None = Field(None, gt=0, le=120)
+    switch_time_s: Finite | None = Field(None, ge=0, le=3600)
+    final_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
+    angle_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
+    start_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
+    end_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
+    move_time_s: Finite | None = Field(None, gt=0, le=600)
+    start_time_s: Finite | None = Field(None, ge=0, le=3600)
+    duration_s: Finite | None = Field(None, gt=0, le=3600)
+
+
+class SafetyBody(Body):
+    """Supervisor limits; unset fields keep the defaults (range of motion: the subject's).
+
+    A range of motion given here may only narrow the subject's.
+    """
+
+    rom_min_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
+    rom_max_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
+    rom_margin_rad: Finite | None = Field(None, ge=0, le=0.5)
+    velocity_limit_rad_s: Finite | None = Field(None, gt=0, le=30)
+    tracking_error_limit_rad: Finite | None = Field(None, gt=0, le=math.pi)
+    feedback_timeout_s: Finite | None = Field(None, gt=0, le=1)
+    max_missed_streak: int | None = Field(None, ge=1, le=1000)
+    damping_nm_s_rad: Finite | None = Field(None, ge=0, le=50)
+    damping_torque_max_nm: Finite | None = Field(None, ge=0, le=50)
+    ramp_s: Finite | None = Field(None, gt=0, le=2)
+    damping_s: Finite | None = Field(None, ge=0, le=5)
+    estop_damping_s: Finite | None = Field(None, ge=0, le=0.1)
+    estop_ramp_s: Finite | None = Field(None, gt=0, le=0.05)
+
+
+class SessionStart(Body):
+    """``POST /api/sessions``: everything but ``subject_id`` has defaults."""
+
+    subject_id: int = Field(ge=1)
+    controller: ControllerBody = Field(default_factory=lambda: ControllerBody())
+    trajectory: TrajectoryBody = Field(default_factory=lambda: TrajectoryBody())
+    safety: SafetyBody = Field(default_factory=lambda: SafetyBody())
+    backend: str | None = Field(None, description="Actuator backend; the server's default when unset")
+    wearer: WearerName = "relaxed"
+    fade_in_s: Finite = Field(1.0, ge=0, le=10)
+
+
+class LimitsPatch(Body):
+    """``PATCH /api/sessions/{id}/limits``: partial gain and/or safety limits."""
+
+    gain_limits: GainLimitsBody | None = None
+    safety: SafetyBody | None = None
+
+
+class StopAnswer(BaseModel):
+    """Answer of stop and e-stop requests."""
+
+    id: int | None
+    state: str
+
+
+class GainLimitTimes(BaseModel):
+    """Time each gain spent held by a limit."""
+
+    kp: float
+    ki: float
+    kd: float
+
+
+class SummaryOut(BaseModel):
+    """Summary metrics of a session."""
+
+    n_samples: int
+    rmse_rad: float | None
+    max_abs_error_rad: float | None
+    max_abs_torque_nm: float | None
+    gain_limit_time_s: GainLimitTimes
+    timing: dict[str, Any]
+
+
+class SessionOut(BaseModel):
+    """A session record."""
+
+    id: int
+    subject_id: int | None
+    subject_code: str | None
+    status: str
+    reason: str
+    controller: str | None
+    trajectory_kind: str | None
+    backend: str | None
+    started_at: str | None
+    ended_at: str | None
+    duration_s: float | None
+    config: dict[str, Any]
+    summary: SummaryOut
+
+
+class SessionList(BaseModel):
+    """A page of sessions, newest first."""
+
+    items: list[SessionOut]
+    total: int

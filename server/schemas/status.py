@@ -1,0 +1,74 @@
+"""Health, status and the live telemetry message."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+ServiceState = Literal["idle", "running", "stopping", "faulted"]
+
+
+class HealthOut(BaseModel):
+    """``GET /api/health``."""
+
+    ok: bool
+    version: str
+    token_required: bool = False
+
+
+class TimingOut(BaseModel):
+    """The control loop's timing statistics (lateness of tick starts, in us).
+
+    While a session runs the percentiles cover the last ``lateness_window_ticks`` ticks.
+    """
+
+    ticks: int = 0
+    missed_ticks: int = 0
+    late_ticks: int = 0
+    worst_missed_streak: int = 0
+    achieved_rate_hz: float = 0.0
+    lateness_p50_us: float = 0.0
+    lateness_p99_us: float = 0.0
+    lateness_max_us: float = 0.0
+    period_s: float = 0.001
+    realtime_priority: bool = False
+    lateness_window_ticks: int = 0
+
+
+class ViewerOut(BaseModel):
+    """Where the viser server runs (its port may differ from the configured one)."""
+
+    enabled: bool
+    requested_port: int | None = None
+    port: int | None = None
+    port_moved: bool = False
+    warning: str | None = None
+
+
+class StatusOut(BaseModel):
+    """``GET /api/status``: the live state. Angles in rad, torque in N m.
+
+    Values are null when no session has run (or the loop reported a non-finite one).
+    """
+
+    state: ServiceState
+    session_id: int | None
+    t_s: float | None = None
+    q_des_rad: float | None = None
+    q_rad: float | None = None
+    qd_rad_s: float | None = None
+    error_rad: float | None = None
+    tau_nm: float | None = None
+    kp: float | None = None
+    ki: float | None = None
+    kd: float | None = None
+    flags: int = 0
+    gain_limits_active: list[str] = Field(default_factory=list)
+    reason: str = ""
+    rmse_rad: float | None = None
+    dropped_samples: int = 0
+    timing: TimingOut = Field(default_factory=TimingOut)
+    backend: str
+    recorder_ok: bool = True
+    viewer: ViewerOut

@@ -1,0 +1,353 @@
+"""The control service: at most one session at a time, its runner and its recorder.
+
+:class:`ControlService` is the only owner of a :class:`SessionRunner`. It builds one
+from a checked request (:func:`server.build.plan_session`), opens the session row and
+its :class:`~sessions.recorder.Recorder`, and starts the loop. Starting is serialised by
+a lock, so two concurrent starts cannot both succeed: the second sees the first's
+session and answers 409.
+
+Nothing is half-created: when the actuator cannot be built no row is written; when the
+runner refuses to start (angle outside the range of motion, actuator did not start)
+the recorder is stopped and the row it was given is **deleted** (there was no session,
+only an attempt), and the caller gets the refusal (409 with the reason).
+
+State seen by clients (``idle`` / ``running`` / ``stopping`` / ``faulted``): a session
+is ``stopping`` from the supervisor's trip until both the loop ended and the recorder
+closed the row, so ``idle`` or ``faulted`` means the history is complete. ``faulted``
+stays until the next start.
+
+E-stop never waits behind anything: it reads the active runner reference without the
+lock and sets the runner's flag; an e-stop that arrives while a start is in progress is
+applied to that session as soon as its runner exists.
+
+Concurrency: every public method may be called from any thread.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from control_core.actuators.registry import create_actuator
+from control_core.controllers import GainLimits
+from control_core.runtime.runner import SessionRunner, StartRefusedError
+from control_core.runtime.telemetry import SampleFlag, SessionStatus
+from control_core.safety import SafetyLimits
+from control_core.subject import SubjectParams
+from control_core.trajectories import BaseTrajectory, TrajectoryLimitError, check_trajectory
+from server.build import (
+    PERIOD_S,
+    SessionPlan,
+    merge_gain_limits,
+    merge_safety,
+    plan_session,
+    subject_params,
+)
+from server.errors import ConflictError, field_error
+from server.loop_timing import live_timing
+from server.schemas.sessions import LimitsPatch, SessionStart
+from sessions.models import SessionInfo
+from sessions.recorder import Recorder
+from sessions.store import SessionStore
+
+log = logging.getLogger("orthosis.server")
+
+SAMPLE_QUEUE_SIZE = 60_000
+"""Samples the loop may queue ahead of the recorder (60 s at 1 kHz)."""
+
+_GAIN_BITS = (("kp", SampleFlag.KP_LIMIT), ("ki", SampleFlag.KI_LIMIT), ("kd", SampleFlag.KD_LIMIT))
+
+
+def finite_or_none(value: Any) -> Any:
+    """NaN and infinities as None (JSON has no NaN)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+@dataclass
+class ActiveSession:
+    """The session the service runs (or ran last)."""
+
+    id: int
+    runner: SessionRunner
+    recorder: Recorder
+    subject: SubjectParams
+    plan: SessionPlan
+    gain_limits: GainLimits
+    trajectory: BaseTrajectory
+
+
+def quiet_gc() -> float:
+    """Collect once, then freeze every object so the GC stops traversing them; returns seconds.
+
+    The loop thread allocates (a sample tuple per tick), so the cyclic GC runs on it too,
+    holding the GIL: a full collection over this process' heap (FastAPI, pydantic,
+    viser, numpy) took 40-110 ms when measured, i.e. as many missed ticks. Called before
+    each start (while no loop runs): objects that exist then are left out of later
+    collections (``gc.freeze``), so collections during the session only walk what was
+    allocated since. The previous freeze is undone first, so garbage from before is
+    still reclaimed.
+    """
+    started = time.perf_counter()
+    gc.unfreeze()
+    gc.collect()
+    gc.freeze()
+    return time.perf_counter() - started
+
+
+def _check_running_trajectory(active: ActiveSession, safety: SafetyLimits) -> None:
+    """Refuse new limits that the running trajectory would break (422 naming the limit)."""
+    velocity = min(active.subject.velocity_limit_rad_s, safety.velocity_limit_rad_s)
+    try:
+        check_trajectory(active.trajectory, safety.rom_min_rad, safety.rom_max_rad, velocity)
+    except TrajectoryLimitError as exc:
+        if "velocity" in exc.reason:
+            name = "velocity_limit_rad_s"
+        else:
+            name = "rom_min_rad" if exc.value < safety.rom_min_rad else "rom_max_rad"
+        raise field_error(("body", "safety", name), f"the running trajectory {exc.reason}", exc.value) from None
+
+
+class ControlService:
+    """Owns at most one running session.
+
+    Args:
+        store: The session store (shared with the routes).
+        default_backend: Backend of sessions that do not name one.
+        start_lock_timeout_s: Longest wait for a start already in progress.
+    """
+
+    def __init__(self, store: SessionStore, default_backend: str, *, start_lock_timeout_s: float = 10.0) -> None:
+        self.store = store
+        self.default_backend = default_backend
+        self._start_lock = threading.Lock()
+        self._lock_timeout_s = start_lock_timeout_s
+        self._active: ActiveSession | None = None
+        self._estops = 0
+        self._timing: dict[str, Any] = {}
+        self._closed = False
+
+    # ----- start / stop ----------------------------------------------------------------
+
+    def start(self, body: SessionStart) -> SessionInfo:
+        """Start a session; returns its row.
+
+        Raises:
+            ConflictError: A session runs already, or the start was refused.
+            NotFoundError: No such subject.
+            RequestValidationError: The request does not fit the subject.
+        """
+        if not self._start_lock.acquire(timeout=self._lock_timeout_s):
+            raise ConflictError("another start is in progress")
+        try:
+            if self._closed:
+                raise ConflictError("the server is shutting down")
+            estops_before = self._estops
+            record = self.store.get_subject(body.subject_id)
+            subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
+            plan = plan_session(body, subject, self.default_backend)
+            if self.busy:
+                raise ConflictError(f"session {self._active.id if self._active else '?'} is running; stop it first")
+            active = self._launch(record.id, subject, plan)
+            if self._estops != estops_before:
+                active.runner.estop("e-stop (requested while the session was starting)")
+            return self.store.get_session(active.id)
+        finally:
+            self._start_lock.release()
+
+    def _launch(self, subject_id: int, subject: SubjectParams, plan: SessionPlan) -> ActiveSession:
+        try:
+            actuator = create_actuator(
+                plan.backend,
+                plant=subject.plant(),
+                period_s=PERIOD_S,
+                initial_angle_rad=plan.initial_angle_rad if plan.initial_angle_rad is not None else -1.5,
+                torque_limit_nm=subject.torque_limit_nm,
+            )
+        except Exception as exc:
+            raise ConflictError(f"actuator {plan.backend!r} could not be created: {exc}") from None
+        cfg = plan.run_config
+        session_id = self.store.create_session(
+            subject_id,
+            plan.config_json,
+            controller=cfg.controller.kind,
+            trajectory_kind=cfg.trajectory.kind,
+            backend=plan.backend,
+            period_s=cfg.period_s,
+        )
+        samples: queue.Queue[Any] = queue.Queue(maxsize=SAMPLE_QUEUE_SIZE)
+        events: queue.Queue[Any] = queue.Queue()
+        recorder = Recorder(
+            self.store, session_id, samples, events, on_error=lambda text: self._recorder_failed(session_id, text)
+        )
+        runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events)
+        try:
+            recorder.start()
+        except Exception:
+            actuator.stop()
+            self.store.delete_session(session_id)
+            raise
+        quiet_gc()
+        try:
+            runner.start()
+        except StartRefusedError as exc:
+            recorder.request_stop()
+            recorder.join(5.0)
+            self.store.delete_session(session_id)
+            raise ConflictError(f"start refused: {exc}") from None
+        active = ActiveSession(session_id, runner, recorder, subject, plan, cfg.controller.gain_limits, cfg.trajectory)
+        self._active = active
+        log.info("session %d started (%s, %s)", session_id, cfg.controller.kind, plan.backend)
+        return active
+
+    def _recorder_failed(self, session_id: int, text: str) -> None:
+        active = self._active
+        if active is not None and active.id == session_id:
+            active.runner.fault(f"recorder failed: {text}")
+
+    def watchdog(self) -> None:
+        """Fault the running session when its recorder has failed (called at 50 Hz).
+
+        The recorder also reports a failure through its ``on_error`` callback; this
+        covers a failure raised before the runner existed or a callback that was lost.
+        """
+        a = self._active
+        if a is not None and a.recorder.failed.is_set() and a.runner.state == "running":
+            a.runner.fault(f"recorder failed: {a.recorder.error}")
+
+    def stop(self, session_id: int, reason: str = "stopped by operator") -> str:
+        """Ask the running session to stop safely; returns the state after the request.
+
+        Raises:
+            NotFoundError: No such session (delegated to the store).
+            ConflictError: The session is not the running one.
+        """
+        active = self._active
+        if active is None or active.id != session_id or active.runner.finished.is_set():
+            self.store.get_session(session_id)  # 404 when it does not exist at all
+            raise ConflictError(f"session {session_id} is not running")
+        active.runner.stop(reason)
+        return "stopping"
+
+    def estop(self, reason: str = "e-stop (operator)") -> int | None:
+        """Emergency stop of whatever runs (acts at the next tick); idempotent."""
+        self._estops += 1
+        active = self._active
+        if active is not None and not active.runner.finished.is_set():
+            active.runner.estop(reason)
+            return active.id
+        return None
+
+    def update_limits(self, session_id: int, body: LimitsPatch) -> dict[str, Any]:
+        """Change the gain and/or safety limits of the running session (next tick).
+
+        Raises:
+            ConflictError: The session is not running.
+            RequestValidationError: A limit is refused (loc names it).
+        """
+        active = self._active
+        if active is None or active.id != session_id or active.runner.state != "running":
+            self.store.get_session(session_id)
+            raise ConflictError(f"session {session_id} is not running")
+        runner = active.runner
+        answer: dict[str, Any] = {"id": session_id}
+        if body.gain_limits is not None:
+            limits = merge_gain_limits(active.gain_limits, body.gain_limits, "body", "gain_limits")
+            runner.update_gain_limits(limits)
+            active.gain_limits = limits
+            answer["gain_limits"] = limits
+        if body.safety is not None:
+            safety = merge_safety(runner.supervisor.limits, body.safety, active.subject, "body", "safety")
+            _check_running_trajectory(active, safety)
+            runner.update_safety_limits(safety)
+            answer["safety"] = safety
+        return answer
+
+    # ----- state -------------------------------------------------------------------------
+
+    @property
+    def active(self) -> ActiveSession | None:
+        """The running session, or the last one (None before the first)."""
+        return self._active
+
+    @property
+    def busy(self) -> bool:
+        """True while a session runs or its recorder is still closing it."""
+        a = self._active
+        return a is not None and not (a.runner.finished.is_set() and a.recorder.finished.is_set())
+
+    def state(self) -> str:
+        """``idle``, ``running``, ``stopping`` or ``faulted``."""
+        a = self._active
+        if a is None:
+            return "idle"
+        if not a.runner.finished.is_set():
+            return "running" if a.runner.state == "running" else "stopping"
+        if not a.recorder.finished.is_set():
+            return "stopping"
+        return "faulted" if a.runner.status is SessionStatus.FAULTED else "idle"
+
+    def refresh_timing(self) -> dict[str, Any]:
+        """Recompute the loop's timing statistics (see :mod:`server.loop_timing`; about 1 Hz)."""
+        a = self._active
+        self._timing = live_timing(a.runner) if a is not None else {}
+        return self._timing
+
+    def live_state(self) -> dict[str, Any]:
+        """The live state (status and telemetry): cheap, reads the runner's snapshot."""
+        a = self._active
+        state = self.state()
+        out: dict[str, Any] = {"state": state, "session_id": a.id if a else None}
+        if a is None:
+            out.update(flags=0, gain_limits_active=[], reason="", rmse_rad=None, dropped_samples=0)
+            return out
+        snap = a.runner.snapshot()
+        flags = int(snap.get("flags", 0))
+        for name in ("t_s", "q_des_rad", "q_rad", "qd_rad_s", "error_rad", "tau_nm", "kp", "ki", "kd"):
+            out[name] = finite_or_none(snap.get(name))
+        out["flags"] = flags
+        out["gain_limits_active"] = [name for name, bit in _GAIN_BITS if flags & bit]
+        out["reason"] = snap.get("reason") or snap.get("safety_reason") or ""
+        out["rmse_rad"] = finite_or_none(a.recorder.summary.rmse_rad)
+        out["dropped_samples"] = int(snap.get("dropped_samples", 0))
+        out["recorder_ok"] = not a.recorder.failed.is_set()
+        return out
+
+    @property
+    def timing(self) -> dict[str, Any]:
+        """The timing statistics last computed by :meth:`refresh_timing`."""
+        return self._timing
+
+    # ----- shutdown ------------------------------------------------------------------------
+
+    def request_shutdown(self) -> None:
+        """Refuse new starts and ask a running session to stop (never blocks: signal handlers)."""
+        self._closed = True
+        a = self._active
+        if a is not None and not a.runner.finished.is_set():
+            a.runner.stop("server shutting down")
+
+    def shutdown(self, timeout_s: float = 5.0) -> None:
+        """Stop a running session safely (status ``stopped``) and wait for its row to close."""
+        with self._start_lock:
+            self._closed = True
+        a = self._active
+        if a is None:
+            return
+        if not a.runner.finished.is_set():
+            log.info("shutdown: stopping session %d", a.id)
+            a.runner.stop("server shutting down")
+            if not a.runner.join(timeout_s):
+                a.runner.estop("server shutting down: safe stop took too long")
+                a.runner.join(1.0)
+        deadline = time.monotonic() + timeout_s
+        if not a.recorder.join(max(0.1, deadline - time.monotonic())):
+            a.recorder.request_stop()
+            a.recorder.join(2.0)

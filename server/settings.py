@@ -1,0 +1,146 @@
+"""Server settings: command-line options over environment variables over defaults.
+
+Every option has an environment variable (``ORTHOSIS_HOST``, ``ORTHOSIS_PORT``,
+``ORTHOSIS_DB``, ``ORTHOSIS_TOKEN``, ``ORTHOSIS_BACKEND``, ``ORTHOSIS_VISER_PORT``,
+``ORTHOSIS_CORS_ORIGIN``). The defaults are the safe ones: loopback only, the
+simulated leg, the database in the user's data folder, no CORS.
+
+Binding an address other than loopback without a token is refused
+(:meth:`Settings.check` raises :class:`SettingsError` with the message a CLI shows).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from control_core.actuators.registry import backend_names
+from sessions.paths import default_db_path
+
+ENV_PREFIX = "ORTHOSIS_"
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8000
+DEFAULT_VISER_PORT = 8080
+DEFAULT_BACKEND = "sim"
+
+
+class SettingsError(ValueError):
+    """The settings are inconsistent or unsafe; the message says what to change."""
+
+
+def is_loopback(host: str) -> bool:
+    """True when ``host`` only accepts connections from this machine."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything the app needs to start.
+
+    Attributes:
+        host: Address uvicorn binds (loopback unless a token is set).
+        port: HTTP port.
+        db_path: SQLite database file (created when missing).
+        token: Access token; None means no token (loopback only).
+        backend: Default actuator backend of new sessions.
+        viser_port: viser's own loopback port (0: any free port). viser moves to the
+            next free port when this one is taken; the app detects and reports it.
+        cors_origins: Origins allowed by CORS; empty means no CORS middleware at all.
+        web_dir: Folder of the static page served at ``/`` (None: the repo's ``web/``).
+        viewer: Start the viser 3D view (tests of the REST API may turn it off).
+        shutdown_timeout_s: How long the shutdown waits for a running session to end.
+        demo_subjects: Create the paper's subjects A and B at start when missing (demo).
+        switch_interval_s: The interpreter's GIL switch interval while the server runs
+            (``sys.setswitchinterval``; CPython's default is 5 ms, the runner lowers it to
+            0.5 ms). Measured under 500 requests/s: 0.1 ms cut the loop's p99 lateness
+            from ~450 us to ~130 us. None leaves it alone.
+    """
+
+    host: str = DEFAULT_HOST
+    port: int = DEFAULT_PORT
+    db_path: Path = field(default_factory=default_db_path)
+    token: str | None = None
+    backend: str = DEFAULT_BACKEND
+    viser_port: int = DEFAULT_VISER_PORT
+    cors_origins: tuple[str, ...] = ()
+    web_dir: Path | None = None
+    viewer: bool = True
+    shutdown_timeout_s: float = 5.0
+    demo_subjects: bool = False
+    switch_interval_s: float | None = 0.0001
+
+    def check(self) -> Settings:
+        """Refuse unsafe or impossible settings.
+
+        Returns:
+            ``self``, so ``Settings(...).check()`` chains.
+
+        Raises:
+            SettingsError: With a message naming the option to change.
+        """
+        if self.token is not None and not self.token.strip():
+            raise SettingsError("--token / ORTHOSIS_TOKEN is empty; give a real token or none")
+        if not is_loopback(self.host) and not self.token:
+            raise SettingsError(
+                f"refusing to bind {self.host}: an address other than loopback needs a token "
+                "(--token or ORTHOSIS_TOKEN); or bind 127.0.0.1"
+            )
+        if self.backend not in backend_names():
+            raise SettingsError(f"--backend {self.backend!r} is unknown; known: {', '.join(backend_names())}")
+        for name, port in (("--port", self.port), ("--viser-port", self.viser_port)):
+            if not 0 <= port <= 65535:
+                raise SettingsError(f"{name} {port} is not a TCP port")
+        if self.viser_port and self.viser_port == self.port:
+            raise SettingsError("--viser-port must differ from --port")
+        return self
+
+    def resolved_web_dir(self) -> Path:
+        """The static page folder (the repository's ``web/`` unless configured)."""
+        if self.web_dir is not None:
+            return self.web_dir
+        return Path(__file__).resolve().parent.parent / "web"
+
+    def with_updates(self, **changes: object) -> Settings:
+        """A copy with some fields changed."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+def settings_from_env(env: Mapping[str, str] | None = None) -> Settings:
+    """Settings from ``ORTHOSIS_*`` environment variables over the defaults (unchecked).
+
+    Raises:
+        SettingsError: A numeric variable is not a number.
+    """
+    env = os.environ if env is None else env
+
+    def get(name: str) -> str | None:
+        value = env.get(ENV_PREFIX + name, "").strip()
+        return value or None
+
+    def get_int(name: str, default: int) -> int:
+        value = get(name)
+        if value is None:
+            return default
+        try:
+            return int(value)
+        except ValueError:
+            raise SettingsError(f"{ENV_PREFIX}{name}={value!r} is not an integer") from None
+
+    origins = get("CORS_ORIGIN")
+    return Settings(
+        host=get("HOST") or DEFAULT_HOST,
+        port=get_int("PORT", DEFAULT_PORT),
+        db_path=default_db_path(env),
+        token=get("TOKEN"),
+        backend=get("BACKEND") or DEFAULT_BACKEND,
+        viser_port=get_int("VISER_PORT", DEFAULT_VISER_PORT),
+        cors_origins=tuple(o.strip() for o in origins.split(",") if o.strip()) if origins else (),
+    )

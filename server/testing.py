@@ -1,0 +1,89 @@
+"""Run the real app under uvicorn in a background thread (tests, benchmarks).
+
+>>> with ServerThread(Settings(db_path=tmp / "db.sqlite3", viser_port=0)) as srv:
+...     httpx.get(srv.url + "/api/health")
+
+The server binds 127.0.0.1 on a free port, and ends by itself when the ``with`` block
+ends (the lifespan's shutdown runs: a session still running is stopped and closed).
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from types import TracebackType
+from typing import Any, Self
+
+import uvicorn
+from fastapi import FastAPI
+
+from server.app import create_app
+from server.settings import Settings
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class ServerThread:
+    """uvicorn serving ``create_app(settings)`` in a daemon thread.
+
+    Args:
+        settings: App settings; ``host`` is forced to 127.0.0.1 and ``port`` to a free
+            port unless one is given.
+        start_timeout_s: Longest wait for the server to accept connections.
+    """
+
+    def __init__(self, settings: Settings, *, start_timeout_s: float = 20.0) -> None:
+        port = settings.port if settings.port not in (0, 8000) else free_port()
+        self.settings = settings.with_updates(host="127.0.0.1", port=port)
+        self.app: FastAPI = create_app(self.settings)
+        config = uvicorn.Config(
+            self.app, host="127.0.0.1", port=port, log_level="warning", lifespan="on", timeout_graceful_shutdown=2
+        )
+        self.server = uvicorn.Server(config)
+        self._thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)
+        self._start_timeout_s = start_timeout_s
+
+    @property
+    def url(self) -> str:
+        """``http://127.0.0.1:<port>``."""
+        return f"http://127.0.0.1:{self.settings.port}"
+
+    @property
+    def ws_url(self) -> str:
+        """``ws://127.0.0.1:<port>``."""
+        return f"ws://127.0.0.1:{self.settings.port}"
+
+    def state(self, name: str) -> Any:
+        """An object the lifespan put on ``app.state`` (``service``, ``store``, ``viewer``...)."""
+        return getattr(self.app.state, name)
+
+    def start(self) -> Self:
+        """Start and wait until the server accepts connections."""
+        self._thread.start()
+        deadline = time.monotonic() + self._start_timeout_s
+        while not self.server.started:
+            if not self._thread.is_alive():
+                raise RuntimeError("the server thread ended during start-up")
+            if time.monotonic() > deadline:
+                raise TimeoutError("the server did not start in time")
+            time.sleep(0.01)
+        return self
+
+    def stop(self, timeout_s: float = 15.0) -> None:
+        """Ask uvicorn to exit and wait for the lifespan shutdown to finish."""
+        self.server.should_exit = True
+        self._thread.join(timeout_s)
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.stop()
