@@ -87,16 +87,17 @@ def _seed_demo_subjects(store: SessionStore) -> None:
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings: Settings = app.state.settings
     previous_switch_interval_s = sys.getswitchinterval()
-    if settings.switch_interval_s is not None:
-        # The loop thread must get the GIL back quickly (see Settings.switch_interval_s).
-        sys.setswitchinterval(settings.switch_interval_s)
+    switch_interval_s = settings.effective_switch_interval_s()
+    if switch_interval_s is not None:
+        # A loop thread in this process must get the GIL back quickly.
+        sys.setswitchinterval(switch_interval_s)
     store = await asyncio.to_thread(SessionStore, settings.db_path)
     aborted = await asyncio.to_thread(store.mark_unfinished_aborted)
     if aborted:
         log.warning("sessions left running by a previous process marked aborted: %s", aborted)
     if settings.demo_subjects:
         await asyncio.to_thread(_seed_demo_subjects, store)
-    service = ControlService(store, settings.backend)
+    service = ControlService(store, settings.backend, loop_in_process=settings.loop_in_process)
     hub = TelemetryHub(service)
     viewer: LegViewer | None = None
     if settings.viewer:

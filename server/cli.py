@@ -48,6 +48,11 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         "--cors-origin", action="append", default=None, metavar="ORIGIN", help="allow this CORS origin (repeatable)"
     )
     p.add_argument("--no-viewer", action="store_true", help="do not start the viser 3D view")
+    p.add_argument(
+        "--loop-in-thread",
+        action="store_true",
+        help="run the control loop in a thread of the server process instead of its own process (ORTHOSIS_LOOP)",
+    )
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
     p.add_argument(
         "--access-log", action="store_true", help="log every HTTP request (off: it costs the loop time under load)"
@@ -86,6 +91,8 @@ def settings_from_args(args: argparse.Namespace, base: Settings | None = None) -
         changes["cors_origins"] = tuple(args.cors_origin)
     if getattr(args, "no_viewer", False):
         changes["viewer"] = False
+    if getattr(args, "loop_in_thread", False):
+        changes["loop_in_process"] = False
     return settings.with_updates(**changes).check()
 
 

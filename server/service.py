@@ -36,6 +36,7 @@ from typing import Any
 
 from control_core.actuators.registry import create_actuator
 from control_core.controllers import GainLimits
+from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import SessionRunner, StartRefusedError
 from control_core.runtime.telemetry import SampleFlag, SessionStatus
 from control_core.safety import SafetyLimits
@@ -50,7 +51,6 @@ from server.build import (
     subject_params,
 )
 from server.errors import ConflictError, field_error
-from server.loop_timing import live_timing
 from server.schemas.sessions import LimitsPatch, SessionStart
 from sessions.models import SessionInfo
 from sessions.recorder import Recorder
@@ -76,7 +76,7 @@ class ActiveSession:
     """The session the service runs (or ran last)."""
 
     id: int
-    runner: SessionRunner
+    runner: Runner
     recorder: Recorder
     subject: SubjectParams
     plan: SessionPlan
@@ -84,10 +84,15 @@ class ActiveSession:
     trajectory: BaseTrajectory
 
 
+Runner = SessionRunner | ProcessSessionRunner
+"""Either runner: the same interface, in a thread here or in a child process."""
+
+
 def quiet_gc() -> float:
     """Collect once, then freeze every object so the GC stops traversing them; returns seconds.
 
-    The loop thread allocates (a sample tuple per tick), so the cyclic GC runs on it too,
+    Only needed when the loop runs in a thread of this process. The loop thread
+    allocates (a sample tuple per tick), so the cyclic GC runs on it too,
     holding the GIL: a full collection over this process' heap (FastAPI, pydantic,
     viser, numpy) took 40-110 ms when measured, i.e. as many missed ticks. Called before
     each start (while no loop runs): objects that exist then are left out of later
@@ -121,11 +126,21 @@ class ControlService:
     Args:
         store: The session store (shared with the routes).
         default_backend: Backend of sessions that do not name one.
+        loop_in_process: Run the control loop in a child process of its own
+            (:class:`ProcessSessionRunner`, the default) rather than in a thread here.
         start_lock_timeout_s: Longest wait for a start already in progress.
     """
 
-    def __init__(self, store: SessionStore, default_backend: str, *, start_lock_timeout_s: float = 10.0) -> None:
+    def __init__(
+        self,
+        store: SessionStore,
+        default_backend: str,
+        *,
+        loop_in_process: bool = True,
+        start_lock_timeout_s: float = 10.0,
+    ) -> None:
         self.store = store
+        self.loop_in_process = loop_in_process
         self.default_backend = default_backend
         self._start_lock = threading.Lock()
         self._lock_timeout_s = start_lock_timeout_s
@@ -163,16 +178,18 @@ class ControlService:
             self._start_lock.release()
 
     def _launch(self, subject_id: int, subject: SubjectParams, plan: SessionPlan) -> ActiveSession:
-        try:
-            actuator = create_actuator(
-                plan.backend,
-                plant=subject.plant(),
-                period_s=PERIOD_S,
-                initial_angle_rad=plan.initial_angle_rad if plan.initial_angle_rad is not None else -1.5,
-                torque_limit_nm=subject.torque_limit_nm,
-            )
-        except Exception as exc:
-            raise ConflictError(f"actuator {plan.backend!r} could not be created: {exc}") from None
+        backend_options = {
+            "plant": subject.plant(),
+            "period_s": PERIOD_S,
+            "initial_angle_rad": plan.initial_angle_rad if plan.initial_angle_rad is not None else -1.5,
+            "torque_limit_nm": subject.torque_limit_nm,
+        }
+        actuator = None
+        if not self.loop_in_process:
+            try:
+                actuator = create_actuator(plan.backend, **backend_options)
+            except Exception as exc:
+                raise ConflictError(f"actuator {plan.backend!r} could not be created: {exc}") from None
         cfg = plan.run_config
         session_id = self.store.create_session(
             subject_id,
@@ -187,14 +204,20 @@ class ControlService:
         recorder = Recorder(
             self.store, session_id, samples, events, on_error=lambda text: self._recorder_failed(session_id, text)
         )
-        runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events)
+        runner: Runner
+        if actuator is None:
+            runner = ProcessSessionRunner(plan.backend, backend_options, cfg, sample_queue=samples, event_queue=events)
+        else:
+            runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events)
         try:
             recorder.start()
         except Exception:
-            actuator.stop()
+            if actuator is not None:
+                actuator.stop()
             self.store.delete_session(session_id)
             raise
-        quiet_gc()
+        if actuator is not None:
+            quiet_gc()
         try:
             runner.start()
         except StartRefusedError as exc:
@@ -264,7 +287,7 @@ class ControlService:
             active.gain_limits = limits
             answer["gain_limits"] = limits
         if body.safety is not None:
-            safety = merge_safety(runner.supervisor.limits, body.safety, active.subject, "body", "safety")
+            safety = merge_safety(runner.safety_limits, body.safety, active.subject, "body", "safety")
             _check_running_trajectory(active, safety)
             runner.update_safety_limits(safety)
             answer["safety"] = safety
@@ -295,9 +318,9 @@ class ControlService:
         return "faulted" if a.runner.status is SessionStatus.FAULTED else "idle"
 
     def refresh_timing(self) -> dict[str, Any]:
-        """Recompute the loop's timing statistics (see :mod:`server.loop_timing`; about 1 Hz)."""
+        """Recompute the loop's timing statistics (about 1 Hz; cheap, see ``DeadlinePacer``)."""
         a = self._active
-        self._timing = live_timing(a.runner) if a is not None else {}
+        self._timing = a.runner.timing().as_dict() if a is not None else {}
         return self._timing
 
     def live_state(self) -> dict[str, Any]:

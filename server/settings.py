@@ -2,8 +2,8 @@
 
 Every option has an environment variable (``ORTHOSIS_HOST``, ``ORTHOSIS_PORT``,
 ``ORTHOSIS_DB``, ``ORTHOSIS_TOKEN``, ``ORTHOSIS_BACKEND``, ``ORTHOSIS_VISER_PORT``,
-``ORTHOSIS_CORS_ORIGIN``). The defaults are the safe ones: loopback only, the
-simulated leg, the database in the user's data folder, no CORS.
+``ORTHOSIS_CORS_ORIGIN``, ``ORTHOSIS_LOOP`` = ``process`` or ``thread``). The defaults
+are the safe ones: loopback only, the simulated leg, the database in the user's data folder, no CORS.
 
 Binding an address other than loopback without a token is refused
 (:meth:`Settings.check` raises :class:`SettingsError` with the message a CLI shows).
@@ -58,10 +58,14 @@ class Settings:
         viewer: Start the viser 3D view (tests of the REST API may turn it off).
         shutdown_timeout_s: How long the shutdown waits for a running session to end.
         demo_subjects: Create the paper's subjects A and B at start when missing (demo).
+        loop_in_process: Run each session's control loop in a child process of its own
+            (default). False runs it in a thread of the server process, where it shares
+            the interpreter lock with the web server and the viewer (for debugging).
         switch_interval_s: The interpreter's GIL switch interval while the server runs
-            (``sys.setswitchinterval``; CPython's default is 5 ms, the runner lowers it to
-            0.5 ms). Measured under 500 requests/s: 0.1 ms cut the loop's p99 lateness
-            from ~450 us to ~130 us. None leaves it alone.
+            (``sys.setswitchinterval``). None: 0.1 ms when the loop runs in a thread of
+            this process (measured under 500 requests/s, 0.1 ms cut the loop's p99
+            lateness from ~450 us to ~130 us), CPython's default when it runs in its own
+            process (nothing here then competes with it for a lock).
     """
 
     host: str = DEFAULT_HOST
@@ -75,7 +79,14 @@ class Settings:
     viewer: bool = True
     shutdown_timeout_s: float = 5.0
     demo_subjects: bool = False
-    switch_interval_s: float | None = 0.0001
+    loop_in_process: bool = True
+    switch_interval_s: float | None = None
+
+    def effective_switch_interval_s(self) -> float | None:
+        """The switch interval to set while serving (None: leave CPython's)."""
+        if self.switch_interval_s is not None:
+            return self.switch_interval_s
+        return None if self.loop_in_process else 0.0001
 
     def check(self) -> Settings:
         """Refuse unsafe or impossible settings.
@@ -143,4 +154,13 @@ def settings_from_env(env: Mapping[str, str] | None = None) -> Settings:
         backend=get("BACKEND") or DEFAULT_BACKEND,
         viser_port=get_int("VISER_PORT", DEFAULT_VISER_PORT),
         cors_origins=tuple(o.strip() for o in origins.split(",") if o.strip()) if origins else (),
+        loop_in_process=_loop_in_process(get("LOOP")),
     )
+
+
+def _loop_in_process(value: str | None) -> bool:
+    if value is None or value == "process":
+        return True
+    if value == "thread":
+        return False
+    raise SettingsError(f"{ENV_PREFIX}LOOP={value!r}: use 'process' or 'thread'")

@@ -5,7 +5,7 @@
 snapshot, never the loop itself), serialises it once and puts the text into each
 subscriber's small queue; a subscriber that does not keep up loses the oldest
 messages, never slows the others down. About once a second it recomputes the loop's
-timing statistics (cheaply, see :mod:`server.loop_timing`, in a worker thread) and
+timing statistics (a cheap read of the runner's figures, in a worker thread) and
 sends them as a ``{"type": "timing", ...}`` message.
 
 The running RMSE comes from the recorder's summary of the samples committed so far

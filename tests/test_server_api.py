@@ -22,7 +22,6 @@ from server.settings import Settings
 from server.testing import ServerThread
 
 SINE = {"kind": "sine", "centre_rad": -0.8, "amplitude_rad": 0.6, "period_s": 1.0, "duration_s": 20}
-LENIENT = {"max_missed_streak": 200}
 """A shared test machine can stall the loop for tens of ms; these tests are about the server."""
 
 
@@ -65,7 +64,7 @@ def leave_idle(client: httpx.Client) -> Iterator[None]:
 
 
 def start(client: httpx.Client, subject_id: int, **body: Any) -> dict[str, Any]:
-    body = {"subject_id": subject_id, "trajectory": SINE, "safety": LENIENT, **body}
+    body = {"subject_id": subject_id, "trajectory": SINE, **body}
     r = client.post("/api/sessions", json=body)
     assert r.status_code == 201, r.text
     return r.json()  # type: ignore[no-any-return]
@@ -130,7 +129,7 @@ def test_double_start_sent_concurrently_answers_409(client: httpx.Client, subjec
     def post() -> None:
         with httpx.Client(base_url=srv.url, timeout=10.0) as c:
             barrier.wait()
-            body = {"subject_id": subject_id, "trajectory": SINE, "safety": LENIENT}
+            body = {"subject_id": subject_id, "trajectory": SINE}
             codes.append(c.post("/api/sessions", json=body).status_code)
 
     threads = [threading.Thread(target=post) for _ in range(2)]

@@ -84,7 +84,6 @@ def test_sigterm_during_a_session_closes_it_as_stopped(tmp_path: Path) -> None:
         with httpx.Client(base_url=url, timeout=10) as c:
             subject = c.post("/api/subjects", json={"code": "T01", "body_mass_kg": 70, "height_m": 1.75}).json()
             body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 60}}
-            body["safety"] = {"max_missed_streak": 200}
             session = c.post("/api/sessions", json=body).json()
             while (c.get("/api/status").json().get("t_s") or 0) < 0.5:
                 time.sleep(0.05)

@@ -139,7 +139,6 @@ def test_the_knee_the_view_shows_follows_the_status(srv: ServerThread, client: h
         "subject_id": sid,
         "trajectory": {"kind": "hold", "angle_rad": -0.6, "duration_s": 3.0},
         "fade_in_s": 1.0,
-        "safety": {"max_missed_streak": 200},
     }
     assert client.post("/api/sessions", json=body).status_code == 201
     pairs = asyncio.run(_watch_knee(srv.ws_url + "/viser", client, 2.8))

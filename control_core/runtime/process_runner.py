@@ -60,6 +60,7 @@ RING_ROWS = 65536
 N_FIELDS = len(SAMPLE_FIELDS)
 TIMING_EVERY_S = 0.5
 START_TIMEOUT_S = 30.0
+ESTOP_REASON_BYTES = 256
 
 
 class _RingWriter:
@@ -101,6 +102,7 @@ def _child_main(
     ring_buffer: Any,
     ring_counter: Synchronized[int],
     estop_flag: Synchronized[int],
+    estop_text: Any,
 ) -> None:
     """Entry point of the control process."""
     from control_core.actuators.registry import create_actuator
@@ -117,6 +119,7 @@ def _child_main(
         sample_queue=_RingWriter(ring_buffer, ring_counter),
         event_queue=out,
         estop_flag=estop_flag,
+        estop_reason=lambda: bytes(estop_text).rstrip(b"\0").decode("utf-8", "replace"),
     )
     try:
         reading = runner.start()
@@ -187,6 +190,7 @@ class ProcessSessionRunner:
         self._ring = np.frombuffer(self._ring_buffer, dtype=np.float64).reshape(RING_ROWS, N_FIELDS)
         self._ring_counter: Synchronized[int] = self._ctx.Value("q", 0, lock=False)
         self._estop_flag: Synchronized[int] = self._ctx.Value("i", 0, lock=False)
+        self._estop_text = self._ctx.RawArray("c", ESTOP_REASON_BYTES)
         self._cmd_send: multiprocessing.connection.Connection | None = None
         self._evt_recv: multiprocessing.connection.Connection | None = None
         self._process: multiprocessing.process.BaseProcess | None = None
@@ -228,6 +232,7 @@ class ProcessSessionRunner:
                 self._ring_buffer,
                 self._ring_counter,
                 self._estop_flag,
+                self._estop_text,
             ),
             daemon=True,
         )
@@ -287,8 +292,11 @@ class ProcessSessionRunner:
 
     def estop(self, reason: str = "e-stop") -> None:
         """Emergency stop: the loop sees the shared flag at its next tick."""
+        if not self._estop_flag.value:
+            # The reason is in place before the flag that makes the loop read it.
+            self._estop_text.raw = reason.encode("utf-8")[: ESTOP_REASON_BYTES - 1].ljust(ESTOP_REASON_BYTES, b"\0")
+            self._estop_flag.value = 1
         self._send("estop", reason)
-        self._estop_flag.value = 1
 
     def fault(self, reason: str) -> None:
         """Trip the supervisor from outside (e.g. the recorder failed)."""

@@ -108,6 +108,7 @@ class SessionRunner:
         event_queue: Where events go (unbounded; created when None).
         estop_flag: A shared flag checked at every tick, so an e-stop from another
             process acts without any thread of this one having to run first.
+        estop_reason: Reads the reason of an e-stop raised through ``estop_flag``.
         clock: Monotonic clock.
         on_finish: Called from the loop thread with the final status and reason.
 
@@ -124,6 +125,7 @@ class SessionRunner:
         sample_queue: SampleSink | None = None,
         event_queue: EventSink | None = None,
         estop_flag: SharedFlag | None = None,
+        estop_reason: Callable[[], str] | None = None,
         clock: Callable[[], float] = time.monotonic,
         on_finish: Callable[[SessionStatus, str], None] | None = None,
     ) -> None:
@@ -132,6 +134,7 @@ class SessionRunner:
         self.samples: SampleSink = sample_queue if sample_queue is not None else queue.Queue(maxsize=60000)
         self.events: EventSink = event_queue if event_queue is not None else queue.Queue()
         self._estop_flag = estop_flag
+        self._estop_reason_source = estop_reason
         self._clock = clock
         self._on_finish = on_finish
         self._commands: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
@@ -309,10 +312,13 @@ class SessionRunner:
                     self._estop_requested or (self._estop_flag is not None and self._estop_flag.value)
                 ) and not sup.estop:
                     # E-stop overrides any stop already under way (shorter profile).
-                    sup.trip(self._estop_reason, now, last_tau, estop=True)
+                    estop_reason = self._estop_reason
+                    if not self._estop_requested and self._estop_reason_source is not None:
+                        estop_reason = self._estop_reason_source() or estop_reason
+                    sup.trip(estop_reason, now, last_tau, estop=True)
                     self.status = SessionStatus.FAULTED
-                    self.reason = self._estop_reason
-                    self._emit(EventKind.ESTOP, tick, t, self._estop_reason)
+                    self.reason = estop_reason
+                    self._emit(EventKind.ESTOP, tick, t, estop_reason)
                 while True:
                     try:
                         name, arg = commands.get_nowait()

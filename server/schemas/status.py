@@ -18,10 +18,7 @@ class HealthOut(BaseModel):
 
 
 class TimingOut(BaseModel):
-    """The control loop's timing statistics (lateness of tick starts, in us).
-
-    While a session runs the percentiles cover the last ``lateness_window_ticks`` ticks.
-    """
+    """The control loop's timing statistics over the session so far (lateness of tick starts, in us)."""
 
     ticks: int = 0
     missed_ticks: int = 0
@@ -33,7 +30,6 @@ class TimingOut(BaseModel):
     lateness_max_us: float = 0.0
     period_s: float = 0.001
     realtime_priority: bool = False
-    lateness_window_ticks: int = 0
 
 
 class ViewerOut(BaseModel):

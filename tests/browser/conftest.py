@@ -47,13 +47,6 @@ IGNORED_CONSOLE = [
 ]
 
 
-# The machines these tests run on (CI runners, a 2-CPU container shared with other
-# jobs) also run chromium with software WebGL for the viser view. There the 1 kHz loop
-# sometimes misses more than the default 10 deadlines in a row and the supervisor
-# (rightly) faults the session. These tests check the page, not the loop's timing
-# (which has its own tests), so the sessions they start tolerate long streaks of
-# missed deadlines; every other safety limit keeps its default.
-TOLERANT_SAFETY = {"max_missed_streak": 1000}
 
 
 def _orthosis() -> str:
@@ -75,7 +68,6 @@ class App:
     http: httpx.Client
     log_path: Path
     token: str | None = None
-    tolerant_safety: dict = field(default_factory=lambda: dict(TOLERANT_SAFETY))
 
     def create_subject(self, code: str, mass: float = 64.0, height: float = 1.76) -> dict:
         r = self.http.post("/api/subjects", json={"code": code, "body_mass_kg": mass, "height_m": height})
@@ -105,7 +97,6 @@ class App:
             "controller": {"kind": "apsmc", "preset": "default"},
             "trajectory": {"kind": "sine", "duration_s": duration_s},
             "backend": "sim",
-            "safety": self.tolerant_safety,
             **extra,
         }
         r = self.http.post("/api/sessions", json=body)

@@ -50,15 +50,6 @@ def traj_input(page: Page, name: str):
     return page.locator(f'#traj-fields input[data-path="trajectory.{name}"]')
 
 
-def tolerate_missed_deadlines(page: Page, app: App) -> None:
-    """Set the safety limits of conftest.TOLERANT_SAFETY in the form (see there why)."""
-    details = page.locator("#safety-details")
-    if details.get_attribute("open") is None:
-        details.locator("summary").click()
-    for name, value in app.tolerant_safety.items():
-        page.locator(f'[data-path="safety.{name}"]').fill(str(value))
-
-
 def wait_running(page: Page) -> int:
     expect(page.get_by_test_id("st-state")).to_have_text("running", timeout=10_000)
     return int(page.get_by_test_id("st-session").inner_text())
@@ -102,7 +93,6 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     expect(page.locator('[data-path="controller.adaptation.kp"]')).to_have_value("20000")
     expect(page.locator('[data-path="controller.kp"]')).to_have_value("300")
     traj_input(page, "duration_s").fill("20")
-    tolerate_missed_deadlines(page, app)
     expect(page.get_by_test_id("preview-status")).to_contain_text("stays within the range of motion")
     expect(page.locator("#preview-plot .main-svg").first).to_be_visible()
     page.screenshot(path=str(screenshots / "01-run-preview.png"))
@@ -143,7 +133,6 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     app.wait_idle()
     open_run(page, subject)
     traj_input(page, "duration_s").fill("20")
-    tolerate_missed_deadlines(page, app)
     page.get_by_test_id("start-form").click()
     sid = wait_running(page)
 
@@ -175,7 +164,7 @@ def test_stop_button_ends_a_session_started_elsewhere(page: Page, app: App) -> N
     app.wait_idle()
     open_run(page, subject)
     trajectory = {"kind": "hold", "duration_s": 20}
-    body = {"subject_id": subject["id"], "trajectory": trajectory, "safety": app.tolerant_safety}
+    body = {"subject_id": subject["id"], "trajectory": trajectory}
     r = app.http.post("/api/sessions", json=body)
     assert r.status_code == 201, r.text
     sid = r.json()["id"]
