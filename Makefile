@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test lint typecheck unit reproduce bench clean
+.PHONY: demo test reproduce bench clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
