@@ -15,11 +15,14 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/orthosis demo
 
+# The browser tests run in a pytest process of their own: Playwright's sync API keeps an
+# event loop on the main thread, which later asyncio.run() calls would trip over.
 test: $(STAMP)
 	bash scripts/ensure-chromium.sh
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy control_core
-	$(VENV)/bin/pytest
+	$(VENV)/bin/pytest -m "not browser" --ignore=tests/browser
+	$(VENV)/bin/pytest -m browser tests/browser
 
 reproduce: $(STAMP)
 	$(VENV)/bin/orthosis reproduce --out out/reproduce

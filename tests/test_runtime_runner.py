@@ -189,9 +189,12 @@ def test_stalled_tick_trips_the_missed_deadline_check() -> None:
     runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0))
     runner.start()
     time.sleep(1.1)
+    injected_tick = runner.snapshot()["tick"]
     leg.stall.set()
     out = collect(runner)
+    # The first late tick after the injection (the machine may have had others before).
     late = np.flatnonzero(out.samples["flags"].astype(int) & SampleFlag.LATE_TICK)
+    late = late[late >= injected_tick]
     assert len(late) > 0
     assert_safe_stop(out, "deadlines missed", trip_tick=int(late[0]))
     assert out.end.data["timing"]["worst_missed_streak"] >= 40
