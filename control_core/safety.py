@@ -25,16 +25,8 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
+from control_core.actuators.mit_codec import error_name
 from control_core.validation import ParameterError, require_non_negative, require_positive
-
-MOTOR_ERROR_NAMES = {
-    1: "over-temperature",
-    2: "over-current",
-    3: "over-voltage",
-    4: "under-voltage",
-    5: "encoder",
-    6: "phase imbalance",
-}
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,7 +139,7 @@ class SafetySupervisor:
         if not (math.isfinite(q_des_rad) and math.isfinite(torque_nm) and math.isfinite(gains_sum)):
             return f"non-finite controller values (target {q_des_rad}, torque {torque_nm}, gains {gains_sum})"
         if error_code:
-            return f"motor error {error_code} ({MOTOR_ERROR_NAMES.get(error_code, 'unknown')})"
+            return f"motor error {error_code} ({error_name(error_code)})"
         if angle_rad < lim.rom_min_rad - lim.rom_margin_rad or angle_rad > lim.rom_max_rad + lim.rom_margin_rad:
             return (
                 f"angle {angle_rad:.3f} rad left the range of motion "

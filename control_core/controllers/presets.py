@@ -35,27 +35,20 @@ PAPER_GAIN_LIMITS = GainLimits(
 )
 DEFAULT_GAIN_LIMITS = GainLimits()
 
+PAPER_PRESET = ControllerParams(
+    kind="apsmc",
+    kp=300.0,
+    ki=2.0,
+    kd=7.0,
+    h_s=0.5,
+    force_limit_nm=18.0,
+    adaptation=PAPER_ADAPTATION,
+    gain_limits=PAPER_GAIN_LIMITS,
+)
+
 CONTROLLER_PRESETS: dict[str, ControllerParams] = {
-    "paper": ControllerParams(
-        kind="apsmc",
-        kp=300.0,
-        ki=2.0,
-        kd=7.0,
-        h_s=0.5,
-        force_limit_nm=18.0,
-        adaptation=PAPER_ADAPTATION,
-        gain_limits=PAPER_GAIN_LIMITS,
-    ),
-    "default": ControllerParams(
-        kind="apsmc",
-        kp=300.0,
-        ki=2.0,
-        kd=7.0,
-        h_s=0.5,
-        force_limit_nm=18.0,
-        adaptation=DEFAULT_ADAPTATION,
-        gain_limits=DEFAULT_GAIN_LIMITS,
-    ),
+    "paper": PAPER_PRESET,
+    "default": replace(PAPER_PRESET, adaptation=DEFAULT_ADAPTATION, gain_limits=DEFAULT_GAIN_LIMITS),
 }
 
 
