@@ -97,7 +97,9 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         log.warning("sessions left running by a previous process marked aborted: %s", aborted)
     if settings.demo_subjects:
         await asyncio.to_thread(_seed_demo_subjects, store)
-    service = ControlService(store, settings.backend, loop_in_process=settings.loop_in_process)
+    service = ControlService(
+        store, settings.backend, loop_in_process=settings.loop_in_process, can_options=dict(settings.can_options)
+    )
     hub = TelemetryHub(service)
     viewer: LegViewer | None = None
     if settings.viewer:

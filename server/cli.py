@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import uvicorn
 
+from control_core.actuators.mit_codec import MOTOR_MODELS
 from control_core.actuators.registry import backend_names
 from server.settings import Settings, SettingsError, settings_from_env
 
@@ -48,6 +49,12 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         "--cors-origin", action="append", default=None, metavar="ORIGIN", help="allow this CORS origin (repeatable)"
     )
     p.add_argument("--no-viewer", action="store_true", help="do not start the viser 3D view")
+    can = p.add_argument_group("CAN motor (backend 'can'; python-can's names)")
+    can.add_argument("--can-interface", help="python-can interface: socketcan, pcan, kvaser, slcan, gs_usb, ...")
+    can.add_argument("--can-channel", help="python-can channel, e.g. can0 or PCAN_USBBUS1")
+    can.add_argument("--can-bitrate", type=int, help="bit rate (default 1000000)")
+    can.add_argument("--motor-id", type=int, help="the motor's CAN id (default 1)")
+    can.add_argument("--motor-model", choices=sorted(MOTOR_MODELS), help="AK-series model (default AK80-9)")
     p.add_argument(
         "--loop-in-thread",
         action="store_true",
@@ -93,6 +100,19 @@ def settings_from_args(args: argparse.Namespace, base: Settings | None = None) -
         changes["viewer"] = False
     if getattr(args, "loop_in_thread", False):
         changes["loop_in_process"] = False
+    can_options = dict(settings.can_options)
+    for arg, key in (
+        ("can_interface", "interface"),
+        ("can_channel", "channel"),
+        ("can_bitrate", "bitrate"),
+        ("motor_id", "motor_id"),
+        ("motor_model", "model"),
+    ):
+        value = getattr(args, arg, None)
+        if value is not None:
+            can_options[key] = value
+    if can_options:
+        changes["can_options"] = tuple(can_options.items())
     return settings.with_updates(**changes).check()
 
 

@@ -128,6 +128,8 @@ class ControlService:
         default_backend: Backend of sessions that do not name one.
         loop_in_process: Run the control loop in a child process of its own
             (:class:`ProcessSessionRunner`, the default) rather than in a thread here.
+        can_options: Options of the ``can`` backend (interface, channel, bitrate,
+            motor_id, model).
         start_lock_timeout_s: Longest wait for a start already in progress.
     """
 
@@ -137,10 +139,12 @@ class ControlService:
         default_backend: str,
         *,
         loop_in_process: bool = True,
+        can_options: dict[str, Any] | None = None,
         start_lock_timeout_s: float = 10.0,
     ) -> None:
         self.store = store
         self.loop_in_process = loop_in_process
+        self.can_options = dict(can_options or {})
         self.default_backend = default_backend
         self._start_lock = threading.Lock()
         self._lock_timeout_s = start_lock_timeout_s
@@ -184,6 +188,8 @@ class ControlService:
             "initial_angle_rad": plan.initial_angle_rad if plan.initial_angle_rad is not None else -1.5,
             "torque_limit_nm": subject.torque_limit_nm,
         }
+        if plan.backend == "can":
+            backend_options.update(self.can_options)
         actuator = None
         if not self.loop_in_process:
             try:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import ipaddress
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -58,6 +58,9 @@ class Settings:
         viewer: Start the viser 3D view (tests of the REST API may turn it off).
         shutdown_timeout_s: How long the shutdown waits for a running session to end.
         demo_subjects: Create the paper's subjects A and B at start when missing (demo).
+        can_options: Options of the ``can`` backend, python-can style (``interface``,
+            ``channel``, ``bitrate``) plus ``motor_id`` and ``model``; e.g.
+            ``(("interface", "socketcan"), ("channel", "can0"))``.
         loop_in_process: Run each session's control loop in a child process of its own
             (default). False runs it in a thread of the server process, where it shares
             the interpreter lock with the web server and the viewer (for debugging).
@@ -81,6 +84,7 @@ class Settings:
     demo_subjects: bool = False
     loop_in_process: bool = True
     switch_interval_s: float | None = None
+    can_options: tuple[tuple[str, str | int], ...] = ()
 
     def effective_switch_interval_s(self) -> float | None:
         """The switch interval to set while serving (None: leave CPython's)."""
@@ -155,7 +159,25 @@ def settings_from_env(env: Mapping[str, str] | None = None) -> Settings:
         viser_port=get_int("VISER_PORT", DEFAULT_VISER_PORT),
         cors_origins=tuple(o.strip() for o in origins.split(",") if o.strip()) if origins else (),
         loop_in_process=_loop_in_process(get("LOOP")),
+        can_options=_can_options(get),
     )
+
+
+def _can_options(get: Callable[[str], str | None]) -> tuple[tuple[str, str | int], ...]:
+    """``ORTHOSIS_CAN_INTERFACE``, ``_CHANNEL``, ``_BITRATE``, ``_MOTOR_ID``, ``_MODEL``."""
+    out: list[tuple[str, str | int]] = []
+    for name in ("interface", "channel", "bitrate", "motor_id", "model"):
+        value = get("CAN_" + name.upper())
+        if value is None:
+            continue
+        if name in ("bitrate", "motor_id"):
+            try:
+                out.append((name, int(value)))
+            except ValueError:
+                raise SettingsError(f"{ENV_PREFIX}CAN_{name.upper()}={value!r} is not an integer") from None
+        else:
+            out.append((name, value))
+    return tuple(out)
 
 
 def _loop_in_process(value: str | None) -> bool:

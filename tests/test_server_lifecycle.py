@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import httpx
@@ -101,3 +102,64 @@ def test_sigterm_during_a_session_closes_it_as_stopped(tmp_path: Path) -> None:
         assert info.summary.n_samples > 400
         kinds = [str(e.kind) for e in store.list_events(session["id"])]
         assert kinds[0] == "start" and kinds[-1] == "end"
+
+
+def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path) -> None:
+    """``--backend can`` with python-can options drives a motor on that bus.
+
+    The motor is the emulated AK motor on a python-can ``virtual`` channel; virtual
+    buses are only visible inside one process, so the server runs its loop in a thread
+    here (``loop_in_process=False``), the same driver code the control process runs.
+    """
+    from control_core.actuators.can_emulator import EmulatedAkMotor
+    from control_core.subject import SubjectParams
+    from server.testing import ServerThread
+
+    channel = f"orthosis-test-{uuid.uuid4().hex[:8]}"
+    subject = SubjectParams(code="C01", body_mass_kg=70.0, height_m=1.75)
+    motor = EmulatedAkMotor(subject.plant(), initial_angle_rad=-1.0, channel=channel)
+    motor.start()
+    settings = Settings(
+        db_path=tmp_path / "can.sqlite3",
+        viewer=False,
+        backend="can",
+        loop_in_process=False,
+        can_options=(("interface", "virtual"), ("channel", channel), ("motor_id", 1)),
+    )
+    try:
+        with ServerThread(settings) as srv, httpx.Client(base_url=srv.url, timeout=10) as c:
+            sid = c.post("/api/subjects", json={"code": "C01", "body_mass_kg": 70, "height_m": 1.75}).json()["id"]
+            body = {"subject_id": sid, "trajectory": {"kind": "hold", "angle_rad": -0.9, "duration_s": 1.5}}
+            r = c.post("/api/sessions", json=body)
+            assert r.status_code == 201, r.text
+            session = r.json()
+            assert session["backend"] == "can"
+            deadline = time.monotonic() + 15
+            while c.get("/api/status").json()["state"] in ("running", "stopping"):
+                assert time.monotonic() < deadline
+                time.sleep(0.1)
+            done = c.get(f"/api/sessions/{session['id']}").json()
+            assert done["status"] == "completed", done
+            assert motor.frames_received > 1000
+            assert not motor.motor_mode
+    finally:
+        motor.stop()
+
+
+def test_can_options_from_the_environment_and_the_command_line() -> None:
+    from orthosis.cli import build_parser
+    from server.cli import settings_from_args
+
+    env = {"ORTHOSIS_CAN_INTERFACE": "socketcan", "ORTHOSIS_CAN_CHANNEL": "can0", "ORTHOSIS_CAN_MOTOR_ID": "3"}
+    base = settings_from_env(env)
+    assert dict(base.can_options) == {"interface": "socketcan", "channel": "can0", "motor_id": 3}
+    args = build_parser().parse_args(["serve", "--can-channel", "can1", "--motor-model", "AK70-10"])
+    settings = settings_from_args(args, base)
+    assert dict(settings.can_options) == {
+        "interface": "socketcan",
+        "channel": "can1",
+        "motor_id": 3,
+        "model": "AK70-10",
+    }
+    with pytest.raises(SettingsError, match="ORTHOSIS_CAN_BITRATE"):
+        settings_from_env({"ORTHOSIS_CAN_BITRATE": "fast"})
