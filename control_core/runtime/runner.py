@@ -417,6 +417,8 @@ class SessionRunner:
             self.reason = f"control loop error: {type(exc).__name__}: {exc}"
             self._emit(EventKind.SAFETY_TRIP, tick, tick * period, self.reason)
         finally:
+            # Timing of the loop itself, before the actuator's shutdown takes its time.
+            timing = pacer.stats().as_dict()
             # Whatever went wrong above, the motor is commanded to zero and leaves its
             # active mode; a failure here must not kill the thread before END is sent.
             with contextlib.suppress(Exception):
@@ -433,7 +435,7 @@ class SessionRunner:
                 max(tick - 1, 0) * period,
                 self.reason,
                 status=self.status.value,
-                timing=pacer.stats().as_dict(),
+                timing=timing,
                 dropped_samples=self.dropped_samples,
                 ticks=tick,
             )
