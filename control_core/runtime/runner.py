@@ -418,6 +418,7 @@ class SessionRunner:
             self._emit(EventKind.SAFETY_TRIP, tick, tick * period, self.reason)
         finally:
             # Timing of the loop itself, before the actuator's shutdown takes its time.
+            pacer.finish()
             timing = pacer.stats().as_dict()
             # Whatever went wrong above, the motor is commanded to zero and leaves its
             # active mode; a failure here must not kill the thread before END is sent.

@@ -121,6 +121,7 @@ class DeadlinePacer:
         self._hist = np.zeros(self._nbins, dtype=np.int64)
         self._last_bin = self._nbins - 1
         self._start_s: float | None = None
+        self._end_s: float | None = None
         self._next_s = 0.0
         self.ticks = 0
         self.missed_ticks = 0
@@ -135,6 +136,11 @@ class DeadlinePacer:
         now = self._clock()
         self._start_s = now
         self._next_s = now
+        self._end_s = None
+
+    def finish(self) -> None:
+        """Mark the end of the run: the achieved rate no longer counts time after it."""
+        self._end_s = self._clock()
 
     def wait(self) -> float:
         """Block until the next deadline; return this tick's lateness in seconds.
@@ -185,7 +191,8 @@ class DeadlinePacer:
     def stats(self) -> TimingStats:
         """Timing figures so far (cheap enough to call from another thread while the loop runs)."""
         p50, p99 = self._percentiles(0.50, 0.99)
-        elapsed = (self._clock() - self._start_s) if self._start_s is not None else 0.0
+        end = self._end_s if self._end_s is not None else self._clock()
+        elapsed = (end - self._start_s) if self._start_s is not None else 0.0
         rate = self.ticks / elapsed if elapsed > 0 else 0.0
         return TimingStats(
             ticks=self.ticks,
