@@ -81,6 +81,7 @@ class LivePlots:
                 _series("measured (rad)", "#1f77b4"),
             ),
             title="Knee angle",
+            scales={"x": {"time": False}},
             axes=axes_y,
             aspect=2.0,
         )
@@ -88,6 +89,7 @@ class LivePlots:
             (empty[0], empty[3]),
             ({"label": "t (s)"}, _series("error (rad)", "#d62728")),
             title="Tracking error",
+            scales={"x": {"time": False}},
             axes=axes_y,
             aspect=2.5,
         )
@@ -95,6 +97,7 @@ class LivePlots:
             (empty[0], empty[4]),
             ({"label": "t (s)"}, _series("torque (N m)", "#9467bd")),
             title="Torque",
+            scales={"x": {"time": False}},
             axes=axes_y,
             aspect=2.5,
         )
