@@ -62,6 +62,7 @@ only the logger.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import logging
 import math
 import os
@@ -618,54 +619,26 @@ class AkMitMotor(Actuator):
 
 def create(
     *,
-    interface: str | None = None,
-    channel: str | int | None = None,
-    bitrate: int | None = 1_000_000,
-    motor_id: int = 1,
+    plant: PlantParams | None = None,
     model: str = "AK80-9",
     torque_limit_nm: float | None = None,
-    plant: PlantParams | None = None,
-    reply_timeout_s: float = 0.0008,
-    init_timeout_s: float = 0.1,
-    exit_timeout_s: float = 0.02,
-    late_horizon_s: float = 0.05,
-    reply_id: int | None = 0,
-    use_bus_timestamps: bool = True,
-    timestamp_tolerance_s: float = 0.0001,
-    trace_path: str | os.PathLike[str] | None = None,
-    bus: can.BusABC | None = None,
-    ignore_config: bool = False,
-    bus_options: Mapping[str, Any] | None = None,
-    **others: object,
+    **options: Any,
 ) -> AkMitMotor:
-    """Registry factory for ``can``.
+    """Registry factory for ``can``: ``options`` are :class:`AkMitMotor`'s keywords.
 
     The torque limit defaults to the smaller of the model's range and the plant's
     actuator limit (when a plant is given). The loop's generic options (``period_s``,
     ``initial_angle_rad``) are ignored; any other unknown option is logged and ignored.
     """
-    warn_unknown_options("can", others)
+    driver = {name: value for name, value in options.items() if name in _DRIVER_OPTIONS}
+    warn_unknown_options("can", {name: value for name, value in options.items() if name not in _DRIVER_OPTIONS})
     if torque_limit_nm is None and plant is not None:
         torque_limit_nm = min(plant.torque_limit_nm, motor_ranges(model).torque_max_nm)
-    return AkMitMotor(
-        interface=interface,
-        channel=channel,
-        bitrate=bitrate,
-        motor_id=motor_id,
-        model=model,
-        torque_limit_nm=torque_limit_nm,
-        reply_timeout_s=reply_timeout_s,
-        init_timeout_s=init_timeout_s,
-        exit_timeout_s=exit_timeout_s,
-        late_horizon_s=late_horizon_s,
-        reply_id=reply_id,
-        use_bus_timestamps=use_bus_timestamps,
-        timestamp_tolerance_s=timestamp_tolerance_s,
-        trace_path=trace_path,
-        bus=bus,
-        ignore_config=ignore_config,
-        bus_options=bus_options,
-    )
+    return AkMitMotor(model=model, torque_limit_nm=torque_limit_nm, **driver)
+
+
+_DRIVER_OPTIONS = frozenset(inspect.signature(AkMitMotor.__init__).parameters) - {"self"}
+"""Keyword options of the driver, passed on by :func:`create`."""
 
 
 def warn_unknown_options(backend: str, options: Mapping[str, object]) -> None:
