@@ -17,6 +17,22 @@ from control_core.safety import SafetyLimits
 from control_core.subject import subject_preset
 from control_core.trajectories import BaseTrajectory, Sine
 
+MACHINE_STALL_STREAK = 250
+"""Missed-deadline limit for tests that do not test that check.
+
+The machines these tests run on (shared 2-vCPU VMs) freeze now and then for up to about
+100 ms: ``benchmarks/loop_jitter.py`` measures such stalls even in a bare loop that does
+no work. The supervisor then trips (rightly) with "N deadlines missed in a row". Tests of
+tracking, commands, other faults and the API use this limit so a machine stall does not
+decide their outcome; the missed-deadline check itself is tested with the default limit
+(``test_stalled_tick_trips_the_missed_deadline_check``).
+"""
+
+
+def tolerant(**limits: Any) -> SafetyLimits:
+    """Safety limits with ``limits`` and the machine-stall tolerance above."""
+    return SafetyLimits(**{"max_missed_streak": MACHINE_STALL_STREAK, **limits})
+
 
 def drain(q: queue.Queue[Any]) -> list[Any]:
     """Everything in a queue now."""
@@ -74,7 +90,7 @@ def make_runner(
     cfg = RunConfig(
         controller=controller_preset(controller),
         trajectory=trajectory or Sine(duration_s=2.0),
-        safety=safety or SafetyLimits(),
+        safety=safety or tolerant(),
         **config,
     )
     return SessionRunner(act, cfg, sample_queue=queue.Queue(maxsize=sample_queue_size))

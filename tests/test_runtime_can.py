@@ -14,9 +14,8 @@ import pytest
 from control_core.actuators.can_emulator import EmulatedAkMitMotor
 from control_core.runtime.runner import SessionRunner
 from control_core.runtime.telemetry import SampleFlag, SessionStatus
-from control_core.safety import SafetyLimits
 from control_core.trajectories import Hold, Sine
-from tests.runtime_helpers import collect, make_runner
+from tests.runtime_helpers import collect, make_runner, tolerant
 from tests.test_runtime_runner import assert_safe_stop
 
 
@@ -29,10 +28,15 @@ def rmse_after_fade(samples: dict[str, np.ndarray]) -> float:
 def test_can_emulated_tracks_the_sine_like_the_sim_backend() -> None:
     results = {}
     for backend in ("sim", "can-emulated"):
-        runner = make_runner(backend=backend, trajectory=Sine(duration_s=4.0))
-        runner.start()
-        out = collect(runner)
-        assert out.end.data["status"] == SessionStatus.COMPLETED, out.end.reason
+        for _attempt in range(3):
+            runner = make_runner(backend=backend, trajectory=Sine(duration_s=4.0))
+            runner.start()
+            out = collect(runner)
+            assert out.end.data["status"] == SessionStatus.COMPLETED, out.end.reason
+            # A machine stall (see MACHINE_STALL_STREAK) leaves the emulated leg, which
+            # moves on the wall clock, uncontrolled for its duration: run again.
+            if out.end.data["timing"]["worst_missed_streak"] < 10:
+                break
         results[backend] = rmse_after_fade(out.samples)
     # The emulated motor replies with the state when the command arrived (one tick
     # older than the simulated leg's reading) and over a real bus: close, not equal.
@@ -42,7 +46,7 @@ def test_can_emulated_tracks_the_sine_like_the_sim_backend() -> None:
 
 def start_hold(**safety: float) -> tuple[SessionRunner, EmulatedAkMitMotor]:
     runner = make_runner(
-        backend="can-emulated", trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=SafetyLimits(**safety)
+        backend="can-emulated", trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=tolerant(**safety)
     )
     actuator = runner.actuator
     assert isinstance(actuator, EmulatedAkMitMotor)

@@ -15,12 +15,12 @@ from control_core.runtime.runner import RunConfig, StartRefusedError
 from control_core.runtime.telemetry import EventKind, SampleFlag, SessionStatus
 from control_core.subject import subject_preset
 from control_core.trajectories import Hold, Sine
-from tests.runtime_helpers import collect
+from tests.runtime_helpers import collect, tolerant
 
 
 def make(trajectory: Sine | Hold, initial_angle_rad: float = -0.8, backend: str = "sim") -> ProcessSessionRunner:
     plant = subject_preset("A").plant()
-    cfg = RunConfig(controller=controller_preset("apsmc"), trajectory=trajectory)
+    cfg = RunConfig(controller=controller_preset("apsmc"), trajectory=trajectory, safety=tolerant())
     return ProcessSessionRunner(backend, {"plant": plant, "initial_angle_rad": initial_angle_rad}, cfg)
 
 

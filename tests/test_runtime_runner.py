@@ -24,7 +24,7 @@ from control_core.safety import SafetyLimits
 from control_core.subject import subject_preset
 from control_core.trajectories import Hold, Sine
 from control_core.wearer import EmgBurst, WearerParams
-from tests.runtime_helpers import RunOutput, collect, make_runner
+from tests.runtime_helpers import RunOutput, collect, make_runner, tolerant
 
 TORQUE_LIMIT_NM = 18.0
 SLACK_TICKS = 30
@@ -147,7 +147,7 @@ def test_wearer_pushing_the_leg_past_its_range_trips_the_range_check() -> None:
     push = WearerParams(
         bursts=(EmgBurst(centre_s=2.0, width_s=2.0, amplitude_mv=0.05),), emg_max_mv=0.05, max_torque_nm=45.0
     )
-    safety = SafetyLimits(tracking_error_limit_rad=3.0, velocity_limit_rad_s=30.0)
+    safety = tolerant(tracking_error_limit_rad=3.0, velocity_limit_rad_s=30.0)
     runner = make_runner(
         trajectory=Hold(angle_rad=-0.2, duration_s=30.0), safety=safety, wearer=push, initial_angle_rad=-0.3
     )
@@ -160,7 +160,7 @@ def test_wearer_pushing_the_leg_past_its_range_trips_the_range_check() -> None:
 
 
 def test_tracking_error_limit_trips() -> None:
-    safety = SafetyLimits(tracking_error_limit_rad=0.1)
+    safety = tolerant(tracking_error_limit_rad=0.1)
     runner = make_runner(
         trajectory=Sine(amplitude_rad=0.6, duration_s=10.0), safety=safety, controller="psmc", fade_in_s=0.1
     )
@@ -186,7 +186,8 @@ class StallingLeg(SimulatedLeg):
 
 def test_stalled_tick_trips_the_missed_deadline_check() -> None:
     leg = StallingLeg(subject_preset("A").plant(), initial_angle_rad=-0.8)
-    runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0))
+    # The default missed-deadline limit (10 in a row): this is the test of that check.
+    runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=SafetyLimits())
     runner.start()
     time.sleep(1.1)
     injected_tick = runner.snapshot()["tick"]
@@ -216,7 +217,7 @@ class SilentLeg(SimulatedLeg):
 
 def test_stale_feedback_trips_after_the_timeout() -> None:
     leg = SilentLeg(subject_preset("A").plant(), initial_angle_rad=-0.8)
-    safety = SafetyLimits(feedback_timeout_s=0.02)
+    safety = tolerant(feedback_timeout_s=0.02)
     runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=safety)
     runner.start()
     time.sleep(1.1)
@@ -238,7 +239,7 @@ def test_torque_never_exceeds_the_limit_even_with_huge_gains() -> None:
     )
     leg = SimulatedLeg(subject_preset("A").plant(), initial_angle_rad=-0.8, torque_limit_nm=12.0)
     runner = SessionRunner(
-        leg, RunConfig(controller=params, trajectory=Sine(duration_s=1.0), safety=SafetyLimits(velocity_limit_rad_s=50))
+        leg, RunConfig(controller=params, trajectory=Sine(duration_s=1.0), safety=tolerant(velocity_limit_rad_s=50))
     )
     runner.start()
     out = collect(runner)
@@ -264,7 +265,7 @@ def test_new_limits_take_effect_and_are_recorded() -> None:
     runner.start()
     time.sleep(1.2)
     runner.update_gain_limits(GainLimits(kp_min=50, kp_max=310))
-    runner.update_safety_limits(SafetyLimits(tracking_error_limit_rad=0.7))
+    runner.update_safety_limits(tolerant(tracking_error_limit_rad=0.7))
     time.sleep(0.5)
     snap = runner.snapshot()
     runner.stop()

@@ -16,6 +16,7 @@ import pytest
 from server.settings import Settings, SettingsError, settings_from_env
 from server.testing import free_port
 from sessions.store import SessionStore
+from tests.runtime_helpers import MACHINE_STALL_STREAK
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -84,7 +85,11 @@ def test_sigterm_during_a_session_closes_it_as_stopped(tmp_path: Path) -> None:
             time.sleep(0.1)
         with httpx.Client(base_url=url, timeout=10) as c:
             subject = c.post("/api/subjects", json={"code": "T01", "body_mass_kg": 70, "height_m": 1.75}).json()
-            body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 60}}
+            body = {
+                "subject_id": subject["id"],
+                "trajectory": {"kind": "sine", "duration_s": 60},
+                "safety": {"max_missed_streak": MACHINE_STALL_STREAK},
+            }
             session = c.post("/api/sessions", json=body).json()
             while (c.get("/api/status").json().get("t_s") or 0) < 0.5:
                 time.sleep(0.05)
@@ -129,7 +134,11 @@ def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path)
     try:
         with ServerThread(settings) as srv, httpx.Client(base_url=srv.url, timeout=10) as c:
             sid = c.post("/api/subjects", json={"code": "C01", "body_mass_kg": 70, "height_m": 1.75}).json()["id"]
-            body = {"subject_id": sid, "trajectory": {"kind": "hold", "angle_rad": -0.9, "duration_s": 1.5}}
+            body = {
+                "subject_id": sid,
+                "trajectory": {"kind": "hold", "angle_rad": -0.9, "duration_s": 1.5},
+                "safety": {"max_missed_streak": MACHINE_STALL_STREAK},
+            }
             r = c.post("/api/sessions", json=body)
             assert r.status_code == 201, r.text
             session = r.json()

@@ -17,6 +17,7 @@ from control_core.runtime.telemetry import SessionStatus
 from control_core.subject import subject_preset
 from control_core.trajectories import Sine
 from sessions import Recorder, SessionStore
+from tests.runtime_helpers import tolerant
 
 
 @pytest.mark.parametrize("where", ["thread", "process"])
@@ -24,7 +25,7 @@ def test_real_loop_loses_no_tick_and_summary_matches(tmp_path: Path, where: str)
     store = SessionStore(tmp_path / "s.sqlite3")
     subject = store.create_subject("R01", body_mass_kg=58.0, height_m=1.72)
     plant = subject_preset("A").plant()
-    cfg = RunConfig(controller=controller_preset("apsmc"), trajectory=Sine(duration_s=3.0))
+    cfg = RunConfig(controller=controller_preset("apsmc"), trajectory=Sine(duration_s=3.0), safety=tolerant())
     sid = store.create_session(subject.id, {"test": where}, controller="apsmc", trajectory_kind="sine", backend="sim")
     samples: queue.Queue[Any] = queue.Queue(maxsize=60000)
     events: queue.Queue[Any] = queue.Queue()

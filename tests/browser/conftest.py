@@ -23,6 +23,8 @@ import httpx
 import pytest
 from playwright.sync_api import Browser, ConsoleMessage, Page, Playwright, sync_playwright
 
+from tests.runtime_helpers import MACHINE_STALL_STREAK
+
 REPO = Path(__file__).resolve().parents[2]
 SCREENSHOTS = REPO / "test-output" / "screenshots"
 CHROMIUM = "/usr/bin/chromium"
@@ -96,6 +98,7 @@ class App:
             "subject_id": subject_id,
             "controller": {"kind": "apsmc", "preset": "default"},
             "trajectory": {"kind": "sine", "duration_s": duration_s},
+            "safety": {"max_missed_streak": MACHINE_STALL_STREAK},
             "backend": "sim",
             **extra,
         }

@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING
 import pytest
 from playwright.sync_api import Page, Route, expect
 
+from tests.runtime_helpers import MACHINE_STALL_STREAK
+
 if TYPE_CHECKING:
     from conftest import App, ConsoleLog
 
@@ -48,6 +50,18 @@ def open_run(page: Page, subject: dict | None = None) -> None:
 
 def traj_input(page: Page, name: str):
     return page.locator(f'#traj-fields input[data-path="trajectory.{name}"]')
+
+
+STALL_TOLERANT = {"max_missed_streak": MACHINE_STALL_STREAK}
+"""Machine stalls must not decide these page tests (see MACHINE_STALL_STREAK)."""
+
+
+def tolerate_machine_stalls(page: Page) -> None:
+    """Enter the missed-deadline tolerance in the page's own safety-limit field."""
+    details = page.locator("#safety-details")
+    if details.get_attribute("open") is None:
+        details.locator("summary").click()
+    page.locator('[data-path="safety.max_missed_streak"]').fill(str(MACHINE_STALL_STREAK))
 
 
 def wait_running(page: Page) -> int:
@@ -93,6 +107,7 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     expect(page.locator('[data-path="controller.adaptation.kp"]')).to_have_value("20000")
     expect(page.locator('[data-path="controller.kp"]')).to_have_value("300")
     traj_input(page, "duration_s").fill("20")
+    tolerate_machine_stalls(page)
     expect(page.get_by_test_id("preview-status")).to_contain_text("stays within the range of motion")
     expect(page.locator("#preview-plot .main-svg").first).to_be_visible()
     page.screenshot(path=str(screenshots / "01-run-preview.png"))
@@ -133,6 +148,7 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     app.wait_idle()
     open_run(page, subject)
     traj_input(page, "duration_s").fill("20")
+    tolerate_machine_stalls(page)
     page.get_by_test_id("start-form").click()
     sid = wait_running(page)
 
@@ -164,7 +180,7 @@ def test_stop_button_ends_a_session_started_elsewhere(page: Page, app: App) -> N
     app.wait_idle()
     open_run(page, subject)
     trajectory = {"kind": "hold", "duration_s": 20}
-    body = {"subject_id": subject["id"], "trajectory": trajectory}
+    body = {"subject_id": subject["id"], "trajectory": trajectory, "safety": STALL_TOLERANT}
     r = app.http.post("/api/sessions", json=body)
     assert r.status_code == 201, r.text
     sid = r.json()["id"]
