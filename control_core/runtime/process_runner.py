@@ -63,6 +63,11 @@ START_TIMEOUT_S = 30.0
 ESTOP_REASON_BYTES = 256
 
 
+def _row_sample(row: list[float]) -> Sample:
+    """A ring row (all float64) as the loop's sample tuple (tick and flags as ints)."""
+    return (int(row[0]), *row[1:11], int(row[11]))  # type: ignore[return-value]
+
+
 class _RingWriter:
     """Child side of the sample ring; ``put_nowait`` as the loop expects of a queue."""
 
@@ -200,7 +205,7 @@ class ProcessSessionRunner:
         self._safety = config.safety
         self._timing: dict[str, Any] = {}
         self._read_n = 0
-        self._last_row: tuple[Any, ...] | None = None
+        self._last_row: Sample | None = None
         self.status = SessionStatus.RUNNING
         self.reason = ""
         self.dropped_samples = 0
@@ -343,7 +348,7 @@ class ProcessSessionRunner:
         """The latest tick's state and the loop state (same keys as SessionRunner's)."""
         return snapshot_dict(self._state, self.status.value, self.reason, self._latest_row(), self.dropped_samples)
 
-    def _latest_row(self) -> tuple[Any, ...] | None:
+    def _latest_row(self) -> Sample | None:
         n = self._ring_counter.value
         if n == 0:
             return None
@@ -351,7 +356,7 @@ class ProcessSessionRunner:
         if int(row[0]) != n - 1:
             # Being overwritten right now; the reader's last row is as good.
             return self._last_row
-        return (int(row[0]), *row[1:11], int(row[11]))
+        return _row_sample(row)
 
     # ----- the reader thread ----------------------------------------------------------
 
@@ -368,17 +373,17 @@ class ProcessSessionRunner:
         rows = self._ring[idx].tolist()
         put = self.samples.put_nowait
         full = False
+        sample: Sample | None = None
         for r in rows:
-            sample: Sample = (int(r[0]), *r[1:11], int(r[11]))
+            sample = _row_sample(r)
             try:
                 put(sample)
             except queue.Full:
                 self.dropped_samples += 1
                 full = True
-        if rows:
-            last = rows[-1]
-            self._last_row = (int(last[0]), *last[1:11], int(last[11]))
-            if int(last[11]) & SampleFlag.SAFE_STOP and self._state == "running":
+        if sample is not None:
+            self._last_row = sample
+            if sample[11] & SampleFlag.SAFE_STOP and self._state == "running":
                 self._state = "stopping"
         if full:
             self.events.put(Event(EventKind.QUEUE_OVERFLOW, int(rows[-1][0]), rows[-1][1], "sample queue full"))

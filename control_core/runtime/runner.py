@@ -259,10 +259,10 @@ class SessionRunner:
                 self._emit(EventKind.SAFETY_TRIP, tick, t, str(arg))
         elif name == "safety_limits":
             sup.limits = arg
-            self._emit(EventKind.LIMITS_CHANGED, tick, t, "safety limits changed", safety=_as_dict(arg))
+            self._emit(EventKind.LIMITS_CHANGED, tick, t, "safety limits changed", safety=asdict(arg))
         elif name == "gain_limits":
             self.controller.set_gain_limits(arg)
-            self._emit(EventKind.LIMITS_CHANGED, tick, t, "gain limits changed", gain_limits=_as_dict(arg))
+            self._emit(EventKind.LIMITS_CHANGED, tick, t, "gain limits changed", gain_limits=asdict(arg))
 
     def _run(self) -> None:
         cfg = self.config
@@ -444,6 +444,3 @@ class SessionRunner:
             if self._on_finish is not None:
                 self._on_finish(self.status, self.reason)
 
-
-def _as_dict(obj: Any) -> dict[str, Any]:
-    return asdict(obj)
