@@ -338,11 +338,15 @@ class ProcessSessionRunner:
         return self._safety
 
     def timing(self) -> TimingStats:
-        """The loop's timing statistics, as last reported by the child (twice a second)."""
+        """The loop's timing statistics as last reported by the child (twice a second).
+
+        ``ticks`` is always current: it is the ring's write counter.
+        """
         t = self._timing
+        ticks = int(self._ring_counter.value)
         if not t:
-            return TimingStats(0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, self.config.period_s, False)
-        return TimingStats(**t)
+            return TimingStats(ticks, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, self.config.period_s, False)
+        return TimingStats(**{**t, "ticks": max(int(t["ticks"]), ticks)})
 
     def snapshot(self) -> dict[str, Any]:
         """The latest tick's state and the loop state (same keys as SessionRunner's)."""
