@@ -29,6 +29,10 @@ decide their outcome; the missed-deadline check itself is tested with the defaul
 """
 
 
+STALL_TOLERANT_SAFETY: dict[str, int] = {"max_missed_streak": MACHINE_STALL_STREAK}
+"""The same tolerance as the ``safety`` part of a session request (REST, page)."""
+
+
 def tolerant(**limits: Any) -> SafetyLimits:
     """Safety limits with ``limits`` and the machine-stall tolerance above."""
     return SafetyLimits(**{"max_missed_streak": MACHINE_STALL_STREAK, **limits})

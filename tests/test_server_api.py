@@ -20,10 +20,7 @@ import websockets
 
 from server.settings import Settings
 from server.testing import ServerThread
-from tests.runtime_helpers import MACHINE_STALL_STREAK
-
-# Machine stalls must not decide these API tests (see MACHINE_STALL_STREAK).
-STALL_TOLERANT = {"max_missed_streak": MACHINE_STALL_STREAK}
+from tests.runtime_helpers import STALL_TOLERANT_SAFETY
 
 SINE = {"kind": "sine", "centre_rad": -0.8, "amplitude_rad": 0.6, "period_s": 1.0, "duration_s": 20}
 """A shared test machine can stall the loop for tens of ms; these tests are about the server."""
@@ -68,7 +65,7 @@ def leave_idle(client: httpx.Client) -> Iterator[None]:
 
 
 def start(client: httpx.Client, subject_id: int, **body: Any) -> dict[str, Any]:
-    body = {"subject_id": subject_id, "trajectory": SINE, "safety": STALL_TOLERANT, **body}
+    body = {"subject_id": subject_id, "trajectory": SINE, "safety": STALL_TOLERANT_SAFETY, **body}
     r = client.post("/api/sessions", json=body)
     assert r.status_code == 201, r.text
     return r.json()  # type: ignore[no-any-return]
@@ -133,7 +130,7 @@ def test_double_start_sent_concurrently_answers_409(client: httpx.Client, subjec
     def post() -> None:
         with httpx.Client(base_url=srv.url, timeout=10.0) as c:
             barrier.wait()
-            body = {"subject_id": subject_id, "trajectory": SINE, "safety": STALL_TOLERANT}
+            body = {"subject_id": subject_id, "trajectory": SINE, "safety": STALL_TOLERANT_SAFETY}
             codes.append(c.post("/api/sessions", json=body).status_code)
 
     threads = [threading.Thread(target=post) for _ in range(2)]

@@ -16,7 +16,7 @@ import pytest
 from server.settings import Settings, SettingsError, settings_from_env
 from server.testing import free_port
 from sessions.store import SessionStore
-from tests.runtime_helpers import MACHINE_STALL_STREAK
+from tests.runtime_helpers import STALL_TOLERANT_SAFETY
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -88,7 +88,7 @@ def test_sigterm_during_a_session_closes_it_as_stopped(tmp_path: Path) -> None:
             body = {
                 "subject_id": subject["id"],
                 "trajectory": {"kind": "sine", "duration_s": 60},
-                "safety": {"max_missed_streak": MACHINE_STALL_STREAK},
+                "safety": STALL_TOLERANT_SAFETY,
             }
             session = c.post("/api/sessions", json=body).json()
             while (c.get("/api/status").json().get("t_s") or 0) < 0.5:
@@ -137,7 +137,7 @@ def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path)
             body = {
                 "subject_id": sid,
                 "trajectory": {"kind": "hold", "angle_rad": -0.9, "duration_s": 1.5},
-                "safety": {"max_missed_streak": MACHINE_STALL_STREAK},
+                "safety": STALL_TOLERANT_SAFETY,
             }
             r = c.post("/api/sessions", json=body)
             assert r.status_code == 201, r.text

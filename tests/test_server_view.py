@@ -23,7 +23,7 @@ from server.settings import Settings
 from server.testing import ServerThread
 from server.viewer import LegViewer
 from server.viewer.scene import LEG_NODE_NAMES, knee_angle_rad
-from tests.runtime_helpers import MACHINE_STALL_STREAK
+from tests.runtime_helpers import STALL_TOLERANT_SAFETY
 
 TOKEN = "test-token-0123"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -139,7 +139,7 @@ def test_the_knee_the_view_shows_follows_the_status(srv: ServerThread, client: h
     body = {
         "subject_id": sid,
         "trajectory": {"kind": "hold", "angle_rad": -0.6, "duration_s": 3.0},
-        "safety": {"max_missed_streak": MACHINE_STALL_STREAK},
+        "safety": STALL_TOLERANT_SAFETY,
         "fade_in_s": 1.0,
     }
     assert client.post("/api/sessions", json=body).status_code == 201

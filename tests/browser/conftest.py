@@ -23,7 +23,7 @@ import httpx
 import pytest
 from playwright.sync_api import Browser, ConsoleMessage, Page, Playwright, sync_playwright
 
-from tests.runtime_helpers import MACHINE_STALL_STREAK
+from tests.runtime_helpers import STALL_TOLERANT_SAFETY
 
 REPO = Path(__file__).resolve().parents[2]
 SCREENSHOTS = REPO / "test-output" / "screenshots"
@@ -98,7 +98,7 @@ class App:
             "subject_id": subject_id,
             "controller": {"kind": "apsmc", "preset": "default"},
             "trajectory": {"kind": "sine", "duration_s": duration_s},
-            "safety": {"max_missed_streak": MACHINE_STALL_STREAK},
+            "safety": STALL_TOLERANT_SAFETY,
             "backend": "sim",
             **extra,
         }

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import pytest
 from playwright.sync_api import Page, Route, expect
 
-from tests.runtime_helpers import MACHINE_STALL_STREAK
+from tests.runtime_helpers import MACHINE_STALL_STREAK, STALL_TOLERANT_SAFETY
 
 if TYPE_CHECKING:
     from conftest import App, ConsoleLog
@@ -50,10 +50,6 @@ def open_run(page: Page, subject: dict | None = None) -> None:
 
 def traj_input(page: Page, name: str):
     return page.locator(f'#traj-fields input[data-path="trajectory.{name}"]')
-
-
-STALL_TOLERANT = {"max_missed_streak": MACHINE_STALL_STREAK}
-"""Machine stalls must not decide these page tests (see MACHINE_STALL_STREAK)."""
 
 
 def tolerate_machine_stalls(page: Page) -> None:
@@ -180,7 +176,7 @@ def test_stop_button_ends_a_session_started_elsewhere(page: Page, app: App) -> N
     app.wait_idle()
     open_run(page, subject)
     trajectory = {"kind": "hold", "duration_s": 20}
-    body = {"subject_id": subject["id"], "trajectory": trajectory, "safety": STALL_TOLERANT}
+    body = {"subject_id": subject["id"], "trajectory": trajectory, "safety": STALL_TOLERANT_SAFETY}
     r = app.http.post("/api/sessions", json=body)
     assert r.status_code == 201, r.text
     sid = r.json()["id"]
