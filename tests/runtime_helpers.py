@@ -28,14 +28,27 @@ decide their outcome; the missed-deadline check itself is tested with the defaul
 (``test_stalled_tick_trips_the_missed_deadline_check``).
 """
 
+MACHINE_STALL_FEEDBACK_TIMEOUT_S = 0.25
+"""Feedback-timeout limit for the same tests, for the same reason.
 
-STALL_TOLERANT_SAFETY: dict[str, int] = {"max_missed_streak": MACHINE_STALL_STREAK}
+A stall that freezes the host while the loop waits for the emulated motor's reply (most
+of every tick on ``can-emulated``) ends with the reply window closed and the last fresh
+reading a stall old, so the supervisor trips with "feedback stale". The feedback check
+itself is tested with short limits (``test_stale_feedback_trips_after_the_timeout`` and
+the CAN fault tests).
+"""
+
+
+STALL_TOLERANT_SAFETY: dict[str, float] = {
+    "max_missed_streak": MACHINE_STALL_STREAK,
+    "feedback_timeout_s": MACHINE_STALL_FEEDBACK_TIMEOUT_S,
+}
 """The same tolerance as the ``safety`` part of a session request (REST, page)."""
 
 
 def tolerant(**limits: Any) -> SafetyLimits:
     """Safety limits with ``limits`` and the machine-stall tolerance above."""
-    return SafetyLimits(**{"max_missed_streak": MACHINE_STALL_STREAK, **limits})
+    return SafetyLimits(**{**STALL_TOLERANT_SAFETY, **limits})
 
 
 def drain(q: queue.Queue[Any]) -> list[Any]:

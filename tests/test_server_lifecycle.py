@@ -122,7 +122,9 @@ def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path)
 
     channel = f"orthosis-test-{uuid.uuid4().hex[:8]}"
     subject = SubjectParams(code="C01", body_mass_kg=70.0, height_m=1.75)
-    motor = EmulatedAkMotor(subject.plant(), initial_angle_rad=-1.0, channel=channel)
+    # SCHED_FIFO just below the loop, as the can-emulated backend asks: a real motor does
+    # not share the host's CPU, and a starved emulator would read as stale feedback.
+    motor = EmulatedAkMotor(subject.plant(), initial_angle_rad=-1.0, channel=channel, realtime_priority=49)
     motor.start()
     settings = Settings(
         db_path=tmp_path / "can.sqlite3",
@@ -148,7 +150,7 @@ def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path)
                 assert time.monotonic() < deadline
                 time.sleep(0.1)
             done = c.get(f"/api/sessions/{session['id']}").json()
-            assert done["status"] == "completed", done
+            assert done["status"] == "completed", (done.get("reason"), done)
             assert motor.frames_received > 1000
             assert not motor.motor_mode
     finally:
