@@ -20,7 +20,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	bash scripts/ensure-chromium.sh
 	$(VENV)/bin/ruff check .
-	$(VENV)/bin/mypy control_core
+	$(VENV)/bin/mypy control_core sessions server orthosis benchmarks
 	$(VENV)/bin/pytest -m "not browser" --ignore=tests/browser
 	$(VENV)/bin/pytest -m browser tests/browser
 

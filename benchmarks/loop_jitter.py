@@ -102,7 +102,8 @@ class Load:
     def _snapshot(self) -> dict[str, Any]:
         if self.runner is None:
             return {"state": "idle", "q_rad": -0.8, "q_des_rad": -0.8, "tau_nm": 0.0, "kp": 300.0}
-        return self.runner.snapshot()
+        snap: dict[str, Any] = self.runner.snapshot()
+        return snap
 
     def _status_json(self) -> None:
         while not self.stop.is_set():
@@ -172,7 +173,7 @@ def run_case(backend: str, seconds: float, loaded: bool, tmp: Path, *, child_pro
     time.sleep(seconds)
     runner.stop("benchmark done")
     runner.join(10.0)
-    stats = runner.timing().as_dict()
+    stats: dict[str, Any] = runner.timing().as_dict()
     if load is not None:
         load.join()
         stats["load_counts"] = dict(load.counts)
