@@ -64,15 +64,17 @@ def test_estop_ends_the_session_within_50_ms() -> None:
     runner = make(Hold(angle_rad=-0.6, duration_s=30.0))
     runner.start()
     time.sleep(1.2)
-    t0 = time.monotonic()
+    t_request = time.time()
     runner.estop()
     assert runner.finished.wait(2.0)
-    elapsed = time.monotonic() - t0
     out = collect(runner)  # type: ignore[arg-type]
     assert out.end.data["status"] == SessionStatus.FAULTED
     assert "e-stop" in out.end.reason
     assert len(out.events_of(EventKind.ESTOP)) == 1
-    assert elapsed < 0.08, elapsed
+    # Stamped by the control process when the motor is off, so the figure does not
+    # include this process noticing it (its threads have no real-time priority).
+    ended_after_s = out.end.wall_time_s - t_request
+    assert ended_after_s < 0.05, f"END {1000 * ended_after_s:.1f} ms after the e-stop request"
     assert out.samples["tau_nm"][-1] == pytest.approx(0.0)
 
 
