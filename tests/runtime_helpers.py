@@ -51,6 +51,16 @@ def tolerant(**limits: Any) -> SafetyLimits:
     return SafetyLimits(**{**STALL_TOLERANT_SAFETY, **limits})
 
 
+RELEASES: list[dict[str, Any]] = []
+"""Options :func:`record_release` was called with, in order."""
+
+
+def record_release(**options: Any) -> bool:
+    """A releaser (see ``control_core.actuators.registry.RELEASERS``) that records its call."""
+    RELEASES.append(options)
+    return True
+
+
 def drain(q: queue.Queue[Any]) -> list[Any]:
     """Everything in a queue now."""
     items = []

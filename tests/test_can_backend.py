@@ -34,7 +34,7 @@ from control_core.actuators.mit_codec import (
     unpack_command,
     unpack_reply,
 )
-from control_core.actuators.registry import create_actuator
+from control_core.actuators.registry import create_actuator, release_actuator
 from control_core.actuators.sim import SimulatedLeg
 from control_core.plant import static_torque_nm
 from control_core.subject import PlantParams, subject_preset
@@ -183,6 +183,40 @@ def test_stop_is_safe_when_the_bus_is_already_dead() -> None:
     finally:
         bus.shutdown()
         emulator.stop()
+
+
+def test_release_from_a_new_connection_disables_a_motor_left_driving(tmp_path: Path) -> None:
+    """What the server does when the control process died with the motor in motor mode."""
+    emulator = EmulatedAkMotor(PLANT)
+    emulator.start()
+    dead_bus = can.Bus(interface="virtual", channel=emulator.channel, ignore_config=True)
+    try:
+        driver = AkMitMotor(bus=dead_bus, motor_id=emulator.motor_id)
+        driver.start()
+        driver.write(4.0)
+        assert driver.read().fresh
+        dead_bus.shutdown()  # the driving process is gone, its last command still applied
+        assert emulator.motor_mode and emulator.applied_torque_nm == pytest.approx(4.0, abs=0.01)
+        trace = tmp_path / "session.asc"
+        trace.write_text("the session's trace\n")
+        options = {"interface": "virtual", "channel": emulator.channel, "motor_id": emulator.motor_id}
+        released = release_actuator("can", plant=PLANT, period_s=PERIOD_S, trace_path=str(trace), **options)
+        assert released is True
+        assert not emulator.motor_mode
+        assert emulator.applied_torque_nm == 0.0
+        assert trace.read_text() == "the session's trace\n"  # left as the session wrote it
+    finally:
+        dead_bus.shutdown()
+        emulator.stop()
+
+
+def test_release_reports_a_motor_that_does_not_answer() -> None:
+    channel = f"nobody-{uuid.uuid4().hex}"
+    t0 = time.monotonic()
+    assert release_actuator("can", interface="virtual", channel=channel, motor_id=1) is False
+    assert time.monotonic() - t0 < 1.0
+    assert release_actuator("sim", plant=PLANT) is None  # nothing outlives the process
+    assert release_actuator("can-emulated", plant=PLANT) is None
 
 
 def test_a_bus_handed_in_is_left_open() -> None:

@@ -9,13 +9,14 @@ import time
 import numpy as np
 import pytest
 
+from control_core.actuators import registry
 from control_core.controllers import controller_preset
 from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import RunConfig, StartRefusedError
 from control_core.runtime.telemetry import EventKind, SampleFlag, SessionStatus
 from control_core.subject import subject_preset
 from control_core.trajectories import Hold, Sine
-from tests.runtime_helpers import collect, tolerant
+from tests.runtime_helpers import RELEASES, collect, tolerant
 
 
 def make(trajectory: Sine | Hold, initial_angle_rad: float = -0.8, backend: str = "sim") -> ProcessSessionRunner:
@@ -104,6 +105,42 @@ def test_killed_control_process_ends_the_session_as_faulted() -> None:
     out = collect(runner)  # type: ignore[arg-type]
     assert out.end.data["status"] == SessionStatus.FAULTED
     assert "control process ended unexpectedly" in out.end.reason
+    assert runner.motor_released is None  # a simulated leg dies with the process
     ticks = out.samples["tick"].astype(int)
     assert np.array_equal(ticks, np.arange(len(ticks)))
     assert len(ticks) > 800
+
+
+def test_killed_control_process_has_its_motor_released(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The release goes to the backend's releaser with the session's options.
+
+    The ``can`` releaser itself is tested against the emulated motor in
+    ``test_can_backend.py``; a ``can`` control process cannot reach that motor here
+    (python-can's virtual bus does not cross processes), so a recording releaser stands
+    in for the ``sim`` backend.
+    """
+    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.runtime_helpers:record_release")
+    RELEASES.clear()
+    runner = make(Hold(angle_rad=-0.8, duration_s=30.0))
+    runner.start()
+    time.sleep(1.0)
+    assert not RELEASES  # nothing released while the control process runs
+    pid = runner.child_pid
+    assert pid is not None
+    os.kill(pid, signal.SIGKILL)
+    assert runner.finished.wait(5.0)
+    out = collect(runner)  # type: ignore[arg-type]
+    assert out.end.data["status"] == SessionStatus.FAULTED
+    assert out.end.reason.endswith("; motor released"), out.end.reason
+    assert runner.motor_released is True
+    assert [runner.backend_options] == RELEASES
+
+
+def test_normal_end_releases_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.runtime_helpers:record_release")
+    RELEASES.clear()
+    runner = make(Sine(duration_s=0.5))
+    runner.start()
+    assert runner.finished.wait(10.0)
+    assert runner.status == SessionStatus.COMPLETED
+    assert not RELEASES and runner.motor_released is None

@@ -454,6 +454,27 @@ class AkMitMotor(Actuator):
         finally:
             self._close()
 
+    def release(self) -> bool:
+        """Zero the torque and take the motor out of motor mode, without a session.
+
+        For a process other than the one that drove the motor, once that one has died:
+        the firmware keeps applying the last command until it is told otherwise. Sends
+        what :meth:`stop` sends (a zero-torque command, then exit motor mode) on a bus of
+        its own, and closes it. Never raises.
+
+        Returns:
+            True when the motor answered the exit frame.
+        """
+        if self.active:
+            raise ActuatorOperationError(f"{self.name}: release is for a motor this driver has not started")
+        try:
+            self._open()
+        except ActuatorInitError:
+            _log.warning("%s: motor %d: cannot open the bus to release it", self.name, self.motor_id, exc_info=True)
+            return False
+        self._stop()
+        return self.exit_confirmed
+
     def set_zero(self) -> ActuatorReading:
         """Make the current position the motor's zero (calibration, leg at a known pose).
 
@@ -635,6 +656,15 @@ def create(
     if torque_limit_nm is None and plant is not None:
         torque_limit_nm = min(plant.torque_limit_nm, motor_ranges(model).torque_max_nm)
     return AkMitMotor(model=model, torque_limit_nm=torque_limit_nm, **driver)
+
+
+def release(**options: Any) -> bool:
+    """Registry releaser for ``can``: :meth:`AkMitMotor.release` on the bus ``options`` name.
+
+    ``options`` are those the session's :func:`create` was given; a ``trace_path`` is
+    left out so the session's trace file is kept as the session wrote it.
+    """
+    return create(**{name: value for name, value in options.items() if name != "trace_path"}).release()
 
 
 _DRIVER_OPTIONS = frozenset(inspect.signature(AkMitMotor.__init__).parameters) - {"self"}

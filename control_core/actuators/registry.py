@@ -4,6 +4,9 @@
 ready (not yet started) :class:`~control_core.actuators.base.Actuator`. Extra keyword
 options go to the backend's factory, e.g. ``interface``, ``channel``, ``bitrate``,
 ``motor_id``, ``model`` for ``can``.
+
+``release_actuator(name, **options)`` makes a backend's motor safe from another process
+after the process that drove it died (see ``RELEASERS``).
 """
 
 from __future__ import annotations
@@ -19,6 +22,14 @@ BACKENDS: dict[str, str] = {
     "sim": "control_core.actuators.sim:create",
     "can": "control_core.actuators.can_mit:create",
     "can-emulated": "control_core.actuators.can_emulator:create",
+}
+
+
+# name -> "module:function(**options) -> bool" that zeroes the torque and disables the motor
+# from a fresh connection. Only backends whose motor outlives the driving process have one:
+# a ``sim`` or ``can-emulated`` leg dies with that process.
+RELEASERS: dict[str, str] = {
+    "can": "control_core.actuators.can_mit:release",
 }
 
 
@@ -40,3 +51,17 @@ def create_actuator(name: str, **options: Any) -> Actuator:
     module_name, _, attr = target.partition(":")
     factory: Callable[..., Actuator] = getattr(importlib.import_module(module_name), attr)
     return factory(**options)
+
+
+def release_actuator(name: str, **options: Any) -> bool | None:
+    """Release the motor of backend ``name`` configured by ``options``.
+
+    Returns:
+        None when the backend needs no release, else whether the motor confirmed it.
+    """
+    target = RELEASERS.get(name)
+    if target is None:
+        return None
+    module_name, _, attr = target.partition(":")
+    releaser: Callable[..., bool] = getattr(importlib.import_module(module_name), attr)
+    return releaser(**options)

@@ -22,13 +22,17 @@ runs with:
 
 The actuator is built in the child from its backend name and options (a CAN bus or an
 emulated motor cannot cross a process boundary). If the parent dies, the child sees
-its command pipe close and e-stops; if the child dies, the parent ends the session as
-faulted. The loop code is the same in both runners.
+its command pipe close and e-stops; if the child dies, the parent releases the motor
+from a connection of its own when the backend's motor outlives the child (``can``: the
+firmware keeps applying the last command; see
+:func:`~control_core.actuators.registry.release_actuator`) and ends the session as
+faulted, the release's outcome in the reason. The loop code is the same in both runners.
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import multiprocessing
 import multiprocessing.connection
 import queue
@@ -40,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from control_core.actuators.registry import release_actuator
 from control_core.controllers import GainLimits
 from control_core.runtime.runner import RunConfig, SessionRunner, StartRefusedError
 from control_core.runtime.telemetry import (
@@ -53,6 +58,8 @@ from control_core.runtime.telemetry import (
 )
 from control_core.runtime.timing import TimingStats
 from control_core.safety import SafetyLimits
+
+_log = logging.getLogger(__name__)
 
 RING_ROWS = 65536
 """Ticks the shared ring holds (65 s at 1 kHz) before the parent must have read them."""
@@ -210,6 +217,8 @@ class ProcessSessionRunner:
         self.reason = ""
         self.dropped_samples = 0
         self.start_angle_rad = float("nan")
+        self.motor_released: bool | None = None
+        """After the child died: whether the motor confirmed its release (None: not needed)."""
         self.finished = threading.Event()
 
     # ----- lifecycle ----------------------------------------------------------------
@@ -277,6 +286,7 @@ class ProcessSessionRunner:
             if proc.is_alive():
                 proc.kill()
                 proc.join(1.0)
+                self._release_motor()
         for conn in (self._cmd_send, self._evt_recv):
             if conn is not None:
                 conn.close()
@@ -440,11 +450,26 @@ class ProcessSessionRunner:
                 self._process.join(5.0)
             self._finish()
 
+    def _release_motor(self) -> str:
+        """Release the motor after the child died; what happened, for the reason."""
+        try:
+            released = release_actuator(self.backend, **self.backend_options)
+        except Exception:
+            _log.exception("releasing the %s motor failed", self.backend)
+            released = False
+        if released is None:
+            return ""
+        self.motor_released = released
+        return "; motor released" if released else "; the motor did not confirm the release"
+
     def _child_died(self) -> None:
         self._drain_ring()
         self.status = SessionStatus.FAULTED
+        if self._process is not None:
+            self._process.join(1.0)
         code = self._process.exitcode if self._process is not None else None
-        self.reason = f"the control process ended unexpectedly (exit code {code})"
+        released = self._release_motor()
+        self.reason = f"the control process ended unexpectedly (exit code {code}){released}"
         tick = self._last_row[0] if self._last_row else 0
         t = self._last_row[1] if self._last_row else 0.0
         self.events.put(Event(EventKind.SAFETY_TRIP, tick, t, self.reason))
