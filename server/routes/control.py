@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict
 from typing import Annotated, Any
 
@@ -39,8 +40,9 @@ async def get_status(request: Request, service: ServiceDep, settings: SettingsDe
 @router.post("/estop", status_code=status.HTTP_202_ACCEPTED, response_model=StopAnswer)
 async def estop(service: ServiceDep) -> StopAnswer:
     """Emergency stop: always accepted, idempotent, acts at the loop's next tick."""
+    accepted_wall_time = time.time()
     session_id = service.estop()
-    return StopAnswer(id=session_id, state=service.state())
+    return StopAnswer(id=session_id, state=service.state(), accepted_wall_time=accepted_wall_time)
 
 
 @router.get("/presets")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import time
 from collections.abc import Iterator
 from typing import Annotated, Any
 
@@ -72,7 +73,8 @@ def get_session(session_id: int, store: StoreDep) -> dict[str, Any]:
 @router.post("/{session_id}/stop", status_code=status.HTTP_202_ACCEPTED, response_model=StopAnswer)
 def stop_session(session_id: int, service: ServiceDep) -> StopAnswer:
     """Stop the running session through the safe stop (409 when it is not running)."""
-    return StopAnswer(id=session_id, state=service.stop(session_id))
+    accepted_wall_time = time.time()
+    return StopAnswer(id=session_id, state=service.stop(session_id), accepted_wall_time=accepted_wall_time)
 
 
 @router.patch("/{session_id}/limits")

@@ -118,6 +118,9 @@ class StopAnswer(BaseModel):
 
     id: int | None
     state: str
+    accepted_wall_time: float | None = Field(
+        None, description="When the server passed the request on to the loop (Unix time, s)."
+    )
 
 
 class GainLimitTimes(BaseModel):
