@@ -66,13 +66,9 @@ import inspect
 import logging
 import math
 import os
-import queue
-import threading
 import time
-from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import can
 
@@ -84,6 +80,8 @@ from control_core.actuators.base import (
     ActuatorReading,
     ActuatorTimeoutError,
 )
+from control_core.actuators.can_reply_matcher import ReplyArrival, ReplyMatcher
+from control_core.actuators.can_trace import CanTraceRecorder
 from control_core.actuators.mit_codec import (
     ENTER_MOTOR_MODE,
     EXIT_MOTOR_MODE,
@@ -106,189 +104,10 @@ _BURST_GRACE_S = 0.0002
 """End a window only once no reply arrived for this long (bursts come ~0.1 ms apart)."""
 _BURST_GRACE_MAX_S = 0.001
 """Longest a window is extended past ``reply_timeout_s`` for a burst."""
-_MAX_OWED = 4096
 _MAX_DRAIN_FRAMES = 256
 _SEND_TIMEOUT_S = 0.001
 _TIMESTAMP_SANITY_S = 1.0
 _GENERIC_OPTIONS = frozenset({"period_s", "initial_angle_rad"})
-
-
-@dataclass(slots=True)
-class _Pending:
-    """A frame sent and not yet answered."""
-
-    seq: int
-    sent_wall_s: float
-    sent_mono_s: float
-    closed: bool = False  # answered, or its window ended
-
-
-class _Arrival(NamedTuple):
-    """A frame on the reply id: a decoded reply, or None when malformed."""
-
-    reply: MotorReply | None
-    generated_wall_s: float
-    received_mono_s: float
-
-
-class _ReplyMatcher:
-    """Matches replies to sent frames (the rules are in the module docstring)."""
-
-    def __init__(self, *, late_horizon_s: float, tolerance_s: float) -> None:
-        self._late_horizon_s = late_horizon_s
-        self._tolerance_s = tolerance_s
-        self._owed: deque[_Pending] = deque()
-        self._held: list[_Arrival] = []
-        self.awaited: _Pending | None = None
-        self.fresh: tuple[_Pending, _Arrival] | None = None
-        self.replies_ok = 0
-        self.replies_late = 0
-        self.replies_missing = 0
-
-    @property
-    def awaiting(self) -> bool:
-        """True while the newest frame's window is open and unanswered."""
-        return self.awaited is not None and not self.awaited.closed
-
-    @property
-    def holding(self) -> bool:
-        """True while an ambiguous reply waits for more evidence."""
-        return bool(self._held)
-
-    def sent(self, seq: int, wall_s: float, mono_s: float) -> None:
-        """A frame went out; it supersedes the previous one (whose window ends now)."""
-        if self.awaited is not None:
-            self._lose(self.awaited)
-        pending = _Pending(seq, wall_s, mono_s)
-        self._owed.append(pending)
-        self.awaited = pending
-        while len(self._owed) > _MAX_OWED:
-            self._lose(self._owed.popleft())
-
-    def expire(self, now_mono_s: float) -> None:
-        """Write off frames older than the late horizon."""
-        limit = now_mono_s - self._late_horizon_s
-        while self._owed and self._owed[0] is not self.awaited and self._owed[0].sent_mono_s < limit:
-            self._lose(self._owed.popleft())
-
-    def arrived(self, arrival: _Arrival) -> None:
-        self._held.append(arrival)
-        self._resolve(final=False)
-
-    def finish_window(self) -> None:
-        """The window ended: settle held replies, close what is still unanswered."""
-        self._resolve(final=True)
-        for pending in self._owed:
-            if not pending.closed:
-                pending.closed = True
-                self.replies_missing += 1
-
-    def _candidates(self, arrival: _Arrival) -> int:
-        limit = arrival.generated_wall_s + self._tolerance_s
-        count = 0
-        for pending in self._owed:
-            if pending.sent_wall_s > limit:
-                break
-            count += 1
-        return count
-
-    def _resolve(self, *, final: bool) -> None:
-        while self._held:
-            arrival = self._held[0]
-            count = self._candidates(arrival)
-            if count == 0:
-                self._held.pop(0)
-                self._unmatched(arrival)
-                continue
-            awaited_in = self.awaiting and count == len(self._owed)
-            if not awaited_in or count == 1:
-                self._held.pop(0)
-                self._answer(self._owed.popleft(), arrival)
-                continue
-            if len(self._held) >= len(self._owed):
-                self._assign_from_newest()  # first in, first out (extras match nothing)
-            elif final and len(self._held) == 1:
-                self._assign_from_newest()  # one reply: the older ones were lost
-            elif final:
-                self._assign_in_order()  # a burst cut short: the older ones come first
-            return
-
-    def _assign_in_order(self) -> None:
-        held, self._held = self._held, []
-        for arrival in held:
-            self._answer(self._owed.popleft(), arrival)
-
-    def _assign_from_newest(self) -> None:
-        owed = list(self._owed)
-        index = len(owed) - 1
-        pairs: list[tuple[_Pending, _Arrival]] = []
-        for arrival in reversed(self._held):
-            limit = arrival.generated_wall_s + self._tolerance_s
-            while index >= 0 and owed[index].sent_wall_s > limit:
-                index -= 1
-            if index < 0:
-                self._unmatched(arrival)
-                continue
-            pairs.append((owed[index], arrival))
-            index -= 1
-        self._held.clear()
-        for target, arrival in reversed(pairs):
-            while self._owed[0] is not target:
-                self._lose(self._owed.popleft())
-            self._owed.popleft()
-            self._answer(target, arrival)
-
-    def _answer(self, pending: _Pending, arrival: _Arrival) -> None:
-        if arrival.reply is None:  # a malformed answer ends the window, unusable
-            pending.closed = True
-            return
-        if pending.closed:
-            self.replies_late += 1
-            return
-        pending.closed = True
-        self.replies_ok += 1
-        self.fresh = (pending, arrival)
-
-    def _lose(self, pending: _Pending) -> None:
-        if not pending.closed:
-            pending.closed = True
-            self.replies_missing += 1
-
-    def _unmatched(self, arrival: _Arrival) -> None:
-        if arrival.reply is not None:
-            self.replies_late += 1
-
-
-class _TraceRecorder:
-    """Writes frames with ``can.Logger`` from its own thread."""
-
-    def __init__(self, path: str | os.PathLike[str]) -> None:
-        self._writer: can.Listener = can.Logger(path)
-        self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name=f"can-trace:{path}", daemon=True)
-        self._thread.start()
-
-    def record(self, msg: can.Message) -> None:
-        self._queue.put(msg)
-
-    def _run(self) -> None:
-        try:
-            while (msg := self._queue.get()) is not None:
-                if self.error is None:
-                    try:
-                        self._writer.on_message_received(msg)
-                    except Exception as exc:  # keep draining; report once
-                        self.error = exc
-                        _log.exception("CAN trace: writing failed, trace stops here")
-        finally:
-            self._writer.stop()
-
-    def close(self) -> None:
-        self._queue.put(None)
-        self._thread.join(timeout=5.0)
-        if self._thread.is_alive():
-            _log.warning("CAN trace: writer thread did not finish within 5 s")
 
 
 class AkMitMotor(Actuator):
@@ -371,8 +190,8 @@ class AkMitMotor(Actuator):
         self._ignore_config = ignore_config
         self._given_bus = bus
         self._bus: can.BusABC | None = None
-        self._trace: _TraceRecorder | None = None
-        self._matcher = _ReplyMatcher(late_horizon_s=late_horizon_s, tolerance_s=timestamp_tolerance_s)
+        self._trace: CanTraceRecorder | None = None
+        self._matcher = ReplyMatcher(late_horizon_s=late_horizon_s, tolerance_s=timestamp_tolerance_s)
         self._seq = 0
         self._last_rx_mono_s = -math.inf
         self._last_reading = ActuatorReading(0.0, 0.0, 0.0, 0.0, fresh=False)
@@ -507,7 +326,7 @@ class AkMitMotor(Actuator):
                 raise ActuatorInitError(f"cannot open CAN bus: {exc}") from exc
         if self.trace_path is not None:
             try:
-                self._trace = _TraceRecorder(self.trace_path)
+                self._trace = CanTraceRecorder(self.trace_path)
             except (OSError, ValueError) as exc:
                 raise ActuatorInitError(f"cannot open CAN trace {self.trace_path}: {exc}") from exc
 
@@ -616,7 +435,7 @@ class AkMitMotor(Actuator):
         generated_wall_s = now_wall_s
         if self.use_bus_timestamps and abs(msg.timestamp - now_wall_s) < _TIMESTAMP_SANITY_S:
             generated_wall_s = msg.timestamp
-        self._matcher.arrived(_Arrival(reply, generated_wall_s, rx_mono_s))
+        self._matcher.arrived(ReplyArrival(reply, generated_wall_s, rx_mono_s))
 
     def _reading(self) -> ActuatorReading:
         fresh = self._matcher.fresh
