@@ -117,6 +117,7 @@ def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path)
     here (``loop_in_process=False``), the same driver code the control process runs.
     """
     from control_core.actuators.can_emulator import EmulatedAkMotor
+    from control_core.plant import static_torque_nm
     from control_core.subject import SubjectParams
     from server.testing import ServerThread
 
@@ -125,6 +126,10 @@ def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path)
     # SCHED_FIFO just below the loop, as the can-emulated backend asks: a real motor does
     # not share the host's CPU, and a starved emulator would read as stale feedback.
     motor = EmulatedAkMotor(subject.plant(), initial_angle_rad=-1.0, channel=channel, realtime_priority=49)
+    # The emulated leg moves on the wall clock from start(): the wearer holds it at its
+    # starting angle until the session has taken over, however long the server takes
+    # to come up on a busy machine.
+    motor.set_wearer_torque(static_torque_nm(subject.plant(), -1.0))
     motor.start()
     settings = Settings(
         db_path=tmp_path / "can.sqlite3",
@@ -144,6 +149,7 @@ def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path)
             r = c.post("/api/sessions", json=body)
             assert r.status_code == 201, r.text
             session = r.json()
+            motor.set_wearer_torque(0.0)
             assert session["backend"] == "can"
             deadline = time.monotonic() + 15
             while c.get("/api/status").json()["state"] in ("running", "stopping"):
