@@ -286,15 +286,19 @@ class ControlService:
             self.store.get_session(session_id)
             raise ConflictError(f"session {session_id} is not running")
         runner = active.runner
-        answer: dict[str, Any] = {"id": session_id}
+        # Both parts are checked before either is applied: a refused request changes nothing.
+        limits = safety = None
         if body.gain_limits is not None:
             limits = merge_gain_limits(active.gain_limits, body.gain_limits, "body", "gain_limits")
-            runner.update_gain_limits(limits)
-            active.gain_limits = limits
-            answer["gain_limits"] = limits
         if body.safety is not None:
             safety = merge_safety(runner.safety_limits, body.safety, active.subject, "body", "safety")
             _check_running_trajectory(active, safety)
+        answer: dict[str, Any] = {"id": session_id}
+        if limits is not None:
+            runner.update_gain_limits(limits)
+            active.gain_limits = limits
+            answer["gain_limits"] = limits
+        if safety is not None:
             runner.update_safety_limits(safety)
             answer["safety"] = safety
         return answer

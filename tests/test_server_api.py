@@ -225,6 +225,9 @@ def test_limits_patch_applies_and_is_recorded(client: httpx.Client, subject_id: 
     assert _loc(r) == ["body", "gain_limits", "kd_min"]
     r = client.patch(f"/api/sessions/{sid}/limits", json={"safety": {"rom_max_rad": -0.5}})
     assert _loc(r) == ["body", "safety", "rom_max_rad"]  # the running sine goes up to -0.2 rad
+    # A request refused in one part changes nothing, not even its valid part.
+    both = {"gain_limits": {"kp_max": 600}, "safety": {"rom_max_rad": -0.5}}
+    assert _loc(client.patch(f"/api/sessions/{sid}/limits", json=both)) == ["body", "safety", "rom_max_rad"]
     assert (
         client.patch(f"/api/sessions/{sid}/limits", json={"safety": {"tracking_error_limit_rad": 0.7}}).status_code
         == 200
@@ -233,8 +236,9 @@ def test_limits_patch_applies_and_is_recorded(client: httpx.Client, subject_id: 
     client.post(f"/api/sessions/{sid}/stop")
     wait_state(client, ("idle",))
     changes = [e for e in client.get(f"/api/sessions/{sid}/events").json() if e["kind"] == "limits_changed"]
-    assert len(changes) == 2
+    assert len(changes) == 2  # the refused requests recorded nothing
     assert changes[0]["data"]["gain_limits"]["kp_max"] == 800
+    assert changes[1]["data"]["safety"]["tracking_error_limit_rad"] == 0.7
     assert client.patch(f"/api/sessions/{sid}/limits", json={"gain_limits": {"kp_max": 700}}).status_code == 409
 
 
