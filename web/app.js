@@ -5,6 +5,7 @@
 
 import { get, getToken, setTokenPrompt, urgentPost } from "./api.js";
 import { HistoryView, SessionView } from "./history.js";
+import { LiveLimitsView } from "./limits.js";
 import { StatusView, Telemetry } from "./live.js";
 import { RunView } from "./run.js";
 import { $, $$ } from "./util.js";
@@ -25,6 +26,7 @@ function notify(message, { sticky = false, kind = "info" } = {}) {
 }
 
 const run = new RunView({ notify });
+const liveLimits = new LiveLimitsView({ notify, safetyNames: () => Object.keys(run.presets?.safety || {}) });
 const historyView = new HistoryView();
 const sessionView = new SessionView({ notify });
 
@@ -131,6 +133,7 @@ function onState(msg) {
   const prev = lastState;
   lastState = msg;
   status.update(msg);
+  liveLimits.track(msg);
   const was = prev && (prev.state === "running" || prev.state === "stopping");
   const now = msg.state;
   if (was && now !== "running" && now !== "stopping" && prev.session_id) {
@@ -273,6 +276,7 @@ async function init() {
   });
   historyView.bind();
   sessionView.bind();
+  liveLimits.bind();
   run.onSubjectsChanged = (subjects) => historyView.setSubjects(subjects);
   window.addEventListener("hashchange", route);
   route();

@@ -1,6 +1,6 @@
 // The "Run a session" form: subject, controller, trajectory (with preview), safety, backend.
 
-import { ApiError, get, patch, post, query } from "./api.js";
+import { ApiError, del, get, patch, post, query } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { drawPreview } from "./plots.js";
 import { $, $$, debounce, el, field, fmt, labelFor, readInput, setInput } from "./util.js";
@@ -22,7 +22,7 @@ const LIMIT_FIELDS = [
 ];
 
 const GAIN_NAMES = ["kp", "ki", "kd"];
-const LIMIT_NAMES = [
+export const LIMIT_NAMES = [
   "kp_min", "kp_max", "ki_min", "ki_max", "kd_min", "kd_max",
   "kp_rate_max_per_s", "ki_rate_max_per_s", "kd_rate_max_per_s",
 ];
@@ -42,6 +42,7 @@ export class RunView {
     this.subjects = [];
     this.trajValues = {}; // values typed per trajectory kind, kept when switching kinds
     this.previewSeq = 0;
+    this.deleteId = null; // subject named in the open delete confirmation
     this.onSubjectsChanged = () => {};
   }
 
@@ -68,7 +69,7 @@ export class RunView {
     }
     if (keep && this.subjects.some((s) => s.id === keep)) sel.value = String(keep);
     else if (this.subjects.length === 1) sel.value = String(this.subjects[0].id);
-    this.showPlant();
+    this.subjectChanged();
     this.onSubjectsChanged(this.subjects);
     this.schedulePreview();
   }
@@ -76,6 +77,13 @@ export class RunView {
   subject() {
     const id = Number($("#subject-select").value);
     return this.subjects.find((s) => s.id === id) || null;
+  }
+
+  /** The chosen subject changed: its plant, the delete control. */
+  subjectChanged() {
+    this.showPlant();
+    $("#btn-delete-subject").disabled = !this.subject();
+    if (this.deleteId !== null && this.deleteId !== this.subject()?.id) this.cancelDelete();
   }
 
   showPlant() {
@@ -151,13 +159,65 @@ export class RunView {
     try {
       const s = await post("/api/subjects", body);
       box.hidden = true;
+      showGeneral($("#fs-subject"), "", "data-derror-for");
       await this.loadSubjects(s.id);
       $("#subject-select").value = String(s.id);
-      this.showPlant();
+      this.subjectChanged();
       this.schedulePreview();
       this.notify(`Subject ${s.code} created.`);
     } catch (err) {
       this.showSubjectErrors(box, err, "data-serror-for", "data-spath");
+    }
+  }
+
+  /** Ask in the page (Cancel has the focus) before deleting the chosen subject. */
+  askDelete() {
+    const s = this.subject();
+    showGeneral($("#fs-subject"), "", "data-derror-for");
+    if (!s) return;
+    this.deleteId = s.id;
+    $("#delete-subject-question").textContent =
+      `Delete subject ${s.code}? This cannot be undone. A subject with recorded sessions is not deleted: its records are kept.`;
+    $("#delete-subject").hidden = false;
+    $("#btn-cancel-delete-subject").focus();
+  }
+
+  cancelDelete() {
+    this.deleteId = null;
+    $("#delete-subject").hidden = true;
+  }
+
+  /**
+   * DELETE /api/subjects/{id}, never with cascade: a subject with recorded sessions
+   * answers 409 and stays.
+   */
+  async deleteSubject() {
+    const s = this.subjects.find((x) => x.id === this.deleteId);
+    this.cancelDelete();
+    if (!s) return;
+    const box = $("#fs-subject");
+    const btn = $("#btn-delete-subject");
+    btn.disabled = true;
+    try {
+      await del(`/api/subjects/${s.id}`);
+      await this.loadSubjects();
+      this.notify(`Subject ${s.code} deleted.`);
+    } catch (err) {
+      if (err instanceof ApiError && err.status === 409) {
+        showGeneral(
+          box,
+          `${s.code} was not deleted: a subject with recorded sessions cannot be deleted, so that its clinical ` +
+            `records are kept (server: ${err.message}).`,
+          "data-derror-for",
+        );
+      } else if (err instanceof ApiError && err.status === 404) {
+        showGeneral(box, `${s.code} no longer exists (deleted elsewhere).`, "data-derror-for");
+        await this.loadSubjects().catch(() => {});
+      } else {
+        showGeneral(box, `${s.code} was not deleted: ${err.message}`, "data-derror-for");
+      }
+    } finally {
+      btn.disabled = !this.subject();
     }
   }
 
@@ -381,7 +441,8 @@ export class RunView {
   // --------------------------------------------------------------------- bind
   bind() {
     $("#subject-select").addEventListener("change", () => {
-      this.showPlant();
+      showGeneral($("#fs-subject"), "", "data-derror-for");
+      this.subjectChanged();
       this.schedulePreview();
     });
     $("#btn-new-subject").addEventListener("click", () => {
@@ -392,6 +453,9 @@ export class RunView {
       $("#new-subject").hidden = true;
     });
     $("#btn-create-subject").addEventListener("click", () => this.createSubject());
+    $("#btn-delete-subject").addEventListener("click", () => this.askDelete());
+    $("#btn-confirm-delete-subject").addEventListener("click", () => this.deleteSubject());
+    $("#btn-cancel-delete-subject").addEventListener("click", () => this.cancelDelete());
     $("#btn-save-plant").addEventListener("click", () => this.savePlant(false));
     $("#btn-reset-plant").addEventListener("click", () => this.savePlant(true));
     $("#ctl-preset").addEventListener("change", () => this.applyControllerPreset());
