@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import time
@@ -134,6 +135,33 @@ def test_killed_control_process_has_its_motor_released(monkeypatch: pytest.Monke
     assert out.end.reason.endswith("; motor released"), out.end.reason
     assert runner.motor_released is True
     assert [runner.backend_options] == RELEASES
+
+
+def test_hung_control_process_is_killed_and_its_motor_released(monkeypatch: pytest.MonkeyPatch) -> None:
+    """SIGSTOP freezes the control process for real: no tick, no answer, no exit."""
+    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.runtime_helpers:record_release")
+    RELEASES.clear()
+    runner = make(Hold(angle_rad=-0.8, duration_s=30.0))
+    assert runner.hang_timeout_s == 0.5
+    runner.start()
+    time.sleep(1.0)
+    pid = runner.child_pid
+    assert pid is not None
+    t_freeze = time.monotonic()
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        assert runner.finished.wait(5.0)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    elapsed_s = time.monotonic() - t_freeze
+    out = collect(runner)  # type: ignore[arg-type]
+    assert out.end.data["status"] == SessionStatus.FAULTED
+    assert "stopped responding" in out.end.reason and out.end.reason.endswith("; motor released"), out.end.reason
+    assert [runner.backend_options] == RELEASES
+    assert 0.5 <= elapsed_s < 2.0, elapsed_s
+    ticks = out.samples["tick"].astype(int)
+    assert np.array_equal(ticks, np.arange(len(ticks)))  # what it wrote before the freeze is kept
 
 
 def test_normal_end_releases_nothing(monkeypatch: pytest.MonkeyPatch) -> None:

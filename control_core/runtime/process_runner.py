@@ -22,7 +22,8 @@ runs with:
 
 The actuator is built in the child from its backend name and options (a CAN bus or an
 emulated motor cannot cross a process boundary). If the parent dies, the child sees
-its command pipe close and e-stops; if the child dies, the parent releases the motor
+its command pipe close and e-stops; if the child dies, or hangs (no tick for
+``hang_timeout_s``; it is then killed), the parent releases the motor
 from a connection of its own when the backend's motor outlives the child (``can``: the
 firmware keeps applying the last command; see
 :func:`~control_core.actuators.registry.release_actuator`) and ends the session as
@@ -58,6 +59,7 @@ from control_core.runtime.telemetry import (
 )
 from control_core.runtime.timing import TimingStats
 from control_core.safety import SafetyLimits
+from control_core.validation import require_positive
 
 _log = logging.getLogger(__name__)
 
@@ -68,6 +70,8 @@ N_FIELDS = len(SAMPLE_FIELDS)
 TIMING_EVERY_S = 0.5
 START_TIMEOUT_S = 30.0
 ESTOP_REASON_BYTES = 256
+HANG_TIMEOUT_S = 0.5
+"""Default for ``hang_timeout_s``: five times the longest host stall measured here (~0.1 s)."""
 
 
 def _row_sample(row: list[float]) -> Sample:
@@ -177,6 +181,8 @@ class ProcessSessionRunner:
         sample_queue: Where per-tick samples go (bounded; created when None).
         event_queue: Where events go (created when None).
         on_finish: Called (from the reader thread) with the final status and reason.
+        hang_timeout_s: A running control process that writes no tick for this long is
+            taken as hung: it is killed and its motor released, as if it had died.
 
     Concurrency: every public method may be called from any thread.
     """
@@ -190,7 +196,10 @@ class ProcessSessionRunner:
         sample_queue: queue.Queue[Sample] | None = None,
         event_queue: queue.Queue[Event] | None = None,
         on_finish: Callable[[SessionStatus, str], None] | None = None,
+        hang_timeout_s: float = HANG_TIMEOUT_S,
     ) -> None:
+        require_positive("hang_timeout_s", hang_timeout_s)
+        self.hang_timeout_s = hang_timeout_s
         self.backend = backend
         self.backend_options = dict(backend_options)
         self.config = config
@@ -217,6 +226,7 @@ class ProcessSessionRunner:
         self.reason = ""
         self.dropped_samples = 0
         self.start_angle_rad = float("nan")
+        self._hung_for_s: float | None = None
         self.motor_released: bool | None = None
         """After the child died: whether the motor confirmed its release (None: not needed)."""
         self.finished = threading.Event()
@@ -428,6 +438,7 @@ class ProcessSessionRunner:
         conn = self._evt_recv
         assert conn is not None
         ended = False
+        last_n, last_tick_s = self._read_n, time.monotonic()
         try:
             while not ended:
                 try:
@@ -445,10 +456,22 @@ class ProcessSessionRunner:
                     self._child_died()
                     return
                 self._drain_ring()
+                now_s = time.monotonic()
+                if self._read_n != last_n:
+                    last_n, last_tick_s = self._read_n, now_s
+                elif not ended and self._hung_for_s is None and now_s - last_tick_s > self.hang_timeout_s:
+                    self._kill_hung(now_s - last_tick_s)  # the pipe then reads EOF: _child_died
         finally:
             if self._process is not None:
                 self._process.join(5.0)
             self._finish()
+
+    def _kill_hung(self, silent_s: float) -> None:
+        self._hung_for_s = silent_s
+        _log.error("control process wrote no tick for %.2f s: killing it", silent_s)
+        if self._process is not None:
+            with contextlib.suppress(OSError, ValueError):
+                self._process.kill()
 
     def _release_motor(self) -> str:
         """Release the motor after the child died; what happened, for the reason."""
@@ -469,7 +492,11 @@ class ProcessSessionRunner:
             self._process.join(1.0)
         code = self._process.exitcode if self._process is not None else None
         released = self._release_motor()
-        self.reason = f"the control process ended unexpectedly (exit code {code}){released}"
+        if self._hung_for_s is not None:
+            what = f"the control process stopped responding (no tick for {self._hung_for_s:.2f} s) and was killed"
+        else:
+            what = f"the control process ended unexpectedly (exit code {code})"
+        self.reason = what + released
         tick = self._last_row[0] if self._last_row else 0
         t = self._last_row[1] if self._last_row else 0.0
         self.events.put(Event(EventKind.SAFETY_TRIP, tick, t, self.reason))
