@@ -17,7 +17,7 @@ from control_core.runtime.runner import RunConfig, StartRefusedError
 from control_core.runtime.telemetry import EventKind, SampleFlag, SessionStatus
 from control_core.subject import subject_preset
 from control_core.trajectories import Hold, Sine
-from tests.runtime_helpers import RELEASES, collect, tolerant
+from tests.runtime_helpers import RELEASES, RunOutput, collect, tolerant
 
 
 def make(trajectory: Sine | Hold, initial_angle_rad: float = -0.8, backend: str = "sim") -> ProcessSessionRunner:
@@ -95,21 +95,36 @@ def test_operator_stop_and_new_limits_cross_the_process_boundary() -> None:
     assert len(out.events_of(EventKind.LIMITS_CHANGED)) == 1
 
 
-def test_killed_control_process_ends_the_session_as_faulted() -> None:
+def hold_then_signal(sig: signal.Signals) -> tuple[ProcessSessionRunner, RunOutput, float]:
+    """Run a hold for 1 s, send ``sig`` to the control process; the runner, its output and
+    the seconds from the signal to ``finished``."""
     runner = make(Hold(angle_rad=-0.8, duration_s=30.0))
     runner.start()
     time.sleep(1.0)
+    assert not RELEASES  # nothing released while the control process runs
     pid = runner.child_pid
     assert pid is not None
-    os.kill(pid, signal.SIGKILL)
-    assert runner.finished.wait(5.0)
+    t_signal = time.monotonic()
+    os.kill(pid, sig)
+    try:
+        assert runner.finished.wait(5.0)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    elapsed_s = time.monotonic() - t_signal
     out = collect(runner)  # type: ignore[arg-type]
     assert out.end.data["status"] == SessionStatus.FAULTED
+    ticks = out.samples["tick"].astype(int)
+    assert np.array_equal(ticks, np.arange(len(ticks)))  # what it wrote before is kept
+    assert len(ticks) > 800
+    return runner, out, elapsed_s
+
+
+def test_killed_control_process_ends_the_session_as_faulted() -> None:
+    RELEASES.clear()
+    runner, out, _ = hold_then_signal(signal.SIGKILL)
     assert "control process ended unexpectedly" in out.end.reason
     assert runner.motor_released is None  # a simulated leg dies with the process
-    ticks = out.samples["tick"].astype(int)
-    assert np.array_equal(ticks, np.arange(len(ticks)))
-    assert len(ticks) > 800
 
 
 def test_killed_control_process_has_its_motor_released(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -122,16 +137,7 @@ def test_killed_control_process_has_its_motor_released(monkeypatch: pytest.Monke
     """
     monkeypatch.setitem(registry.RELEASERS, "sim", "tests.runtime_helpers:record_release")
     RELEASES.clear()
-    runner = make(Hold(angle_rad=-0.8, duration_s=30.0))
-    runner.start()
-    time.sleep(1.0)
-    assert not RELEASES  # nothing released while the control process runs
-    pid = runner.child_pid
-    assert pid is not None
-    os.kill(pid, signal.SIGKILL)
-    assert runner.finished.wait(5.0)
-    out = collect(runner)  # type: ignore[arg-type]
-    assert out.end.data["status"] == SessionStatus.FAULTED
+    runner, out, _ = hold_then_signal(signal.SIGKILL)
     assert out.end.reason.endswith("; motor released"), out.end.reason
     assert runner.motor_released is True
     assert [runner.backend_options] == RELEASES
@@ -141,27 +147,11 @@ def test_hung_control_process_is_killed_and_its_motor_released(monkeypatch: pyte
     """SIGSTOP freezes the control process for real: no tick, no answer, no exit."""
     monkeypatch.setitem(registry.RELEASERS, "sim", "tests.runtime_helpers:record_release")
     RELEASES.clear()
-    runner = make(Hold(angle_rad=-0.8, duration_s=30.0))
+    runner, out, elapsed_s = hold_then_signal(signal.SIGSTOP)
     assert runner.hang_timeout_s == 0.5
-    runner.start()
-    time.sleep(1.0)
-    pid = runner.child_pid
-    assert pid is not None
-    t_freeze = time.monotonic()
-    os.kill(pid, signal.SIGSTOP)
-    try:
-        assert runner.finished.wait(5.0)
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGKILL)
-    elapsed_s = time.monotonic() - t_freeze
-    out = collect(runner)  # type: ignore[arg-type]
-    assert out.end.data["status"] == SessionStatus.FAULTED
     assert "stopped responding" in out.end.reason and out.end.reason.endswith("; motor released"), out.end.reason
     assert [runner.backend_options] == RELEASES
     assert 0.5 <= elapsed_s < 2.0, elapsed_s
-    ticks = out.samples["tick"].astype(int)
-    assert np.array_equal(ticks, np.arange(len(ticks)))  # what it wrote before the freeze is kept
 
 
 def test_normal_end_releases_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
