@@ -19,8 +19,9 @@ import can
 import pytest
 
 from control_core.actuators.base import ActuatorInitError, ActuatorReading
-from control_core.actuators.can_emulator import EmulatedAkMitMotor, EmulatedAkMotor
-from control_core.actuators.can_emulator import create as create_emulated
+from control_core.actuators.can_emulated import EmulatedAkMitMotor
+from control_core.actuators.can_emulated import create as create_emulated
+from control_core.actuators.can_emulator import EmulatedAkMotor
 from control_core.actuators.can_mit import AkMitMotor
 from control_core.actuators.mit_codec import (
     ENTER_MOTOR_MODE,

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from control_core.actuators.can_emulator import EmulatedAkMitMotor
+from control_core.actuators.can_emulated import EmulatedAkMitMotor
 from control_core.runtime.runner import SessionRunner
 from control_core.runtime.telemetry import SampleFlag, SessionStatus
 from control_core.trajectories import Hold, Sine

@@ -21,7 +21,7 @@ from control_core.actuators.base import Actuator
 BACKENDS: dict[str, str] = {
     "sim": "control_core.actuators.sim:create",
     "can": "control_core.actuators.can_mit:create",
-    "can-emulated": "control_core.actuators.can_emulator:create",
+    "can-emulated": "control_core.actuators.can_emulated:create",
 }
 
 
