@@ -6,6 +6,7 @@ import contextlib
 import os
 import signal
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,10 +21,18 @@ from control_core.trajectories import Hold, Sine
 from tests.runtime_helpers import RELEASES, RunOutput, collect, tolerant
 
 
-def make(trajectory: Sine | Hold, initial_angle_rad: float = -0.8, backend: str = "sim") -> ProcessSessionRunner:
+def make(
+    trajectory: Sine | Hold,
+    initial_angle_rad: float = -0.8,
+    backend: str = "sim",
+    *,
+    backend_options: dict[str, Any] | None = None,
+    **runner_options: Any,
+) -> ProcessSessionRunner:
     plant = subject_preset("A").plant()
     cfg = RunConfig(controller=controller_preset("apsmc"), trajectory=trajectory, safety=tolerant())
-    return ProcessSessionRunner(backend, {"plant": plant, "initial_angle_rad": initial_angle_rad}, cfg)
+    options = {"plant": plant, "initial_angle_rad": initial_angle_rad, **(backend_options or {})}
+    return ProcessSessionRunner(backend, options, cfg, **runner_options)
 
 
 def test_tracks_and_completes_with_every_sample_delivered() -> None:
@@ -152,6 +161,30 @@ def test_hung_control_process_is_killed_and_its_motor_released(monkeypatch: pyte
     assert "stopped responding" in out.end.reason and out.end.reason.endswith("; motor released"), out.end.reason
     assert [runner.backend_options] == RELEASES
     assert 0.5 <= elapsed_s < 2.0, elapsed_s
+
+
+def test_a_slow_actuator_stop_after_the_last_tick_is_not_taken_for_a_hang(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.runtime_helpers:record_release")
+    RELEASES.clear()
+    runner = make(Sine(duration_s=0.5), backend_options={"stop_delay_s": 1.5})
+    runner.start()
+    out = collect(runner)  # type: ignore[arg-type]
+    assert out.end.data["status"] == SessionStatus.COMPLETED, out.end.reason
+    assert not RELEASES and runner.motor_released is None
+
+
+def test_an_actuator_stop_that_never_ends_is_killed_and_released(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.runtime_helpers:record_release")
+    RELEASES.clear()
+    runner = make(Sine(duration_s=0.5), backend_options={"stop_delay_s": 60.0}, teardown_timeout_s=1.0)
+    runner.start()
+    assert runner.finished.wait(10.0)
+    out = collect(runner)  # type: ignore[arg-type]
+    assert out.end.data["status"] == SessionStatus.FAULTED
+    assert "still stopping the actuator" in out.end.reason, out.end.reason
+    assert out.end.reason.endswith("; motor released")
+    assert [runner.backend_options] == RELEASES
+    assert len(out.samples["tick"]) >= 490  # the whole run is kept
 
 
 def test_normal_end_releases_nothing(monkeypatch: pytest.MonkeyPatch) -> None:

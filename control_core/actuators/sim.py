@@ -19,6 +19,7 @@ from control_core.plant import (
     plant_step,
 )
 from control_core.subject import PlantParams
+from control_core.validation import require_non_negative
 
 
 class SimulatedLeg(Actuator):
@@ -31,6 +32,8 @@ class SimulatedLeg(Actuator):
         torque_limit_nm: Command clamp; defaults to the plant's actuator limit.
         encoder: Measurement model.
         substeps: Plant integration sub-steps per period.
+        stop_delay_s: How long ``stop()`` takes (0: at once). A slow shutdown, for testing
+            what waits for one (a real bus shutdown or a trace flush takes time).
     """
 
     name = "sim"
@@ -44,6 +47,7 @@ class SimulatedLeg(Actuator):
         torque_limit_nm: float | None = None,
         encoder: EncoderParams | None = None,
         substeps: int = 4,
+        stop_delay_s: float = 0.0,
     ) -> None:
         super().__init__(torque_limit_nm=torque_limit_nm or plant.torque_limit_nm)
         self.plant = plant
@@ -53,6 +57,8 @@ class SimulatedLeg(Actuator):
         self.state = PlantState(initial_angle_rad, 0.0)
         self._meas: MeasurementState = measure_init(self.encoder, initial_angle_rad)
         self._tau_h_nm = 0.0
+        require_non_negative("stop_delay_s", stop_delay_s)
+        self.stop_delay_s = stop_delay_s
 
     def set_wearer_torque(self, tau_h_nm: float) -> None:
         self._tau_h_nm = tau_h_nm
@@ -77,6 +83,8 @@ class SimulatedLeg(Actuator):
 
     def _stop(self) -> None:
         self.last_command_nm = 0.0
+        if self.stop_delay_s > 0.0:
+            time.sleep(self.stop_delay_s)
 
 
 def create(
@@ -85,7 +93,14 @@ def create(
     period_s: float = 0.001,
     initial_angle_rad: float = -1.5,
     torque_limit_nm: float | None = None,
+    stop_delay_s: float = 0.0,
     **_: object,
 ) -> SimulatedLeg:
     """Registry factory for ``sim``."""
-    return SimulatedLeg(plant, period_s=period_s, initial_angle_rad=initial_angle_rad, torque_limit_nm=torque_limit_nm)
+    return SimulatedLeg(
+        plant,
+        period_s=period_s,
+        initial_angle_rad=initial_angle_rad,
+        torque_limit_nm=torque_limit_nm,
+        stop_delay_s=stop_delay_s,
+    )

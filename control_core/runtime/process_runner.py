@@ -72,6 +72,10 @@ START_TIMEOUT_S = 30.0
 ESTOP_REASON_BYTES = 256
 HANG_TIMEOUT_S = 0.5
 """Default for ``hang_timeout_s``: five times the longest host stall measured here (~0.1 s)."""
+TEARDOWN_TIMEOUT_S = 10.0
+"""Default for ``teardown_timeout_s``: longest the child may take, after its last tick, to
+stop the actuator and report the end (a CAN bus shutdown, a trace file flushed: its
+writer is given 5 s)."""
 
 
 def _row_sample(row: list[float]) -> Sample:
@@ -136,6 +140,7 @@ def _child_main(
         event_queue=out,
         estop_flag=estop_flag,
         estop_reason=lambda: bytes(estop_text).rstrip(b"\0").decode("utf-8", "replace"),
+        on_loop_end=lambda: out.send(("loop_ended",)),
     )
     try:
         reading = runner.start()
@@ -182,7 +187,10 @@ class ProcessSessionRunner:
         event_queue: Where events go (created when None).
         on_finish: Called (from the reader thread) with the final status and reason.
         hang_timeout_s: A running control process that writes no tick for this long is
-            taken as hung: it is killed and its motor released, as if it had died.
+            taken as hung: it is killed and its motor released, as if it had died. Once
+            its loop has ended, stopping the actuator may take up to ``teardown_timeout_s``
+            after the last tick instead.
+        teardown_timeout_s: See ``hang_timeout_s``.
 
     Concurrency: every public method may be called from any thread.
     """
@@ -197,9 +205,12 @@ class ProcessSessionRunner:
         event_queue: queue.Queue[Event] | None = None,
         on_finish: Callable[[SessionStatus, str], None] | None = None,
         hang_timeout_s: float = HANG_TIMEOUT_S,
+        teardown_timeout_s: float = TEARDOWN_TIMEOUT_S,
     ) -> None:
         require_positive("hang_timeout_s", hang_timeout_s)
+        require_positive("teardown_timeout_s", teardown_timeout_s)
         self.hang_timeout_s = hang_timeout_s
+        self.teardown_timeout_s = teardown_timeout_s
         self.backend = backend
         self.backend_options = dict(backend_options)
         self.config = config
@@ -227,6 +238,7 @@ class ProcessSessionRunner:
         self.dropped_samples = 0
         self.start_angle_rad = float("nan")
         self._hung_for_s: float | None = None
+        self._loop_ended = False
         self.motor_released: bool | None = None
         """After the child died: whether the motor confirmed its release (None: not needed)."""
         self.finished = threading.Event()
@@ -433,6 +445,8 @@ class ProcessSessionRunner:
             self.events.put(event)
         elif kind == "timing":
             self._timing = dict(message[1])
+        elif kind == "loop_ended":
+            self._loop_ended = True
 
     def _read_loop(self) -> None:
         conn = self._evt_recv
@@ -459,8 +473,10 @@ class ProcessSessionRunner:
                 now_s = time.monotonic()
                 if self._read_n != last_n:
                     last_n, last_tick_s = self._read_n, now_s
-                elif not ended and self._hung_for_s is None and now_s - last_tick_s > self.hang_timeout_s:
-                    self._kill_hung(now_s - last_tick_s)  # the pipe then reads EOF: _child_died
+                elif not ended and self._hung_for_s is None:
+                    limit_s = self.teardown_timeout_s if self._loop_ended else self.hang_timeout_s
+                    if now_s - last_tick_s > limit_s:
+                        self._kill_hung(now_s - last_tick_s)  # the pipe then reads EOF: _child_died
         finally:
             if self._process is not None:
                 self._process.join(5.0)
@@ -492,7 +508,12 @@ class ProcessSessionRunner:
             self._process.join(1.0)
         code = self._process.exitcode if self._process is not None else None
         released = self._release_motor()
-        if self._hung_for_s is not None:
+        if self._hung_for_s is not None and self._loop_ended:
+            what = (
+                f"the control process was still stopping the actuator {self._hung_for_s:.1f} s after its"
+                " last tick and was killed"
+            )
+        elif self._hung_for_s is not None:
             what = f"the control process stopped responding (no tick for {self._hung_for_s:.2f} s) and was killed"
         else:
             what = f"the control process ended unexpectedly (exit code {code})"

@@ -111,6 +111,8 @@ class SessionRunner:
         estop_reason: Reads the reason of an e-stop raised through ``estop_flag``.
         clock: Monotonic clock.
         on_finish: Called from the loop thread with the final status and reason.
+        on_loop_end: Called from the loop thread after the last tick, before the
+            actuator is stopped (which may take a while: bus shutdown, trace flush).
 
     Concurrency: :meth:`stop`, :meth:`estop`, :meth:`fault`, :meth:`update_safety_limits`,
     :meth:`update_gain_limits`, :meth:`snapshot` and :meth:`timing` may be called from any
@@ -128,6 +130,7 @@ class SessionRunner:
         estop_reason: Callable[[], str] | None = None,
         clock: Callable[[], float] = time.monotonic,
         on_finish: Callable[[SessionStatus, str], None] | None = None,
+        on_loop_end: Callable[[], None] | None = None,
     ) -> None:
         self.actuator = actuator
         self.config = config
@@ -137,6 +140,7 @@ class SessionRunner:
         self._estop_reason_source = estop_reason
         self._clock = clock
         self._on_finish = on_finish
+        self._on_loop_end = on_loop_end
         self._commands: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self._estop_requested = False
         self._estop_reason = "e-stop"
@@ -420,6 +424,9 @@ class SessionRunner:
             # Timing of the loop itself, before the actuator's shutdown takes its time.
             pacer.finish()
             timing = pacer.stats().as_dict()
+            if self._on_loop_end is not None:
+                with contextlib.suppress(Exception):
+                    self._on_loop_end()
             # Whatever went wrong above, the motor is commanded to zero and leaves its
             # active mode; a failure here must not kill the thread before END is sent.
             with contextlib.suppress(Exception):
