@@ -188,11 +188,11 @@ def test_stop_is_safe_when_the_bus_is_already_dead() -> None:
 
 def test_release_from_a_new_connection_disables_a_motor_left_driving(tmp_path: Path) -> None:
     """What the server does when the control process died with the motor in motor mode."""
-    emulator = EmulatedAkMotor(PLANT)
+    emulator = EmulatedAkMotor(PLANT, realtime_priority=49)  # as the can-emulated backend asks
     emulator.start()
     dead_bus = can.Bus(interface="virtual", channel=emulator.channel, ignore_config=True)
     try:
-        driver = AkMitMotor(bus=dead_bus, motor_id=emulator.motor_id)
+        driver = AkMitMotor(bus=dead_bus, motor_id=emulator.motor_id, reply_timeout_s=ROOMY_TIMEOUT_S)
         driver.start()
         driver.write(4.0)
         assert driver.read().fresh
@@ -215,7 +215,8 @@ def test_release_reports_a_motor_that_does_not_answer() -> None:
     channel = f"nobody-{uuid.uuid4().hex}"
     t0 = time.monotonic()
     assert release_actuator("can", interface="virtual", channel=channel, motor_id=1) is False
-    assert time.monotonic() - t0 < 1.0
+    assert time.monotonic() - t0 < 3.0  # 3 attempts of 2 frames, 0.2 s each
+    assert release_actuator("can", interface="no-such-interface", channel=channel) is False
     assert release_actuator("sim", plant=PLANT) is None  # nothing outlives the process
     assert release_actuator("can-emulated", plant=PLANT) is None
 

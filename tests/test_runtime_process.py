@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import threading
 import time
 from typing import Any
 
@@ -56,11 +57,14 @@ def test_tracks_and_completes_with_every_sample_delivered() -> None:
     assert runner.timing().realtime_priority in (True, False)
 
 
-def test_start_refused_outside_range_of_motion() -> None:
+def test_start_refused_outside_range_of_motion(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.runtime_helpers:record_release")
+    RELEASES.clear()
     runner = make(Sine(), initial_angle_rad=0.4)
     with pytest.raises(StartRefusedError, match="outside the range of motion"):
         runner.start()
     assert runner.state == "finished"
+    assert not RELEASES  # a child that refuses has stopped its actuator itself
 
 
 def test_unknown_backend_option_is_refused_at_start() -> None:
@@ -185,6 +189,32 @@ def test_an_actuator_stop_that_never_ends_is_killed_and_released(monkeypatch: py
     assert out.end.reason.endswith("; motor released")
     assert [runner.backend_options] == RELEASES
     assert len(out.samples["tick"]) >= 490  # the whole run is kept
+
+
+def test_control_process_dying_while_starting_has_its_motor_released(monkeypatch: pytest.MonkeyPatch) -> None:
+    """It may already have entered motor mode: the parent releases the motor."""
+    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.runtime_helpers:record_release")
+    RELEASES.clear()
+    runner = make(Hold(angle_rad=-0.8, duration_s=30.0))
+    errors: list[BaseException] = []
+
+    def start() -> None:
+        try:
+            runner.start()
+        except BaseException as exc:
+            errors.append(exc)
+
+    starter = threading.Thread(target=start)
+    starter.start()
+    deadline = time.monotonic() + 10.0
+    while runner.child_pid is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.001)
+    os.kill(runner.child_pid, signal.SIGKILL)  # long before it can report "started"
+    starter.join(20.0)
+    assert len(errors) == 1 and isinstance(errors[0], StartRefusedError), errors
+    assert str(errors[0]).endswith("; motor released"), errors[0]
+    assert [runner.backend_options] == RELEASES
 
 
 def test_normal_end_releases_nothing(monkeypatch: pytest.MonkeyPatch) -> None:

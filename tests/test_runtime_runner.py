@@ -266,6 +266,9 @@ def test_new_limits_take_effect_and_are_recorded() -> None:
     time.sleep(1.2)
     runner.update_gain_limits(GainLimits(kp_min=50, kp_max=310))
     runner.update_safety_limits(tolerant(tracking_error_limit_rad=0.7))
+    # The limits last given, before the loop has taken them: a second change in the same
+    # tick merges onto this one, not onto the limits it replaces.
+    assert runner.safety_limits.tracking_error_limit_rad == 0.7
     time.sleep(0.5)
     snap = runner.snapshot()
     runner.stop()

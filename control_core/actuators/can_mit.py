@@ -273,26 +273,45 @@ class AkMitMotor(Actuator):
         finally:
             self._close()
 
-    def release(self) -> bool:
+    def release(self, *, attempts: int = 3, timeout_s: float = 0.2) -> bool:
         """Zero the torque and take the motor out of motor mode, without a session.
 
         For a process other than the one that drove the motor, once that one has died:
-        the firmware keeps applying the last command until it is told otherwise. Sends
-        what :meth:`stop` sends (a zero-torque command, then exit motor mode) on a bus of
-        its own, and closes it. Never raises.
+        the firmware keeps applying the last command until it is told otherwise. On a bus
+        of its own, up to ``attempts`` times until the motor answers the exit frame:
+        a zero-torque command (its reply awaited up to ``timeout_s``, so it cannot be
+        taken for the exit frame's), then exit motor mode (reply awaited up to
+        ``timeout_s``). The exit frame is sent even when the zero-torque command could
+        not be. The bus is closed at the end. Never raises.
 
         Returns:
             True when the motor answered the exit frame.
         """
         if self.active:
-            raise ActuatorOperationError(f"{self.name}: release is for a motor this driver has not started")
+            _log.error("%s: motor %d: release() is for a motor this driver has not started", self.name, self.motor_id)
+            return False
         try:
             self._open()
         except ActuatorInitError:
             _log.warning("%s: motor %d: cannot open the bus to release it", self.name, self.motor_id, exc_info=True)
             return False
-        self._stop()
-        return self.exit_confirmed
+        self.last_command_nm = 0.0
+        self.exit_confirmed = False
+        try:
+            for _attempt in range(attempts):
+                for frame in (pack_command(self.ranges, 0.0, 0.0, 0.0, 0.0, 0.0), EXIT_MOTOR_MODE):
+                    try:
+                        self._send(frame)
+                        answered = self._exchange(timeout_s).fresh
+                    except Exception:
+                        _log.warning("%s: motor %d: release frame failed", self.name, self.motor_id, exc_info=True)
+                        answered = False
+                    if frame == EXIT_MOTOR_MODE and answered:
+                        self.exit_confirmed = True
+                        return True
+            return False
+        finally:
+            self._close()
 
     def set_zero(self) -> ActuatorReading:
         """Make the current position the motor's zero (calibration, leg at a known pose).
@@ -481,9 +500,14 @@ def release(**options: Any) -> bool:
     """Registry releaser for ``can``: :meth:`AkMitMotor.release` on the bus ``options`` name.
 
     ``options`` are those the session's :func:`create` was given; a ``trace_path`` is
-    left out so the session's trace file is kept as the session wrote it.
+    left out so the session's trace file is kept as the session wrote it. Never raises.
     """
-    return create(**{name: value for name, value in options.items() if name != "trace_path"}).release()
+    try:
+        driver = create(**{name: value for name, value in options.items() if name != "trace_path"})
+    except Exception:
+        _log.exception("can: cannot build the driver to release the motor")
+        return False
+    return driver.release()
 
 
 _DRIVER_OPTIONS = frozenset(inspect.signature(AkMitMotor.__init__).parameters) - {"self"}

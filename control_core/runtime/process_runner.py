@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import multiprocessing
 import multiprocessing.connection
 import queue
@@ -72,6 +73,8 @@ START_TIMEOUT_S = 30.0
 ESTOP_REASON_BYTES = 256
 HANG_TIMEOUT_S = 0.5
 """Default for ``hang_timeout_s``: five times the longest host stall measured here (~0.1 s)."""
+KILL_WAIT_S = 2.0
+"""Longest the parent waits for a killed child's pipe to close before it ends the session."""
 TEARDOWN_TIMEOUT_S = 10.0
 """Default for ``teardown_timeout_s``: longest the child may take, after its last tick, to
 stop the actuator and report the end (a CAN bus shutdown, a trace file flushed: its
@@ -281,19 +284,19 @@ class ProcessSessionRunner:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not evt_recv.poll(min(remaining, 0.1)):
                 if not proc.is_alive() or remaining <= 0:
-                    self._abandon()
-                    raise StartRefusedError("the control process did not start")
+                    released = self._abandon(kill=True)
+                    raise StartRefusedError(f"the control process did not start{released}")
                 continue
             try:
                 message = evt_recv.recv()
             except (EOFError, OSError):
-                self._abandon()
-                raise StartRefusedError("the control process ended while starting") from None
+                released = self._abandon(kill=True)
+                raise StartRefusedError(f"the control process ended while starting{released}") from None
             if message[0] == "started":
                 self.start_angle_rad = float(message[1])
                 break
             if message[0] == "refused":
-                self._abandon()
+                self._abandon(kill=False)
                 raise StartRefusedError(str(message[1]))
             self._handle(message)
         self._state = "running"
@@ -301,18 +304,30 @@ class ProcessSessionRunner:
         self._reader.start()
         return self.start_angle_rad
 
-    def _abandon(self) -> None:
+    def _abandon(self, *, kill: bool) -> str:
+        """End a start that failed; what the motor release did, for the message.
+
+        ``kill``: the child failed without refusing in order (it died, or did not start
+        in time); it is killed at once and its motor released, as it may have entered
+        motor mode. A child that refused has stopped its actuator and exits by itself.
+        """
         proc = self._process
+        released = ""
         if proc is not None:
-            proc.join(5.0)
+            if kill and proc.is_alive():
+                proc.kill()
+            proc.join(1.0 if kill else 5.0)
             if proc.is_alive():
                 proc.kill()
                 proc.join(1.0)
-                self._release_motor()
+                kill = True
+            if kill:
+                released = self._release_motor()
         for conn in (self._cmd_send, self._evt_recv):
             if conn is not None:
                 conn.close()
         self._state = "finished"
+        return released
 
     # ----- commands -----------------------------------------------------------------
 
@@ -453,6 +468,7 @@ class ProcessSessionRunner:
         assert conn is not None
         ended = False
         last_n, last_tick_s = self._read_n, time.monotonic()
+        killed_s = math.inf
         try:
             while not ended:
                 try:
@@ -473,10 +489,20 @@ class ProcessSessionRunner:
                 now_s = time.monotonic()
                 if self._read_n != last_n:
                     last_n, last_tick_s = self._read_n, now_s
-                elif not ended and self._hung_for_s is None:
+                elif ended:
+                    pass
+                elif self._hung_for_s is None:
                     limit_s = self.teardown_timeout_s if self._loop_ended else self.hang_timeout_s
-                    if now_s - last_tick_s > limit_s:
+                    # The counter is read again: this thread may itself have been held up
+                    # between the drain and the clock.
+                    if now_s - last_tick_s > limit_s and self._ring_counter.value == last_n:
                         self._kill_hung(now_s - last_tick_s)  # the pipe then reads EOF: _child_died
+                        killed_s = now_s
+                elif now_s - killed_s > KILL_WAIT_S:
+                    # Killed, yet the pipe is still open (a child stuck in the kernel, which
+                    # SIGKILL waits on): end the session and release the motor regardless.
+                    self._child_died()
+                    return
         finally:
             if self._process is not None:
                 self._process.join(5.0)
@@ -503,11 +529,12 @@ class ProcessSessionRunner:
 
     def _child_died(self) -> None:
         self._drain_ring()
-        self.status = SessionStatus.FAULTED
+        self._state = "stopping"
         if self._process is not None:
             self._process.join(1.0)
         code = self._process.exitcode if self._process is not None else None
         released = self._release_motor()
+        self.status = SessionStatus.FAULTED
         if self._hung_for_s is not None and self._loop_ended:
             what = (
                 f"the control process was still stopping the actuator {self._hung_for_s:.1f} s after its"
@@ -532,10 +559,11 @@ class ProcessSessionRunner:
         )
 
     def _finish(self) -> None:
-        for conn in (self._cmd_send, self._evt_recv):
-            if conn is not None:
-                with contextlib.suppress(OSError):
-                    conn.close()
+        with self._send_lock:  # no command is being written to the pipe as it closes
+            for conn in (self._cmd_send, self._evt_recv):
+                if conn is not None:
+                    with contextlib.suppress(OSError):
+                        conn.close()
         self._state = "finished"
         self.finished.set()
         if self._on_finish is not None:

@@ -111,8 +111,9 @@ class SessionRunner:
         estop_reason: Reads the reason of an e-stop raised through ``estop_flag``.
         clock: Monotonic clock.
         on_finish: Called from the loop thread with the final status and reason.
-        on_loop_end: Called from the loop thread after the last tick, before the
-            actuator is stopped (which may take a while: bus shutdown, trace flush).
+        on_loop_end: Called from the loop thread after the last tick and the final zero
+            torque, before the actuator is stopped (which may take a while: a bus
+            shutdown, a trace flush).
 
     Concurrency: :meth:`stop`, :meth:`estop`, :meth:`fault`, :meth:`update_safety_limits`,
     :meth:`update_gain_limits`, :meth:`snapshot` and :meth:`timing` may be called from any
@@ -146,6 +147,7 @@ class SessionRunner:
         self._estop_reason = "e-stop"
         self.pacer = DeadlinePacer(config.period_s, clock=clock)
         self.supervisor = SafetySupervisor(config.safety)
+        self._safety_limits = config.safety
         self.controller = Controller(config.controller)
         self._thread: threading.Thread | None = None
         self._state = _STATE_IDLE
@@ -207,6 +209,7 @@ class SessionRunner:
 
     def update_safety_limits(self, limits: SafetyLimits) -> None:
         """Replace the supervisor's limits at the next tick (recorded as an event)."""
+        self._safety_limits = limits
         self._commands.put(("safety_limits", limits))
 
     def update_gain_limits(self, limits: GainLimits) -> None:
@@ -231,8 +234,8 @@ class SessionRunner:
 
     @property
     def safety_limits(self) -> SafetyLimits:
-        """The limits the supervisor enforces now."""
-        return self.supervisor.limits
+        """The limits last given: enforced from the next tick at the latest."""
+        return self._safety_limits
 
     def timing(self) -> TimingStats:
         """The loop's timing statistics so far."""
@@ -424,13 +427,13 @@ class SessionRunner:
             # Timing of the loop itself, before the actuator's shutdown takes its time.
             pacer.finish()
             timing = pacer.stats().as_dict()
-            if self._on_loop_end is not None:
-                with contextlib.suppress(Exception):
-                    self._on_loop_end()
             # Whatever went wrong above, the motor is commanded to zero and leaves its
             # active mode; a failure here must not kill the thread before END is sent.
             with contextlib.suppress(Exception):
                 act.write(0.0)
+            if self._on_loop_end is not None:
+                with contextlib.suppress(Exception):
+                    self._on_loop_end()
             try:
                 act.stop()
             except Exception as exc:
