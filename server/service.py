@@ -147,6 +147,7 @@ class ControlService:
         self.can_options = dict(can_options or {})
         self.default_backend = default_backend
         self._start_lock = threading.Lock()
+        self._limits_lock = threading.Lock()
         self._lock_timeout_s = start_lock_timeout_s
         self._active: ActiveSession | None = None
         self._estops = 0
@@ -285,6 +286,11 @@ class ControlService:
         if active is None or active.id != session_id or active.runner.state != "running":
             self.store.get_session(session_id)
             raise ConflictError(f"session {session_id} is not running")
+        with self._limits_lock:  # each change merges onto the one before it
+            return self._update_limits(active, body)
+
+    def _update_limits(self, active: ActiveSession, body: LimitsPatch) -> dict[str, Any]:
+        session_id = active.id
         runner = active.runner
         # Both parts are checked before either is applied: a refused request changes nothing.
         limits = safety = None

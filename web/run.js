@@ -200,8 +200,12 @@ export class RunView {
     btn.disabled = true;
     try {
       await del(`/api/subjects/${s.id}`);
-      await this.loadSubjects();
       this.notify(`Subject ${s.code} deleted.`);
+      try {
+        await this.loadSubjects();
+      } catch (err) {
+        showGeneral(box, `${s.code} was deleted, but the subject list could not be reloaded: ${err.message}`, "data-derror-for");
+      }
     } catch (err) {
       if (err instanceof ApiError && err.status === 409) {
         showGeneral(
