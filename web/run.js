@@ -93,24 +93,18 @@ export class RunView {
     $("#plant-details").hidden = !s;
     if (!s) return;
     const ov = s.plant_overrides || {};
-    for (const [sym, key, label] of PLANT_FIELDS) {
-      const f = field(`plant.${key}`, label, round5(s.plant?.[sym]), { testid: `plant-${sym}` });
+    // One editable field per overridable value: `key` is its name in plant_overrides.
+    const add = (path, key, label, value, testid) => {
+      const f = field(path, label, round5(value), { testid });
       const input = f.querySelector("input");
       input.dataset.ppath = key;
       input.dataset.orig = input.value;
       if (key in ov) f.classList.add("overridden");
       f.querySelector(".field-error").setAttribute("data-perror-for", key);
       box.append(f);
-    }
-    for (const [key, label] of LIMIT_FIELDS) {
-      const f = field(`limits.${key}`, label, round5(s.limits?.[key]), { testid: `plant-${key}` });
-      const input = f.querySelector("input");
-      input.dataset.ppath = key;
-      input.dataset.orig = input.value;
-      if (key in ov) f.classList.add("overridden");
-      f.querySelector(".field-error").setAttribute("data-perror-for", key);
-      box.append(f);
-    }
+    };
+    for (const [sym, key, label] of PLANT_FIELDS) add(`plant.${key}`, key, label, s.plant?.[sym], `plant-${sym}`);
+    for (const [key, label] of LIMIT_FIELDS) add(`limits.${key}`, key, label, s.limits?.[key], `plant-${key}`);
   }
 
   async savePlant(reset = false) {
