@@ -487,10 +487,10 @@ class ProcessSessionRunner:
                     return
                 self._drain_ring()
                 now_s = time.monotonic()
+                if ended:
+                    break
                 if self._read_n != last_n:
                     last_n, last_tick_s = self._read_n, now_s
-                elif ended:
-                    pass
                 elif self._hung_for_s is None:
                     limit_s = self.teardown_timeout_s if self._loop_ended else self.hang_timeout_s
                     # The counter is read again: this thread may itself have been held up
