@@ -193,7 +193,8 @@ def test_missing_things_answer_404(client: httpx.Client) -> None:
 def test_estop_ends_the_session_faulted_within_50_ms(client: httpx.Client, subject_id: int) -> None:
     sid = start(client, subject_id)["id"]
     deadline = time.monotonic() + 5
-    while (status := client.get("/api/status").json())["state"] != "running" or status["t_s"] < 1.2:
+    # "running" comes with t_s None until the loop's first tick has been seen.
+    while (status := client.get("/api/status").json())["state"] != "running" or (status["t_s"] or 0.0) < 1.2:
         assert time.monotonic() < deadline, (status, client.get(f"/api/sessions/{sid}/events").json())
         time.sleep(0.02)
     t_post = time.time()
