@@ -127,7 +127,7 @@ async def _watch_knee(url: str, client: httpx.Client, seconds: float) -> list[tu
                 if m.get("type") == "SetOrientationMessage" and m.get("name") == "/leg/knee":
                     viewer_angle = knee_angle_rad(tuple(m["wxyz"]))
             status = await asyncio.to_thread(lambda: client.get("/api/status").json())
-            if status["state"] == "running" and status["t_s"] > 1.8:
+            if status["state"] == "running" and (status["t_s"] or 0.0) > 1.8:
                 pairs.append((status["q_rad"], viewer_angle))
     return pairs
 
