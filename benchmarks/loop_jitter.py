@@ -224,9 +224,7 @@ def main() -> None:
             r["p99_ratio_to_bare"] <= 2.0 for n, r in results.items() if n.endswith("+load") and n != "bare+load"
         ),
         "loaded_p99_within_2x_bare_loaded": all(
-            r["p99_ratio_to_bare_loaded"] <= 2.0
-            for n, r in results.items()
-            if n.endswith("+load") and n != "bare+load"
+            r["p99_ratio_to_bare_loaded"] <= 2.0 for n, r in results.items() if n.endswith("+load") and n != "bare+load"
         ),
     }
     print("targets: " + ", ".join(f"{k}={'yes' if v else 'NO'}" for k, v in targets.items()))

@@ -1,6 +1,6 @@
 """Benchmark of the session recorder: a 10-minute 1 kHz session as fast as possible.
 
-A producer thread generates 600 000 realistic samples (:mod:`sessions.synthetic`: a
+A producer thread generates 600 000 realistic samples (:mod:`tests.support.synthetic`: a
 sine tracked with a lag, quantised encoder noise, a noisy torque, slowly adapting
 gains, gain-limit episodes) and puts them into a bounded queue; the real
 :class:`sessions.Recorder` drains it into a real SQLite file. Then the two plot
@@ -32,10 +32,10 @@ longest batch commit (WAL checkpoint)    10 - 80 ms
 =======================================  =====================  ==========
 
 Why this layout: chunks of contiguous ticks whose columns are float32, byte-shuffled
-and zlib-compressed (``sessions.layout``: 19 B per sample of data, against 116 B per
+and zlib-compressed (``sessions.storage.layout``: 19 B per sample of data, against 116 B per
 sample and 7 MB per minute for one row per tick); the last chunk grows in place at
-real-time pace (``sessions.assembler``: without it 100-sample rows made the file
-2.4 MB per minute); and a per-chunk min/max overview (``sessions.overview``) so that a
+real-time pace (``sessions.storage.assembler``: without it 100-sample rows made the file
+2.4 MB per minute); and a per-chunk min/max overview (``sessions.storage.overview``) so that a
 plot reads ~1/100 of the data instead of decoding all of it (~70 ms for 10 minutes).
 
 Usage: ``python benchmarks/recorder.py [--minutes 10] [--paced-minutes 1] [--keep DIR]``.
@@ -60,9 +60,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from control_core.runtime.telemetry import Event, EventKind  # noqa: E402
+from control_core.contract import Event, EventKind  # noqa: E402
 from sessions import Recorder, SessionReader, SessionStore  # noqa: E402
-from sessions.synthetic import sample_block  # noqa: E402
+from tests.support.synthetic import sample_block  # noqa: E402
 
 RATE_HZ = 1000
 PERIOD_S = 1.0 / RATE_HZ

@@ -20,8 +20,61 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from control_core.subject import PlantParams
-from control_core.validation import require_non_negative
+from control_core.validation import require_non_negative, require_positive, require_range
+
+
+@dataclass(frozen=True, slots=True)
+class PlantParams:
+    """Parameters of paper eq. 1, in SI units.
+
+    ``J q'' = -tau_g cos(q) - A sgn(q') - B q' - K (q - q_r) + tau + tau_h``
+
+    Attributes:
+        inertia_kgm2: J, shank plus orthosis about the knee.
+        gravity_torque_nm: tau_g, the gravity torque with the shank horizontal.
+        coulomb_nm: A, dry friction torque.
+        viscous_nm_s_rad: B, viscous friction.
+        stiffness_nm_rad: K, passive stiffness about the rest angle.
+        rest_angle_rad: q_r, angle of zero passive elastic torque.
+        torque_limit_nm: Saturation of the actuator (paper: about 18 N m).
+        coulomb_smoothing_rad_s: Velocity scale eps of ``tanh(q'/eps)`` replacing sgn.
+        stick_slip: Use a stick-slip (Karnopp) friction model instead of tanh.
+        stick_velocity_rad_s: Below this speed the joint sticks when the net torque is
+            below the Coulomb level (stick-slip model only).
+    """
+
+    inertia_kgm2: float
+    gravity_torque_nm: float
+    coulomb_nm: float = 0.3
+    viscous_nm_s_rad: float = 1.0
+    stiffness_nm_rad: float = 3.0
+    rest_angle_rad: float = -1.4
+    torque_limit_nm: float = 18.0
+    coulomb_smoothing_rad_s: float = 0.02
+    stick_slip: bool = False
+    stick_velocity_rad_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        require_positive("inertia_kgm2", self.inertia_kgm2)
+        require_non_negative("gravity_torque_nm", self.gravity_torque_nm)
+        require_non_negative("coulomb_nm", self.coulomb_nm)
+        require_non_negative("viscous_nm_s_rad", self.viscous_nm_s_rad)
+        require_non_negative("stiffness_nm_rad", self.stiffness_nm_rad)
+        require_range("rest_angle_rad", self.rest_angle_rad, -math.pi, math.pi)
+        require_positive("torque_limit_nm", self.torque_limit_nm)
+        require_positive("coulomb_smoothing_rad_s", self.coulomb_smoothing_rad_s)
+        require_positive("stick_velocity_rad_s", self.stick_velocity_rad_s)
+
+    def paper_symbols(self) -> dict[str, float]:
+        """The parameters under the paper's symbols ``J, tau_g, A, B, K, q_r`` (SI)."""
+        return {
+            "J": self.inertia_kgm2,
+            "tau_g": self.gravity_torque_nm,
+            "A": self.coulomb_nm,
+            "B": self.viscous_nm_s_rad,
+            "K": self.stiffness_nm_rad,
+            "q_r": self.rest_angle_rad,
+        }
 
 
 class PlantState(NamedTuple):
@@ -100,6 +153,28 @@ def plant_step(
         qd += h * inv_j * (drive - tau_g * cos(q) - a_c * tanh(qd * inv_eps) - b * qd - k * (q - q_r))
         q += h * qd
     return PlantState(q, qd)
+
+
+def resting_angle_rad(params: PlantParams) -> float:
+    """Angle where gravity and passive stiffness balance (the relaxed, seated leg).
+
+    Solves ``tau_g cos(q) + K (q - q_r) = 0`` on [-pi, 0] by bisection; -pi/2 (hanging)
+    when there is no root there.
+    """
+
+    def net(q: float) -> float:
+        return -params.gravity_torque_nm * math.cos(q) - params.stiffness_nm_rad * (q - params.rest_angle_rad)
+
+    lo, hi = -math.pi, 0.0
+    if net(lo) * net(hi) > 0:
+        return -math.pi / 2
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if net(lo) * net(mid) <= 0:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
 
 
 def static_torque_nm(params: PlantParams, angle_rad: float) -> float:

@@ -22,10 +22,10 @@ Torque written is also clamped by the actuator to its limit, whatever was comput
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-from control_core.actuators.mit_codec import error_name
 from control_core.validation import ParameterError, require_non_negative, require_positive
 
 
@@ -92,11 +92,16 @@ class SafetyLimits:
 class SafetySupervisor:
     """Per-tick safety checks and the safe-stop torque profile.
 
+    Args:
+        limits: The limits to enforce.
+        fault_name: Names a motor error code (the actuator backend's own codes).
+
     Concurrency: used by the control loop thread only.
     """
 
-    def __init__(self, limits: SafetyLimits) -> None:
+    def __init__(self, limits: SafetyLimits, *, fault_name: Callable[[int], str] = lambda code: f"code {code}") -> None:
         self.limits = limits
+        self._fault_name = fault_name
         self.tripped = False
         self.reason = ""
         self.estop = False
@@ -139,7 +144,7 @@ class SafetySupervisor:
         if not (math.isfinite(q_des_rad) and math.isfinite(torque_nm) and math.isfinite(gains_sum)):
             return f"non-finite controller values (target {q_des_rad}, torque {torque_nm}, gains {gains_sum})"
         if error_code:
-            return f"motor error {error_code} ({error_name(error_code)})"
+            return f"motor error {error_code} ({self._fault_name(error_code)})"
         if angle_rad < lim.rom_min_rad - lim.rom_margin_rad or angle_rad > lim.rom_max_rad + lim.rom_margin_rad:
             return (
                 f"angle {angle_rad:.3f} rad left the range of motion "

@@ -14,31 +14,21 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from control_core.contract import GAIN_LIMIT_FLAGS, SAMPLE_FIELDS, SampleFlag, error_rad, gain_limit_names
 from control_core.controllers import ControllerParams, initial_state, step_function
-from control_core.plant import EncoderParams, PlantState, measure_init, measure_step, plant_step
-from control_core.subject import PlantParams
+from control_core.plant import EncoderParams, PlantParams, PlantState, measure_init, measure_step, plant_step
 from control_core.trajectories import Trajectory
 from control_core.wearer import RELAXED, WearerParams, WearerState, wearer_step
 
 FloatArray = npt.NDArray[np.float64]
 
-SERIES_COLUMNS: tuple[str, ...] = (
-    "t_s",
-    "q_des_rad",
-    "q_rad",
-    "q_meas_rad",
-    "qd_rad_s",
-    "proxy_rad",
-    "tau_nm",
-    "kp",
-    "ki",
-    "kd",
-    "tau_h_nm",
-    "emg_mv",
-    "limit_bits",
-    "saturated",
-)
-"""Columns of :attr:`SimulationResult.series`, in CSV order."""
+SIMULATION_FIELDS: tuple[str, ...] = ("q_true_rad", "qd_true_rad_s", "emg_mv")
+"""What a simulation knows besides the sample row: the true joint state and the wearer's EMG."""
+
+SERIES_COLUMNS: tuple[str, ...] = SAMPLE_FIELDS + SIMULATION_FIELDS
+"""Columns of :attr:`SimulationResult.series`, in CSV order: the loop's sample row
+(:data:`~control_core.contract.SAMPLE_FIELDS`, ``q_rad`` and ``qd_rad_s`` measured, as
+a session records them) followed by :data:`SIMULATION_FIELDS`."""
 
 
 @dataclass(frozen=True)
@@ -55,14 +45,20 @@ class SimulationResult:
         return self.series[name]
 
     @property
-    def error_rad(self) -> FloatArray:
-        """q_des - q (true angle)."""
-        return self.series["q_des_rad"] - self.series["q_rad"]
+    def true_error_rad(self) -> FloatArray:
+        """``q_des - q`` on the true angle (what the paper's figures measure)."""
+        return error_rad(self.series["q_des_rad"], self.series["q_true_rad"])
 
     def rmse_rad(self, t_from_s: float = 0.0) -> float:
-        """Root-mean-square tracking error from ``t_from_s`` on."""
+        """Root-mean-square true tracking error from ``t_from_s`` on."""
         mask = self.series["t_s"] >= t_from_s
-        return float(np.sqrt(np.mean(self.error_rad[mask] ** 2)))
+        return float(np.sqrt(np.mean(self.true_error_rad[mask] ** 2)))
+
+    def limit_hits(self, gain: str) -> FloatArray:
+        """1 where a gain limit held ``gain`` (``kp``, ``ki``, ``kd``), else 0."""
+        bit = dict(GAIN_LIMIT_FLAGS)[gain]
+        held: FloatArray = ((self.series["flags"].astype(np.int64) & int(bit)) != 0).astype(np.float64)
+        return held
 
     def max_abs_torque_nm(self) -> float:
         """Largest commanded torque magnitude."""
@@ -97,8 +93,9 @@ def simulate(
         substeps: Plant integration sub-steps per period.
 
     Returns:
-        The time series; the measurement of step k is taken before the torque of step k
-        is applied, as on the bench.
+        The time series (:data:`SERIES_COLUMNS`); the measurement of step k is taken
+        before the torque of step k is applied, as on the bench. ``tau_nm`` is the
+        law's output (the plant saturates it at its own limit).
     """
     duration = trajectory.duration_s if duration_s is None else duration_s
     n = round(duration / dt_s) + 1
@@ -112,33 +109,34 @@ def simulate(
     rows = np.empty((n, len(SERIES_COLUMNS)), dtype=np.float64)
     hits = {"kp": 0, "ki": 0, "kd": 0}
     position = trajectory.position
+    saturated = int(SampleFlag.TORQUE_SATURATED)
     for k in range(n):
         t = k * dt_s
         mstate, meas = measure_step(enc, mstate, pstate.angle_rad, dt_s)
         q_des = position(t)
         cstate, out = step(controller, cstate, q_des, meas.angle_rad, dt_s)
         wstate, wout = wearer_step(wearer, wstate, t, dt_s)
+        flags = out.limit_bits | (saturated if out.saturated else 0)
         rows[k] = (
+            k,
             t,
             q_des,
-            pstate.angle_rad,
             meas.angle_rad,
             meas.velocity_rad_s,
-            out.proxy_rad,
             out.torque_nm,
+            out.proxy_rad,
             out.kp,
             out.ki,
             out.kd,
             wout.torque_nm,
+            flags,
+            pstate.angle_rad,
+            pstate.velocity_rad_s,
             wout.emg_mv,
-            out.limit_bits,
-            1.0 if out.saturated else 0.0,
         )
         if out.limit_bits:
-            bits = out.limit_bits
-            hits["kp"] += bits >> 1 & 1
-            hits["ki"] += bits >> 2 & 1
-            hits["kd"] += bits >> 3 & 1
+            for name in gain_limit_names(out.limit_bits):
+                hits[name] += 1
         pstate = plant_step(plant, pstate, out.torque_nm, wout.torque_nm, dt_s, substeps)
         if not (math.isfinite(pstate.angle_rad) and math.isfinite(pstate.velocity_rad_s)):
             raise FloatingPointError(f"simulation diverged at t = {t:.3f} s")

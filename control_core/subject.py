@@ -24,9 +24,9 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from control_core.plant import PlantParams
 from control_core.validation import (
     ParameterError,
-    require_non_negative,
     require_ordered,
     require_positive,
     require_range,
@@ -39,58 +39,35 @@ SHANK_COM_FRACTION = 0.606
 SHANK_GYRATION_FRACTION = 0.735
 
 
-@dataclass(frozen=True, slots=True)
-class PlantParams:
-    """Parameters of paper eq. 1, in SI units.
+BODY_MASS_RANGE_KG: tuple[float, float] = (10.0, 250.0)
+HEIGHT_RANGE_M: tuple[float, float] = (0.8, 2.5)
 
-    ``J q'' = -tau_g cos(q) - A sgn(q') - B q' - K (q - q_r) + tau + tau_h``
+SUBJECT_FIELD_RANGES: dict[str, tuple[float, float]] = {
+    "body_mass_kg": BODY_MASS_RANGE_KG,
+    "height_m": HEIGHT_RANGE_M,
+    "orthosis_mass_kg": (0.0, 20.0),
+    "orthosis_com_m": (0.0, 1.0),
+    "orthosis_inertia_kgm2": (0.0, 5.0),
+    "coulomb_nm": (0.0, 20.0),
+    "viscous_nm_s_rad": (0.0, 50.0),
+    "stiffness_nm_rad": (0.0, 200.0),
+    "rest_angle_rad": (-math.pi, math.pi),
+    "inertia_override_kgm2": (0.0, 10.0),
+    "gravity_torque_override_nm": (0.0, 100.0),
+    "rom_min_rad": (-math.pi, math.pi),
+    "rom_max_rad": (-math.pi, math.pi),
+    "velocity_limit_rad_s": (0.0, 30.0),
+    "torque_limit_nm": (0.0, 100.0),
+}
+"""Closed interval allowed for each numeric subject field (SI units).
 
-    Attributes:
-        inertia_kgm2: J, shank plus orthosis about the knee.
-        gravity_torque_nm: tau_g, the gravity torque with the shank horizontal.
-        coulomb_nm: A, dry friction torque.
-        viscous_nm_s_rad: B, viscous friction.
-        stiffness_nm_rad: K, passive stiffness about the rest angle.
-        rest_angle_rad: q_r, angle of zero passive elastic torque.
-        torque_limit_nm: Saturation of the actuator (paper: about 18 N m).
-        coulomb_smoothing_rad_s: Velocity scale eps of ``tanh(q'/eps)`` replacing sgn.
-        stick_slip: Use a stick-slip (Karnopp) friction model instead of tanh.
-        stick_velocity_rad_s: Below this speed the joint sticks when the net torque is
-            below the Coulomb level (stick-slip model only).
-    """
+The one definition of these bounds: the request schemas, the store and the page use it.
+``inertia_override_kgm2``, ``velocity_limit_rad_s`` and ``torque_limit_nm`` must
+also be strictly positive.
+"""
 
-    inertia_kgm2: float
-    gravity_torque_nm: float
-    coulomb_nm: float = 0.3
-    viscous_nm_s_rad: float = 1.0
-    stiffness_nm_rad: float = 3.0
-    rest_angle_rad: float = -1.4
-    torque_limit_nm: float = 18.0
-    coulomb_smoothing_rad_s: float = 0.02
-    stick_slip: bool = False
-    stick_velocity_rad_s: float = 0.005
-
-    def __post_init__(self) -> None:
-        require_positive("inertia_kgm2", self.inertia_kgm2)
-        require_non_negative("gravity_torque_nm", self.gravity_torque_nm)
-        require_non_negative("coulomb_nm", self.coulomb_nm)
-        require_non_negative("viscous_nm_s_rad", self.viscous_nm_s_rad)
-        require_non_negative("stiffness_nm_rad", self.stiffness_nm_rad)
-        require_range("rest_angle_rad", self.rest_angle_rad, -math.pi, math.pi)
-        require_positive("torque_limit_nm", self.torque_limit_nm)
-        require_positive("coulomb_smoothing_rad_s", self.coulomb_smoothing_rad_s)
-        require_positive("stick_velocity_rad_s", self.stick_velocity_rad_s)
-
-    def paper_symbols(self) -> dict[str, float]:
-        """The parameters under the paper's symbols ``J, tau_g, A, B, K, q_r`` (SI)."""
-        return {
-            "J": self.inertia_kgm2,
-            "tau_g": self.gravity_torque_nm,
-            "A": self.coulomb_nm,
-            "B": self.viscous_nm_s_rad,
-            "K": self.stiffness_nm_rad,
-            "q_r": self.rest_angle_rad,
-        }
+OPTIONAL_SUBJECT_FIELDS = frozenset({"inertia_override_kgm2", "gravity_torque_override_nm"})
+"""Fields that may be None (the derived value is used)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,22 +109,13 @@ class SubjectParams:
     def __post_init__(self) -> None:
         if not isinstance(self.code, str) or not self.code.strip():
             raise ParameterError("code", "must be a non-empty pseudonymous code")
-        require_range("body_mass_kg", self.body_mass_kg, 10.0, 250.0)
-        require_range("height_m", self.height_m, 0.8, 2.5)
-        require_non_negative("orthosis_mass_kg", self.orthosis_mass_kg)
-        require_non_negative("orthosis_com_m", self.orthosis_com_m)
-        require_non_negative("orthosis_inertia_kgm2", self.orthosis_inertia_kgm2)
-        require_non_negative("coulomb_nm", self.coulomb_nm)
-        require_non_negative("viscous_nm_s_rad", self.viscous_nm_s_rad)
-        require_non_negative("stiffness_nm_rad", self.stiffness_nm_rad)
-        require_range("rest_angle_rad", self.rest_angle_rad, -math.pi, math.pi)
+        for name, (lo, hi) in SUBJECT_FIELD_RANGES.items():
+            value = getattr(self, name)
+            if value is not None or name not in OPTIONAL_SUBJECT_FIELDS:
+                require_range(name, value, lo, hi)
         if self.inertia_override_kgm2 is not None:
             require_positive("inertia_override_kgm2", self.inertia_override_kgm2)
-        if self.gravity_torque_override_nm is not None:
-            require_non_negative("gravity_torque_override_nm", self.gravity_torque_override_nm)
         require_ordered("rom", self.rom_min_rad, self.rom_max_rad)
-        require_range("rom_min_rad", self.rom_min_rad, -math.pi, math.pi)
-        require_range("rom_max_rad", self.rom_max_rad, -math.pi, math.pi)
         require_positive("velocity_limit_rad_s", self.velocity_limit_rad_s)
         require_positive("torque_limit_nm", self.torque_limit_nm)
 

@@ -20,13 +20,23 @@ subject's range of motion or asks for more than the velocity limit, saying where
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 from control_core.validation import ParameterError, require_finite, require_non_negative, require_positive
 
 TWO_PI = 2.0 * math.pi
+
+
+class TrajectoryKind(enum.StrEnum):
+    """The kinds of exercise trajectory."""
+
+    SINE = "sine"
+    SAFETY_STEP = "safety_step"
+    HOLD = "hold"
+    MIN_JERK = "min_jerk"
 
 
 class Trajectory(Protocol):
@@ -202,10 +212,10 @@ class FadeIn:
 
 
 TRAJECTORY_KINDS: dict[str, type[Sine] | type[SafetyStep] | type[Hold] | type[MinimumJerk]] = {
-    "sine": Sine,
-    "safety_step": SafetyStep,
-    "hold": Hold,
-    "min_jerk": MinimumJerk,
+    TrajectoryKind.SINE: Sine,
+    TrajectoryKind.SAFETY_STEP: SafetyStep,
+    TrajectoryKind.HOLD: Hold,
+    TrajectoryKind.MIN_JERK: MinimumJerk,
 }
 
 BaseTrajectory = Sine | SafetyStep | Hold | MinimumJerk
@@ -229,16 +239,23 @@ def trajectory_dict(traj: BaseTrajectory) -> dict[str, Any]:
     return asdict(traj)
 
 
+LimitBroken = Literal["not_finite", "rom_min", "rom_max", "velocity"]
+"""Which limit a trajectory breaks."""
+
+
 class TrajectoryLimitError(ParameterError):
     """A trajectory leaves the range of motion or exceeds the velocity limit.
 
     Attributes:
+        limit: Which limit: ``rom_min`` / ``rom_max`` (the range of motion's lower or
+            upper end), ``velocity``, or ``not_finite``.
         t_s: First time at which it does.
         value: The offending angle (rad) or speed (rad/s).
     """
 
-    def __init__(self, field: str, reason: str, t_s: float, value: float) -> None:
+    def __init__(self, field: str, reason: str, limit: LimitBroken, t_s: float, value: float) -> None:
         super().__init__(field, reason)
+        self.limit: LimitBroken = limit
         self.t_s = t_s
         self.value = value
 
@@ -265,13 +282,14 @@ def check_trajectory(
         t = min(i * step_s, traj.duration_s)
         q = traj.position(t)
         if not math.isfinite(q):
-            raise TrajectoryLimitError(field_prefix, f"is not finite at t = {t:.3f} s", t, q)
+            raise TrajectoryLimitError(field_prefix, f"is not finite at t = {t:.3f} s", "not_finite", t, q)
         if q < rom_min_rad or q > rom_max_rad:
             side = "below the minimum" if q < rom_min_rad else "above the maximum"
             raise TrajectoryLimitError(
                 field_prefix,
                 f"leaves the range of motion [{rom_min_rad:.3f}, {rom_max_rad:.3f}] rad at t = {t:.3f} s: "
                 f"{q:.3f} rad is {side}",
+                "rom_min" if q < rom_min_rad else "rom_max",
                 t,
                 q,
             )
@@ -281,6 +299,7 @@ def check_trajectory(
                 field_prefix,
                 f"asks for {abs(v):.2f} rad/s at t = {t:.3f} s, above the velocity limit "
                 f"{velocity_limit_rad_s:.2f} rad/s",
+                "velocity",
                 t,
                 v,
             )

@@ -58,3 +58,16 @@ def require_ordered(field: str, lo: float, hi: float) -> None:
     require_finite(f"{field}.max", hi)
     if not lo < hi:
         raise ParameterError(field, f"min ({lo}) must be below max ({hi})")
+
+
+def prefixed(prefix: str, err: ParameterError) -> ParameterError:
+    """``err`` with ``prefix`` put before its field (``controller`` + ``kp`` -> ``controller.kp``).
+
+    A field already named with the last part of the prefix (``adaptation.kp`` under
+    ``controller.adaptation``) does not repeat it.
+    """
+    parts = [p for p in err.field.split(".") if p]
+    head = [p for p in prefix.split(".") if p]
+    if head and parts and parts[0] == head[-1]:
+        parts = parts[1:]
+    return ParameterError(".".join([*head, *parts]), err.reason)

@@ -18,6 +18,7 @@ normalisation are assumptions (the paper gives no torque).
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -128,7 +129,18 @@ PAPER_DISTURBANCE = WearerParams(
 0.02 mV near 3 s; with the assumed 0.05 mV maximum and 10 N m at full activation the
 wearer pushes with up to about 6 N m towards extension."""
 
-WEARER_PRESETS: dict[str, WearerParams] = {"relaxed": RELAXED, "paper_disturbance": PAPER_DISTURBANCE}
+
+class WearerPreset(enum.StrEnum):
+    """Names of the simulated wearer presets."""
+
+    RELAXED = "relaxed"
+    PAPER_DISTURBANCE = "paper_disturbance"
+
+
+WEARER_PRESETS: dict[str, WearerParams] = {
+    WearerPreset.RELAXED: RELAXED,
+    WearerPreset.PAPER_DISTURBANCE: PAPER_DISTURBANCE,
+}
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,9 @@
+"""The applications above the core: the ``orthosis`` command line and the paper's reproduction.
+
+- :mod:`orthosis.cli`: the parser and ``main``; one module per command in
+  :mod:`orthosis.commands` (``serve``, ``demo``, ``sessions``, ``reproduce``,
+  ``simulate``);
+- :mod:`orthosis.reproduce`: the paper's experiments in simulation, figures, report.
+
+Nothing in ``control_core``, ``sessions`` or ``server`` imports this package.
+"""

@@ -25,9 +25,7 @@ Concurrency: every public method may be called from any thread.
 
 from __future__ import annotations
 
-import gc
 import logging
-import math
 import queue
 import threading
 import time
@@ -35,22 +33,19 @@ from dataclasses import dataclass
 from typing import Any
 
 from control_core.actuators.registry import create_actuator
+from control_core.contract import Outcome, finite_or_none, gain_limit_names
 from control_core.controllers import GainLimits
+from control_core.planner import RunPlan, merge_gain_limits, merge_safety
+from control_core.runtime.interface import LoopState, Runner, StartRefusedError
 from control_core.runtime.process_runner import ProcessSessionRunner
-from control_core.runtime.runner import SessionRunner, StartRefusedError
-from control_core.runtime.telemetry import SampleFlag, SessionStatus
+from control_core.runtime.runner import SessionRunner
+from control_core.runtime.timing import freeze_heap
 from control_core.safety import SafetyLimits
 from control_core.subject import SubjectParams
 from control_core.trajectories import BaseTrajectory, TrajectoryLimitError, check_trajectory
-from server.build import (
-    PERIOD_S,
-    SessionPlan,
-    merge_gain_limits,
-    merge_safety,
-    plan_session,
-    subject_params,
-)
+from server.build import plan_session, request_errors, subject_params
 from server.errors import ConflictError, field_error
+from server.schemas.common import set_fields
 from server.schemas.sessions import LimitsPatch, SessionStart
 from sessions.models import SessionInfo
 from sessions.recorder import Recorder
@@ -61,14 +56,7 @@ log = logging.getLogger("orthosis.server")
 SAMPLE_QUEUE_SIZE = 60_000
 """Samples the loop may queue ahead of the recorder (60 s at 1 kHz)."""
 
-_GAIN_BITS = (("kp", SampleFlag.KP_LIMIT), ("ki", SampleFlag.KI_LIMIT), ("kd", SampleFlag.KD_LIMIT))
-
-
-def finite_or_none(value: Any) -> Any:
-    """NaN and infinities as None (JSON has no NaN)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+_LIMIT_NAMES = {"velocity": "velocity_limit_rad_s", "rom_min": "rom_min_rad", "rom_max": "rom_max_rad"}
 
 
 @dataclass
@@ -79,32 +67,9 @@ class ActiveSession:
     runner: Runner
     recorder: Recorder
     subject: SubjectParams
-    plan: SessionPlan
+    plan: RunPlan
     gain_limits: GainLimits
     trajectory: BaseTrajectory
-
-
-Runner = SessionRunner | ProcessSessionRunner
-"""Either runner: the same interface, in a thread here or in a child process."""
-
-
-def quiet_gc() -> float:
-    """Collect once, then freeze every object so the GC stops traversing them; returns seconds.
-
-    Only needed when the loop runs in a thread of this process. The loop thread
-    allocates (a sample tuple per tick), so the cyclic GC runs on it too,
-    holding the GIL: a full collection over this process' heap (FastAPI, pydantic,
-    viser, numpy) took 40-110 ms when measured, i.e. as many missed ticks. Called before
-    each start (while no loop runs): objects that exist then are left out of later
-    collections (``gc.freeze``), so collections during the session only walk what was
-    allocated since. The previous freeze is undone first, so garbage from before is
-    still reclaimed.
-    """
-    started = time.perf_counter()
-    gc.unfreeze()
-    gc.collect()
-    gc.freeze()
-    return time.perf_counter() - started
 
 
 def _check_running_trajectory(active: ActiveSession, safety: SafetyLimits) -> None:
@@ -113,10 +78,7 @@ def _check_running_trajectory(active: ActiveSession, safety: SafetyLimits) -> No
     try:
         check_trajectory(active.trajectory, safety.rom_min_rad, safety.rom_max_rad, velocity)
     except TrajectoryLimitError as exc:
-        if "velocity" in exc.reason:
-            name = "velocity_limit_rad_s"
-        else:
-            name = "rom_min_rad" if exc.value < safety.rom_min_rad else "rom_max_rad"
+        name = _LIMIT_NAMES.get(exc.limit, "rom_min_rad")
         raise field_error(("body", "safety", name), f"the running trajectory {exc.reason}", exc.value) from None
 
 
@@ -182,10 +144,10 @@ class ControlService:
         finally:
             self._start_lock.release()
 
-    def _launch(self, subject_id: int, subject: SubjectParams, plan: SessionPlan) -> ActiveSession:
+    def _launch(self, subject_id: int, subject: SubjectParams, plan: RunPlan) -> ActiveSession:
         backend_options = {
             "plant": subject.plant(),
-            "period_s": PERIOD_S,
+            "period_s": plan.run_config.period_s,
             "initial_angle_rad": plan.initial_angle_rad if plan.initial_angle_rad is not None else -1.5,
             "torque_limit_nm": subject.torque_limit_nm,
         }
@@ -224,7 +186,7 @@ class ControlService:
             self.store.delete_session(session_id)
             raise
         if actuator is not None:
-            quiet_gc()
+            freeze_heap()
         try:
             runner.start()
         except StartRefusedError as exc:
@@ -249,7 +211,7 @@ class ControlService:
         covers a failure raised before the runner existed or a callback that was lost.
         """
         a = self._active
-        if a is not None and a.recorder.failed.is_set() and a.runner.state == "running":
+        if a is not None and a.recorder.failed.is_set() and a.runner.state == LoopState.RUNNING:
             a.runner.fault(f"recorder failed: {a.recorder.error}")
 
     def stop(self, session_id: int, reason: str = "stopped by operator") -> str:
@@ -283,7 +245,7 @@ class ControlService:
             RequestValidationError: A limit is refused (loc names it).
         """
         active = self._active
-        if active is None or active.id != session_id or active.runner.state != "running":
+        if active is None or active.id != session_id or active.runner.state != LoopState.RUNNING:
             self.store.get_session(session_id)
             raise ConflictError(f"session {session_id} is not running")
         with self._limits_lock:  # each change merges onto the one before it
@@ -294,10 +256,12 @@ class ControlService:
         runner = active.runner
         # Both parts are checked before either is applied: a refused request changes nothing.
         limits = safety = None
-        if body.gain_limits is not None:
-            limits = merge_gain_limits(active.gain_limits, body.gain_limits, "body", "gain_limits")
-        if body.safety is not None:
-            safety = merge_safety(runner.safety_limits, body.safety, active.subject, "body", "safety")
+        with request_errors("body"):
+            if body.gain_limits is not None:
+                limits = merge_gain_limits(active.gain_limits, set_fields(body.gain_limits))
+            if body.safety is not None:
+                safety = merge_safety(runner.safety_limits, set_fields(body.safety), active.subject)
+        if safety is not None:
             _check_running_trajectory(active, safety)
         answer: dict[str, Any] = {"id": session_id}
         if limits is not None:
@@ -328,10 +292,10 @@ class ControlService:
         if a is None:
             return "idle"
         if not a.runner.finished.is_set():
-            return "running" if a.runner.state == "running" else "stopping"
+            return "running" if a.runner.state == LoopState.RUNNING else "stopping"
         if not a.recorder.finished.is_set():
             return "stopping"
-        return "faulted" if a.runner.status is SessionStatus.FAULTED else "idle"
+        return "faulted" if a.runner.outcome is Outcome.FAULTED else "idle"
 
     def refresh_timing(self) -> dict[str, Any]:
         """Recompute the loop's timing statistics (about 1 Hz; cheap, see ``DeadlinePacer``)."""
@@ -352,7 +316,7 @@ class ControlService:
         for name in ("t_s", "q_des_rad", "q_rad", "qd_rad_s", "error_rad", "tau_nm", "kp", "ki", "kd"):
             out[name] = finite_or_none(snap.get(name))
         out["flags"] = flags
-        out["gain_limits_active"] = [name for name, bit in _GAIN_BITS if flags & bit]
+        out["gain_limits_active"] = gain_limit_names(flags)
         out["reason"] = snap.get("reason") or snap.get("safety_reason") or ""
         out["rmse_rad"] = finite_or_none(a.recorder.summary.rmse_rad)
         out["dropped_samples"] = int(snap.get("dropped_samples", 0))

@@ -15,7 +15,7 @@ from sessions.errors import (
 )
 from sessions.models import EventRecord, SampleColumns, SessionInfo, SessionSummary, Subject
 from sessions.paths import default_db_path
-from sessions.queries import SessionReader
+from sessions.reader import SessionReader
 from sessions.recorder import Recorder, RecorderStats
 from sessions.store import SessionStore
 

@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from control_core.runtime.telemetry import EventKind, SessionStatus
-from sessions.layout import ChunkStats, rmse
+from control_core.contract import EventKind
+from sessions.status import SessionStatus
+from sessions.storage.layout import ChunkStats, rmse
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,8 +211,8 @@ class SampleColumns:
     ``flags`` int64, the rest float64; float32-stored values are widened exactly).
 
     Decimated results (``decimated`` true) hold ``tick``, ``t_s``, ``flags`` and the
-    fields of :data:`sessions.overview.OVERVIEW_FIELDS`, two points per bucket: see
-    :meth:`sessions.queries.SessionReader.get_samples_decimated`.
+    fields of :data:`sessions.storage.overview.OVERVIEW_FIELDS`, two points per bucket: see
+    :meth:`sessions.reader.SessionReader.get_samples_decimated`.
 
     Attributes:
         columns: The arrays.

@@ -2,13 +2,13 @@
 
 The loop never waits for the recorder: it ``put_nowait``s sample tuples (in
 :data:`SAMPLE_FIELDS` order) into a bounded ``queue.Queue`` and events
-(:class:`~control_core.runtime.telemetry.Event`) into a second queue (or the same one;
+(:class:`~control_core.contract.Event`) into a second queue (or the same one;
 the recorder tells them apart by type). The recorder
 
 - drains the queues every ``poll_interval_s`` (it sleeps in between rather than
   waking up for each sample, so it takes the GIL ~50 times a second, not 1000);
 - cuts the samples into chunks of contiguous ticks (at most ``chunk_ticks``; the last
-  one grows in place, see :mod:`sessions.assembler`) and writes them, their plot
+  one grows in place, see :mod:`sessions.storage.assembler`) and writes them, their plot
   overview, the pending events and the running summary in one transaction per batch,
   as soon as ``chunk_ticks`` samples are pending or the oldest pending sample has
   waited ``flush_interval_s`` (0.1 s: a SIGKILL loses at most ~0.1 s plus one poll
@@ -38,10 +38,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-from control_core.runtime.telemetry import Event, EventKind, SessionStatus
-from sessions.assembler import ChunkAssembler
-from sessions.layout import samples_to_block
+from control_core.contract import Event, EventKind
 from sessions.models import SessionSummary
+from sessions.status import SessionStatus, StoreEventKind
+from sessions.storage.assembler import ChunkAssembler
+from sessions.storage.layout import samples_to_block
 from sessions.store import SessionStore
 
 log = logging.getLogger(__name__)
@@ -347,7 +348,7 @@ class Recorder:
         log.error("session %s: %s", self.session_id, self.error)
         s = self._stats
         event = Event(
-            EventKind.RECORDER_ERROR,
+            StoreEventKind.RECORDER_ERROR,
             tick=max(s.last_tick, 0),
             t_s=s.last_t_s,
             reason=self.error,

@@ -1,11 +1,11 @@
 """The session store: subjects and sessions, over the one writer connection.
 
-Layers: :class:`~sessions.writer.Writer` (the connection, migrations, transactions,
-readers), :class:`~sessions.recording.RecordingWriter` (appending samples and events),
+Layers: :class:`~sessions.storage.database.Database` (the connection, migrations, transactions,
+readers), :class:`~sessions.storage.appending.SampleAppender` (appending samples and events),
 :class:`SessionStore` (subjects, session lifecycle, deletion, and shortcuts to the
 shared reader's queries).
 
-Concurrency: a :class:`SessionStore` is thread-safe (see :mod:`sessions.writer`).
+Concurrency: a :class:`SessionStore` is thread-safe (see :mod:`sessions.storage.database`).
 
 Only one process should record into a file at a time (two would each be consistent,
 SQLite serialises them, but ``mark_unfinished_aborted`` in one would abort the other's
@@ -19,8 +19,6 @@ import sqlite3
 from datetime import datetime
 from typing import IO, Any
 
-from control_core.runtime.telemetry import SessionStatus
-from sessions.checks import check_code, check_number, check_overrides, check_period, installed_version
 from sessions.errors import (
     DuplicateSubjectError,
     InvalidValueError,
@@ -29,14 +27,16 @@ from sessions.errors import (
     SubjectHasSessionsError,
 )
 from sessions.models import EventRecord, SampleColumns, SessionInfo, SessionSummary, Subject
-from sessions.recording import RecordingWriter
-from sessions.sql import (
+from sessions.status import SessionStatus
+from sessions.storage.appending import SampleAppender
+from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
+from sessions.storage.sql import (
     NumberedChunk,
     require,
     summary_from_chunks,
     write_summary,
 )
-from sessions.values import dumps_json, to_db_time, utc_now
+from sessions.storage.values import dumps_json, to_db_time, utc_now
 
 ABORTED_REASON = "process ended before the session finished (found running at startup)"
 
@@ -48,7 +48,7 @@ class _Unset:
 _UNSET: Any = _Unset()
 
 
-class SessionStore(RecordingWriter):
+class SessionStore(SampleAppender):
     """Subjects, sessions, samples and events in one SQLite file.
 
     Args:

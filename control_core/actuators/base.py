@@ -48,7 +48,7 @@ class ActuatorReading:
         fresh: False when no new feedback arrived since the previous read (the values
             are the last known ones).
         temperature_c: Motor temperature, NaN when the backend has no sensor.
-        error_code: Motor error code, 0 when none (AK-series codes, see ``mit_codec``).
+        error_code: Motor error code, 0 when none (named by the backend's ``fault_name``).
     """
 
     angle_rad: float
@@ -111,6 +111,10 @@ class Actuator(ABC):
             self._write(sent)
         self.last_command_nm = sent
         return sent
+
+    def fault_name(self, code: int) -> str:
+        """The name of an error code this backend reports in ``ActuatorReading.error_code``."""
+        return f"code {code}"
 
     def set_wearer_torque(self, tau_h_nm: float) -> None:
         """Set the simulated wearer's torque acting on the joint (simulated legs only).

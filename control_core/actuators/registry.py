@@ -20,16 +20,19 @@ from control_core.actuators.base import Actuator
 # name -> "module:factory"; the factory has the signature of ``create_actuator`` minus name.
 BACKENDS: dict[str, str] = {
     "sim": "control_core.actuators.sim:create",
-    "can": "control_core.actuators.can_mit:create",
-    "can-emulated": "control_core.actuators.can_emulated:create",
+    "can": "control_core.actuators.can.driver:create",
+    "can-emulated": "control_core.actuators.can.emulated:create",
 }
+
+SIMULATED_BACKENDS = frozenset({"sim", "can-emulated"})
+"""Backends whose leg is a model: it starts at rest at a chosen angle and takes a simulated wearer."""
 
 
 # name -> "module:function(**options) -> bool" that zeroes the torque and disables the motor
 # from a fresh connection. Only backends whose motor outlives the driving process have one:
 # a ``sim`` or ``can-emulated`` leg dies with that process.
 RELEASERS: dict[str, str] = {
-    "can": "control_core.actuators.can_mit:release",
+    "can": "control_core.actuators.can.driver:release",
 }
 
 

@@ -13,12 +13,12 @@ from control_core.actuators.base import Actuator, ActuatorReading
 from control_core.plant import (
     EncoderParams,
     MeasurementState,
+    PlantParams,
     PlantState,
     measure_init,
     measure_step,
     plant_step,
 )
-from control_core.subject import PlantParams
 from control_core.validation import require_non_negative
 
 

@@ -12,12 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from control_core.contract import SampleFlag
 from control_core.validation import ParameterError, require_non_negative, require_positive
 
-KP_LIMIT_BIT = 1 << 1
-KI_LIMIT_BIT = 1 << 2
-KD_LIMIT_BIT = 1 << 3
-"""Bits of the limit mask in a controller's output (same values as ``SampleFlag``)."""
+KP_LIMIT_BIT = int(SampleFlag.KP_LIMIT)
+KI_LIMIT_BIT = int(SampleFlag.KI_LIMIT)
+KD_LIMIT_BIT = int(SampleFlag.KD_LIMIT)
+"""Bits of the limit mask in a controller's output: the sample row's flag bits."""
 
 
 class Gains(NamedTuple):

@@ -2,15 +2,26 @@
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from control_core.controllers.gains import GainLimits, Gains
 from control_core.validation import ParameterError, require_non_negative, require_positive
 
-CONTROLLER_KINDS: tuple[str, ...] = ("pid", "apid", "psmc", "apsmc")
-ADAPTIVE_KINDS = frozenset({"apid", "apsmc"})
-PROXY_KINDS = frozenset({"psmc", "apsmc"})
+
+class ControllerKind(enum.StrEnum):
+    """The four laws of the paper."""
+
+    PID = "pid"
+    APID = "apid"
+    PSMC = "psmc"
+    APSMC = "apsmc"
+
+
+CONTROLLER_KINDS: tuple[str, ...] = tuple(k.value for k in ControllerKind)
+ADAPTIVE_KINDS = frozenset({ControllerKind.APID, ControllerKind.APSMC})
+PROXY_KINDS = frozenset({ControllerKind.PSMC, ControllerKind.APSMC})
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,19 +11,19 @@ The loop never waits on anything outside it:
 - samples go to a bounded queue with ``put_nowait``; a full queue is counted and
   reported as an event, never waited on;
 - the latest state is published as one tuple reference (:meth:`snapshot` reads it);
-- commands (stop, fault, new limits) arrive through a ``SimpleQueue`` and an e-stop
-  through a flag, all taken at the start of the next tick.
+- commands (:class:`~control_core.runtime.commands.Command`) arrive through a
+  ``SimpleQueue`` and the e-stop through a signal read at every tick, all taken at the
+  start of the next tick.
 
 Every ending goes through the supervisor's safe stop (ramp to damping, damping, ramp to
-zero, motor out of active mode); the session's status says why: ``completed`` (the
-trajectory ended), ``stopped`` (operator stop), ``faulted`` (a safety trip or e-stop,
-with its reason).
+zero, motor out of active mode); the outcome says why: ``completed`` (the trajectory
+ended), ``stopped`` (operator stop), ``faulted`` (a safety trip or e-stop, with its
+reason).
 """
 
 from __future__ import annotations
 
 import contextlib
-import gc
 import math
 import queue
 import threading
@@ -33,11 +33,15 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 from control_core.actuators.base import Actuator, ActuatorError, ActuatorReading
-from control_core.controllers import Controller, ControllerParams, GainLimits
-from control_core.runtime.telemetry import Event, EventKind, Sample, SampleFlag, SessionStatus, snapshot_dict
+from control_core.contract import Event, EventKind, Outcome, Sample, SampleFlag, gain_limit_names
+from control_core.controllers import Controller, ControllerOutput, ControllerParams, GainLimits
+from control_core.runtime.commands import Command, CommandKind, EstopSignal, LocalEstop
+from control_core.runtime.interface import LoopState, StartRefusedError
+from control_core.runtime.snapshot import snapshot_dict
 from control_core.runtime.timing import (
     DeadlinePacer,
     TimingStats,
+    freeze_heap,
     request_realtime_priority,
     set_switch_interval,
 )
@@ -45,9 +49,7 @@ from control_core.safety import SafetyLimits, SafetySupervisor
 from control_core.trajectories import BaseTrajectory, FadeIn, check_trajectory
 from control_core.wearer import WearerParams, WearerState, wearer_step
 
-
-class StartRefusedError(RuntimeError):
-    """The session cannot start; the message says why."""
+__all__ = ["RunConfig", "SessionRunner", "StartRefusedError"]
 
 
 class SampleSink(Protocol):
@@ -60,12 +62,6 @@ class EventSink(Protocol):
     """Where the loop puts events (rare; must not block for long)."""
 
     def put(self, item: Event, /) -> None: ...
-
-
-class SharedFlag(Protocol):
-    """A flag another process can raise (``multiprocessing.Value``); non-zero means set."""
-
-    value: int
 
 
 @dataclass(frozen=True)
@@ -91,10 +87,19 @@ class RunConfig:
     realtime_priority: bool = True
 
 
-_STATE_IDLE = "idle"
-_STATE_RUNNING = "running"
-_STATE_STOPPING = "stopping"
-_STATE_FINISHED = "finished"
+class _Tick:
+    """What the loop carries from one tick to the next (one thread uses it)."""
+
+    __slots__ = ("gain_limit_active", "last_tau", "now", "overflowing", "t", "tick", "wstate")
+
+    def __init__(self) -> None:
+        self.tick = 0
+        self.t = 0.0
+        self.now = 0.0
+        self.last_tau = 0.0
+        self.gain_limit_active = 0
+        self.overflowing = False
+        self.wstate = WearerState(0.0)
 
 
 class SessionRunner:
@@ -106,18 +111,17 @@ class SessionRunner:
         sample_queue: Where per-tick samples go (bounded; created when None). Any
             object with a non-blocking ``put_nowait`` that raises ``queue.Full`` will do.
         event_queue: Where events go (unbounded; created when None).
-        estop_flag: A shared flag checked at every tick, so an e-stop from another
-            process acts without any thread of this one having to run first.
-        estop_reason: Reads the reason of an e-stop raised through ``estop_flag``.
+        estop: The e-stop signal read at every tick (a shared one when another process
+            raises it); a local one when None.
         clock: Monotonic clock.
-        on_finish: Called from the loop thread with the final status and reason.
+        on_finish: Called from the loop thread with the outcome and reason.
         on_loop_end: Called from the loop thread after the last tick and the final zero
             torque, before the actuator is stopped (which may take a while: a bus
             shutdown, a trace flush).
 
-    Concurrency: :meth:`stop`, :meth:`estop`, :meth:`fault`, :meth:`update_safety_limits`,
-    :meth:`update_gain_limits`, :meth:`snapshot` and :meth:`timing` may be called from any
-    thread; they take effect at the next tick.
+    Concurrency: :meth:`stop`, :meth:`estop`, :meth:`fault`, :meth:`submit`,
+    :meth:`update_safety_limits`, :meth:`update_gain_limits`, :meth:`snapshot` and
+    :meth:`timing` may be called from any thread; they take effect at the next tick.
     """
 
     def __init__(
@@ -127,32 +131,28 @@ class SessionRunner:
         *,
         sample_queue: SampleSink | None = None,
         event_queue: EventSink | None = None,
-        estop_flag: SharedFlag | None = None,
-        estop_reason: Callable[[], str] | None = None,
+        estop: EstopSignal | None = None,
         clock: Callable[[], float] = time.monotonic,
-        on_finish: Callable[[SessionStatus, str], None] | None = None,
+        on_finish: Callable[[Outcome, str], None] | None = None,
         on_loop_end: Callable[[], None] | None = None,
     ) -> None:
         self.actuator = actuator
         self.config = config
-        self.samples: SampleSink = sample_queue if sample_queue is not None else queue.Queue(maxsize=60000)
-        self.events: EventSink = event_queue if event_queue is not None else queue.Queue()
-        self._estop_flag = estop_flag
-        self._estop_reason_source = estop_reason
+        self.samples: Any = sample_queue if sample_queue is not None else queue.Queue(maxsize=60000)
+        self.events: Any = event_queue if event_queue is not None else queue.Queue()
+        self._estop: EstopSignal = estop if estop is not None else LocalEstop()
         self._clock = clock
         self._on_finish = on_finish
         self._on_loop_end = on_loop_end
-        self._commands: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
-        self._estop_requested = False
-        self._estop_reason = "e-stop"
+        self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
         self.pacer = DeadlinePacer(config.period_s, clock=clock)
-        self.supervisor = SafetySupervisor(config.safety)
+        self.supervisor = SafetySupervisor(config.safety, fault_name=actuator.fault_name)
         self._safety_limits = config.safety
         self.controller = Controller(config.controller)
         self._thread: threading.Thread | None = None
-        self._state = _STATE_IDLE
+        self._state = LoopState.IDLE
         self._snapshot: Sample | None = None
-        self.status = SessionStatus.RUNNING
+        self.outcome: Outcome | None = None
         self.reason = ""
         self.dropped_samples = 0
         self.end_tick = -1
@@ -162,15 +162,26 @@ class SessionRunner:
 
     # ----- control from other threads -------------------------------------------------
 
-    def start(self) -> ActuatorReading:
+    def start(self) -> float:
         """Open the actuator, check the start angle and launch the loop thread.
+
+        Returns:
+            The measured start angle.
 
         Raises:
             StartRefusedError: The actuator could not start, or the measured angle is
                 outside the range of motion, or the faded trajectory breaks a limit.
         """
-        if self._state != _STATE_IDLE:
+        if self._state != LoopState.IDLE:
             raise StartRefusedError("this runner has already been started")
+        reading = self._open_actuator()
+        self.start_angle_rad = reading.angle_rad
+        self._state = LoopState.RUNNING
+        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
+        self._thread.start()
+        return reading.angle_rad
+
+    def _open_actuator(self) -> ActuatorReading:
         try:
             reading = self.actuator.start()
         except ActuatorError as exc:
@@ -188,33 +199,33 @@ class SessionRunner:
             self.actuator.stop()
             raise StartRefusedError(str(exc)) from exc
         self.trajectory = traj
-        self.start_angle_rad = reading.angle_rad
-        self._state = _STATE_RUNNING
-        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
-        self._thread.start()
         return reading
 
+    def submit(self, command: Command) -> None:
+        """Queue a command for the next tick."""
+        if command.kind is CommandKind.SAFETY_LIMITS and isinstance(command.limits, SafetyLimits):
+            self._safety_limits = command.limits
+        self._commands.put(command)
+
     def stop(self, reason: str = "stopped by operator") -> None:
-        """End the session through the safe stop, status ``stopped``."""
-        self._commands.put(("stop", reason))
+        """End the session through the safe stop, outcome ``stopped``."""
+        self.submit(Command.stop(reason))
 
     def estop(self, reason: str = "e-stop") -> None:
-        """Emergency stop: acts at the next tick, status ``faulted``."""
-        self._estop_reason = reason
-        self._estop_requested = True
+        """Emergency stop: acts at the next tick, outcome ``faulted``."""
+        self._estop.raise_estop(reason)
 
     def fault(self, reason: str) -> None:
         """Trip the supervisor from outside (e.g. the recorder failed)."""
-        self._commands.put(("fault", reason))
+        self.submit(Command.fault(reason))
 
     def update_safety_limits(self, limits: SafetyLimits) -> None:
         """Replace the supervisor's limits at the next tick (recorded as an event)."""
-        self._safety_limits = limits
-        self._commands.put(("safety_limits", limits))
+        self.submit(Command.safety_limits(limits))
 
     def update_gain_limits(self, limits: GainLimits) -> None:
         """Replace the controller's gain limits at the next tick (recorded as an event)."""
-        self._commands.put(("gain_limits", limits))
+        self.submit(Command.gain_limits(limits))
 
     def join(self, timeout_s: float | None = None) -> bool:
         """Wait for the loop thread to end; True when it has."""
@@ -243,214 +254,235 @@ class SessionRunner:
 
     def snapshot(self) -> dict[str, Any]:
         """The latest tick's state (angles, torque, gains, flags) and the loop state."""
-        snap = self._snapshot
         reason = self.reason or self.supervisor.reason
-        return snapshot_dict(self._state, self.status.value, reason, snap, self.dropped_samples)
+        status = str(self.outcome) if self.outcome is not None else "running"
+        return snapshot_dict(self._state, status, reason, self._snapshot, self.dropped_samples)
 
-    # ----- the loop thread -----------------------------------------------------------
+    # ----- the loop thread: its steps ------------------------------------------------
 
     def _emit(self, kind: EventKind, tick: int, t_s: float, reason: str = "", **data: Any) -> None:
         self.events.put(Event(kind=kind, tick=tick, t_s=t_s, reason=reason, data=data))
 
-    def _handle_command(self, name: str, arg: Any, tick: int, t: float, now: float, last_tau: float) -> None:
-        sup = self.supervisor
-        if name == "stop":
-            if sup.trip(str(arg), now, last_tau):
-                self.status = SessionStatus.STOPPED
-                self.reason = str(arg)
-                self._emit(EventKind.STOP, tick, t, str(arg))
-        elif name == "fault":
-            if sup.trip(str(arg), now, last_tau):
-                self.status = SessionStatus.FAULTED
-                self.reason = str(arg)
-                self._emit(EventKind.SAFETY_TRIP, tick, t, str(arg))
-        elif name == "safety_limits":
-            sup.limits = arg
-            self._emit(EventKind.LIMITS_CHANGED, tick, t, "safety limits changed", safety=asdict(arg))
-        elif name == "gain_limits":
-            self.controller.set_gain_limits(arg)
-            self._emit(EventKind.LIMITS_CHANGED, tick, t, "gain limits changed", gain_limits=asdict(arg))
+    def _trip(self, loop: _Tick, reason: str, outcome: Outcome, kind: EventKind | None) -> None:
+        """Start the safe stop for ``reason``; the first reason and outcome stay."""
+        if self.supervisor.trip(reason, loop.now, loop.last_tau):
+            self.outcome = outcome
+            self.reason = reason
+            if kind is not None:
+                self._emit(kind, loop.tick, loop.t, reason)
 
-    def _run(self) -> None:
-        cfg = self.config
-        period = cfg.period_s
-        act = self.actuator
-        sup = self.supervisor
-        ctrl = self.controller
-        traj = self.trajectory
-        assert traj is not None
-        samples = self.samples
-        commands = self._commands
-        pacer = self.pacer
-        clock = self._clock
-        wearer = cfg.wearer
-        wstate = WearerState(0.0)
-        duration = traj.duration_s
+    def _prepare(self) -> None:
+        """Loop-thread set-up: switch interval, a quiet heap, real-time priority, START."""
         set_switch_interval()
-        # A full collection over a large heap (a server, a test runner) can hold the GIL
-        # for tens of milliseconds. Objects alive at session start are moved out of the
-        # collector's reach so its passes during the session stay short.
-        gc.collect()
-        gc.freeze()
-        if cfg.realtime_priority:
-            pacer.realtime_priority = request_realtime_priority()
-        tick = 0
-        last_tau = 0.0
-        gain_limit_active = 0
-        overflowing = False
-        nan = math.nan
+        freeze_heap()
+        if self.config.realtime_priority:
+            self.pacer.realtime_priority = request_realtime_priority()
         self._emit(
             EventKind.START,
             0,
             0.0,
             "session started",
             start_angle_rad=self.start_angle_rad,
-            realtime_priority=pacer.realtime_priority,
-            period_s=period,
+            realtime_priority=self.pacer.realtime_priority,
+            period_s=self.config.period_s,
         )
+
+    def _take_requests(self, loop: _Tick) -> None:
+        """The e-stop signal, then the queued commands, at the start of the tick."""
+        sup = self.supervisor
+        if self._estop.raised and not sup.estop:
+            # E-stop overrides any stop already under way (shorter profile).
+            reason = self._estop.reason() or "e-stop"
+            sup.trip(reason, loop.now, loop.last_tau, estop=True)
+            self.outcome = Outcome.FAULTED
+            self.reason = reason
+            self._emit(EventKind.ESTOP, loop.tick, loop.t, reason)
+        while True:
+            try:
+                command = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            self._apply(loop, command)
+
+    def _apply(self, loop: _Tick, command: Command) -> None:
+        kind = command.kind
+        if kind is CommandKind.STOP:
+            self._trip(loop, command.reason, Outcome.STOPPED, EventKind.STOP)
+        elif kind is CommandKind.FAULT:
+            self._trip(loop, command.reason, Outcome.FAULTED, EventKind.SAFETY_TRIP)
+        elif kind is CommandKind.SAFETY_LIMITS and isinstance(command.limits, SafetyLimits):
+            self.supervisor.limits = command.limits
+            self._emit(EventKind.LIMITS_CHANGED, loop.tick, loop.t, command.reason, safety=asdict(command.limits))
+        elif kind is CommandKind.GAIN_LIMITS and isinstance(command.limits, GainLimits):
+            self.controller.set_gain_limits(command.limits)
+            self._emit(EventKind.LIMITS_CHANGED, loop.tick, loop.t, command.reason, gain_limits=asdict(command.limits))
+
+    def _read(self, loop: _Tick) -> tuple[float, float, bool, int]:
+        """Angle, velocity, freshness and error code of this tick's reading."""
+        try:
+            r = self.actuator.read()
+        except ActuatorError as exc:
+            self._trip(loop, f"actuator read failed: {exc}", Outcome.FAULTED, EventKind.SAFETY_TRIP)
+            return math.nan, math.nan, False, 0
+        return r.angle_rad, r.velocity_rad_s, r.fresh, r.error_code
+
+    def _control(self, loop: _Tick, q_des: float, q: float) -> tuple[ControllerOutput, float]:
+        """The wearer's torque (simulated legs) and the law's output for this tick."""
+        period = self.config.period_s
+        wearer = self.config.wearer
+        tau_h = math.nan
+        if wearer is not None:
+            loop.wstate, wout = wearer_step(wearer, loop.wstate, loop.t, period)
+            tau_h = wout.torque_nm
+            self.actuator.set_wearer_torque(tau_h)
+        out = self.controller.step(q_des, q if math.isfinite(q) else q_des, period)
+        return out, tau_h
+
+    def _flags(self, loop: _Tick, out: ControllerOutput, fresh: bool, fading: bool) -> int:
+        """The tick's flag bits; the first tick of a gain-limit episode is an event."""
+        flags = SampleFlag.TORQUE_SATURATED if out.saturated else 0
+        bits = out.limit_bits
+        if bits:
+            flags |= bits
+            new_bits = bits & ~loop.gain_limit_active
+            if new_bits:
+                held = gain_limit_names(new_bits)
+                self._emit(
+                    EventKind.GAIN_LIMIT,
+                    loop.tick,
+                    loop.t,
+                    f"gain limit holds {', '.join(held)}",
+                    gains=held,
+                    kp=out.kp,
+                    ki=out.ki,
+                    kd=out.kd,
+                )
+        loop.gain_limit_active = bits
+        if not fresh:
+            flags |= SampleFlag.STALE_FEEDBACK
+        if self.pacer.last_missed:
+            flags |= SampleFlag.LATE_TICK
+        if fading:
+            flags |= SampleFlag.FADE_IN
+        return int(flags)
+
+    def _supervise(
+        self, loop: _Tick, reading: tuple[float, float, bool, int], q_des: float, out: ControllerOutput
+    ) -> tuple[float, bool]:
+        """Checks (or the trajectory's end); the torque to write and whether the stop is done."""
+        sup = self.supervisor
+        q, qd, fresh, err = reading
+        if not sup.tripped:
+            gains = out.kp + out.ki + out.kd
+            reason = sup.check(loop.now, q, qd, fresh, err, q_des, out.torque_nm, gains, self.pacer.last_missed)
+            if reason is not None:
+                self._trip(loop, reason, Outcome.FAULTED, EventKind.SAFETY_TRIP)
+            elif loop.t >= self.config.trajectory.duration_s:
+                self._trip(loop, "trajectory completed", Outcome.COMPLETED, None)
+        if not sup.tripped:
+            return out.torque_nm, False
+        self._state = LoopState.STOPPING
+        return sup.safe_stop_torque(loop.now, qd)
+
+    def _write(self, loop: _Tick, torque_nm: float) -> float:
+        try:
+            return self.actuator.write(torque_nm)
+        except ActuatorError as exc:
+            self._trip(loop, f"actuator write failed: {exc}", Outcome.FAULTED, EventKind.SAFETY_TRIP)
+            return 0.0
+
+    def _publish(self, loop: _Tick, sample: Sample) -> None:
+        try:
+            self.samples.put_nowait(sample)
+            loop.overflowing = False
+        except queue.Full:
+            self.dropped_samples += 1
+            if not loop.overflowing:
+                loop.overflowing = True
+                self._emit(EventKind.QUEUE_OVERFLOW, loop.tick, loop.t, "sample queue full: samples dropped")
+        self._snapshot = sample
+
+    def _run(self) -> None:
+        traj = self.trajectory
+        assert traj is not None
+        period = self.config.period_s
+        pacer = self.pacer
+        clock = self._clock
+        loop = _Tick()
+        self._prepare()
         pacer.start()
         try:
             while True:
                 pacer.wait()
-                now = clock()
-                t = tick * period
-                # Commands and e-stop, taken at the start of the tick.
-                if (
-                    self._estop_requested or (self._estop_flag is not None and self._estop_flag.value)
-                ) and not sup.estop:
-                    # E-stop overrides any stop already under way (shorter profile).
-                    estop_reason = self._estop_reason
-                    if not self._estop_requested and self._estop_reason_source is not None:
-                        estop_reason = self._estop_reason_source() or estop_reason
-                    sup.trip(estop_reason, now, last_tau, estop=True)
-                    self.status = SessionStatus.FAULTED
-                    self.reason = estop_reason
-                    self._emit(EventKind.ESTOP, tick, t, estop_reason)
-                while True:
-                    try:
-                        name, arg = commands.get_nowait()
-                    except queue.Empty:
-                        break
-                    self._handle_command(name, arg, tick, t, now, last_tau)
-                # Read.
-                try:
-                    reading = act.read()
-                    q, qd, fresh, err = reading.angle_rad, reading.velocity_rad_s, reading.fresh, reading.error_code
-                except ActuatorError as exc:
-                    q, qd, fresh, err = nan, nan, False, 0
-                    if sup.trip(f"actuator read failed: {exc}", now, last_tau):
-                        self.status = SessionStatus.FAULTED
-                        self.reason = sup.reason
-                        self._emit(EventKind.SAFETY_TRIP, tick, t, sup.reason)
-                # Trajectory, wearer, controller.
-                q_des = traj.position(t)
-                flags = 0
-                if wearer is not None:
-                    wstate, wout = wearer_step(wearer, wstate, t, period)
-                    tau_h = wout.torque_nm
-                    act.set_wearer_torque(tau_h)
-                else:
-                    tau_h = nan
-                out = ctrl.step(q_des, q if math.isfinite(q) else q_des, period)
-                tau = out.torque_nm
-                if out.saturated:
-                    flags |= SampleFlag.TORQUE_SATURATED
-                bits = out.limit_bits
-                if bits:
-                    flags |= bits
-                    new_bits = bits & ~gain_limit_active
-                    if new_bits:
-                        held = [n for n, b in (("kp", 2), ("ki", 4), ("kd", 8)) if new_bits & b]
-                        self._emit(
-                            EventKind.GAIN_LIMIT,
-                            tick,
-                            t,
-                            f"gain limit holds {', '.join(held)}",
-                            gains=held,
-                            kp=out.kp,
-                            ki=out.ki,
-                            kd=out.kd,
-                        )
-                gain_limit_active = bits
-                if not fresh:
-                    flags |= SampleFlag.STALE_FEEDBACK
-                if pacer.last_missed:
-                    flags |= SampleFlag.LATE_TICK
-                if traj.fading(t):
-                    flags |= SampleFlag.FADE_IN
-                # Supervisor.
-                if not sup.tripped:
-                    reason = sup.check(
-                        now, q, qd, fresh, err, q_des, tau, out.kp + out.ki + out.kd, pacer.last_missed
-                    )
-                    if reason is None and t >= duration:
-                        if sup.trip("trajectory completed", now, last_tau):
-                            self.status = SessionStatus.COMPLETED
-                            self.reason = "trajectory completed"
-                    elif reason is not None and sup.trip(reason, now, last_tau):
-                        self.status = SessionStatus.FAULTED
-                        self.reason = reason
-                        self._emit(EventKind.SAFETY_TRIP, tick, t, reason)
-                done = False
-                if sup.tripped:
-                    self._state = _STATE_STOPPING
-                    tau, done = sup.safe_stop_torque(now, qd)
+                loop.now = clock()
+                loop.t = loop.tick * period
+                self._take_requests(loop)
+                reading = self._read(loop)
+                q_des = traj.position(loop.t)
+                out, tau_h = self._control(loop, q_des, reading[0])
+                flags = self._flags(loop, out, reading[2], traj.fading(loop.t))
+                torque, done = self._supervise(loop, reading, q_des, out)
+                if self.supervisor.tripped:
                     flags |= SampleFlag.SAFE_STOP
-                # Write.
-                try:
-                    sent = act.write(tau)
-                except ActuatorError as exc:
-                    sent = 0.0
-                    if sup.trip(f"actuator write failed: {exc}", now, last_tau):
-                        self.status = SessionStatus.FAULTED
-                        self.reason = sup.reason
-                        self._emit(EventKind.SAFETY_TRIP, tick, t, sup.reason)
-                last_tau = sent
-                sample: Sample = (tick, t, q_des, q, qd, sent, out.proxy_rad, out.kp, out.ki, out.kd, tau_h, flags)
-                try:
-                    samples.put_nowait(sample)
-                    overflowing = False
-                except queue.Full:
-                    self.dropped_samples += 1
-                    if not overflowing:
-                        overflowing = True
-                        self._emit(EventKind.QUEUE_OVERFLOW, tick, t, "sample queue full: samples dropped")
-                self._snapshot = sample
-                tick += 1
+                sent = self._write(loop, torque)
+                loop.last_tau = sent
+                q, qd = reading[0], reading[1]
+                sample: Sample = (
+                    loop.tick,
+                    loop.t,
+                    q_des,
+                    q,
+                    qd,
+                    sent,
+                    out.proxy_rad,
+                    out.kp,
+                    out.ki,
+                    out.kd,
+                    tau_h,
+                    flags,
+                )
+                self._publish(loop, sample)
+                loop.tick += 1
                 if done:
                     break
         except Exception as exc:  # the loop must always end with the motor off
-            self.status = SessionStatus.FAULTED
+            self.outcome = Outcome.FAULTED
             self.reason = f"control loop error: {type(exc).__name__}: {exc}"
-            self._emit(EventKind.SAFETY_TRIP, tick, tick * period, self.reason)
+            self._emit(EventKind.SAFETY_TRIP, loop.tick, loop.tick * period, self.reason)
         finally:
-            # Timing of the loop itself, before the actuator's shutdown takes its time.
-            pacer.finish()
-            timing = pacer.stats().as_dict()
-            # Whatever went wrong above, the motor is commanded to zero and leaves its
-            # active mode; a failure here must not kill the thread before END is sent.
-            with contextlib.suppress(Exception):
-                act.write(0.0)
-            if self._on_loop_end is not None:
-                with contextlib.suppress(Exception):
-                    self._on_loop_end()
-            try:
-                act.stop()
-            except Exception as exc:
-                self.reason = f"{self.reason}; actuator stop failed: {exc}"
-            self.end_tick = tick - 1
-            self._state = _STATE_FINISHED
-            self._emit(
-                EventKind.END,
-                max(tick - 1, 0),
-                max(tick - 1, 0) * period,
-                self.reason,
-                status=self.status.value,
-                timing=timing,
-                dropped_samples=self.dropped_samples,
-                ticks=tick,
-            )
-            self.finished.set()
-            if self._on_finish is not None:
-                self._on_finish(self.status, self.reason)
+            self._shut_down(loop.tick)
 
+    def _shut_down(self, ticks: int) -> None:
+        """Motor to zero and out of its active mode, whatever happened; then END."""
+        period = self.config.period_s
+        # Timing of the loop itself, before the actuator's shutdown takes its time.
+        self.pacer.finish()
+        timing = self.pacer.stats().as_dict()
+        # A failure here must not kill the thread before END is sent.
+        with contextlib.suppress(Exception):
+            self.actuator.write(0.0)
+        if self._on_loop_end is not None:
+            with contextlib.suppress(Exception):
+                self._on_loop_end()
+        try:
+            self.actuator.stop()
+        except Exception as exc:
+            self.reason = f"{self.reason}; actuator stop failed: {exc}"
+        if self.outcome is None:
+            self.outcome = Outcome.FAULTED
+        self.end_tick = ticks - 1
+        self._state = LoopState.FINISHED
+        last = max(ticks - 1, 0)
+        self._emit(
+            EventKind.END,
+            last,
+            last * period,
+            self.reason,
+            status=str(self.outcome),
+            timing=timing,
+            dropped_samples=self.dropped_samples,
+            ticks=ticks,
+        )
+        self.finished.set()
+        if self._on_finish is not None:
+            self._on_finish(self.outcome, self.reason)

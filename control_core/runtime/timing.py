@@ -11,6 +11,7 @@ with a fake clock.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import sys
@@ -30,6 +31,26 @@ def set_switch_interval(interval_s: float = DEFAULT_SWITCH_INTERVAL_S) -> float:
     if interval_s < old:
         sys.setswitchinterval(interval_s)
     return old
+
+
+def freeze_heap() -> float:
+    """Collect once, then move every live object out of the cyclic collector's reach.
+
+    A full collection over a large heap (a server, a test runner) holds the interpreter
+    lock for tens of milliseconds: measured 40-110 ms in the server process, as many
+    missed ticks for a loop thread there. The loop allocates a sample tuple per tick, so
+    collections run on its thread too. Objects alive when a session starts are frozen
+    (``gc.freeze``) so the collections during the session only walk what was allocated
+    since. A previous freeze is undone first, so garbage from before is reclaimed.
+
+    Returns:
+        The seconds it took.
+    """
+    started = time.perf_counter()
+    gc.unfreeze()
+    gc.collect()
+    gc.freeze()
+    return time.perf_counter() - started
 
 
 def request_realtime_priority(priority: int = 50) -> bool:

@@ -8,16 +8,16 @@ from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, Query, Request, status
-from fastapi.exceptions import RequestValidationError
 from pydantic import ConfigDict, Field
 
 from control_core.actuators.registry import backend_names
 from control_core.controllers import CONTROLLER_PRESETS
+from control_core.planner import check_trajectory_fits
 from control_core.safety import SafetyLimits
 from control_core.subject import SUBJECT_PRESETS, SubjectParams
-from control_core.trajectories import TRAJECTORY_KINDS
+from control_core.trajectories import TRAJECTORY_KINDS, TrajectoryLimitError
 from control_core.wearer import WEARER_PRESETS
-from server.build import build_trajectory, check_against_limits, subject_params
+from server.build import request_trajectory, subject_params
 from server.deps import ServiceDep, SettingsDep, StoreDep
 from server.schemas.sessions import StopAnswer, TrajectoryBody
 from server.schemas.status import StatusOut
@@ -76,7 +76,7 @@ def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[st
     The fade-in from the leg's angle at start is not included.
     """
     given = query.model_dump(exclude_unset=True, exclude={"subject_id", "points"})
-    traj = build_trajectory(TrajectoryBody.model_validate(given), ("query",))
+    traj = request_trajectory(TrajectoryBody.model_validate(given), "query")
     if query.subject_id is not None:
         record = store.get_subject(query.subject_id)
         subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
@@ -85,10 +85,9 @@ def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[st
     t = np.linspace(0.0, traj.duration_s, query.points)
     error = None
     try:
-        check_against_limits(traj, (subject.rom_min_rad, subject.rom_max_rad), subject.velocity_limit_rad_s, ("query",))
-    except RequestValidationError as exc:
-        first = exc.errors()[0]
-        error = {"field": first["loc"][-1], "reason": first["msg"]}
+        check_trajectory_fits(traj, (subject.rom_min_rad, subject.rom_max_rad), subject.velocity_limit_rad_s)
+    except TrajectoryLimitError as exc:
+        error = {"field": exc.field.split(".")[-1], "reason": exc.reason}
     return {
         "kind": traj.kind,
         "t_s": t.tolist(),

@@ -10,15 +10,16 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query, status
 from fastapi.responses import StreamingResponse
 
-from control_core.runtime.telemetry import SAMPLE_FIELDS, SessionStatus
+from control_core.contract import SAMPLE_FIELDS
 from server.convert import event_out, session_out
 from server.deps import ServiceDep, StoreDep
 from server.errors import field_error
 from server.schemas.sessions import LimitsPatch, SessionList, SessionOut, SessionStart, StopAnswer
 from sessions.export import write_csv
-from sessions.queries import SessionReader
+from sessions.reader import SessionReader
+from sessions.status import SessionStatus
+from sessions.storage.values import to_db_time
 from sessions.store import SessionStore
-from sessions.values import to_db_time
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 

@@ -23,9 +23,10 @@ import httpx
 import pytest
 from playwright.sync_api import Browser, ConsoleMessage, Page, Playwright, sync_playwright
 
-from tests.runtime_helpers import STALL_TOLERANT_SAFETY
+from tests.support import REPO_ROOT
+from tests.support.runtime import STALL_TOLERANT_SAFETY
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = REPO_ROOT
 SCREENSHOTS = REPO / "test-output" / "screenshots"
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -47,8 +48,6 @@ IGNORED_CONSOLE = [
     # no GPU; this says nothing about the page.
     re.compile(r"swiftshader|WebGL|GL_|GPU stall|GroupMarkerNotSet|Automatic fallback to software", re.I),
 ]
-
-
 
 
 def _orthosis() -> str:
@@ -121,8 +120,17 @@ def run_app(tmp: Path, *extra: str) -> Iterator[App]:
     log_path = tmp / "server.log"
     log = log_path.open("wb")
     cmd = [
-        _orthosis(), "serve", "--host", "127.0.0.1", "--port", str(port),
-        "--db", str(tmp / "o.sqlite3"), "--viser-port", str(viser_port), *extra,
+        _orthosis(),
+        "serve",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(port),
+        "--db",
+        str(tmp / "o.sqlite3"),
+        "--viser-port",
+        str(viser_port),
+        *extra,
     ]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     base = f"http://127.0.0.1:{port}"
@@ -199,7 +207,8 @@ class ConsoleLog:
 
     def unexpected(self) -> list[str]:
         return [
-            e for e in self.errors
+            e
+            for e in self.errors
             if not any(p.search(e) for p in IGNORED_CONSOLE) and not any(p.search(e) for p in self.allowed)
         ]
 

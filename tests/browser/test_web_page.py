@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import pytest
 from playwright.sync_api import Page, Route, expect
 
-from tests.runtime_helpers import MACHINE_STALL_STREAK, STALL_TOLERANT_SAFETY
+from tests.support.runtime import MACHINE_STALL_STREAK, STALL_TOLERANT_SAFETY
 
 if TYPE_CHECKING:
     from conftest import App, ConsoleLog

@@ -1,0 +1,1 @@
+"""One module per ``orthosis`` command; each has ``add_parser(subparsers)``."""

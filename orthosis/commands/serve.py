@@ -1,0 +1,115 @@
+"""``orthosis serve``: the dashboard server (API, telemetry, 3D view, recorder).
+
+Options fall back to ``ORTHOSIS_*`` environment variables, then to the safe defaults
+(see :mod:`server.settings`). Unsafe settings (a public address without a token) print
+``error: ...`` and exit with status 2 before anything starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from control_core.actuators.can.codec import MOTOR_MODELS
+from control_core.actuators.registry import backend_names
+from server.settings import Settings, SettingsError, settings_from_env
+
+if TYPE_CHECKING:
+    SubParsers = argparse._SubParsersAction[argparse.ArgumentParser]
+
+
+def add_server_options(p: argparse.ArgumentParser) -> None:
+    """The options shared by ``serve`` and ``demo``."""
+    p.add_argument("--host", help="address to bind (ORTHOSIS_HOST; default 127.0.0.1; others need a token)")
+    p.add_argument("--port", type=int, help="HTTP port (ORTHOSIS_PORT; default 8000)")
+    p.add_argument("--db", type=Path, metavar="PATH", help="SQLite database (ORTHOSIS_DB; default: user data folder)")
+    p.add_argument("--token", help="access token (ORTHOSIS_TOKEN); required to bind a non-loopback address")
+    p.add_argument("--backend", choices=backend_names(), help="default actuator backend (ORTHOSIS_BACKEND; sim)")
+    p.add_argument("--viser-port", type=int, help="viser's internal loopback port (ORTHOSIS_VISER_PORT; 8080)")
+    p.add_argument(
+        "--cors-origin", action="append", default=None, metavar="ORIGIN", help="allow this CORS origin (repeatable)"
+    )
+    p.add_argument("--no-viewer", action="store_true", help="do not start the viser 3D view")
+    can = p.add_argument_group("CAN motor (backend 'can'; python-can's names)")
+    can.add_argument("--can-interface", help="python-can interface: socketcan, pcan, kvaser, slcan, gs_usb, ...")
+    can.add_argument("--can-channel", help="python-can channel, e.g. can0 or PCAN_USBBUS1")
+    can.add_argument("--can-bitrate", type=int, help="bit rate (default 1000000)")
+    can.add_argument("--motor-id", type=int, help="the motor's CAN id (default 1)")
+    can.add_argument("--motor-model", choices=sorted(MOTOR_MODELS), help="AK-series model (default AK80-9)")
+    p.add_argument(
+        "--loop-in-thread",
+        action="store_true",
+        help="run the control loop in a thread of the server process instead of its own process (ORTHOSIS_LOOP)",
+    )
+    p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
+    p.add_argument(
+        "--access-log", action="store_true", help="log every HTTP request (off: it costs the loop time under load)"
+    )
+
+
+def add_parser(subparsers: SubParsers) -> argparse.ArgumentParser:
+    """Add ``serve`` to ``orthosis``'s sub-commands; returns its parser."""
+    p = subparsers.add_parser("serve", help="run the dashboard server (API, telemetry, 3D view, recorder)")
+    add_server_options(p)
+    p.set_defaults(func=cmd_serve)
+    return p
+
+
+_CAN_OPTIONS = (
+    ("can_interface", "interface"),
+    ("can_channel", "channel"),
+    ("can_bitrate", "bitrate"),
+    ("motor_id", "motor_id"),
+    ("motor_model", "model"),
+)
+
+
+def settings_from_args(args: argparse.Namespace, base: Settings | None = None) -> Settings:
+    """Command-line values over ``base`` (default: the environment over the defaults), checked.
+
+    Raises:
+        SettingsError: The combination is unsafe or invalid.
+    """
+    settings = base if base is not None else settings_from_env()
+    changes: dict[str, Any] = {}
+    for name, attr in (("host", "host"), ("port", "port"), ("db", "db_path"), ("token", "token")):
+        value = getattr(args, name, None)
+        if value is not None:
+            changes[attr] = value
+    for name in ("backend", "viser_port"):
+        value = getattr(args, name, None)
+        if value is not None:
+            changes[name] = value
+    if getattr(args, "cors_origin", None):
+        changes["cors_origins"] = tuple(args.cors_origin)
+    if getattr(args, "no_viewer", False):
+        changes["viewer"] = False
+    if getattr(args, "loop_in_thread", False):
+        changes["loop_in_process"] = False
+    can_options = dict(settings.can_options)
+    for arg, key in _CAN_OPTIONS:
+        value = getattr(args, arg, None)
+        if value is not None:
+            can_options[key] = value
+    if can_options:
+        changes["can_options"] = tuple(can_options.items())
+    return settings.with_updates(**changes).check()
+
+
+def run_server(args: argparse.Namespace, base: Settings | None = None) -> int:
+    """Check the settings and serve until a signal; the exit code."""
+    from server.run import serve
+
+    try:
+        settings = settings_from_args(args, base)
+    except SettingsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return serve(settings, log_level=getattr(args, "log_level", "info"), access_log=getattr(args, "access_log", False))
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``orthosis serve``."""
+    return run_server(args)

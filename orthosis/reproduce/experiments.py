@@ -1,0 +1,347 @@
+"""The paper's experiments, in simulation, and the results dictionary.
+
+Experiments (each run for the ``default`` and the ``paper`` controller preset, see
+:mod:`control_core.controllers.presets`):
+
+- ``tracking``: q_d = -0.8 + 0.6 sin(2 pi t / 1 s) with all four laws on subjects A and
+  B, wearer relaxed (paper Figs. 4-6, Table II).
+- ``safety``: the same sine until 2.5 s, then -0.2 rad, all four laws on subject A
+  (paper Fig. 8). Run for 6 s so the reach criterion of
+  :mod:`orthosis.reproduce.metrics` (0.05 rad within 3.5 s) can be judged.
+- ``disturbance``: the tracking sine with the paper's EMG bursts near 2 s and 3 s
+  (:data:`~control_core.wearer.PAPER_DISTURBANCE`), subject A (paper Fig. 7 shows
+  APSMC; the other laws are run too, for comparison).
+- ``tracking-h<H>``: PSMC and APSMC tracking on subject A with other values of H, to
+  check the paper's statement that H hardly matters while tracking.
+
+Every run starts on the trajectory (angle q_d(0), velocity q_d'(0)): a leg starting at
+rest would add a start transient that dominates the RMSE and is not what Table II
+measures. Fixed-gain PID and PSMC use Kp 300, Ki 2, Kd 7, H 0.5 and F = 18 N m, the
+actuator limit, in both presets; the presets differ only in the adaptation rates and
+gain limits of APID and APSMC.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control_core.controllers import CONTROLLER_KINDS, ControllerParams, controller_preset
+from control_core.plant import EncoderParams
+from control_core.simulate import SERIES_COLUMNS, SimulationResult, simulate
+from control_core.subject import subject_preset
+from control_core.trajectories import BaseTrajectory, SafetyStep, Sine, check_trajectory
+from control_core.validation import ParameterError, require_positive
+from control_core.wearer import PAPER_DISTURBANCE, RELAXED, WearerParams
+from orthosis.reproduce import metrics
+
+ProgressCallback = Callable[[int, int, str], None]
+"""``progress(done, total, label)``: called after each unit of work."""
+
+SUBJECTS: tuple[str, ...] = ("A", "B")
+PRESETS: tuple[str, ...] = ("default", "paper")
+PAPER_TABLE_II: dict[str, dict[str, float]] = {
+    "A": {"apsmc": 0.0375, "psmc": 0.0483, "apid": 0.0318, "pid": 0.0453},
+    "B": {"apsmc": 0.0322, "psmc": 0.0505, "apid": 0.0440, "pid": 0.1380},
+}
+"""RMSE (rad) of the paper's Table II."""
+
+CSV_COLUMNS: tuple[str, ...] = SERIES_COLUMNS
+"""Column order of every run's CSV: the sample row of a session (``q_rad`` and ``qd_rad_s``
+measured), then the true angle and velocity and the wearer's EMG."""
+
+PLANT_UNITS: dict[str, str] = {
+    "J": "kg m^2",
+    "tau_g": "N m",
+    "A": "N m",
+    "B": "N m s/rad",
+    "K": "N m/rad",
+    "q_r": "rad",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class ReproductionConfig:
+    """Durations and criteria of the reproduction.
+
+    Attributes:
+        tracking_duration_s: Length of each tracking run.
+        safety_duration_s: Length of each safety run (must cover switch + deadline).
+        disturbance_duration_s: Length of each disturbance run (bursts near 2 s and 3 s).
+        dt_s: Control period.
+        safety_tolerance_rad: Band around -0.2 rad counted as reached.
+        safety_deadline_s: Time after the switch to reach and keep the band.
+        h_values_s: Other values of H for the H-sensitivity runs.
+        safety_subject: Subject of the safety test (paper: A).
+        disturbance_subject: Subject of the disturbance test (paper: A).
+    """
+
+    tracking_duration_s: float = 10.0
+    safety_duration_s: float = 6.0
+    disturbance_duration_s: float = 5.0
+    dt_s: float = 0.001
+    safety_tolerance_rad: float = metrics.SAFETY_TOLERANCE_RAD
+    safety_deadline_s: float = metrics.SAFETY_DEADLINE_S
+    h_values_s: tuple[float, ...] = (0.25, 1.0)
+    safety_subject: str = "A"
+    disturbance_subject: str = "A"
+    safety_trajectory: SafetyStep = field(default_factory=SafetyStep)
+
+    def __post_init__(self) -> None:
+        require_positive("tracking_duration_s", self.tracking_duration_s)
+        require_positive("disturbance_duration_s", self.disturbance_duration_s)
+        require_positive("dt_s", self.dt_s)
+        require_positive("safety_tolerance_rad", self.safety_tolerance_rad)
+        require_positive("safety_deadline_s", self.safety_deadline_s)
+        for h in self.h_values_s:
+            require_positive("h_values_s", h)
+        needed = self.safety_trajectory.switch_time_s + self.safety_deadline_s
+        if self.safety_duration_s < needed:
+            raise ParameterError("safety_duration_s", f"must cover the switch plus the deadline ({needed:g} s)")
+
+
+@dataclass(frozen=True, slots=True)
+class RunSpec:
+    """One closed-loop run to do."""
+
+    experiment: str
+    subject: str
+    controller: ControllerParams
+    preset: str
+    trajectory: BaseTrajectory
+    wearer: WearerParams = RELAXED
+
+    @property
+    def stem(self) -> str:
+        """File name stem ``<experiment>_<subject>_<controller>``."""
+        return f"{self.experiment}_{self.subject}_{self.controller.kind}"
+
+
+@dataclass(frozen=True)
+class Run:
+    """A finished run."""
+
+    spec: RunSpec
+    result: SimulationResult
+
+
+def _suffix(preset: str) -> str:
+    return "" if preset == "default" else f"-{preset}"
+
+
+def burst_window_s(wearer: WearerParams) -> tuple[float, float]:
+    """Interval over which the wearer's bursts (and their decay) act."""
+    if not wearer.bursts:
+        return (0.0, 0.0)
+    start = min(b.centre_s - b.width_s / 2 for b in wearer.bursts)
+    end = max(b.centre_s + b.width_s / 2 for b in wearer.bursts) + 5.0 * wearer.deactivation_time_s
+    return (start, end)
+
+
+def against_motion_wearer(wearer: WearerParams, trajectory: BaseTrajectory) -> WearerParams:
+    """The same EMG bursts with the torque turned against the motion at the first burst.
+
+    The paper's subject pushes "in the opposite direction with the movement of the
+    orthosis". With the tracking sine starting at its centre, the bursts near 2 s and
+    3 s fall where the leg is extending, so an extensor (vastus medialis, direction +1,
+    :data:`~control_core.wearer.PAPER_DISTURBANCE`) assists the motion there; this
+    variant pushes the other way so the disturbance really opposes the movement.
+    """
+    if not wearer.bursts:
+        return wearer
+    velocity = trajectory.velocity(wearer.bursts[0].centre_s)
+    return dataclasses.replace(wearer, direction=-1.0 if velocity > 0 else 1.0)
+
+
+def plan_runs(config: ReproductionConfig) -> list[RunSpec]:
+    """Every run of the reproduction, in order."""
+    tracking = Sine(duration_s=config.tracking_duration_s)
+    disturbance = Sine(duration_s=config.disturbance_duration_s)
+    safety = dataclasses.replace(config.safety_trajectory, duration_s=config.safety_duration_s)
+    against = against_motion_wearer(PAPER_DISTURBANCE, disturbance)
+    specs: list[RunSpec] = []
+    for preset in PRESETS:
+        sfx = _suffix(preset)
+        for subject in SUBJECTS:
+            for kind in CONTROLLER_KINDS:
+                specs.append(RunSpec(f"tracking{sfx}", subject, controller_preset(kind, preset), preset, tracking))
+        for kind in CONTROLLER_KINDS:
+            ctrl = controller_preset(kind, preset)
+            specs.append(RunSpec(f"safety{sfx}", config.safety_subject, ctrl, preset, safety))
+            for scenario, wearer in (("disturbance", PAPER_DISTURBANCE), ("disturbance-against", against)):
+                specs.append(RunSpec(f"{scenario}{sfx}", config.disturbance_subject, ctrl, preset, disturbance, wearer))
+            if config.tracking_duration_s < config.disturbance_duration_s:
+                specs.append(
+                    RunSpec(f"disturbance-relaxed{sfx}", config.disturbance_subject, ctrl, preset, disturbance)
+                )
+        for h in config.h_values_s:
+            for kind in ("psmc", "apsmc"):
+                ctrl = dataclasses.replace(controller_preset(kind, preset), h_s=h)
+                specs.append(RunSpec(f"tracking-h{h:g}{sfx}", "A", ctrl, preset, tracking))
+    return specs
+
+
+def run_one(spec: RunSpec, dt_s: float = 0.001, encoder: EncoderParams | None = None) -> SimulationResult:
+    """Check the trajectory against the subject's limits, then simulate it from on-trajectory."""
+    subject = subject_preset(spec.subject)
+    check_trajectory(spec.trajectory, subject.rom_min_rad, subject.rom_max_rad, subject.velocity_limit_rad_s)
+    return simulate(
+        subject.plant(),
+        spec.controller,
+        spec.trajectory,
+        dt_s=dt_s,
+        wearer=spec.wearer,
+        encoder=encoder,
+        initial_velocity_rad_s=spec.trajectory.velocity(0.0),
+    )
+
+
+def run_all(config: ReproductionConfig, progress: ProgressCallback | None = None, extra_steps: int = 0) -> list[Run]:
+    """Run every planned run, reporting progress (total = runs + ``extra_steps``)."""
+    specs = plan_runs(config)
+    total = len(specs) + extra_steps
+    runs: list[Run] = []
+    for i, spec in enumerate(specs):
+        runs.append(Run(spec, run_one(spec, config.dt_s)))
+        if progress is not None:
+            progress(i + 1, total, spec.stem)
+    return runs
+
+
+def _by(runs: list[Run], experiment: str) -> dict[tuple[str, str], Run]:
+    return {(r.spec.subject, r.spec.controller.kind): r for r in runs if r.spec.experiment == experiment}
+
+
+def summarise(config: ReproductionConfig, runs: list[Run]) -> dict[str, Any]:
+    """The results dictionary (plain JSON types) of a finished reproduction."""
+    results: dict[str, Any] = {
+        "meta": {
+            "paper": "Ding et al., Robust and Safe Control of a Knee Joint Orthosis",
+            "config": _config_dict(config),
+            "definitions": {
+                "rmse_rad": "root-mean-square of q_des - q (true angle) over the whole run, started on the trajectory",
+                "overshoot_rad": "how far q passes the final target after the switch, in the direction of travel; "
+                "0 if it never does",
+                "reached": f"q enters |q - final| <= {config.safety_tolerance_rad:g} rad and stays there to the end, "
+                f"within {config.safety_deadline_s:g} s of the switch",
+            },
+        },
+        "paper_table_ii": PAPER_TABLE_II,
+        "subjects": {},
+        "controllers": {p: {k: dataclasses.asdict(controller_preset(k, p)) for k in CONTROLLER_KINDS} for p in PRESETS},
+    }
+    for s in SUBJECTS:
+        subj = subject_preset(s)
+        results["subjects"][s] = {
+            "params": subj.to_dict(),
+            "plant": subj.plant().paper_symbols(),
+            "plant_units": PLANT_UNITS,
+        }
+    traj = config.safety_trajectory
+    for preset in PRESETS:
+        sfx = _suffix(preset)
+        key = "" if preset == "default" else "_paper_preset"
+        tracking = _by(runs, f"tracking{sfx}")
+        results[f"tracking{key}"] = {
+            s: {k: metrics.run_summary(tracking[(s, k)].result) for k in CONTROLLER_KINDS} for s in SUBJECTS
+        }
+        safety = _by(runs, f"safety{sfx}")
+        results[f"safety{key}"] = {
+            k: metrics.safety_summary(
+                safety[(config.safety_subject, k)].result,
+                traj.switch_time_s,
+                traj.final_rad,
+                tolerance_rad=config.safety_tolerance_rad,
+                deadline_s=config.safety_deadline_s,
+            )
+            for k in CONTROLLER_KINDS
+        }
+        results[f"disturbance{key}"] = _disturbance(config, runs, sfx)
+        results[f"h_sensitivity{key}"] = _h_sensitivity(config, runs, sfx, tracking)
+    results["invariants"] = {
+        "torque_within_limit": all(metrics.torque_within_limit(r.result) for r in runs),
+        "gains_within_limits": all(metrics.gains_within_limits(r.result) for r in runs),
+        "runs": len(runs),
+    }
+    return results
+
+
+def _config_dict(config: ReproductionConfig) -> dict[str, Any]:
+    out = dataclasses.asdict(config)
+    out["h_values_s"] = list(config.h_values_s)
+    return out
+
+
+def _disturbance(config: ReproductionConfig, runs: list[Run], sfx: str) -> dict[str, Any]:
+    subject = config.disturbance_subject
+    relaxed_runs = _by(runs, f"disturbance-relaxed{sfx}") or _by(runs, f"tracking{sfx}")
+    window = burst_window_s(PAPER_DISTURBANCE)
+    scenarios = {
+        name: _disturbance_scenario(_by(runs, f"{name}{sfx}"), relaxed_runs, subject, window)
+        for name in ("disturbance", "disturbance-against")
+    }
+    main = scenarios["disturbance"]["apsmc"]
+    return {
+        "subject": subject,
+        "controller": "apsmc",
+        "burst_window_s": list(window),
+        "max_abs_error_rad": main["max_abs_error_rad"],
+        "max_abs_error_in_bursts_rad": main["max_abs_error_in_bursts_rad"],
+        "error_caused_by_wearer_rad": main["error_caused_by_wearer_rad"],
+        "max_abs_wearer_torque_nm": main["max_abs_wearer_torque_nm"],
+        "max_abs_torque_nm": main["max_abs_torque_nm"],
+        "wearer_direction": PAPER_DISTURBANCE.direction,
+        "by_controller": scenarios["disturbance"],
+        "against_motion": {
+            "wearer_direction": -PAPER_DISTURBANCE.direction,
+            "by_controller": scenarios["disturbance-against"],
+        },
+    }
+
+
+def _disturbance_scenario(
+    pushed: dict[tuple[str, str], Run],
+    relaxed_runs: dict[tuple[str, str], Run],
+    subject: str,
+    window: tuple[float, float],
+) -> dict[str, Any]:
+    t0, t1 = window
+    by_ctrl: dict[str, Any] = {}
+    for k in CONTROLLER_KINDS:
+        res = pushed[(subject, k)].result
+        relaxed = relaxed_runs[(subject, k)].result
+        summary = metrics.run_summary(res)
+        summary.update(
+            {
+                "max_abs_error_in_bursts_rad": metrics.window_max_abs_error_rad(res, t0, t1),
+                "relaxed_max_abs_error_in_bursts_rad": metrics.window_max_abs_error_rad(relaxed, t0, t1),
+                "error_caused_by_wearer_rad": metrics.max_abs_deviation_rad(res, relaxed, t0, t1),
+                "max_abs_wearer_torque_nm": float(np.max(np.abs(res["tau_h_nm"]))),
+                "max_emg_mv": float(np.max(res["emg_mv"])),
+            }
+        )
+        by_ctrl[k] = summary
+    return by_ctrl
+
+
+def _h_sensitivity(
+    config: ReproductionConfig, runs: list[Run], sfx: str, tracking: dict[tuple[str, str], Run]
+) -> dict[str, Any]:
+    out: dict[str, Any] = {"subject": "A"}
+    for kind in ("psmc", "apsmc"):
+        rows = {f"{tracking[('A', kind)].spec.controller.h_s:g}": tracking[("A", kind)].result.rmse_rad()}
+        for h in config.h_values_s:
+            rows[f"{h:g}"] = _by(runs, f"tracking-h{h:g}{sfx}")[("A", kind)].result.rmse_rad()
+        out[kind] = {"rmse_rad_by_h_s": rows}
+    return out
+
+
+def write_csv(path: Path, result: SimulationResult) -> None:
+    """Write a run's series as CSV (columns :data:`CSV_COLUMNS`, header line first)."""
+    data = np.column_stack([result.series[c] for c in CSV_COLUMNS])
+    np.savetxt(path, data, delimiter=",", fmt="%.10g", header=",".join(CSV_COLUMNS), comments="")

@@ -1,0 +1,170 @@
+"""PNG figures corresponding to the paper's Figs. 4-8.
+
+Matplotlib's object-oriented API on the Agg canvas (no pyplot, no global backend
+state), so figures can be drawn from any thread and without a display.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from control_core.controllers import CONTROLLER_KINDS
+from orthosis.reproduce.experiments import Run
+
+COLOURS = {"pid": "tab:blue", "apid": "tab:orange", "psmc": "tab:green", "apsmc": "tab:red"}
+LABELS = {"pid": "PID", "apid": "APID", "psmc": "PSMC", "apsmc": "APSMC"}
+
+FIGURE_FILES: dict[str, str] = {
+    "fig4": "fig4_tracking_A.png",
+    "fig5": "fig5_tracking_B.png",
+    "fig6": "fig6_gains.png",
+    "fig7": "fig7_disturbance.png",
+    "fig8": "fig8_safety.png",
+}
+"""File name of each figure, keyed by the paper's figure number."""
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def _index(runs: list[Run], experiment: str) -> dict[tuple[str, str], Run]:
+    return {(r.spec.subject, r.spec.controller.kind): r for r in runs if r.spec.experiment == experiment}
+
+
+def tracking_figure(runs: list[Run], subject: str, path: Path) -> Path:
+    """Figs. 4/5: tracking angle (a) and error (b) of the four laws on one subject."""
+    by = _index(runs, "tracking")
+    fig = Figure(figsize=(9, 6))
+    ax_q, ax_e = fig.subplots(2, 1, sharex=True)
+    first = by[(subject, "pid")].result
+    ax_q.plot(first["t_s"], first["q_des_rad"], "k--", lw=1.2, label="desired")
+    for kind in CONTROLLER_KINDS:
+        res = by[(subject, kind)].result
+        rmse = res.rmse_rad()
+        ax_q.plot(res["t_s"], res["q_true_rad"], color=COLOURS[kind], lw=0.9, label=LABELS[kind])
+        ax_e.plot(
+            res["t_s"], res.true_error_rad, color=COLOURS[kind], lw=0.9, label=f"{LABELS[kind]} (RMSE {rmse:.4f})"
+        )
+    ax_q.set_ylabel("knee angle (rad)")
+    ax_q.set_title(f"(a) Tracking angle, subject {subject} (default preset)")
+    ax_e.set_ylabel("error q_d - q (rad)")
+    ax_e.set_xlabel("time (s)")
+    ax_e.set_title("(b) Tracking error")
+    for ax in (ax_q, ax_e):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8, ncol=5 if ax is ax_q else 2)
+    return _save(fig, path)
+
+
+def gains_figure(runs: list[Run], path: Path) -> Path:
+    """Fig. 6: Kp, Ki, Kd of APID and APSMC, both subjects, both presets."""
+    default = _index(runs, "tracking")
+    paper = _index(runs, "tracking-paper")
+    fig = Figure(figsize=(10, 8))
+    fig.suptitle("Gain variation during tracking: (a) proportional, (b) integral, (c) derivative")
+    axes = fig.subplots(3, 2, sharex=True)
+    for col, subject in enumerate(("A", "B")):
+        for row, (gain, unit) in enumerate((("kp", "N m/rad"), ("ki", "N m/(rad s)"), ("kd", "N m s/rad"))):
+            ax: Axes = axes[row][col]
+            for kind in ("apid", "apsmc"):
+                d = default[(subject, kind)].result
+                p = paper[(subject, kind)].result
+                ax.plot(d["t_s"], d[gain], color=COLOURS[kind], lw=1.0, label=f"{LABELS[kind]} default")
+                ax.plot(p["t_s"], p[gain], color=COLOURS[kind], lw=1.0, ls="--", label=f"{LABELS[kind]} paper (λ 30)")
+            ax.set_ylabel(f"({'abc'[row]}) {gain.upper()[0]}{gain[1]} ({unit})")
+            ax.grid(alpha=0.3)
+            if row == 0:
+                ax.set_title(f"Subject {subject}")
+                ax.legend(fontsize=7)
+            if row == 2:
+                ax.set_xlabel("time (s)")
+    return _save(fig, path)
+
+
+def disturbance_figure(runs: list[Run], results: dict[str, Any], path: Path) -> Path:
+    """Fig. 7: EMG (a), tracking angle (b) and error (c) with the wearer pushing, APSMC."""
+    by = _index(runs, "disturbance")
+    subject = results["disturbance"]["subject"]
+    res = by[(subject, "apsmc")].result
+    against = _index(runs, "disturbance-against")[(subject, "apsmc")].result
+    t0, t1 = results["disturbance"]["burst_window_s"]
+    fig = Figure(figsize=(9, 7.5))
+    ax_emg, ax_q, ax_e = fig.subplots(3, 1, sharex=True)
+    ax_emg.plot(res["t_s"], res["emg_mv"], color="tab:purple", lw=1.0)
+    ax_emg.set_ylabel("EMG envelope (mV)")
+    ax_tau = ax_emg.twinx()
+    ax_tau.plot(res["t_s"], res["tau_h_nm"], color="tab:gray", lw=0.8, ls=":")
+    ax_tau.set_ylabel("wearer torque (N m)", color="tab:gray")
+    ax_emg.set_title(f"(a) EMG of the vastus medialis (model), subject {subject}")
+    ax_q.plot(res["t_s"], res["q_des_rad"], "k--", lw=1.2, label="desired")
+    ax_q.plot(res["t_s"], res["q_true_rad"], color=COLOURS["apsmc"], lw=0.9, label="APSMC")
+    ax_q.plot(
+        against["t_s"], against["q_true_rad"], color="tab:brown", lw=0.7, alpha=0.8, label="APSMC, push against motion"
+    )
+    ax_q.set_ylabel("knee angle (rad)")
+    ax_q.set_title("(b) Tracking result")
+    ax_q.legend(loc="upper right", fontsize=8)
+    ax_e.plot(res["t_s"], res.true_error_rad, color=COLOURS["apsmc"], lw=0.9, label="APSMC, extensor push (preset)")
+    ax_e.plot(
+        against["t_s"], against.true_error_rad, color="tab:brown", lw=0.7, alpha=0.8, label="APSMC, push against motion"
+    )
+    ax_e.set_ylabel("error q_d - q (rad)")
+    ax_e.set_xlabel("time (s)")
+    ax_e.set_title("(c) Tracking error")
+    ax_e.legend(loc="upper right", fontsize=8)
+    for ax in (ax_emg, ax_q, ax_e):
+        ax.axvspan(t0, t1, color="tab:purple", alpha=0.06)
+        ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def safety_figure(runs: list[Run], results: dict[str, Any], path: Path) -> Path:
+    """Fig. 8: the safety test (sine, then a jump to -0.2 rad), four laws, subject A."""
+    by = _index(runs, "safety")
+    subject = results["meta"]["config"]["safety_subject"]
+    cfg = results["meta"]["config"]
+    switch = cfg["safety_trajectory"]["switch_time_s"]
+    final = cfg["safety_trajectory"]["final_rad"]
+    tol = cfg["safety_tolerance_rad"]
+    fig = Figure(figsize=(9, 6.5))
+    ax_q, ax_t = fig.subplots(2, 1, sharex=True)
+    first = by[(subject, "pid")].result
+    ax_q.plot(first["t_s"], first["q_des_rad"], "k--", lw=1.2, label="desired")
+    ax_q.axhspan(final - tol, final + tol, xmin=0, xmax=1, color="k", alpha=0.07, label=f"±{tol:g} rad band")
+    ax_q.axvline(switch, color="k", lw=0.6)
+    for kind in CONTROLLER_KINDS:
+        res = by[(subject, kind)].result
+        over = results["safety"][kind]["overshoot_rad"]
+        ax_q.plot(
+            res["t_s"], res["q_true_rad"], color=COLOURS[kind], lw=1.0, label=f"{LABELS[kind]} (overshoot {over:.3f})"
+        )
+        ax_t.plot(res["t_s"], res["tau_nm"], color=COLOURS[kind], lw=0.8, label=LABELS[kind])
+    ax_q.set_ylabel("knee angle (rad)")
+    ax_q.set_title(f"(a) Safety test, subject {subject}: target jumps to {final:g} rad at {switch:g} s")
+    ax_q.legend(loc="lower left", fontsize=8)
+    ax_t.set_ylabel("commanded torque (N m)")
+    ax_t.set_xlabel("time (s)")
+    ax_t.set_title("(b) Commanded torque")
+    ax_t.legend(loc="lower left", fontsize=8, ncol=4)
+    for ax in (ax_q, ax_t):
+        ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def make_figures(runs: list[Run], results: dict[str, Any], out_dir: Path) -> dict[str, str]:
+    """Draw Figs. 4-8 into ``out_dir``; returns figure key -> file name."""
+    tracking_figure(runs, "A", out_dir / FIGURE_FILES["fig4"])
+    tracking_figure(runs, "B", out_dir / FIGURE_FILES["fig5"])
+    gains_figure(runs, out_dir / FIGURE_FILES["fig6"])
+    disturbance_figure(runs, results, out_dir / FIGURE_FILES["fig7"])
+    safety_figure(runs, results, out_dir / FIGURE_FILES["fig8"])
+    return dict(FIGURE_FILES)

@@ -1,0 +1,75 @@
+"""Entry point of the reproduction: run everything and write the files."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from orthosis.reproduce.claims import evaluate_claims
+from orthosis.reproduce.experiments import ProgressCallback, ReproductionConfig, run_all, summarise, write_csv
+from orthosis.reproduce.figures import make_figures
+from orthosis.reproduce.report import render_report
+
+REPORT_FILE = "report.md"
+RESULTS_FILE = "results.json"
+
+
+def _json_safe(value: Any) -> Any:
+    """Replace non-finite floats (not valid JSON) by None, recursively."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def run_reproduction(
+    out_dir: str | Path,
+    progress: ProgressCallback | None = None,
+    *,
+    config: ReproductionConfig | None = None,
+) -> dict[str, Any]:
+    """Run the paper's experiments in simulation and write the results to ``out_dir``.
+
+    Writes ``results.json``, one CSV per run (``<experiment>_<subject>_<controller>.csv``),
+    the figures (``fig4``-``fig8`` PNGs) and ``report.md``.
+
+    Args:
+        out_dir: Output directory (created if needed).
+        progress: Called as ``progress(done, total, label)`` after each run and after
+            each of the writing steps.
+        config: Durations and criteria; the defaults reproduce the paper's tests.
+
+    Returns:
+        The results dictionary also written to ``results.json``.
+    """
+    cfg = config or ReproductionConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    extra = 3
+    runs = run_all(cfg, progress, extra_steps=extra)
+    total = len(runs) + extra
+    results = summarise(cfg, runs)
+    csv_files = []
+    for run in runs:
+        name = f"{run.spec.stem}.csv"
+        write_csv(out / name, run.result)
+        csv_files.append(name)
+    if progress is not None:
+        progress(len(runs) + 1, total, "csv files")
+    figures = make_figures(runs, results, out)
+    if progress is not None:
+        progress(len(runs) + 2, total, "figures")
+    claims = evaluate_claims(results)
+    results["claims"] = [c.to_dict() for c in claims]
+    results["files"] = {"results": RESULTS_FILE, "report": REPORT_FILE, "csv": csv_files, "figures": figures}
+    (out / REPORT_FILE).write_text(render_report(results, claims), encoding="utf-8")
+    safe: dict[str, Any] = _json_safe(results)
+    (out / RESULTS_FILE).write_text(json.dumps(safe, indent=2, allow_nan=False), encoding="utf-8")
+    if progress is not None:
+        progress(total, total, "report")
+    return safe

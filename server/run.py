@@ -1,0 +1,100 @@
+"""Running the app under uvicorn until a signal ends it (what ``orthosis serve`` does).
+
+:func:`serve` opens the database once (a problem is reported before anything starts),
+builds the app and runs uvicorn in this thread. On SIGTERM or Ctrl+C, the running
+session's safe stop is requested at once (from the signal handler, without waiting),
+then uvicorn shuts down and the lifespan waits for the session to close as ``stopped``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import sqlite3
+import sys
+from collections.abc import Iterator
+from types import FrameType
+from typing import Any
+
+import uvicorn
+
+from server.settings import Settings
+
+log = logging.getLogger("orthosis.server")
+
+
+class _Server(uvicorn.Server):
+    """uvicorn's server, asking the running session to stop as soon as a signal arrives.
+
+    uvicorn re-raises the signal after its graceful shutdown (the process then dies of
+    SIGTERM); once the session is closed and the database too, a clean exit (status 0)
+    is what a service manager and a terminal user expect, so the signal is not re-raised.
+    """
+
+    signals_received: tuple[int, ...] = ()
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Iterator[None]:
+        with super().capture_signals():
+            yield
+            self.signals_received = tuple(self._captured_signals)
+            self._captured_signals.clear()
+
+    def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+        app = self.config.loaded_app if self.config.loaded else None
+        service = _find_service(app)
+        if service is not None:
+            service.request_shutdown()
+        super().handle_exit(sig, frame)
+
+
+def _find_service(app: Any) -> Any:
+    # uvicorn wraps the app in middleware; walk down to the FastAPI instance.
+    for _ in range(10):
+        if app is None:
+            return None
+        state = getattr(app, "state", None)
+        if state is not None and hasattr(state, "service"):
+            return state.service
+        app = getattr(app, "app", None)
+    return None
+
+
+def check_database(settings: Settings) -> str | None:
+    """Open (create, migrate) the database once; the error text when that fails."""
+    from sessions.errors import StoreError
+    from sessions.store import SessionStore
+
+    try:
+        SessionStore(settings.db_path).close()
+    except (StoreError, OSError, sqlite3.Error) as exc:
+        return f"cannot open the database {settings.db_path}: {exc}"
+    return None
+
+
+def serve(settings: Settings, *, log_level: str = "info", access_log: bool = False) -> int:
+    """Run the server until SIGTERM / Ctrl+C; returns the exit code."""
+    from server.app import create_app  # heavy imports only when serving
+
+    problem = check_database(settings)
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+
+    logging.basicConfig(level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    app = create_app(settings)
+    config = uvicorn.Config(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level=log_level,
+        timeout_graceful_shutdown=3,
+        lifespan="on",
+        access_log=access_log,
+    )
+    server = _Server(config)
+    print(f"orthosis: http://{settings.host}:{settings.port}/  (3D view at /viser/, API docs at /docs)", flush=True)
+    server.run()
+    if server.signals_received:
+        log.info("stopped by signal %s", list(server.signals_received))
+    return 0 if server.started else 1

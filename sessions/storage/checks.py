@@ -1,0 +1,51 @@
+"""Argument checks of the store's write methods (each raises InvalidValueError)."""
+
+from __future__ import annotations
+
+from importlib import metadata
+from typing import Any
+
+from sessions.errors import InvalidValueError
+from sessions.storage.values import dumps_json
+
+
+def installed_version() -> str:
+    """The installed package version ("unknown" when not installed)."""
+    try:
+        return metadata.version("knee-orthosis")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def check_number(name: str, value: float | None, low: float, high: float) -> float | None:
+    """None, or a number in ``[low, high]`` as a float."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+        raise InvalidValueError(f"{name} must be a number in [{low}, {high}], got {value!r}")
+    return float(value)
+
+
+def check_code(code: str) -> str:
+    """A non-empty subject code of at most 64 characters, stripped."""
+    if not isinstance(code, str) or not code.strip():
+        raise InvalidValueError("subject code must be a non-empty pseudonymous code")
+    code = code.strip()
+    if len(code) > 64:
+        raise InvalidValueError("subject code must be at most 64 characters")
+    return code
+
+
+def check_overrides(overrides: dict[str, Any] | None) -> str:
+    """Plant overrides (a mapping with text keys) as JSON text."""
+    overrides = {} if overrides is None else overrides
+    if not isinstance(overrides, dict) or not all(isinstance(k, str) for k in overrides):
+        raise InvalidValueError("plant_overrides must be a mapping of parameter names to values")
+    return dumps_json(overrides)
+
+
+def check_period(value: Any) -> float:
+    """A positive loop period in seconds."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise InvalidValueError(f"period_s must be positive, got {value!r}")
+    return float(value)

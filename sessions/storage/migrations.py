@@ -1,0 +1,226 @@
+"""Numbered schema migrations, recorded in the database itself.
+
+Each migration runs in its own ``BEGIN IMMEDIATE`` transaction together with its
+bookkeeping: a row in ``schema_migrations (version, name, applied_at)`` and
+``PRAGMA user_version = version`` (the header field is transactional), so a file is
+always exactly at one version and a crash mid-migration leaves the previous one. The
+version is re-read inside the transaction, so two processes opening the same old file
+at once do not apply a migration twice.
+
+A file newer than this code (``user_version`` above :data:`LATEST_VERSION`) is refused
+with :class:`~sessions.errors.SchemaError` rather than half-understood.
+
+Never edit a released migration; add the next one.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from sessions.errors import SchemaError
+from sessions.storage.layout import LAYOUT_VERSION, unpack_chunk
+from sessions.storage.overview import OVERVIEW_STEP_TICKS, compute_entries, pack_entries
+from sessions.storage.values import to_db_time, utc_now
+
+_V1_CORE = """
+CREATE TABLE subjects (
+    id INTEGER PRIMARY KEY,
+    code TEXT NOT NULL UNIQUE COLLATE NOCASE CHECK (length(trim(code)) > 0),
+    body_mass_kg REAL,
+    height_m REAL,
+    plant_overrides TEXT NOT NULL DEFAULT '{}',
+    notes TEXT NOT NULL DEFAULT '',
+    created_at TEXT NOT NULL
+);
+
+CREATE TABLE sessions (
+    id INTEGER PRIMARY KEY,
+    subject_id INTEGER REFERENCES subjects(id) ON DELETE RESTRICT,
+    config TEXT NOT NULL DEFAULT '{}',
+    controller TEXT,
+    trajectory_kind TEXT,
+    backend TEXT,
+    software_version TEXT,
+    period_s REAL NOT NULL CHECK (period_s > 0),
+    status TEXT NOT NULL
+        CHECK (status IN ('running', 'completed', 'stopped', 'faulted', 'aborted')),
+    reason TEXT NOT NULL DEFAULT '',
+    started_at TEXT NOT NULL,
+    ended_at TEXT,
+    duration_s REAL,
+    n_samples INTEGER NOT NULL DEFAULT 0,
+    rmse_rad REAL,
+    max_abs_error_rad REAL,
+    max_abs_torque_nm REAL,
+    kp_limit_s REAL,
+    ki_limit_s REAL,
+    kd_limit_s REAL,
+    timing TEXT NOT NULL DEFAULT '{}'
+);
+CREATE INDEX sessions_by_start ON sessions (started_at);
+CREATE INDEX sessions_by_subject ON sessions (subject_id, started_at);
+CREATE INDEX sessions_by_status ON sessions (status, started_at);
+CREATE INDEX sessions_by_controller ON sessions (controller, started_at);
+
+CREATE TABLE events (
+    id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+    tick INTEGER NOT NULL,
+    t_s REAL NOT NULL,
+    kind TEXT NOT NULL,
+    reason TEXT NOT NULL DEFAULT '',
+    data TEXT NOT NULL DEFAULT '{}',
+    wall_time_s REAL NOT NULL
+);
+CREATE INDEX events_by_session ON events (session_id, tick);
+
+CREATE TABLE samples (
+    id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+    chunk_index INTEGER NOT NULL,
+    first_tick INTEGER NOT NULL,
+    n INTEGER NOT NULL CHECK (n > 0),
+    t0_s REAL NOT NULL,
+    t1_s REAL NOT NULL,
+    layout INTEGER NOT NULL,
+    err_n INTEGER NOT NULL,
+    err_sq_sum_rad2 REAL NOT NULL,
+    max_abs_err_rad REAL NOT NULL,
+    max_abs_tau_nm REAL NOT NULL,
+    n_kp_limit INTEGER NOT NULL,
+    n_ki_limit INTEGER NOT NULL,
+    n_kd_limit INTEGER NOT NULL,
+    data BLOB NOT NULL,
+    UNIQUE (session_id, chunk_index)
+);
+CREATE INDEX samples_by_time ON samples (session_id, t0_s);
+"""
+
+_V2_OVERVIEW = """
+CREATE TABLE sample_overview (
+    session_id INTEGER NOT NULL,
+    chunk_index INTEGER NOT NULL,
+    step_ticks INTEGER NOT NULL,
+    n_entries INTEGER NOT NULL,
+    data BLOB NOT NULL,
+    PRIMARY KEY (session_id, chunk_index),
+    FOREIGN KEY (session_id, chunk_index)
+        REFERENCES samples (session_id, chunk_index) ON DELETE CASCADE
+);
+"""
+
+
+def _execute_script(conn: sqlite3.Connection, script: str) -> None:
+    # executescript() would COMMIT the open transaction; run statement by statement.
+    for statement in script.split(";"):
+        if statement.strip():
+            conn.execute(statement)
+
+
+def _v1(conn: sqlite3.Connection) -> None:
+    _execute_script(conn, _V1_CORE)
+
+
+def _v2(conn: sqlite3.Connection) -> None:
+    """Add the plot overview and backfill it for the chunks already recorded."""
+    _execute_script(conn, _V2_OVERVIEW)
+    last_id = 0
+    while True:
+        rows = conn.execute(
+            "SELECT s.id, s.session_id, s.chunk_index, s.first_tick, s.n, s.layout, s.data,"
+            " x.period_s FROM samples AS s JOIN sessions AS x ON x.id = s.session_id"
+            " WHERE s.id > ? ORDER BY s.id LIMIT 256",
+            (last_id,),
+        ).fetchall()
+        if not rows:
+            return
+        for row_id, session_id, chunk_index, first_tick, n, layout, data, period_s in rows:
+            last_id = row_id
+            if layout != LAYOUT_VERSION:
+                continue
+            cols = unpack_chunk(data, first_tick, n, period_s)
+            entries = compute_entries(first_tick, cols.t_s, cols.analog, cols.flags)
+            conn.execute(
+                "INSERT INTO sample_overview (session_id, chunk_index, step_ticks, n_entries,"
+                " data) VALUES (?, ?, ?, ?, ?)",
+                (session_id, chunk_index, OVERVIEW_STEP_TICKS, len(entries), pack_entries(entries)),
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class Migration:
+    """One schema step: ``apply`` runs inside the migration's transaction."""
+
+    version: int
+    name: str
+    apply: Callable[[sqlite3.Connection], None]
+
+
+MIGRATIONS: tuple[Migration, ...] = (
+    Migration(1, "core tables: subjects, sessions, events, samples", _v1),
+    Migration(2, "sample_overview for plot decimation, backfilled", _v2),
+)
+
+LATEST_VERSION = MIGRATIONS[-1].version
+
+
+def schema_version(conn: sqlite3.Connection) -> int:
+    """The file's schema version (``PRAGMA user_version``; 0 for a new file)."""
+    return int(conn.execute("PRAGMA user_version").fetchone()[0])
+
+
+def check_not_newer(conn: sqlite3.Connection) -> int:
+    """Refuse a file written by newer software; return its version."""
+    version = schema_version(conn)
+    if version > LATEST_VERSION:
+        raise SchemaError(
+            f"database schema version {version} is newer than this software "
+            f"(knows up to {LATEST_VERSION}); upgrade the software"
+        )
+    return version
+
+
+def migrate(conn: sqlite3.Connection, target: int | None = None) -> list[int]:
+    """Apply the pending migrations up to ``target`` (default: all).
+
+    Args:
+        conn: A writer connection in autocommit mode (``isolation_level=None``).
+        target: Stop at this version (tests build "old" files with it).
+
+    Returns:
+        The versions applied now (empty when the file was up to date).
+
+    Raises:
+        SchemaError: The file is newer than this code.
+    """
+    target = LATEST_VERSION if target is None else target
+    applied: list[int] = []
+    if check_not_newer(conn) >= target:
+        return applied
+    conn.execute(
+        "CREATE TABLE IF NOT EXISTS schema_migrations ("
+        " version INTEGER PRIMARY KEY, name TEXT NOT NULL, applied_at TEXT NOT NULL)"
+    )
+    for migration in MIGRATIONS:
+        if migration.version > target:
+            break
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            if check_not_newer(conn) >= migration.version:
+                conn.execute("ROLLBACK")
+                continue
+            migration.apply(conn)
+            conn.execute(
+                "INSERT INTO schema_migrations (version, name, applied_at) VALUES (?, ?, ?)",
+                (migration.version, migration.name, to_db_time(utc_now())),
+            )
+            # PRAGMA takes no parameters; the value is an int from MIGRATIONS.
+            conn.execute(f"PRAGMA user_version = {int(migration.version)}")
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        applied.append(migration.version)
+    return applied

@@ -1,0 +1,272 @@
+"""The real control loop on the simulated leg: tracking, commands and injected faults.
+
+Each fault is injected for real (a NaN reaching the plant, a wearer pushing the leg out
+of its range, a stalled tick, an e-stop) and must end in the supervisor's safe stop:
+torque ramped to damping and then to zero within ``SafetyLimits.safe_stop_duration_s``
+of the trip (plus a few ticks of slack for a shared machine), torque never above the
+limit, the reason recorded in the END event.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from control_core.actuators.base import ActuatorReading
+from control_core.actuators.sim import SimulatedLeg
+from control_core.contract import EventKind, Outcome, SampleFlag
+from control_core.runtime.runner import StartRefusedError
+from control_core.safety import SafetyLimits
+from control_core.subject import subject_preset
+from control_core.trajectories import Hold, Sine
+from control_core.wearer import EmgBurst, WearerParams
+from tests.support.runtime import SLACK_TICKS, assert_safe_stop, collect, make_runner, tolerant
+
+TORQUE_LIMIT_NM = 18.0
+
+
+def test_tracks_a_sine_in_real_time_and_completes() -> None:
+    runner = make_runner(trajectory=Sine(duration_s=3.0))
+    t0 = time.monotonic()
+    runner.start()
+    out = collect(runner)
+    wall = time.monotonic() - t0
+    s = out.samples
+    assert out.end.data["status"] == Outcome.COMPLETED, out.end.reason
+    assert 3.0 <= wall < 6.0
+    after_fade = s["t_s"] >= 1.0
+    done = s["flags"].astype(int) & SampleFlag.SAFE_STOP
+    window = after_fade & (done == 0)
+    rmse = float(np.sqrt(np.mean((s["q_des_rad"][window] - s["q_rad"][window]) ** 2)))
+    assert rmse < 0.05
+    ticks = s["tick"].astype(int)
+    assert np.array_equal(ticks, np.arange(len(ticks)))
+    assert out.events[0].kind == EventKind.START
+    timing = out.end.data["timing"]
+    assert timing["ticks"] == len(ticks)
+    assert 900 < timing["achieved_rate_hz"] < 1100
+
+
+def test_fade_in_starts_from_the_measured_angle() -> None:
+    runner = make_runner(trajectory=Sine(duration_s=1.5), initial_angle_rad=-1.2)
+    runner.start()
+    out = collect(runner)
+    s = out.samples
+    assert s["q_des_rad"][0] == pytest.approx(-1.2, abs=1e-3)
+    assert np.max(np.abs(np.diff(s["q_des_rad"]))) < 0.01
+
+
+def test_start_refused_outside_range_of_motion() -> None:
+    runner = make_runner(initial_angle_rad=0.3)
+    with pytest.raises(StartRefusedError, match="outside the range of motion"):
+        runner.start()
+    assert not runner.actuator.active
+    assert runner.state == "idle"
+
+
+def test_operator_stop_ends_as_stopped_through_the_safe_stop() -> None:
+    runner = make_runner(trajectory=Hold(angle_rad=-0.6, duration_s=30.0))
+    runner.start()
+    time.sleep(1.2)
+    runner.stop("therapist pressed stop")
+    out = collect(runner)
+    assert out.end.data["status"] == Outcome.STOPPED
+    assert_safe_stop(out, "therapist pressed stop")
+
+
+def test_estop_acts_at_the_next_tick_and_ends_quickly() -> None:
+    runner = make_runner(trajectory=Hold(angle_rad=-0.5, duration_s=30.0))
+    runner.start()
+    time.sleep(1.2)
+    tick_before = runner.snapshot()["tick"]
+    t_request = time.monotonic()
+    runner.estop()
+    assert runner.finished.wait(1.0)
+    elapsed = time.monotonic() - t_request
+    out = collect(runner)
+    assert out.end.data["status"] == Outcome.FAULTED
+    estops = out.events_of(EventKind.ESTOP)
+    assert len(estops) == 1
+    assert estops[0].tick <= tick_before + 2
+    assert elapsed < 0.05 + SLACK_TICKS * 0.001
+    assert_safe_stop(out, "e-stop")
+
+
+def test_estop_is_idempotent() -> None:
+    runner = make_runner(trajectory=Hold(angle_rad=-0.5, duration_s=30.0))
+    runner.start()
+    time.sleep(0.3)
+    for _ in range(5):
+        runner.estop()
+    out = collect(runner)
+    assert len(out.events_of(EventKind.ESTOP)) == 1
+
+
+def test_forced_nan_in_the_plant_trips_on_the_tick_it_appears() -> None:
+    runner = make_runner(trajectory=Hold(angle_rad=-0.8, duration_s=30.0))
+    runner.start()
+    time.sleep(1.1)
+    runner.actuator.set_wearer_torque(math.nan)  # the simulated leg's state becomes NaN
+    out = collect(runner)
+    s = out.samples
+    first_nan = int(np.flatnonzero(~np.isfinite(s["q_rad"]))[0])
+    assert_safe_stop(out, "non-finite", trip_tick=first_nan)
+    assert out.end.data["status"] == Outcome.FAULTED
+
+
+def test_wearer_pushing_the_leg_past_its_range_trips_the_range_check() -> None:
+    push = WearerParams(
+        bursts=(EmgBurst(centre_s=2.0, width_s=2.0, amplitude_mv=0.05),), emg_max_mv=0.05, max_torque_nm=45.0
+    )
+    safety = tolerant(tracking_error_limit_rad=3.0, velocity_limit_rad_s=30.0)
+    runner = make_runner(
+        trajectory=Hold(angle_rad=-0.2, duration_s=30.0), safety=safety, wearer=push, initial_angle_rad=-0.3
+    )
+    runner.start()
+    out = collect(runner)
+    s = out.samples
+    beyond = np.flatnonzero(s["q_rad"] > safety.rom_max_rad + safety.rom_margin_rad)
+    assert len(beyond) > 0
+    assert_safe_stop(out, "left the range of motion", trip_tick=int(beyond[0]))
+
+
+def test_tracking_error_limit_trips() -> None:
+    safety = tolerant(tracking_error_limit_rad=0.1)
+    runner = make_runner(
+        trajectory=Sine(amplitude_rad=0.6, duration_s=10.0), safety=safety, controller="psmc", fade_in_s=0.1
+    )
+    runner.start()
+    out = collect(runner)
+    assert_safe_stop(out, "tracking error")
+
+
+class StallingLeg(SimulatedLeg):
+    """A simulated leg whose read blocks once for ``stall_s`` (a stalled tick)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.stall = threading.Event()
+        self.stall_s = 0.05
+
+    def _read(self) -> ActuatorReading:
+        if self.stall.is_set():
+            self.stall.clear()
+            time.sleep(self.stall_s)
+        return super()._read()
+
+
+def test_stalled_tick_trips_the_missed_deadline_check() -> None:
+    leg = StallingLeg(subject_preset("A").plant(), initial_angle_rad=-0.8)
+    # The default missed-deadline limit (10 in a row): this is the test of that check.
+    runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=SafetyLimits())
+    runner.start()
+    time.sleep(1.1)
+    injected_tick = runner.snapshot()["tick"]
+    leg.stall.set()
+    out = collect(runner)
+    # The first late tick after the injection (the machine may have had others before).
+    late = np.flatnonzero(out.samples["flags"].astype(int) & SampleFlag.LATE_TICK)
+    late = late[late >= injected_tick]
+    assert len(late) > 0
+    assert_safe_stop(out, "deadlines missed", trip_tick=int(late[0]))
+    assert out.end.data["timing"]["worst_missed_streak"] >= 40
+
+
+class SilentLeg(SimulatedLeg):
+    """A simulated leg whose feedback stops being fresh when told to (a dead encoder)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.silent = threading.Event()
+
+    def _read(self) -> ActuatorReading:
+        reading = super()._read()
+        if self.silent.is_set():
+            return ActuatorReading(reading.angle_rad, reading.velocity_rad_s, reading.torque_nm, 0.0, fresh=False)
+        return reading
+
+
+def test_stale_feedback_trips_after_the_timeout() -> None:
+    leg = SilentLeg(subject_preset("A").plant(), initial_angle_rad=-0.8)
+    safety = tolerant(feedback_timeout_s=0.02)
+    runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=safety)
+    runner.start()
+    time.sleep(1.1)
+    leg.silent.set()
+    out = collect(runner)
+    stale = np.flatnonzero(out.samples["flags"].astype(int) & SampleFlag.STALE_FEEDBACK)
+    first_stale = int(stale[0])
+    assert_safe_stop(out, "feedback stale", trip_tick=first_stale + 20 + 5)
+
+
+def test_torque_never_exceeds_the_limit_even_with_huge_gains() -> None:
+    from dataclasses import replace
+
+    from control_core.controllers import GainLimits, controller_preset
+    from control_core.runtime.runner import RunConfig, SessionRunner
+
+    params = replace(
+        controller_preset("pid"), kp=1e6, kd=1e3, torque_limit_nm=1e9, gain_limits=GainLimits(kp_max=1e7, kd_max=1e4)
+    )
+    leg = SimulatedLeg(subject_preset("A").plant(), initial_angle_rad=-0.8, torque_limit_nm=12.0)
+    runner = SessionRunner(
+        leg, RunConfig(controller=params, trajectory=Sine(duration_s=1.0), safety=tolerant(velocity_limit_rad_s=50))
+    )
+    runner.start()
+    out = collect(runner)
+    assert np.max(np.abs(out.samples["tau_nm"])) <= 12.0 + 1e-9
+
+
+def test_full_sample_queue_is_counted_not_waited_on() -> None:
+    runner = make_runner(trajectory=Sine(duration_s=1.0), sample_queue_size=100)
+    t0 = time.monotonic()
+    runner.start()
+    assert runner.join(5.0)
+    assert time.monotonic() - t0 < 3.0
+    out = collect(runner)
+    assert runner.dropped_samples > 500
+    assert out.end.data["dropped_samples"] == runner.dropped_samples
+    assert len(out.events_of(EventKind.QUEUE_OVERFLOW)) >= 1
+
+
+def test_new_limits_take_effect_and_are_recorded() -> None:
+    from control_core.controllers import GainLimits
+
+    runner = make_runner(trajectory=Sine(duration_s=30.0))
+    runner.start()
+    time.sleep(1.2)
+    runner.update_gain_limits(GainLimits(kp_min=50, kp_max=310))
+    runner.update_safety_limits(tolerant(tracking_error_limit_rad=0.7))
+    # The limits last given, before the loop has taken them: a second change in the same
+    # tick merges onto this one, not onto the limits it replaces.
+    assert runner.safety_limits.tracking_error_limit_rad == 0.7
+    time.sleep(0.5)
+    snap = runner.snapshot()
+    runner.stop()
+    out = collect(runner)
+    changed = out.events_of(EventKind.LIMITS_CHANGED)
+    assert len(changed) == 2
+    assert snap["kp"] <= 310 + 1e-9
+    assert runner.supervisor.limits.tracking_error_limit_rad == 0.7
+
+
+def test_runner_can_be_started_from_a_non_main_thread() -> None:
+    runner = make_runner(trajectory=Sine(duration_s=0.5))
+    errors: list[BaseException] = []
+
+    def go() -> None:
+        try:
+            runner.start()
+        except BaseException as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    th = threading.Thread(target=go)
+    th.start()
+    th.join()
+    assert not errors
+    out = collect(runner)
+    assert out.end.data["status"] == Outcome.COMPLETED

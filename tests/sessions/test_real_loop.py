@@ -1,0 +1,58 @@
+"""The recorder fed by the real control loop (both runners) on the simulated leg."""
+
+from __future__ import annotations
+
+import queue
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from control_core.actuators.registry import create_actuator
+from control_core.controllers import controller_preset
+from control_core.runtime.process_runner import ProcessSessionRunner
+from control_core.runtime.runner import RunConfig, SessionRunner
+from control_core.subject import subject_preset
+from control_core.trajectories import Sine
+from sessions import Recorder, SessionStore
+from sessions.status import SessionStatus
+from tests.support.runtime import tolerant
+
+
+@pytest.mark.parametrize("where", ["thread", "process"])
+def test_real_loop_loses_no_tick_and_summary_matches(tmp_path: Path, where: str) -> None:
+    store = SessionStore(tmp_path / "s.sqlite3")
+    subject = store.create_subject("R01", body_mass_kg=58.0, height_m=1.72)
+    plant = subject_preset("A").plant()
+    cfg = RunConfig(controller=controller_preset("apsmc"), trajectory=Sine(duration_s=3.0), safety=tolerant())
+    sid = store.create_session(subject.id, {"test": where}, controller="apsmc", trajectory_kind="sine", backend="sim")
+    samples: queue.Queue[Any] = queue.Queue(maxsize=60000)
+    events: queue.Queue[Any] = queue.Queue()
+    runner: SessionRunner | ProcessSessionRunner
+    if where == "thread":
+        act = create_actuator("sim", plant=plant, initial_angle_rad=-0.8)
+        runner = SessionRunner(act, cfg, sample_queue=samples, event_queue=events)
+    else:
+        runner = ProcessSessionRunner(
+            "sim", {"plant": plant, "initial_angle_rad": -0.8}, cfg, sample_queue=samples, event_queue=events
+        )
+    recorder = Recorder(store, sid, samples, events)
+    recorder.start()
+    runner.start()
+    assert runner.join(20.0)
+    assert recorder.join(20.0)
+    assert not recorder.failed.is_set(), recorder.error
+    info = store.get_session(sid)
+    assert info.status == SessionStatus.COMPLETED
+    window = store.get_samples_window(sid, 0.0, 1e9)
+    ticks = np.asarray(window["tick"])
+    assert len(ticks) == runner.timing().ticks
+    assert np.array_equal(ticks, np.arange(len(ticks)))
+    assert store.reader().find_gaps(sid) == []
+    err = np.asarray(window["q_des_rad"]) - np.asarray(window["q_rad"])
+    rmse = float(np.sqrt(np.mean(err**2)))
+    assert info.summary.rmse_rad == pytest.approx(rmse, rel=1e-3)
+    kinds = [e.kind for e in store.list_events(sid)]
+    assert kinds[0] == "start" and kinds[-1] == "end"
+    store.close()
