@@ -18,8 +18,9 @@ demo: $(STAMP)
 # The browser tests run in a pytest process of their own: Playwright's sync API keeps an
 # event loop on the main thread, which later asyncio.run() calls would trip over.
 test: $(STAMP)
-	bash scripts/ensure-chromium.sh
+	bash .ci/install-system-packages.sh
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy control_core sessions server orthosis benchmarks
 	$(VENV)/bin/pytest -m "not browser" --ignore=tests/browser
 	$(VENV)/bin/pytest -m browser tests/browser

@@ -45,6 +45,7 @@ from server.errors import install_error_handlers
 from server.routes import access, control, sessions, subjects, telemetry, viser_relay
 from server.service import ControlService
 from server.settings import Settings
+from server.supervision import RecorderWatch
 from server.telemetry import TelemetryHub
 from server.viewer import LegViewer
 from sessions.errors import NotFoundError
@@ -101,6 +102,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         store, settings.backend, loop_in_process=settings.loop_in_process, can_options=dict(settings.can_options)
     )
     hub = TelemetryHub(service)
+    watch = RecorderWatch(service)
     viewer: LegViewer | None = None
     if settings.viewer:
         viewer = LegViewer(lambda: {**service.live_state(), "timing": service.timing}, port=settings.viser_port)
@@ -111,11 +113,13 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.viewer = viewer
     app.state.viser_http = httpx.AsyncClient(timeout=10.0, headers={"Accept-Encoding": "identity"})
     hub.start()
+    watch.start()
     log.info("orthosis server ready (db %s, backend %s)", settings.db_path, settings.backend)
     try:
         yield
     finally:
         log.info("shutting down")
+        await watch.stop()
         await hub.stop()
         await asyncio.to_thread(service.shutdown, settings.shutdown_timeout_s)
         if viewer is not None:

@@ -118,10 +118,16 @@ class Settings:
         return self
 
     def resolved_web_dir(self) -> Path:
-        """The static page folder (the repository's ``web/`` unless configured)."""
+        """The static page folder: the configured one, else the installed package's, else the source tree's.
+
+        A wheel ships the page as ``server/web/`` (package data); a source checkout has it
+        at the top level, ``web/``.
+        """
         if self.web_dir is not None:
             return self.web_dir
-        return Path(__file__).resolve().parent.parent / "web"
+        here = Path(__file__).resolve().parent
+        packaged = here / "web"
+        return packaged if (packaged / "index.html").is_file() else here.parent / "web"
 
     def with_updates(self, **changes: object) -> Settings:
         """A copy with some fields changed."""

@@ -107,7 +107,6 @@ class TelemetryHub:
                     timing = timing_job.result()
                     timing_job = None
                     self._publish({"type": "timing", "wall_time_s": time.time(), **timing})
-                self.service.watchdog()
                 state = self.service.live_state()
                 self._publish({"type": "state", **state})
             except Exception:  # keep broadcasting whatever one tick did

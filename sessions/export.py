@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import IO
 
-from control_core.contract import SAMPLE_FIELDS
-from sessions.storage.layout import ANALOG_FIELDS, ChunkColumns
+from control_core.contract import ANALOG_FIELDS, SAMPLE_FIELDS
+from sessions.storage.layout import ChunkColumns
 
 _ROW_FORMAT = "%d,%r," + ",".join(["%.9g"] * len(ANALOG_FIELDS)) + ",%d\n"
 

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from control_core.contract import EventKind
+from control_core.contract import EventKind, finite_or_none
 from sessions.status import SessionStatus
 from sessions.storage.layout import ChunkStats, rmse
 
@@ -197,12 +197,6 @@ class EventRecord:
         }
 
 
-def _jsonable(array: np.ndarray) -> list[Any]:
-    if array.dtype.kind == "f":
-        return [None if math.isnan(v) else v for v in array.tolist()]
-    return list(array.tolist())
-
-
 @dataclass(frozen=True, slots=True)
 class SampleColumns:
     """Sample arrays by field name, all of one length.
@@ -232,4 +226,4 @@ class SampleColumns:
 
     def to_lists(self) -> dict[str, list[Any]]:
         """Plain-JSON form: lists, NaN as None."""
-        return {name: _jsonable(values) for name, values in self.columns.items()}
+        return {name: finite_or_none(values) for name, values in self.columns.items()}

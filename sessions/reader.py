@@ -18,6 +18,7 @@ from typing import IO, Any, Self
 
 import numpy as np
 
+from control_core.contract import error_rad
 from sessions.errors import InvalidValueError, NotFoundError, SchemaError
 from sessions.export import write_csv
 from sessions.models import EventRecord, SampleColumns, SessionInfo, Subject
@@ -238,7 +239,7 @@ class SessionReader:
     def get_samples_window(
         self, session_id: int, t0_s: float, t1_s: float, *, max_samples: int = 2_000_000
     ) -> SampleColumns:
-        """Every sample with ``t0_s <= t_s <= t1_s``, full resolution.
+        """Every sample with ``t0_s <= t_s <= t1_s``, full resolution, and its ``error_rad``.
 
         Raises:
             NotFoundError: No such session.
@@ -252,7 +253,9 @@ class SessionReader:
             if count > max_samples:
                 raise InvalidValueError(f"window holds more than {max_samples} samples")
             parts.append(ChunkColumns(cols.tick[keep], cols.t_s[keep], cols.analog[:, keep], cols.flags[keep]))
-        return SampleColumns(full_columns(parts), decimated=False, source_samples=count)
+        columns = full_columns(parts)
+        columns["error_rad"] = error_rad(columns["q_des_rad"], columns["q_rad"])
+        return SampleColumns(columns, decimated=False, source_samples=count)
 
     def get_samples_decimated(self, session_id: int, points: int = 2000) -> SampleColumns:
         """A session's samples reduced to at most ``points`` points for a plot.
@@ -290,9 +293,7 @@ class SessionReader:
         total = sum(h.n for h in headers)
         if total <= points:
             window = self.get_samples_window(session_id, -np.inf, np.inf)
-            columns = dict(window.columns)
-            columns["error_rad"] = columns["q_des_rad"] - columns["q_rad"]
-            return SampleColumns(columns, decimated=False, source_samples=total)
+            return SampleColumns(dict(window.columns), decimated=False, source_samples=total)
         n_buckets = points // 2
         entries = None
         if total > RAW_DECIMATION_MAX_SAMPLES:

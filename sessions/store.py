@@ -19,6 +19,7 @@ import sqlite3
 from datetime import datetime
 from typing import IO, Any
 
+from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
 from sessions.errors import (
     DuplicateSubjectError,
     InvalidValueError,
@@ -87,8 +88,8 @@ class SessionStore(SampleAppender):
         """
         values = (
             check_code(code),
-            check_number("body_mass_kg", body_mass_kg, 10.0, 250.0),
-            check_number("height_m", height_m, 0.8, 2.5),
+            check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
+            check_number("height_m", height_m, *HEIGHT_RANGE_M),
             check_overrides(plant_overrides),
             str(notes),
             to_db_time(utc_now()),
@@ -125,9 +126,9 @@ class SessionStore(SampleAppender):
         if code is not _UNSET:
             changes["code"] = check_code(code)
         if body_mass_kg is not _UNSET:
-            changes["body_mass_kg"] = check_number("body_mass_kg", body_mass_kg, 10.0, 250.0)
+            changes["body_mass_kg"] = check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG)
         if height_m is not _UNSET:
-            changes["height_m"] = check_number("height_m", height_m, 0.8, 2.5)
+            changes["height_m"] = check_number("height_m", height_m, *HEIGHT_RANGE_M)
         if plant_overrides is not _UNSET:
             changes["plant_overrides"] = check_overrides(plant_overrides)
         if notes is not _UNSET:

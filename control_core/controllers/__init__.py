@@ -15,6 +15,7 @@ from control_core.controllers.gains import UNLIMITED, GainLimits, Gains, bounded
 from control_core.controllers.pid import pid_step
 from control_core.controllers.presets import (
     CONTROLLER_PRESETS,
+    ControllerPreset,
     controller_preset,
 )
 from control_core.controllers.psmc import psmc_step
@@ -99,6 +100,7 @@ __all__ = [
     "ControllerKind",
     "ControllerOutput",
     "ControllerParams",
+    "ControllerPreset",
     "ControllerState",
     "GainLimits",
     "Gains",

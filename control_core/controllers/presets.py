@@ -14,6 +14,7 @@ This is what a session uses unless told otherwise.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import replace
 
 from control_core.controllers.gains import GainLimits
@@ -46,9 +47,17 @@ PAPER_PRESET = ControllerParams(
     gain_limits=PAPER_GAIN_LIMITS,
 )
 
+
+class ControllerPreset(enum.StrEnum):
+    """Names of the parameter sets."""
+
+    DEFAULT = "default"
+    PAPER = "paper"
+
+
 CONTROLLER_PRESETS: dict[str, ControllerParams] = {
-    "paper": PAPER_PRESET,
-    "default": replace(PAPER_PRESET, adaptation=DEFAULT_ADAPTATION, gain_limits=DEFAULT_GAIN_LIMITS),
+    ControllerPreset.PAPER: PAPER_PRESET,
+    ControllerPreset.DEFAULT: replace(PAPER_PRESET, adaptation=DEFAULT_ADAPTATION, gain_limits=DEFAULT_GAIN_LIMITS),
 }
 
 

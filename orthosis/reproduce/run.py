@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
+from control_core.contract import finite_or_none
 from orthosis.reproduce.claims import evaluate_claims
 from orthosis.reproduce.experiments import ProgressCallback, ReproductionConfig, run_all, summarise, write_csv
 from orthosis.reproduce.figures import make_figures
@@ -14,17 +14,6 @@ from orthosis.reproduce.report import render_report
 
 REPORT_FILE = "report.md"
 RESULTS_FILE = "results.json"
-
-
-def _json_safe(value: Any) -> Any:
-    """Replace non-finite floats (not valid JSON) by None, recursively."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 def run_reproduction(
@@ -68,7 +57,7 @@ def run_reproduction(
     results["claims"] = [c.to_dict() for c in claims]
     results["files"] = {"results": RESULTS_FILE, "report": REPORT_FILE, "csv": csv_files, "figures": figures}
     (out / REPORT_FILE).write_text(render_report(results, claims), encoding="utf-8")
-    safe: dict[str, Any] = _json_safe(results)
+    safe: dict[str, Any] = finite_or_none(results)
     (out / RESULTS_FILE).write_text(json.dumps(safe, indent=2, allow_nan=False), encoding="utf-8")
     if progress is not None:
         progress(total, total, "report")

@@ -11,6 +11,7 @@ from fastapi import APIRouter, Query, Request, status
 from pydantic import ConfigDict, Field
 
 from control_core.actuators.registry import backend_names
+from control_core.contract import contract_description
 from control_core.controllers import CONTROLLER_PRESETS
 from control_core.planner import check_trajectory_fits
 from control_core.safety import SafetyLimits
@@ -43,6 +44,12 @@ async def estop(service: ServiceDep) -> StopAnswer:
     accepted_wall_time = time.time()
     session_id = service.estop()
     return StopAnswer(id=session_id, state=service.state(), accepted_wall_time=accepted_wall_time)
+
+
+@router.get("/contract")
+async def contract() -> dict[str, Any]:
+    """The sample row (fields, units, descriptions), its flag bits, event kinds and outcomes."""
+    return contract_description()
 
 
 @router.get("/presets")

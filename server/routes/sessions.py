@@ -108,10 +108,6 @@ def get_samples(
     else:
         cols = store.get_samples_decimated(session_id, points)
     out: dict[str, Any] = cols.to_lists()
-    if "error_rad" not in out and "q_des_rad" in out:
-        out["error_rad"] = [
-            None if a is None or b is None else a - b for a, b in zip(out["q_des_rad"], out["q_rad"], strict=True)
-        ]
     out["decimated"] = cols.decimated
     out["source_samples"] = cols.source_samples
     return out

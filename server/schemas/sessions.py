@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, Field
 
+from control_core.controllers import ControllerKind, ControllerPreset
+from control_core.trajectories import TrajectoryKind
+from control_core.wearer import WearerPreset
 from server.schemas.common import Body, Finite
-
-ControllerKind = Literal["pid", "apid", "psmc", "apsmc"]
-TrajectoryKind = Literal["sine", "safety_step", "hold", "min_jerk"]
-WearerName = Literal["relaxed", "paper_disturbance"]
 
 
 class AdaptationBody(Body):
@@ -39,8 +38,8 @@ class GainLimitsBody(Body):
 class ControllerBody(Body):
     """The control law; unset gains and options come from ``preset``."""
 
-    kind: ControllerKind = "apsmc"
-    preset: Literal["paper", "default"] = "default"
+    kind: ControllerKind = ControllerKind.APSMC
+    preset: ControllerPreset = ControllerPreset.DEFAULT
     kp: Finite | None = Field(None, ge=0, le=1e5)
     ki: Finite | None = Field(None, ge=0, le=1e5)
     kd: Finite | None = Field(None, ge=0, le=1e4)
@@ -59,7 +58,7 @@ class TrajectoryBody(Body):
     parameters take the kind's defaults; a parameter of another kind answers 422.
     """
 
-    kind: TrajectoryKind = "sine"
+    kind: TrajectoryKind = TrajectoryKind.SINE
     centre_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
     amplitude_rad: Finite | None = Field(None, ge=0, le=math.pi)
     period_s: Finite | None = Field(None, gt=0, le=120)
@@ -102,7 +101,7 @@ class SessionStart(Body):
     trajectory: TrajectoryBody = Field(default_factory=lambda: TrajectoryBody())
     safety: SafetyBody = Field(default_factory=lambda: SafetyBody())
     backend: str | None = Field(None, description="Actuator backend; the server's default when unset")
-    wearer: WearerName = "relaxed"
+    wearer: WearerPreset = WearerPreset.RELAXED
     fade_in_s: Finite = Field(1.0, ge=0, le=10)
 
 

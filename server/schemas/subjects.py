@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from pydantic import BaseModel, Field
 
+from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M, SUBJECT_FIELD_RANGES
 from server.schemas.common import Body, Finite
+
+_POSITIVE = frozenset({"inertia_override_kgm2", "velocity_limit_rad_s", "torque_limit_nm"})
+
+
+def _bounded(name: str) -> Any:
+    """An optional field within the subject's range for ``name`` (``control_core.subject``)."""
+    lo, hi = SUBJECT_FIELD_RANGES[name]
+    if name in _POSITIVE and lo <= 0:
+        return Field(None, gt=lo, le=hi)
+    return Field(None, ge=lo, le=hi)
+
 
 CODE_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,31}$"
 """A pseudonymous code: letters, digits, ``_ . -``, up to 32 characters (no names)."""
@@ -16,27 +27,27 @@ CODE_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,31}$"
 class PlantOverrides(Body):
     """Subject parameters that replace the derived or default values (all optional)."""
 
-    orthosis_mass_kg: Finite | None = Field(None, ge=0, le=20)
-    orthosis_com_m: Finite | None = Field(None, ge=0, le=1)
-    orthosis_inertia_kgm2: Finite | None = Field(None, ge=0, le=5)
-    coulomb_nm: Finite | None = Field(None, ge=0, le=20)
-    viscous_nm_s_rad: Finite | None = Field(None, ge=0, le=50)
-    stiffness_nm_rad: Finite | None = Field(None, ge=0, le=200)
-    rest_angle_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
-    inertia_override_kgm2: Finite | None = Field(None, gt=0, le=10)
-    gravity_torque_override_nm: Finite | None = Field(None, ge=0, le=100)
-    rom_min_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
-    rom_max_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
-    velocity_limit_rad_s: Finite | None = Field(None, gt=0, le=30)
-    torque_limit_nm: Finite | None = Field(None, gt=0, le=100)
+    orthosis_mass_kg: Finite | None = _bounded("orthosis_mass_kg")
+    orthosis_com_m: Finite | None = _bounded("orthosis_com_m")
+    orthosis_inertia_kgm2: Finite | None = _bounded("orthosis_inertia_kgm2")
+    coulomb_nm: Finite | None = _bounded("coulomb_nm")
+    viscous_nm_s_rad: Finite | None = _bounded("viscous_nm_s_rad")
+    stiffness_nm_rad: Finite | None = _bounded("stiffness_nm_rad")
+    rest_angle_rad: Finite | None = _bounded("rest_angle_rad")
+    inertia_override_kgm2: Finite | None = _bounded("inertia_override_kgm2")
+    gravity_torque_override_nm: Finite | None = _bounded("gravity_torque_override_nm")
+    rom_min_rad: Finite | None = _bounded("rom_min_rad")
+    rom_max_rad: Finite | None = _bounded("rom_max_rad")
+    velocity_limit_rad_s: Finite | None = _bounded("velocity_limit_rad_s")
+    torque_limit_nm: Finite | None = _bounded("torque_limit_nm")
 
 
 class SubjectCreate(Body):
     """``POST /api/subjects``."""
 
     code: str = Field(pattern=CODE_PATTERN, description="Pseudonymous code, never a name")
-    body_mass_kg: Finite = Field(ge=10, le=250)
-    height_m: Finite = Field(ge=0.8, le=2.5)
+    body_mass_kg: Finite = Field(ge=BODY_MASS_RANGE_KG[0], le=BODY_MASS_RANGE_KG[1])
+    height_m: Finite = Field(ge=HEIGHT_RANGE_M[0], le=HEIGHT_RANGE_M[1])
     notes: str = Field("", max_length=2000)
     plant_overrides: PlantOverrides = Field(default_factory=lambda: PlantOverrides())
 
@@ -45,8 +56,8 @@ class SubjectPatch(Body):
     """``PATCH /api/subjects/{id}``: any field; ``plant_overrides`` replaces the whole set."""
 
     code: str | None = Field(None, pattern=CODE_PATTERN)
-    body_mass_kg: Finite | None = Field(None, ge=10, le=250)
-    height_m: Finite | None = Field(None, ge=0.8, le=2.5)
+    body_mass_kg: Finite | None = Field(None, ge=BODY_MASS_RANGE_KG[0], le=BODY_MASS_RANGE_KG[1])
+    height_m: Finite | None = Field(None, ge=HEIGHT_RANGE_M[0], le=HEIGHT_RANGE_M[1])
     notes: str | None = Field(None, max_length=2000)
     plant_overrides: PlantOverrides | None = None
 

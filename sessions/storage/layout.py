@@ -56,14 +56,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from control_core.contract import SAMPLE_FIELDS, SampleFlag
+from control_core.contract import ANALOG_FIELDS, SAMPLE_FIELDS, SampleFlag, error_rad
 from sessions.storage.overview import compute_entries, pack_entries
 
 LAYOUT_VERSION = 1
 """Value of the ``layout`` column for chunks written by this module."""
 
-ANALOG_FIELDS: tuple[str, ...] = SAMPLE_FIELDS[2:11]
-"""The float fields stored as float32 (everything but tick, t_s and flags)."""
+"""The float fields are stored as float32: :data:`~control_core.contract.ANALOG_FIELDS`."""
 
 ZLIB_LEVEL = 1
 
@@ -181,7 +180,7 @@ def split_runs(block: FloatArray) -> list[FloatArray]:
 
 def chunk_stats(block: FloatArray) -> ChunkStats:
     """Summary statistics of a run of samples (float64, before packing)."""
-    err = block[:, _Q_DES] - block[:, _Q]
+    err = error_rad(block[:, _Q_DES], block[:, _Q])
     err = np.abs(err[np.isfinite(err)])
     tau = np.abs(block[:, _TAU])
     tau = tau[np.isfinite(tau)]

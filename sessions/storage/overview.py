@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from control_core.contract import SAMPLE_FIELDS
+from control_core.contract import ANALOG_FIELDS, error_rad
 
 OVERVIEW_STEP_TICKS = 100
 """Ticks per overview group (0.1 s at 1 kHz)."""
@@ -38,13 +38,14 @@ OVERVIEW_FIELDS: tuple[str, ...] = (
 )
 """Fields kept in the overview and in decimated output; ``error_rad = q_des_rad - q_rad``."""
 
-_ANALOG = SAMPLE_FIELDS[2:11]
-_FROM_ANALOG = [(_ANALOG.index(f) if f != "error_rad" else -1) for f in OVERVIEW_FIELDS]
+_FROM_ANALOG = [(ANALOG_FIELDS.index(f) if f != "error_rad" else -1) for f in OVERVIEW_FIELDS]
+_Q_DES = ANALOG_FIELDS.index("q_des_rad")
+_Q = ANALOG_FIELDS.index("q_rad")
 
 
 def overview_values(analog: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
     """The (10, n) float32 matrix of :data:`OVERVIEW_FIELDS` from the stored analog block."""
-    error = (analog[0].astype(np.float64) - analog[1]).astype(np.float32)
+    error = error_rad(analog[_Q_DES].astype(np.float64), analog[_Q].astype(np.float64)).astype(np.float32)
     rows = [analog[i] if i >= 0 else error for i in _FROM_ANALOG]
     return np.stack(rows)
 

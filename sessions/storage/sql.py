@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from control_core.contract import SAMPLE_FIELDS, Event, EventKind
+from control_core.contract import ANALOG_FIELDS, SAMPLE_FIELDS, Event, EventKind
 from sessions.errors import InvalidValueError, NotFoundError
 from sessions.models import SessionInfo, SessionSummary, Subject
 from sessions.status import SessionStatus
-from sessions.storage.layout import ANALOG_FIELDS, LAYOUT_VERSION, ChunkColumns, PackedChunk, rmse
+from sessions.storage.layout import LAYOUT_VERSION, ChunkColumns, PackedChunk, rmse
 from sessions.storage.overview import OVERVIEW_STEP_TICKS, Entries
 from sessions.storage.values import dumps_json, from_db_time, loads_json, to_db_time
 

@@ -9,12 +9,10 @@ and the file stays readable with the ``sqlite3`` shell.
 from __future__ import annotations
 
 import json
-import math
 from datetime import UTC, datetime
 from typing import Any
 
-import numpy as np
-
+from control_core.contract import finite_or_none
 from sessions.errors import InvalidValueError
 
 
@@ -57,24 +55,12 @@ def from_db_time(text: str | None) -> datetime | None:
     return None if text is None else datetime.fromisoformat(text)
 
 
-def _finite_or_none(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _finite_or_none(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite_or_none(v) for v in value]
-    return value
-
-
 def dumps_json(value: Any) -> str:
     """Strict JSON text: NaN and infinities become null, unknown objects ``str()``.
 
     SQLite's JSON functions (and browsers) refuse ``NaN``, so it never reaches the file.
     """
-    return json.dumps(_finite_or_none(value), default=str, allow_nan=False, sort_keys=True)
+    return json.dumps(finite_or_none(value), default=str, allow_nan=False, sort_keys=True)
 
 
 def loads_json(text: str | None, default: Any = None) -> Any:

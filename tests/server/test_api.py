@@ -18,6 +18,7 @@ import httpx
 import pytest
 import websockets
 
+from control_core.contract import SAMPLE_FIELDS, SampleFlag
 from server.settings import Settings
 from server.testing import ServerThread
 from tests.support.runtime import STALL_TOLERANT_SAFETY
@@ -87,6 +88,9 @@ def test_health_and_page(client: httpx.Client) -> None:
     assert client.get("/api/health").json()["ok"] is True
     assert client.get("/api/presets").json()["backends"] == ["can", "can-emulated", "sim"]
     assert client.get("/openapi.json").status_code == 200
+    contract = client.get("/api/contract").json()
+    assert [f["name"] for f in contract["sample_fields"]] == list(SAMPLE_FIELDS)
+    assert contract["flags"]["SAFE_STOP"] == int(SampleFlag.SAFE_STOP)
 
 
 def test_full_flow(srv: ServerThread, client: httpx.Client, subject_id: int, tmp_path: Path) -> None:

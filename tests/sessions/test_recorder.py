@@ -7,7 +7,6 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,12 +21,6 @@ from sessions.storage.layout import samples_to_block
 from tests.support.synthetic import sample_block
 
 PERIOD_S = 0.001
-
-
-@pytest.fixture
-def store(tmp_path: Path) -> Iterator[SessionStore]:
-    with SessionStore(tmp_path / "orthosis.sqlite3") as opened:
-        yield opened
 
 
 def end_event(tick: int, status: str = "completed", reason: str = "trajectory done") -> Event:

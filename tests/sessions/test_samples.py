@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -28,12 +27,6 @@ from sessions.storage.overview import OVERVIEW_FIELDS
 from tests.support.synthetic import sample_block
 
 PERIOD_S = 0.001
-
-
-@pytest.fixture
-def store(tmp_path: Path) -> Iterator[SessionStore]:
-    with SessionStore(tmp_path / "orthosis.sqlite3") as opened:
-        yield opened
 
 
 def session_with(store: SessionStore, samples: list[tuple[object, ...]]) -> int:

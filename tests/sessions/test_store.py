@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import sqlite3
-from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -27,12 +26,6 @@ from sessions.storage.connection import connect_reader
 from sessions.storage.layout import LAYOUT_VERSION, pack_chunk, samples_to_block
 from sessions.storage.migrations import LATEST_VERSION, MIGRATIONS, migrate
 from tests.support.synthetic import sample_block
-
-
-@pytest.fixture
-def store(tmp_path: Path) -> Iterator[SessionStore]:
-    with SessionStore(tmp_path / "db" / "orthosis.sqlite3") as opened:
-        yield opened
 
 
 def count(path: Path, sql: str, params: tuple[object, ...] = ()) -> int:

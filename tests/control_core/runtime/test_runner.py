@@ -160,12 +160,22 @@ class StallingLeg(SimulatedLeg):
 
 
 def test_stalled_tick_trips_the_missed_deadline_check() -> None:
-    leg = StallingLeg(subject_preset("A").plant(), initial_angle_rad=-0.8)
-    # The default missed-deadline limit (10 in a row): this is the test of that check.
-    runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=SafetyLimits())
-    runner.start()
-    time.sleep(1.1)
-    injected_tick = runner.snapshot()["tick"]
+    # The default missed-deadline limit (10 in a row): this is the test of that check. A
+    # machine stall may trip it before the injection; that run proves nothing about the
+    # injected stall, so the test runs again (its precondition: still running when the
+    # stall is injected).
+    for _attempt in range(5):
+        leg = StallingLeg(subject_preset("A").plant(), initial_angle_rad=-0.8)
+        runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=SafetyLimits())
+        runner.start()
+        time.sleep(1.1)
+        injected_tick = runner.snapshot()["tick"]
+        if not runner.supervisor.tripped:
+            break
+        runner.stop()
+        collect(runner)
+    else:
+        pytest.fail("the machine stalled the loop before every injection")
     leg.stall.set()
     out = collect(runner)
     # The first late tick after the injection (the machine may have had others before).

@@ -1,0 +1,17 @@
+"""Fixtures shared by the test packages (each test folder may add its own conftest.py)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from sessions import SessionStore
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> Iterator[SessionStore]:
+    """A real session store on a new SQLite file in a folder of its own."""
+    with SessionStore(tmp_path / "db" / "orthosis.sqlite3") as opened:
+        yield opened

@@ -1,0 +1,126 @@
+"""The safety supervisor on its own: every check, the first reason kept, the safe-stop profile."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from control_core.safety import SafetyLimits, SafetySupervisor
+from control_core.validation import ParameterError
+
+LIMITS = SafetyLimits(rom_min_rad=-1.5, rom_max_rad=0.0, rom_margin_rad=0.05)
+
+
+def check(sup: SafetySupervisor, **changes: float | bool | int) -> str | None:
+    """``sup.check`` of a quiet, in-range tick with some values changed."""
+    values: dict[str, float | bool | int] = {
+        "now_s": 1.0,
+        "angle_rad": -0.8,
+        "velocity_rad_s": 0.1,
+        "fresh": True,
+        "error_code": 0,
+        "q_des_rad": -0.8,
+        "torque_nm": 2.0,
+        "gains_sum": 300.0,
+        "missed_streak": 0,
+    }
+    values.update(changes)
+    return sup.check(**values)  # type: ignore[arg-type]
+
+
+def test_a_quiet_tick_passes() -> None:
+    assert check(SafetySupervisor(LIMITS)) is None
+
+
+@pytest.mark.parametrize(
+    ("changes", "reason"),
+    [
+        ({"angle_rad": -1.56}, "left the range of motion"),
+        ({"angle_rad": 0.051}, "left the range of motion"),
+        ({"velocity_rad_s": -8.5}, "velocity -8.50 rad/s above the limit"),
+        ({"q_des_rad": 0.0, "angle_rad": -0.85}, "tracking error 0.850 rad above the limit"),
+        ({"angle_rad": math.nan}, "non-finite feedback"),
+        ({"velocity_rad_s": math.inf}, "non-finite feedback"),
+        ({"torque_nm": math.nan}, "non-finite controller values"),
+        ({"gains_sum": math.inf}, "non-finite controller values"),
+        ({"missed_streak": 10}, "10 deadlines missed in a row"),
+    ],
+)
+def test_each_check_trips_with_its_reason(changes: dict[str, float], reason: str) -> None:
+    found = check(SafetySupervisor(LIMITS), **changes)
+    assert found is not None and reason in found, found
+
+
+def test_the_margin_lets_a_small_overrun_through() -> None:
+    sup = SafetySupervisor(LIMITS)
+    assert check(sup, angle_rad=-1.54, q_des_rad=-1.5) is None
+    assert check(sup, angle_rad=0.04, q_des_rad=0.0) is None
+
+
+def test_motor_error_is_named_by_the_backend() -> None:
+    sup = SafetySupervisor(LIMITS, fault_name={2: "over-current"}.get)  # type: ignore[arg-type]
+    assert check(sup, error_code=2) == "motor error 2 (over-current)"
+    assert check(SafetySupervisor(LIMITS), error_code=9) == "motor error 9 (code 9)"
+
+
+def test_stale_feedback_trips_only_after_the_timeout() -> None:
+    sup = SafetySupervisor(SafetyLimits(feedback_timeout_s=0.01))
+    assert check(sup, now_s=1.0) is None
+    assert check(sup, now_s=1.009, fresh=False) is None
+    found = check(sup, now_s=1.0111, fresh=False)
+    assert found is not None and found.startswith("feedback stale for 11.1 ms")
+    # A fresh reading resets the clock.
+    sup = SafetySupervisor(SafetyLimits(feedback_timeout_s=0.01))
+    check(sup, now_s=1.0)
+    check(sup, now_s=1.008, fresh=False)
+    assert check(sup, now_s=1.009, fresh=True) is None
+    assert check(sup, now_s=1.018, fresh=False) is None
+
+
+def test_start_check() -> None:
+    sup = SafetySupervisor(LIMITS)
+    assert sup.start_check(-0.8) is None
+    refusal = sup.start_check(-1.6)
+    assert refusal is not None and "outside the range of motion" in refusal
+    assert "not finite" in str(sup.start_check(math.nan))
+
+
+def test_the_first_reason_stays_and_an_estop_shortens_the_stop() -> None:
+    sup = SafetySupervisor(LIMITS)
+    assert sup.trip("tracking error", 1.0, 6.0)
+    assert not sup.trip("velocity", 1.01, 5.0)
+    assert sup.reason == "tracking error" and not sup.estop
+    assert not sup.trip("e-stop", 1.02, 4.0, estop=True)
+    assert sup.reason == "tracking error" and sup.estop
+    # Restarted from 4 N m on the short profile: done after 2 * 5 ms + 10 ms.
+    torque, done = sup.safe_stop_torque(1.02 + LIMITS.safe_stop_duration_s(estop=True) + 1e-6, 0.0)
+    assert torque == 0.0 and done
+
+
+def test_safe_stop_profile_by_hand() -> None:
+    limits = SafetyLimits(ramp_s=0.02, damping_s=0.2, damping_nm_s_rad=2.0, damping_torque_max_nm=5.0)
+    sup = SafetySupervisor(limits)
+    sup.trip("fault", 10.0, 8.0)
+    velocity = 1.5  # damping command -3 N m
+    assert sup.safe_stop_torque(10.0, velocity) == (8.0, False)
+    assert sup.safe_stop_torque(10.01, velocity)[0] == pytest.approx(0.5 * 8.0 + 0.5 * -3.0)
+    assert sup.safe_stop_torque(10.1, velocity) == (pytest.approx(-3.0), False)
+    assert sup.safe_stop_torque(10.23, velocity)[0] == pytest.approx(0.5 * -3.0)
+    assert sup.safe_stop_torque(10.2401, velocity) == (0.0, True)
+    # The damping command is bounded, and zero when the velocity is not trustworthy.
+    assert sup.safe_stop_torque(10.1, 10.0)[0] == pytest.approx(-5.0)
+    assert sup.safe_stop_torque(10.1, math.nan)[0] == 0.0
+    assert limits.safe_stop_duration_s() == pytest.approx(0.24)
+
+
+def test_limits_are_validated_naming_the_field() -> None:
+    with pytest.raises(ParameterError) as err:
+        SafetyLimits(rom_min_rad=0.1, rom_max_rad=0.0)
+    assert err.value.field == "rom_min_rad"
+    with pytest.raises(ParameterError) as err:
+        SafetyLimits(max_missed_streak=0)
+    assert err.value.field == "max_missed_streak"
+    with pytest.raises(ParameterError) as err:
+        SafetyLimits(feedback_timeout_s=-1)
+    assert err.value.field == "feedback_timeout_s"
