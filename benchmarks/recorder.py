@@ -125,7 +125,7 @@ def record(
     if recorder.failed.is_set():
         raise RuntimeError(recorder.error)
     store.pragma("wal_checkpoint", "TRUNCATE")
-    info = store.get_session(session_id)
+    info = store.queries.get_session(session_id)
     store.close()
     minutes = n_samples * PERIOD_S / 60.0
     wal = db.with_name(db.name + "-wal")

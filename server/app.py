@@ -68,7 +68,7 @@ def _seed_demo_subjects(store: SessionStore) -> None:
     """Create the paper's subjects A and B (codes ``A``, ``B``) when missing."""
     for preset in SUBJECT_PRESETS.values():
         try:
-            store.get_subject_by_code(preset.code)
+            store.queries.get_subject_by_code(preset.code)
         except NotFoundError:
             overrides = {
                 k: v

@@ -132,7 +132,7 @@ class ControlService:
             if self._closed:
                 raise ConflictError("the server is shutting down")
             estops_before = self._estops
-            record = self.store.get_subject(body.subject_id)
+            record = self.store.queries.get_subject(body.subject_id)
             subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
             plan = plan_session(body, subject, self.default_backend)
             if self.busy:
@@ -140,7 +140,7 @@ class ControlService:
             active = self._launch(record.id, subject, plan)
             if self._estops != estops_before:
                 active.runner.estop("e-stop (requested while the session was starting)")
-            return self.store.get_session(active.id)
+            return self.store.queries.get_session(active.id)
         finally:
             self._start_lock.release()
 
@@ -223,7 +223,7 @@ class ControlService:
         """
         active = self._active
         if active is None or active.id != session_id or active.runner.finished.is_set():
-            self.store.get_session(session_id)  # 404 when it does not exist at all
+            self.store.queries.get_session(session_id)  # 404 when it does not exist at all
             raise ConflictError(f"session {session_id} is not running")
         active.runner.stop(reason)
         return "stopping"
@@ -246,7 +246,7 @@ class ControlService:
         """
         active = self._active
         if active is None or active.id != session_id or active.runner.state != LoopState.RUNNING:
-            self.store.get_session(session_id)
+            self.store.queries.get_session(session_id)
             raise ConflictError(f"session {session_id} is not running")
         with self._limits_lock:  # each change merges onto the one before it
             return self._update_limits(active, body)

@@ -9,15 +9,15 @@ before the runner existed, or a callback that was lost).
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 
 from server.service import ControlService
+from server.tasks import BackgroundTask
 
 log = logging.getLogger("orthosis.server")
 
 
-class RecorderWatch:
+class RecorderWatch(BackgroundTask):
     """A 50 Hz task that faults a session whose recorder failed.
 
     Args:
@@ -25,22 +25,12 @@ class RecorderWatch:
         period_s: Time between checks.
     """
 
+    task_name = "recorder-watch"
+
     def __init__(self, service: ControlService, *, period_s: float = 0.02) -> None:
+        super().__init__()
         self.service = service
         self.period_s = period_s
-        self._task: asyncio.Task[None] | None = None
-
-    def start(self) -> None:
-        """Start the task on the running loop."""
-        self._task = asyncio.get_running_loop().create_task(self._run(), name="recorder-watch")
-
-    async def stop(self) -> None:
-        """Cancel the task."""
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-            self._task = None
 
     async def _run(self) -> None:
         while True:

@@ -22,6 +22,7 @@ import time
 from typing import Any
 
 from server.service import ControlService
+from server.tasks import BackgroundTask
 
 log = logging.getLogger("orthosis.server")
 
@@ -29,7 +30,7 @@ SUBSCRIBER_QUEUE = 8
 """Messages a slow subscriber may lag behind before the oldest are dropped."""
 
 
-class TelemetryHub:
+class TelemetryHub(BackgroundTask):
     """Fan-out of the live state to WebSocket subscribers.
 
     Args:
@@ -40,25 +41,19 @@ class TelemetryHub:
     Concurrency: everything runs on the event loop, except the timing refresh.
     """
 
+    task_name = "telemetry-hub"
+
     def __init__(self, service: ControlService, *, rate_hz: float = 50.0, timing_period_s: float = 1.0) -> None:
         self.service = service
         self.period_s = 1.0 / rate_hz
         self.timing_period_s = timing_period_s
         self._subscribers: set[asyncio.Queue[str]] = set()
-        self._task: asyncio.Task[None] | None = None
         self.messages_sent = 0
-
-    def start(self) -> None:
-        """Start the broadcaster task on the running loop."""
-        self._task = asyncio.get_running_loop().create_task(self._run(), name="telemetry-hub")
+        super().__init__()
 
     async def stop(self) -> None:
         """Cancel the task and wake every subscriber with an end marker."""
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-            self._task = None
+        await super().stop()
         for q in list(self._subscribers):
             self._offer(q, "")
 

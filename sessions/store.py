@@ -2,8 +2,9 @@
 
 Layers: :class:`~sessions.storage.database.Database` (the connection, migrations, transactions,
 readers), :class:`~sessions.storage.appending.SampleAppender` (appending samples and events),
-:class:`SessionStore` (subjects, session lifecycle, deletion, and shortcuts to the
-shared reader's queries).
+:class:`SessionStore` (subjects, session lifecycle, deletion). Reads go through
+:attr:`SessionStore.queries` (the shared :class:`~sessions.reader.SessionReader`) or a
+reader of one's own (:meth:`SessionStore.reader`).
 
 Concurrency: a :class:`SessionStore` is thread-safe (see :mod:`sessions.storage.database`).
 
@@ -14,10 +15,9 @@ live session).
 
 from __future__ import annotations
 
-import os
 import sqlite3
 from datetime import datetime
-from typing import IO, Any
+from typing import Any
 
 from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
 from sessions.errors import (
@@ -27,7 +27,7 @@ from sessions.errors import (
     StoreError,
     SubjectHasSessionsError,
 )
-from sessions.models import EventRecord, SampleColumns, SessionInfo, SessionSummary, Subject
+from sessions.models import SessionInfo, SessionSummary, Subject
 from sessions.status import SessionStatus
 from sessions.storage.appending import SampleAppender
 from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
@@ -327,62 +327,6 @@ class SessionStore(SampleAppender):
                 raise StoreError(f"session {session_id} is being recorded")
             conn.execute("DELETE FROM sessions WHERE id = ?", (session_id,))
         self._reclaim_space()
-
-    # -- reads (delegated to the shared reader) --------------------------------------
-
-    def get_subject(self, subject_id: int) -> Subject:
-        """See :meth:`SessionReader.get_subject`."""
-        return self.queries.get_subject(subject_id)
-
-    def get_subject_by_code(self, code: str) -> Subject:
-        """See :meth:`SessionReader.get_subject_by_code`."""
-        return self.queries.get_subject_by_code(code)
-
-    def list_subjects(self, *, limit: int = 100, offset: int = 0) -> list[Subject]:
-        """See :meth:`SessionReader.list_subjects`."""
-        return self.queries.list_subjects(limit=limit, offset=offset)
-
-    def get_session(self, session_id: int) -> SessionInfo:
-        """See :meth:`SessionReader.get_session`."""
-        return self.queries.get_session(session_id)
-
-    def list_sessions(
-        self,
-        *,
-        subject_id: int | None = None,
-        status: SessionStatus | str | None = None,
-        controller: str | None = None,
-        since: datetime | str | float | None = None,
-        until: datetime | str | float | None = None,
-        limit: int = 50,
-        offset: int = 0,
-    ) -> list[SessionInfo]:
-        """See :meth:`SessionReader.list_sessions`."""
-        return self.queries.list_sessions(
-            subject_id=subject_id,
-            status=status,
-            controller=controller,
-            since=since,
-            until=until,
-            limit=limit,
-            offset=offset,
-        )
-
-    def list_events(self, session_id: int) -> list[EventRecord]:
-        """See :meth:`SessionReader.list_events`."""
-        return self.queries.list_events(session_id)
-
-    def get_samples_decimated(self, session_id: int, points: int = 2000) -> SampleColumns:
-        """See :meth:`SessionReader.get_samples_decimated`."""
-        return self.queries.get_samples_decimated(session_id, points=points)
-
-    def get_samples_window(self, session_id: int, t0_s: float, t1_s: float) -> SampleColumns:
-        """See :meth:`SessionReader.get_samples_window`."""
-        return self.queries.get_samples_window(session_id, t0_s, t1_s)
-
-    def export_csv(self, session_id: int, dest: str | os.PathLike[str] | IO[str]) -> int:
-        """See :meth:`SessionReader.export_csv`."""
-        return self.queries.export_csv(session_id, dest)
 
 
 __all__ = ["ABORTED_REASON", "NumberedChunk", "SessionStore"]

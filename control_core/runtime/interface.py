@@ -14,6 +14,7 @@ from typing import Any, Protocol
 
 from control_core.contract import Event, Outcome, Sample
 from control_core.controllers import GainLimits
+from control_core.runtime.commands import Command
 from control_core.runtime.timing import TimingStats
 from control_core.safety import SafetyLimits
 
@@ -29,6 +30,33 @@ class LoopState:
     RUNNING = "running"
     STOPPING = "stopping"
     FINISHED = "finished"
+
+
+class CommandMethods:
+    """The command methods of a runner, each a :class:`Command` given to ``submit``.
+
+    A runner implements :meth:`submit` (and the e-stop, which is not a command).
+    """
+
+    def submit(self, command: Command) -> None:
+        """Queue ``command`` for the loop's next tick."""
+        raise NotImplementedError
+
+    def stop(self, reason: str = "stopped by operator") -> None:
+        """End the session through the safe stop, outcome ``stopped``."""
+        self.submit(Command.stop(reason))
+
+    def fault(self, reason: str) -> None:
+        """Trip the supervisor from outside (e.g. the recorder failed), outcome ``faulted``."""
+        self.submit(Command.fault(reason))
+
+    def update_safety_limits(self, limits: SafetyLimits) -> None:
+        """Replace the supervisor's limits at the next tick (recorded as an event)."""
+        self.submit(Command.safety_limits(limits))
+
+    def update_gain_limits(self, limits: GainLimits) -> None:
+        """Replace the controller's gain limits at the next tick (recorded as an event)."""
+        self.submit(Command.gain_limits(limits))
 
 
 class Runner(Protocol):

@@ -36,10 +36,9 @@ from collections.abc import Callable
 from typing import Any
 
 from control_core.contract import FIELD_INDEX, Event, EventKind, Outcome, Sample, SampleFlag
-from control_core.controllers import GainLimits
 from control_core.runtime.commands import Command, SharedEstop
 from control_core.runtime.control_process import ChildMessage, control_process_main
-from control_core.runtime.interface import LoopState, StartRefusedError
+from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
 from control_core.runtime.ring import RING_ROWS, SampleRing, row_sample
 from control_core.runtime.runner import RunConfig
 from control_core.runtime.snapshot import snapshot_dict
@@ -62,7 +61,7 @@ START_TIMEOUT_S = 30.0
 _FLAGS = FIELD_INDEX["flags"]
 
 
-class ProcessSessionRunner:
+class ProcessSessionRunner(CommandMethods):
     """A session's control loop running in a child process.
 
     Args:
@@ -210,32 +209,17 @@ class ProcessSessionRunner:
 
     def submit(self, command: Command) -> None:
         """Send a command to the loop (taken at its next tick)."""
+        if isinstance(command.limits, SafetyLimits):
+            self._safety = command.limits
         conn = self._cmd_send
         if conn is None or self.finished.is_set():
             return
         with self._send_lock, contextlib.suppress(OSError):
             conn.send(command)
 
-    def stop(self, reason: str = "stopped by operator") -> None:
-        """End the session through the safe stop, outcome ``stopped``."""
-        self.submit(Command.stop(reason))
-
     def estop(self, reason: str = "e-stop") -> None:
         """Emergency stop: the loop sees the shared signal at its next tick."""
         self._estop.raise_estop(reason)
-
-    def fault(self, reason: str) -> None:
-        """Trip the supervisor from outside (e.g. the recorder failed)."""
-        self.submit(Command.fault(reason))
-
-    def update_safety_limits(self, limits: SafetyLimits) -> None:
-        """Replace the supervisor's limits at the next tick (recorded as an event)."""
-        self._safety = limits
-        self.submit(Command.safety_limits(limits))
-
-    def update_gain_limits(self, limits: GainLimits) -> None:
-        """Replace the controller's gain limits at the next tick (recorded as an event)."""
-        self.submit(Command.gain_limits(limits))
 
     def join(self, timeout_s: float | None = None) -> bool:
         """Wait for the session to end; True when it has."""

@@ -36,7 +36,7 @@ from control_core.actuators.base import Actuator, ActuatorError, ActuatorReading
 from control_core.contract import Event, EventKind, Outcome, Sample, SampleFlag, gain_limit_names
 from control_core.controllers import Controller, ControllerOutput, ControllerParams, GainLimits
 from control_core.runtime.commands import Command, CommandKind, EstopSignal, LocalEstop
-from control_core.runtime.interface import LoopState, StartRefusedError
+from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
 from control_core.runtime.snapshot import snapshot_dict
 from control_core.runtime.timing import (
     DeadlinePacer,
@@ -102,7 +102,7 @@ class _Tick:
         self.wstate = WearerState(0.0)
 
 
-class SessionRunner:
+class SessionRunner(CommandMethods):
     """Runs one session's control loop in a background thread.
 
     Args:
@@ -203,29 +203,13 @@ class SessionRunner:
 
     def submit(self, command: Command) -> None:
         """Queue a command for the next tick."""
-        if command.kind is CommandKind.SAFETY_LIMITS and isinstance(command.limits, SafetyLimits):
+        if isinstance(command.limits, SafetyLimits):
             self._safety_limits = command.limits
         self._commands.put(command)
-
-    def stop(self, reason: str = "stopped by operator") -> None:
-        """End the session through the safe stop, outcome ``stopped``."""
-        self.submit(Command.stop(reason))
 
     def estop(self, reason: str = "e-stop") -> None:
         """Emergency stop: acts at the next tick, outcome ``faulted``."""
         self._estop.raise_estop(reason)
-
-    def fault(self, reason: str) -> None:
-        """Trip the supervisor from outside (e.g. the recorder failed)."""
-        self.submit(Command.fault(reason))
-
-    def update_safety_limits(self, limits: SafetyLimits) -> None:
-        """Replace the supervisor's limits at the next tick (recorded as an event)."""
-        self.submit(Command.safety_limits(limits))
-
-    def update_gain_limits(self, limits: GainLimits) -> None:
-        """Replace the controller's gain limits at the next tick (recorded as an event)."""
-        self.submit(Command.gain_limits(limits))
 
     def join(self, timeout_s: float | None = None) -> bool:
         """Wait for the loop thread to end; True when it has."""

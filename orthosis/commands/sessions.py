@@ -93,7 +93,7 @@ def run_list(args: argparse.Namespace) -> int:
         return EXIT_OK
     try:
         with _open(args) as store:
-            subject_id = store.get_subject_by_code(args.subject).id if args.subject else None
+            subject_id = store.queries.get_subject_by_code(args.subject).id if args.subject else None
             rows = store.queries.list_sessions(
                 subject_id=subject_id,
                 status=args.status,
@@ -155,8 +155,8 @@ def run_show(args: argparse.Namespace) -> int:
         return _error(f"no database at {db}")
     try:
         with _open(args) as store:
-            info = store.get_session(args.id)
-            events = store.list_events(args.id)
+            info = store.queries.get_session(args.id)
+            events = store.queries.list_events(args.id)
             gaps = store.queries.find_gaps(args.id)
     except NotFoundError:
         return _error(f"no session {args.id} in {db}")
@@ -205,11 +205,11 @@ def run_export(args: argparse.Namespace) -> int:
         return _error(f"no database at {db}")
     try:
         with _open(args) as store:
-            store.get_session(args.id)  # fail before creating the output file
+            store.queries.get_session(args.id)  # fail before creating the output file
             if args.csv == "-":
-                count = store.export_csv(args.id, sys.stdout)
+                count = store.queries.export_csv(args.id, sys.stdout)
             else:
-                count = store.export_csv(args.id, Path(args.csv).expanduser())
+                count = store.queries.export_csv(args.id, Path(args.csv).expanduser())
     except NotFoundError:
         return _error(f"no session {args.id} in {db}")
     except (StoreError, OSError) as exc:

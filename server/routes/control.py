@@ -85,7 +85,7 @@ def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[st
     given = query.model_dump(exclude_unset=True, exclude={"subject_id", "points"})
     traj = request_trajectory(TrajectoryBody.model_validate(given), "query")
     if query.subject_id is not None:
-        record = store.get_subject(query.subject_id)
+        record = store.queries.get_subject(query.subject_id)
         subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
     else:
         subject = SubjectParams(code="preview", body_mass_kg=70.0, height_m=1.75)

@@ -45,7 +45,7 @@ def list_sessions(
     filters: dict[str, Any] = {"subject_id": subject_id, "status": status_, "controller": controller}
     filters["since"] = _time(since, "since")
     filters["until"] = _time(until, "until")
-    items = store.list_sessions(**filters, limit=limit, offset=offset)
+    items = store.queries.list_sessions(**filters, limit=limit, offset=offset)
     with store.reader() as reader:
         total = reader.count_sessions(**filters)
     return {"items": [session_out(s) for s in items], "total": total}
@@ -68,7 +68,7 @@ def _time(value: str | None, name: str) -> str | float | None:
 @router.get("/{session_id}", response_model=SessionOut)
 def get_session(session_id: int, store: StoreDep) -> dict[str, Any]:
     """One session (404 when missing)."""
-    return session_out(store.get_session(session_id))
+    return session_out(store.queries.get_session(session_id))
 
 
 @router.post("/{session_id}/stop", status_code=status.HTTP_202_ACCEPTED, response_model=StopAnswer)
@@ -87,7 +87,7 @@ def patch_limits(session_id: int, body: LimitsPatch, service: ServiceDep) -> dic
 @router.get("/{session_id}/events")
 def list_events(session_id: int, store: StoreDep) -> list[dict[str, Any]]:
     """A session's events in tick order."""
-    return [event_out(e) for e in store.list_events(session_id)]
+    return [event_out(e) for e in store.queries.list_events(session_id)]
 
 
 @router.get("/{session_id}/samples")
@@ -104,9 +104,9 @@ def get_samples(
     if t0 is not None and t1 is not None:
         if t1 < t0:
             raise field_error(("query", "t1"), "must not be before t0", t1)
-        cols = store.get_samples_window(session_id, t0, t1)
+        cols = store.queries.get_samples_window(session_id, t0, t1)
     else:
-        cols = store.get_samples_decimated(session_id, points)
+        cols = store.queries.get_samples_decimated(session_id, points)
     out: dict[str, Any] = cols.to_lists()
     out["decimated"] = cols.decimated
     out["source_samples"] = cols.source_samples
@@ -128,7 +128,7 @@ def _csv_chunks(store: SessionStore, reader: SessionReader, session_id: int) -> 
 @router.get("/{session_id}/export.csv", response_class=StreamingResponse)
 def export_csv(session_id: int, store: StoreDep) -> StreamingResponse:
     """All samples as CSV, streamed one chunk at a time (header: the sample field names)."""
-    store.get_session(session_id)
+    store.queries.get_session(session_id)
     reader = store.reader()
     return StreamingResponse(
         _csv_chunks(store, reader, session_id),

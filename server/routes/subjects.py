@@ -35,19 +35,19 @@ def list_subjects(
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> list[dict[str, Any]]:
     """Subjects, by code."""
-    return [subject_out(s) for s in store.list_subjects(limit=limit, offset=offset)]
+    return [subject_out(s) for s in store.queries.list_subjects(limit=limit, offset=offset)]
 
 
 @router.get("/{subject_id}", response_model=SubjectOut)
 def get_subject(subject_id: int, store: StoreDep) -> dict[str, Any]:
     """One subject (404 when missing)."""
-    return subject_out(store.get_subject(subject_id))
+    return subject_out(store.queries.get_subject(subject_id))
 
 
 @router.patch("/{subject_id}", response_model=SubjectOut)
 def patch_subject(subject_id: int, body: SubjectPatch, store: StoreDep) -> dict[str, Any]:
     """Change some fields; ``plant_overrides`` replaces the whole set of overrides."""
-    current = store.get_subject(subject_id)
+    current = store.queries.get_subject(subject_id)
     changes: dict[str, Any] = {k: v for k, v in body.model_dump(exclude_unset=True).items() if v is not None}
     if body.plant_overrides is not None:
         changes["plant_overrides"] = set_fields(body.plant_overrides)

@@ -24,18 +24,7 @@ from control_core.contract import ANALOG_FIELDS, error_rad
 OVERVIEW_STEP_TICKS = 100
 """Ticks per overview group (0.1 s at 1 kHz)."""
 
-OVERVIEW_FIELDS: tuple[str, ...] = (
-    "q_des_rad",
-    "q_rad",
-    "error_rad",
-    "qd_rad_s",
-    "tau_nm",
-    "proxy_rad",
-    "kp",
-    "ki",
-    "kd",
-    "tau_h_nm",
-)
+OVERVIEW_FIELDS: tuple[str, ...] = (*ANALOG_FIELDS[:2], "error_rad", *ANALOG_FIELDS[2:])
 """Fields kept in the overview and in decimated output; ``error_rad = q_des_rad - q_rad``."""
 
 _FROM_ANALOG = [(ANALOG_FIELDS.index(f) if f != "error_rad" else -1) for f in OVERVIEW_FIELDS]

@@ -102,11 +102,11 @@ def test_sigterm_during_a_session_closes_it_as_stopped(tmp_path: Path) -> None:
             proc.communicate()
     assert proc.returncode == 0, output
     with SessionStore(db) as store:
-        info = store.get_session(session["id"])
+        info = store.queries.get_session(session["id"])
         assert str(info.status) == "stopped", (info.status, info.reason, output)
         assert info.reason == "server shutting down"
         assert info.summary.n_samples > 400
-        kinds = [str(e.kind) for e in store.list_events(session["id"])]
+        kinds = [str(e.kind) for e in store.queries.list_events(session["id"])]
         assert kinds[0] == "start" and kinds[-1] == "end"
 
 

@@ -10,6 +10,7 @@ of its ``.pth`` hooks (so the editable install of this tree is not seen). The in
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -37,9 +38,15 @@ def _source_packages() -> set[str]:
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    # Built from a copy, so that the build leaves nothing in the tree.
+    source = tmp_path_factory.mktemp("source") / "tree"
+    skip = shutil.ignore_patterns(
+        ".git", ".venv", "build", "out", "test-output", "*.egg-info", ".*_cache", "__pycache__"
+    )
+    shutil.copytree(REPO_ROOT, source, ignore=skip)
     out = tmp_path_factory.mktemp("wheel")
     cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), "."]
-    subprocess.run(cmd, cwd=REPO_ROOT, check=True, capture_output=True, timeout=300)
+    subprocess.run(cmd, cwd=source, check=True, capture_output=True, timeout=300)
     (built,) = out.glob("knee_orthosis-*.whl")
     return built
 

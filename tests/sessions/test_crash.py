@@ -91,12 +91,12 @@ def test_sigkill_mid_session_loses_at_most_half_a_second(tmp_path: Path) -> None
         assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
 
     with SessionStore(db) as store:
-        assert store.get_session(session_id).status is SessionStatus.RUNNING
+        assert store.queries.get_session(session_id).status is SessionStatus.RUNNING
         assert store.mark_unfinished_aborted() == [session_id]
-        info = store.get_session(session_id)
+        info = store.queries.get_session(session_id)
         assert info.status is SessionStatus.ABORTED
-        window = store.get_samples_window(session_id, 0.0, 100.0)
-        events = store.list_events(session_id)
+        window = store.queries.get_samples_window(session_id, 0.0, 100.0)
+        events = store.queries.list_events(session_id)
         gaps = store.queries.find_gaps(session_id)
 
     n = len(window)

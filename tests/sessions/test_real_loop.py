@@ -43,9 +43,9 @@ def test_real_loop_loses_no_tick_and_summary_matches(tmp_path: Path, where: str)
     assert runner.join(20.0)
     assert recorder.join(20.0)
     assert not recorder.failed.is_set(), recorder.error
-    info = store.get_session(sid)
+    info = store.queries.get_session(sid)
     assert info.status == SessionStatus.COMPLETED
-    window = store.get_samples_window(sid, 0.0, 1e9)
+    window = store.queries.get_samples_window(sid, 0.0, 1e9)
     ticks = np.asarray(window["tick"])
     assert len(ticks) == runner.timing().ticks
     assert np.array_equal(ticks, np.arange(len(ticks)))
@@ -53,6 +53,6 @@ def test_real_loop_loses_no_tick_and_summary_matches(tmp_path: Path, where: str)
     err = np.asarray(window["q_des_rad"]) - np.asarray(window["q_rad"])
     rmse = float(np.sqrt(np.mean(err**2)))
     assert info.summary.rmse_rad == pytest.approx(rmse, rel=1e-3)
-    kinds = [e.kind for e in store.list_events(sid)]
+    kinds = [e.kind for e in store.queries.list_events(sid)]
     assert kinds[0] == "start" and kinds[-1] == "end"
     store.close()

@@ -68,17 +68,17 @@ def test_recorder_at_1khz_loses_no_tick(store: SessionStore) -> None:
     assert stats.samples_written == 2000 and stats.gaps == 0 and stats.samples_dropped == 0
     assert stats.commits >= 5  # committed every ~0.1 s (~20 times), not once at the end
     assert store.queries.find_gaps(session_id) == []
-    window = store.get_samples_window(session_id, 0.0, 10.0)
+    window = store.queries.get_samples_window(session_id, 0.0, 10.0)
     np.testing.assert_array_equal(window["tick"], np.arange(2000))
     np.testing.assert_array_equal(window["t_s"], samples_to_block(samples)[:, 1])
 
-    info = store.get_session(session_id)
+    info = store.queries.get_session(session_id)
     assert info.status is SessionStatus.COMPLETED and info.reason == "trajectory done"
     assert info.timing == {"late_ticks": 0, "max_jitter_s": 1.2e-4}
     assert info.summary == recorder.summary
     block = samples_to_block(samples)
     assert info.summary.rmse_rad == pytest.approx(math.sqrt(np.mean((block[:, 2] - block[:, 3]) ** 2)), rel=1e-12)
-    assert [e.kind for e in store.list_events(session_id)] == [EventKind.START, EventKind.END]
+    assert [e.kind for e in store.queries.list_events(session_id)] == [EventKind.START, EventKind.END]
     # The open chunk grew in place: 2000 samples in 2 rows, not one row per commit.
     assert [h.n for h in store.queries.chunk_headers(session_id)] == [1000, 1000]
 
@@ -95,9 +95,9 @@ def test_one_queue_for_samples_and_events(store: SessionStore) -> None:
             mixed.put(Event(EventKind.GAIN_LIMIT, 1500, 1.5, "kp at max", {"gain": "kp"}))
     mixed.put(end_event(2999, status="stopped", reason="operator stop"))
     assert recorder.join(5.0)
-    info = store.get_session(session_id)
+    info = store.queries.get_session(session_id)
     assert info.status is SessionStatus.STOPPED and info.summary.n_samples == 3000
-    events = store.list_events(session_id)
+    events = store.queries.list_events(session_id)
     assert [e.kind for e in events] == [EventKind.START, EventKind.GAIN_LIMIT, EventKind.END]
     assert events[1].data == {"gain": "kp"} and events[1].tick == 1500
 
@@ -149,7 +149,7 @@ def test_read_only_database_fails_safely(store: SessionStore, tmp_path: Path, ca
 
     store.pragma("query_only", 0)  # the next start, with a writable file
     assert store.mark_unfinished_aborted() == [session_id]
-    info = store.get_session(session_id)
+    info = store.queries.get_session(session_id)
     assert info.status is SessionStatus.ABORTED and info.summary.n_samples == 1500
 
 
@@ -178,11 +178,11 @@ def test_full_disk_fails_safely_with_an_event(store: SessionStore) -> None:
 
     assert "full" in (recorder.error or "")
     assert recorder.final_status is SessionStatus.FAULTED
-    info = store.get_session(session_id)
+    info = store.queries.get_session(session_id)
     assert info.status is SessionStatus.FAULTED
     assert info.reason.startswith("recording failed: writing samples: OperationalError: database or disk is full")
     assert info.reason.endswith("loop: recorder failure")
-    kinds = [e.kind for e in store.list_events(session_id)]
+    kinds = [e.kind for e in store.queries.list_events(session_id)]
     assert StoreEventKind.RECORDER_ERROR in kinds and kinds[-1] == EventKind.END
     written = recorder.stats.samples_written
     assert info.summary.n_samples == written and written >= 2000
@@ -199,7 +199,7 @@ def test_stop_without_end_marks_the_session_aborted(store: SessionStore) -> None
         samples_q.put(sample)
     recorder.request_stop()
     assert recorder.join(5.0)
-    info = store.get_session(session_id)
+    info = store.queries.get_session(session_id)
     assert info.status is SessionStatus.ABORTED and info.reason == STOPPED_WITHOUT_END
     assert info.summary.n_samples == 700
 

@@ -70,7 +70,7 @@ def test_ticks_with_a_gap_become_separate_chunks(store: SessionStore) -> None:
     session_id = session_with(store, samples)
     assert store.queries.find_gaps(session_id) == [(1500, 100)]
     assert [h.n for h in store.queries.chunk_headers(session_id)] == [1000, 500, 400]
-    assert store.get_session(session_id).summary.n_samples == 1900
+    assert store.queries.get_session(session_id).summary.n_samples == 1900
 
 
 # -- decimation ---------------------------------------------------------------------
@@ -109,7 +109,7 @@ def test_decimation_keeps_a_single_spike(store: SessionStore, n: int) -> None:
     samples[spike_tick] = tuple(spike)
     session_id = session_with(store, samples)
 
-    plot = store.get_samples_decimated(session_id, points=200)
+    plot = store.queries.get_samples_decimated(session_id, points=200)
     assert plot.decimated and plot.source_samples == n and 100 <= len(plot) <= 200
     assert plot["q_rad"].max() == np.float32(1.234)
     assert plot["tau_nm"].min() == np.float32(-55.5)
@@ -119,7 +119,7 @@ def test_decimation_keeps_a_single_spike(store: SessionStore, n: int) -> None:
     assert plot["tick"][bucket][0] <= spike_tick <= plot["tick"][bucket][1]
     assert plot["flags"][where] & SampleFlag.SAFE_STOP
     assert np.count_nonzero(plot["flags"] & SampleFlag.SAFE_STOP) == 2  # only its bucket
-    full = store.get_samples_window(session_id, 0.0, n * PERIOD_S)
+    full = store.queries.get_samples_window(session_id, 0.0, n * PERIOD_S)
     check_buckets(plot.columns, full.columns)
 
 
@@ -127,22 +127,22 @@ def test_decimation_with_gaps_and_nan(store: SessionStore) -> None:
     samples = sample_block(0, 20_000) + sample_block(25_000, 15_000)
     samples = [(*s[:10], math.nan, *s[11:]) for s in samples]  # wearer torque unknown
     session_id = session_with(store, samples)
-    plot = store.get_samples_decimated(session_id, points=500)
+    plot = store.queries.get_samples_decimated(session_id, points=500)
     assert len(plot) <= 500
     assert not np.any((plot["tick"] >= 20_000) & (plot["tick"] < 25_000))
     assert np.all(np.isnan(plot["tau_h_nm"]))
     assert plot.to_lists()["tau_h_nm"][0] is None
-    check_buckets(plot.columns, store.get_samples_window(session_id, 0.0, 100.0).columns)
+    check_buckets(plot.columns, store.queries.get_samples_window(session_id, 0.0, 100.0).columns)
 
 
 def test_short_sessions_come_back_whole(store: SessionStore) -> None:
     session_id = session_with(store, sample_block(0, 150))
-    plot = store.get_samples_decimated(session_id, points=200)
+    plot = store.queries.get_samples_decimated(session_id, points=200)
     assert not plot.decimated and len(plot) == 150
     np.testing.assert_array_equal(plot["tick"], np.arange(150))
     np.testing.assert_array_equal(plot["error_rad"], plot["q_des_rad"] - plot["q_rad"])
     empty = store.create_session(None, {})
-    assert len(store.get_samples_decimated(empty)) == 0
+    assert len(store.queries.get_samples_decimated(empty)) == 0
 
 
 # -- windows and export -------------------------------------------------------------
@@ -151,13 +151,13 @@ def test_short_sessions_come_back_whole(store: SessionStore) -> None:
 def test_window_is_full_resolution_and_inclusive(store: SessionStore) -> None:
     samples = sample_block(0, 12_000)
     session_id = session_with(store, samples)
-    window = store.get_samples_window(session_id, 2.5, 3.5)
+    window = store.queries.get_samples_window(session_id, 2.5, 3.5)
     np.testing.assert_array_equal(window["tick"], np.arange(2500, 3501))
     block = samples_to_block(samples)[2500:3501]
     np.testing.assert_array_equal(window["t_s"], block[:, 1])
     np.testing.assert_array_equal(window["q_des_rad"], block[:, 2].astype(np.float32))
     np.testing.assert_array_equal(window["flags"], block[:, 11].astype(np.int64))
-    assert len(store.get_samples_window(session_id, 20.0, 30.0)) == 0
+    assert len(store.queries.get_samples_window(session_id, 20.0, 30.0)) == 0
 
 
 def test_export_matches_the_samples(store: SessionStore, tmp_path: Path) -> None:
@@ -166,9 +166,9 @@ def test_export_matches_the_samples(store: SessionStore, tmp_path: Path) -> None
     session_id = session_with(store, samples)
     out = tmp_path / "export" / "s.csv"
     out.parent.mkdir()
-    assert store.export_csv(session_id, out) == len(samples)
+    assert store.queries.export_csv(session_id, out) == len(samples)
     buffer = io.StringIO()
-    store.export_csv(session_id, buffer)
+    store.queries.export_csv(session_id, buffer)
     assert out.read_text() == buffer.getvalue()
 
     rows = list(csv.reader(io.StringIO(buffer.getvalue())))
@@ -188,6 +188,6 @@ def test_export_pages_through_many_chunks(store: SessionStore) -> None:
     store.append_samples(session_id, sample_block(0, 15_000), chunk_ticks=100)  # 150 chunks, 3 pages
     assert len(store.queries.chunk_headers(session_id)) == 150
     buffer = io.StringIO()
-    assert store.export_csv(session_id, buffer) == 15_000
+    assert store.queries.export_csv(session_id, buffer) == 15_000
     ticks = [int(line.split(",", 1)[0]) for line in buffer.getvalue().splitlines()[1:]]
     assert ticks == list(range(15_000))

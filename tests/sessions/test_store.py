@@ -87,11 +87,11 @@ def test_older_file_is_migrated_and_keeps_its_data(tmp_path: Path) -> None:
     with SessionStore(path) as store:
         assert store.migrations_applied == [2]
         assert count(path, "SELECT COUNT(*) FROM sample_overview") == 40
-        assert store.get_subject_by_code("s01").height_m == 1.7
-        assert store.get_session(1).controller == "PID"
-        plot = store.get_samples_decimated(1, points=400)
+        assert store.queries.get_subject_by_code("s01").height_m == 1.7
+        assert store.queries.get_session(1).controller == "PID"
+        plot = store.queries.get_samples_decimated(1, points=400)
         assert plot.decimated and len(plot) <= 400
-        window = store.get_samples_window(1, 0.0, 40.0)
+        window = store.queries.get_samples_window(1, 0.0, 40.0)
     assert len(window) == 40_000
     np.testing.assert_array_equal(window["tick"], np.arange(40_000))
     # Every decimated pair holds the true min and max of its tick range.
@@ -135,8 +135,8 @@ def test_subject_crud(store: SessionStore) -> None:
     subject = store.create_subject(" S01 ", body_mass_kg=58.0, height_m=1.72, plant_overrides={"coulomb_nm": 0.4})
     assert subject.code == "S01" and subject.plant_overrides == {"coulomb_nm": 0.4}
     assert subject.created_at.tzinfo is not None
-    assert store.get_subject(subject.id) == subject
-    assert store.get_subject_by_code("s01") == subject
+    assert store.queries.get_subject(subject.id) == subject
+    assert store.queries.get_subject_by_code("s01") == subject
 
     with pytest.raises(DuplicateSubjectError):
         store.create_subject("s01")
@@ -151,7 +151,7 @@ def test_subject_crud(store: SessionStore) -> None:
 
     store.delete_subject(other.id)
     with pytest.raises(NotFoundError):
-        store.get_subject(other.id)
+        store.queries.get_subject(other.id)
     with pytest.raises(NotFoundError):
         store.update_subject(999, notes="x")
     with pytest.raises(NotFoundError):
@@ -194,7 +194,7 @@ def test_session_lifecycle(store: SessionStore) -> None:
         store.create_session(999, {})
     config = {"controller": "APSMC", "backend": "sim", "trajectory_kind": "sine", "gains": {"kp": 40.0}}
     session_id = store.create_session(subject.id, config, period_s=0.001)
-    info = store.get_session(session_id)
+    info = store.queries.get_session(session_id)
     assert info.status is SessionStatus.RUNNING and info.ended_at is None
     assert (info.controller, info.backend, info.trajectory_kind) == ("APSMC", "sim", "sine")
     assert info.config == config and info.subject_code == "S01" and info.software_version
@@ -221,11 +221,11 @@ def test_session_lifecycle(store: SessionStore) -> None:
     with pytest.raises(NotFoundError):
         store.finish_session(999, SessionStatus.STOPPED)
     with pytest.raises(NotFoundError):
-        store.get_session(999)
+        store.queries.get_session(999)
     with pytest.raises(NotFoundError):
-        store.list_events(999)
+        store.queries.list_events(999)
     with pytest.raises(NotFoundError):
-        store.get_samples_decimated(999)
+        store.queries.get_samples_decimated(999)
 
 
 def test_list_sessions_filters_and_pages(store: SessionStore) -> None:
@@ -249,7 +249,7 @@ def test_list_sessions_filters_and_pages(store: SessionStore) -> None:
         ids.append(session_id)
 
     def listed(**filters: object) -> list[int]:
-        return [s.id for s in store.list_sessions(**filters)]  # type: ignore[arg-type]
+        return [s.id for s in store.queries.list_sessions(**filters)]  # type: ignore[arg-type]
 
     assert listed() == ids[::-1]
     assert listed(subject_id=a) == [ids[6], ids[4], ids[1], ids[0]]
@@ -276,14 +276,14 @@ def test_delete_session_removes_samples_and_events(store: SessionStore) -> None:
     pages_before = store.pragma("page_count")[0][0]
     store.delete_session(gone)
     with pytest.raises(NotFoundError):
-        store.get_session(gone)
+        store.queries.get_session(gone)
     with pytest.raises(NotFoundError):
         store.delete_session(gone)
     for table in ("samples", "sample_overview", "events"):
         assert count(store.path, f"SELECT COUNT(*) FROM {table} WHERE session_id = ?", (gone,)) == 0
         assert count(store.path, f"SELECT COUNT(*) FROM {table} WHERE session_id = ?", (keep,)) > 0
     assert store.pragma("page_count")[0][0] < pages_before  # incremental vacuum gave pages back
-    assert len(store.get_samples_window(keep, 0.0, 100.0)) == 20_000
+    assert len(store.queries.get_samples_window(keep, 0.0, 100.0)) == 20_000
 
 
 def test_mark_unfinished_aborted_keeps_samples_and_summarises(store: SessionStore) -> None:
@@ -296,14 +296,14 @@ def test_mark_unfinished_aborted_keeps_samples_and_summarises(store: SessionStor
     store.claim_recording(live)  # a recorder of this process is writing it
 
     assert store.mark_unfinished_aborted() == [running]
-    info = store.get_session(running)
+    info = store.queries.get_session(running)
     assert info.status is SessionStatus.ABORTED and "running at startup" in info.reason
     assert info.summary.n_samples == 2500 and info.duration_s == pytest.approx(2.5)
     assert info.ended_at is not None and info.ended_at >= info.started_at
     block = samples_to_block(samples)
     assert info.summary.rmse_rad == pytest.approx(math.sqrt(np.mean((block[:, 2] - block[:, 3]) ** 2)))
-    assert len(store.get_samples_window(running, 0.0, 10.0)) == 2500
-    assert store.get_session(finished).reason == "ok"
-    assert store.get_session(live).status is SessionStatus.RUNNING
+    assert len(store.queries.get_samples_window(running, 0.0, 10.0)) == 2500
+    assert store.queries.get_session(finished).reason == "ok"
+    assert store.queries.get_session(live).status is SessionStatus.RUNNING
     store.release_recording(live)
     assert store.mark_unfinished_aborted() == [live]
