@@ -285,17 +285,17 @@ def test_subject_crud_and_preview(client: httpx.Client) -> None:
 
 
 def test_unexpected_errors_answer_a_short_500(srv: ServerThread, client: httpx.Client) -> None:
-    store = srv.state("store")
+    reader = srv.state("store").queries
 
     def broken(**_: Any) -> None:
         raise RuntimeError("secret internal detail")
 
-    original = store.list_subjects
-    store.list_subjects = broken
+    original = reader.list_subjects
+    reader.list_subjects = broken
     try:
         r = client.get("/api/subjects")
     finally:
-        store.list_subjects = original
+        reader.list_subjects = original
     assert r.status_code == 500
     assert r.json() == {"detail": "internal server error"}
     assert "secret" not in r.text and "Traceback" not in r.text
