@@ -110,6 +110,16 @@ class SampleFlag(enum.IntFlag):
     """No fresh actuator reading this tick."""
     FADE_IN = 1 << 7
     """The trajectory is still fading in from the start angle."""
+    WIND_DOWN = 1 << 8
+    """The exercise is over: the leg is brought to rest and the torque released."""
+    TORQUE_RAMP = 1 << 9
+    """The law's torque authority is below one (fading in at the start, released at the end)."""
+    HELD_OUTPUT = 1 << 10
+    """The reading was stale: the law was not stepped and its last output was held."""
+
+
+EXERCISE_EXCLUDED = SampleFlag.WIND_DOWN | SampleFlag.SAFE_STOP
+"""Samples with any of these bits are not part of the exercise (summaries leave them out)."""
 
 
 GAIN_LIMIT_FLAGS: tuple[tuple[str, SampleFlag], ...] = (
@@ -152,6 +162,8 @@ class EventKind(enum.StrEnum):
     GAIN_LIMIT = "gain_limit"
     """A gain reached a limit (first tick of each episode)."""
     LIMITS_CHANGED = "limits_changed"
+    WIND_DOWN = "wind_down"
+    """The exercise is over (completed or stopped): the leg is being brought to rest."""
     QUEUE_OVERFLOW = "queue_overflow"
     END = "end"
     """Last event of a session; ``data`` holds the outcome, timing and counters."""
@@ -161,11 +173,13 @@ class Outcome(enum.StrEnum):
     """How a control loop ended."""
 
     COMPLETED = "completed"
-    """The exercise ran to its end."""
+    """The exercise ran to its end; the leg was brought to rest, then released."""
     STOPPED = "stopped"
-    """An operator (or the server's shutdown) stopped it."""
+    """An operator (or the server's shutdown) stopped it; the leg was brought to rest, then released."""
+    ESTOPPED = "estopped"
+    """An operator's emergency stop: the short safe stop."""
     FAULTED = "faulted"
-    """A safety check tripped, the device failed, or the control process died."""
+    """A safety check tripped, the device failed, or the control process died: the safe stop."""
 
 
 @dataclass(frozen=True, slots=True)

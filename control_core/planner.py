@@ -24,7 +24,7 @@ from typing import Any
 from control_core.actuators.registry import SIMULATED_BACKENDS, backend_names
 from control_core.controllers import ControllerParams, GainLimits, controller_preset
 from control_core.plant import resting_angle_rad
-from control_core.runtime.runner import RunConfig
+from control_core.runtime.config import RunConfig
 from control_core.safety import SafetyLimits
 from control_core.subject import SubjectParams
 from control_core.trajectories import (
@@ -38,6 +38,7 @@ from control_core.trajectories import (
 )
 from control_core.validation import ParameterError, prefixed
 from control_core.wearer import WEARER_PRESETS
+from control_core.wind_down import WindDownParams
 
 PERIOD_S = 0.001
 """Control period of every session (1 kHz)."""
@@ -218,6 +219,7 @@ def plan_run(
     backend: str = "sim",
     wearer: str = "relaxed",
     fade_in_s: float = 1.0,
+    authority_fade_s: float = 0.25,
     period_s: float = PERIOD_S,
 ) -> RunPlan:
     """Check a session's parts against the subject and build its run configuration.
@@ -247,12 +249,15 @@ def plan_run(
             check_trajectory(faded, rom[0], rom[1], velocity_limit)
         except TrajectoryLimitError as exc:
             raise ParameterError("fade_in_s", f"the fade-in from the leg's angle {exc.reason}") from None
+    rest = min(max(subject.resting_posture_rad(), rom[0]), rom[1])
     run_config = RunConfig(
         controller=controller,
         trajectory=trajectory,
         safety=limits,
         period_s=period_s,
         fade_in_s=fade_in_s,
+        authority_fade_s=authority_fade_s,
+        wind_down=WindDownParams(rest_angle_rad=rest),
         wearer=WEARER_PRESETS[wearer] if simulated else None,
     )
     config_json = {
@@ -263,6 +268,8 @@ def plan_run(
         "backend": backend,
         "wearer": wearer,
         "fade_in_s": fade_in_s,
+        "authority_fade_s": authority_fade_s,
+        "rest_posture_rad": rest,
         "period_s": period_s,
         "initial_angle_rad": initial,
     }

@@ -132,12 +132,20 @@ class SafetySupervisor:
         torque_nm: float,
         gains_sum: float,
         missed_streak: int,
+        *,
+        reading_time_s: float | None = None,
     ) -> str | None:
-        """Run every check; return the first failing one's reason (None when all pass)."""
+        """Run every check; return the first failing one's reason (None when all pass).
+
+        ``reading_time_s`` is when the reading was taken (``time.monotonic()``, as
+        ``ActuatorReading.timestamp_s``); the feedback's age is counted from the last
+        fresh reading's time, so an old reading counts as stale even when it is the
+        newest one (the first reading of a session, taken when the motor was enabled).
+        """
         lim = self.limits
         if fresh or self._last_fresh_s is None:
-            self._last_fresh_s = now_s
-        elif now_s - self._last_fresh_s > lim.feedback_timeout_s:
+            self._last_fresh_s = now_s if reading_time_s is None else min(reading_time_s, now_s)
+        if now_s - self._last_fresh_s > lim.feedback_timeout_s:
             return f"feedback stale for {1000 * (now_s - self._last_fresh_s):.1f} ms"
         if not (math.isfinite(angle_rad) and math.isfinite(velocity_rad_s)):
             return f"non-finite feedback (angle {angle_rad}, velocity {velocity_rad_s})"

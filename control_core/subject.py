@@ -24,7 +24,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
-from control_core.plant import PlantParams
+from control_core.plant import PlantParams, resting_angle_rad
 from control_core.validation import (
     ParameterError,
     require_ordered,
@@ -58,6 +58,7 @@ SUBJECT_FIELD_RANGES: dict[str, tuple[float, float]] = {
     "rom_max_rad": (-math.pi, math.pi),
     "velocity_limit_rad_s": (0.0, 30.0),
     "torque_limit_nm": (0.0, 100.0),
+    "rest_posture_rad": (-math.pi, math.pi),
 }
 """Closed interval allowed for each numeric subject field (SI units).
 
@@ -66,7 +67,7 @@ The one definition of these bounds: the request schemas, the store and the page 
 also be strictly positive.
 """
 
-OPTIONAL_SUBJECT_FIELDS = frozenset({"inertia_override_kgm2", "gravity_torque_override_nm"})
+OPTIONAL_SUBJECT_FIELDS = frozenset({"inertia_override_kgm2", "gravity_torque_override_nm", "rest_posture_rad"})
 """Fields that may be None (the derived value is used)."""
 
 
@@ -87,6 +88,8 @@ class SubjectParams:
         rom_min_rad, rom_max_rad: Range of motion allowed for this subject.
         velocity_limit_rad_s: Largest joint speed a trajectory may ask for.
         torque_limit_nm: Actuator saturation.
+        rest_posture_rad: Where an exercise brings the leg before releasing it; None:
+            the model's passive resting angle (see :meth:`resting_posture_rad`).
     """
 
     code: str
@@ -105,6 +108,7 @@ class SubjectParams:
     rom_max_rad: float = 0.05
     velocity_limit_rad_s: float = 6.0
     torque_limit_nm: float = 18.0
+    rest_posture_rad: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.code, str) or not self.code.strip():
@@ -159,6 +163,18 @@ class SubjectParams:
         if unknown:
             raise ParameterError(unknown[0], "is not a subject parameter")
         return replace(self, **overrides)
+
+    def resting_posture_rad(self, margin_rad: float = 0.05) -> float:
+        """The posture an exercise ends in: the given one, else where the relaxed leg hangs.
+
+        Kept ``margin_rad`` inside the range of motion.
+        """
+        posture = self.rest_posture_rad
+        if posture is None:
+            posture = resting_angle_rad(self.plant())
+        lo = self.rom_min_rad + margin_rad
+        hi = self.rom_max_rad - margin_rad
+        return min(max(posture, lo), hi) if lo < hi else 0.5 * (self.rom_min_rad + self.rom_max_rad)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form of the parameters."""

@@ -52,6 +52,12 @@ class Trajectory(Protocol):
 
     def velocity(self, t_s: float) -> float: ...
 
+    def sampling_windows(self, from_s: float) -> list[Window]: ...
+
+
+Window = tuple[float, float]
+"""A closed interval of session time (s)."""
+
 
 @dataclass(frozen=True, slots=True)
 class Sine:
@@ -75,6 +81,10 @@ class Sine:
     def velocity(self, t_s: float) -> float:
         w = TWO_PI / self.period_s
         return self.amplitude_rad * w * math.cos(w * t_s)
+
+    def sampling_windows(self, from_s: float) -> list[Window]:
+        """One period from ``from_s`` shows every angle and speed of what follows."""
+        return [(from_s, min(self.duration_s, from_s + self.period_s)), (self.duration_s, self.duration_s)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,6 +118,14 @@ class SafetyStep:
         w = TWO_PI / self.period_s
         return self.amplitude_rad * w * math.cos(w * t_s)
 
+    def sampling_windows(self, from_s: float) -> list[Window]:
+        """A period of the sine (before the switch), then the constant."""
+        after = max(from_s, self.switch_time_s)
+        windows = [(after, after), (self.duration_s, self.duration_s)]
+        if from_s < self.switch_time_s:
+            windows.insert(0, (from_s, min(self.switch_time_s, from_s + self.period_s)))
+        return windows
+
 
 @dataclass(frozen=True, slots=True)
 class Hold:
@@ -126,6 +144,10 @@ class Hold:
 
     def velocity(self, t_s: float) -> float:
         return 0.0
+
+    def sampling_windows(self, from_s: float) -> list[Window]:
+        """A constant: one sample."""
+        return [(from_s, from_s)]
 
 
 def min_jerk_shape(tau: float) -> tuple[float, float]:
@@ -168,6 +190,14 @@ class MinimumJerk:
         _, ds = min_jerk_shape((t_s - self.start_time_s) / self.move_time_s)
         return (self.end_rad - self.start_rad) * ds / self.move_time_s
 
+    def sampling_windows(self, from_s: float) -> list[Window]:
+        """The move (constant before and after it)."""
+        move = (max(from_s, self.start_time_s), min(self.duration_s, self.start_time_s + self.move_time_s))
+        windows = [(from_s, from_s), (self.duration_s, self.duration_s)]
+        if move[0] <= move[1]:
+            windows.insert(1, move)
+        return windows
+
 
 @dataclass(frozen=True, slots=True)
 class FadeIn:
@@ -209,6 +239,12 @@ class FadeIn:
     def fading(self, t_s: float) -> bool:
         """True while the blend is still under way."""
         return t_s < self.fade_s
+
+    def sampling_windows(self, from_s: float) -> list[Window]:
+        """The blend, then the inner trajectory's windows after it."""
+        end = min(self.fade_s, self.duration_s)
+        windows = [(from_s, end)] if from_s < end else []
+        return windows + self.inner.sampling_windows(max(from_s, end))
 
 
 TRAJECTORY_KINDS: dict[str, type[Sine] | type[SafetyStep] | type[Hold] | type[MinimumJerk]] = {
@@ -271,35 +307,47 @@ def check_trajectory(
 ) -> None:
     """Refuse a trajectory that leaves [rom_min, rom_max] or exceeds the speed limit.
 
-    Samples every ``step_s`` over the duration (and at the end). The safety step's
-    intended jump is not a velocity: its velocity is checked on both sides of it.
+    Samples every ``step_s`` (and at each end) over the trajectory's sampling windows:
+    the intervals that show every angle and speed it reaches (one period of a sine, the
+    move of a minimum-jerk motion, the blend of a fade-in), so a one-hour exercise is
+    checked as fast as a ten-second one. The safety step's intended jump is not a
+    velocity: its velocity is checked on both sides of it.
 
     Raises:
         TrajectoryLimitError: With the first time and value where a limit is broken.
     """
-    n = max(1, math.ceil(traj.duration_s / step_s))
-    for i in range(n + 1):
-        t = min(i * step_s, traj.duration_s)
-        q = traj.position(t)
-        if not math.isfinite(q):
-            raise TrajectoryLimitError(field_prefix, f"is not finite at t = {t:.3f} s", "not_finite", t, q)
-        if q < rom_min_rad or q > rom_max_rad:
-            side = "below the minimum" if q < rom_min_rad else "above the maximum"
-            raise TrajectoryLimitError(
-                field_prefix,
-                f"leaves the range of motion [{rom_min_rad:.3f}, {rom_max_rad:.3f}] rad at t = {t:.3f} s: "
-                f"{q:.3f} rad is {side}",
-                "rom_min" if q < rom_min_rad else "rom_max",
-                t,
-                q,
-            )
-        v = traj.velocity(t)
-        if abs(v) > velocity_limit_rad_s:
-            raise TrajectoryLimitError(
-                field_prefix,
-                f"asks for {abs(v):.2f} rad/s at t = {t:.3f} s, above the velocity limit "
-                f"{velocity_limit_rad_s:.2f} rad/s",
-                "velocity",
-                t,
-                v,
-            )
+    for t in _sample_times(traj, step_s):
+        _check_at(traj, t, rom_min_rad, rom_max_rad, velocity_limit_rad_s, field_prefix)
+
+
+def _sample_times(traj: Trajectory, step_s: float) -> list[float]:
+    times: list[float] = []
+    for lo, hi in traj.sampling_windows(0.0):
+        n = max(0, math.ceil((hi - lo) / step_s))
+        times.extend(min(lo + i * step_s, hi) for i in range(n + 1))
+    return times
+
+
+def _check_at(traj: Trajectory, t: float, rom_min_rad: float, rom_max_rad: float, v_max: float, prefix: str) -> None:
+    q = traj.position(t)
+    if not math.isfinite(q):
+        raise TrajectoryLimitError(prefix, f"is not finite at t = {t:.3f} s", "not_finite", t, q)
+    if q < rom_min_rad or q > rom_max_rad:
+        side = "below the minimum" if q < rom_min_rad else "above the maximum"
+        raise TrajectoryLimitError(
+            prefix,
+            f"leaves the range of motion [{rom_min_rad:.3f}, {rom_max_rad:.3f}] rad at t = {t:.3f} s: "
+            f"{q:.3f} rad is {side}",
+            "rom_min" if q < rom_min_rad else "rom_max",
+            t,
+            q,
+        )
+    v = traj.velocity(t)
+    if abs(v) > v_max:
+        raise TrajectoryLimitError(
+            prefix,
+            f"asks for {abs(v):.2f} rad/s at t = {t:.3f} s, above the velocity limit {v_max:.2f} rad/s",
+            "velocity",
+            t,
+            v,
+        )

@@ -11,10 +11,10 @@ runner refuses to start (angle outside the range of motion, actuator did not sta
 the recorder is stopped and the row it was given is **deleted** (there was no session,
 only an attempt), and the caller gets the refusal (409 with the reason).
 
-State seen by clients (``idle`` / ``running`` / ``stopping`` / ``faulted``): a session
-is ``stopping`` from the supervisor's trip until both the loop ended and the recorder
-closed the row, so ``idle`` or ``faulted`` means the history is complete. ``faulted``
-stays until the next start.
+State seen by clients (``idle`` / ``running`` / ``stopping`` / ``faulted`` /
+``estopped``): a session is ``stopping`` from the end of its exercise (or a trip) until
+both the loop ended and the recorder closed the row, so ``idle``, ``faulted`` or
+``estopped`` means the history is complete; the last two stay until the next start.
 
 E-stop never waits behind anything: it reads the active runner reference without the
 lock and sets the runner's flag; an e-stop that arrives while a start is in progress is
@@ -55,6 +55,9 @@ log = logging.getLogger("orthosis.server")
 
 SAMPLE_QUEUE_SIZE = 60_000
 """Samples the loop may queue ahead of the recorder (60 s at 1 kHz)."""
+
+SHUTDOWN_REASON = "server shutdown"
+"""The reason of a session stopped because the server is shutting down."""
 
 _LIMIT_NAMES = {"velocity": "velocity_limit_rad_s", "rom_min": "rom_min_rad", "rom_max": "rom_max_rad"}
 
@@ -287,7 +290,7 @@ class ControlService:
         return a is not None and not (a.runner.finished.is_set() and a.recorder.finished.is_set())
 
     def state(self) -> str:
-        """``idle``, ``running``, ``stopping`` or ``faulted``."""
+        """``idle``, ``running``, ``stopping``, ``faulted`` or ``estopped`` (the last two until the next start)."""
         a = self._active
         if a is None:
             return "idle"
@@ -295,7 +298,9 @@ class ControlService:
             return "running" if a.runner.state == LoopState.RUNNING else "stopping"
         if not a.recorder.finished.is_set():
             return "stopping"
-        return "faulted" if a.runner.outcome is Outcome.FAULTED else "idle"
+        if a.runner.outcome in (Outcome.FAULTED, Outcome.ESTOPPED):
+            return str(a.runner.outcome)
+        return "idle"
 
     def refresh_timing(self) -> dict[str, Any]:
         """Recompute the loop's timing statistics (about 1 Hz; cheap, see ``DeadlinePacer``)."""
@@ -335,10 +340,10 @@ class ControlService:
         self._closed = True
         a = self._active
         if a is not None and not a.runner.finished.is_set():
-            a.runner.stop("server shutting down")
+            a.runner.stop(SHUTDOWN_REASON)
 
-    def shutdown(self, timeout_s: float = 5.0) -> None:
-        """Stop a running session safely (status ``stopped``) and wait for its row to close."""
+    def shutdown(self, timeout_s: float = 15.0) -> None:
+        """Stop a running session (wind-down, status ``stopped``) and wait for its row to close."""
         with self._start_lock:
             self._closed = True
         a = self._active
@@ -346,9 +351,9 @@ class ControlService:
             return
         if not a.runner.finished.is_set():
             log.info("shutdown: stopping session %d", a.id)
-            a.runner.stop("server shutting down")
+            a.runner.stop(SHUTDOWN_REASON)
             if not a.runner.join(timeout_s):
-                a.runner.estop("server shutting down: safe stop took too long")
+                a.runner.estop(f"{SHUTDOWN_REASON}: the wind-down took longer than {timeout_s:g} s")
                 a.runner.join(1.0)
         deadline = time.monotonic() + timeout_s
         if not a.recorder.join(max(0.1, deadline - time.monotonic())):

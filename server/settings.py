@@ -80,7 +80,7 @@ class Settings:
     cors_origins: tuple[str, ...] = ()
     web_dir: Path | None = None
     viewer: bool = True
-    shutdown_timeout_s: float = 5.0
+    shutdown_timeout_s: float = 15.0
     demo_subjects: bool = False
     loop_in_process: bool = True
     switch_interval_s: float | None = None

@@ -16,7 +16,7 @@ from sessions.storage.layout import ChunkStats, rmse
 
 @dataclass(frozen=True, slots=True)
 class SessionSummary:
-    """Summary metrics of a session (from every recorded sample).
+    """Summary metrics of a session's exercise (samples of the wind-down and of a safe stop are left out).
 
     Attributes:
         n_samples: Samples recorded.

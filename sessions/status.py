@@ -19,6 +19,7 @@ class SessionStatus(enum.StrEnum):
     RUNNING = "running"
     COMPLETED = Outcome.COMPLETED.value
     STOPPED = Outcome.STOPPED.value
+    ESTOPPED = Outcome.ESTOPPED.value
     FAULTED = Outcome.FAULTED.value
     ABORTED = "aborted"
     """The process recording the session ended before it did (found at the next start)."""

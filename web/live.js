@@ -188,9 +188,10 @@ export class StatusView {
     $("#st-timing").classList.toggle("warn", Boolean(bad));
 
     const fault = $("#fault-banner");
-    if (state === "faulted") {
+    if (state === "faulted" || state === "estopped") {
       fault.hidden = false;
-      fault.textContent = `Session ${s.session_id ?? ""} FAULTED — ${s.reason || "no reason given"}`;
+      const what = state === "faulted" ? "FAULTED" : "E-STOPPED";
+      fault.textContent = `Session ${s.session_id ?? ""} ${what} — ${s.reason || "no reason given"}`;
     } else {
       fault.hidden = true;
     }

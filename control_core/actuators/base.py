@@ -49,6 +49,10 @@ class ActuatorReading:
             are the last known ones).
         temperature_c: Motor temperature, NaN when the backend has no sensor.
         error_code: Motor error code, 0 when none (named by the backend's ``fault_name``).
+        sample_time_s: When the sample was taken, on the actuator's own clock: the
+            difference between two readings is the time between their samples (the
+            plant's time for a simulated leg, the reception time for a CAN motor).
+            None when unknown (the loop then counts periods).
     """
 
     angle_rad: float
@@ -58,6 +62,7 @@ class ActuatorReading:
     fresh: bool = True
     temperature_c: float = math.nan
     error_code: int = 0
+    sample_time_s: float | None = None
 
 
 class Actuator(ABC):

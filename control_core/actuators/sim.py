@@ -57,6 +57,7 @@ class SimulatedLeg(Actuator):
         self.state = PlantState(initial_angle_rad, 0.0)
         self._meas: MeasurementState = measure_init(self.encoder, initial_angle_rad)
         self._tau_h_nm = 0.0
+        self._plant_time_s = 0.0
         require_non_negative("stop_delay_s", stop_delay_s)
         self.stop_delay_s = stop_delay_s
 
@@ -69,6 +70,7 @@ class SimulatedLeg(Actuator):
             velocity_rad_s=self._meas.velocity_rad_s,
             torque_nm=self.last_command_nm,
             timestamp_s=time.monotonic(),
+            sample_time_s=self._plant_time_s,
         )
 
     def _start(self) -> ActuatorReading:
@@ -80,6 +82,7 @@ class SimulatedLeg(Actuator):
     def _write(self, torque_nm: float) -> None:
         self.state = plant_step(self.plant, self.state, torque_nm, self._tau_h_nm, self.period_s, self.substeps)
         self._meas, _ = measure_step(self.encoder, self._meas, self.state.angle_rad, self.period_s)
+        self._plant_time_s += self.period_s
 
     def _stop(self) -> None:
         self.last_command_nm = 0.0

@@ -13,6 +13,11 @@ Messages to the parent (:class:`ChildMessage` kinds, over the events pipe):
 at zero; the actuator is being stopped), ``done`` (outcome, reason).
 
 If the parent dies, the child sees the command pipe close and e-stops.
+
+SIGINT and SIGTERM are ignored here: sent to a whole process group (Ctrl+C in a
+terminal, a service manager's stop), they are meant for the server, which then stops the
+session in order. The parent starts this process with both blocked, so they cannot kill
+it either before the interpreter has got this far.
 """
 
 from __future__ import annotations
@@ -20,20 +25,25 @@ from __future__ import annotations
 import contextlib
 import enum
 import multiprocessing.connection
+import signal
 import threading
 import time
 from typing import Any
 
 from control_core.contract import Event
 from control_core.runtime.commands import Command, SharedEstop
+from control_core.runtime.config import RunConfig
 from control_core.runtime.interface import StartRefusedError
 from control_core.runtime.ring import SampleRing
-from control_core.runtime.runner import RunConfig, SessionRunner
+from control_core.runtime.runner import SessionRunner
 
 TIMING_EVERY_S = 0.5
 """Interval of the child's timing reports."""
 
 COMMAND_POLL_S = 0.05
+
+PARENT_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""Signals the control process leaves to its parent (see the module docstring)."""
 
 
 class ChildMessage(enum.StrEnum):
@@ -73,6 +83,9 @@ def control_process_main(
 ) -> None:
     """Entry point of the control process (see the module docstring)."""
     from control_core.actuators.registry import create_actuator
+
+    for signum in PARENT_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
 
     out = _PipeEvents(events)
     try:

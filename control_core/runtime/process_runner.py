@@ -30,6 +30,7 @@ import logging
 import multiprocessing
 import multiprocessing.connection
 import queue
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -37,10 +38,10 @@ from typing import Any
 
 from control_core.contract import FIELD_INDEX, Event, EventKind, Outcome, Sample, SampleFlag
 from control_core.runtime.commands import Command, SharedEstop
-from control_core.runtime.control_process import ChildMessage, control_process_main
+from control_core.runtime.config import RunConfig
+from control_core.runtime.control_process import PARENT_SIGNALS, ChildMessage, control_process_main
 from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
 from control_core.runtime.ring import RING_ROWS, SampleRing, row_sample
-from control_core.runtime.runner import RunConfig
 from control_core.runtime.snapshot import snapshot_dict
 from control_core.runtime.timing import TimingStats
 from control_core.runtime.watchdog import (
@@ -147,7 +148,13 @@ class ProcessSessionRunner(CommandMethods):
             args=(self.backend, self.backend_options, self.config, cmd_recv, evt_send, self._ring, self._estop),
             daemon=True,
         )
-        proc.start()
+        # The child inherits the blocked signals (see control_process): a Ctrl+C or a
+        # service manager's stop reaching the whole group cannot kill it while it starts.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, PARENT_SIGNALS)
+        try:
+            proc.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         cmd_recv.close()
         evt_send.close()
         self._process, self._cmd_send, self._evt_recv = proc, cmd_send, evt_recv
@@ -312,8 +319,10 @@ class ProcessSessionRunner(CommandMethods):
             data["dropped_samples"] = data.get("dropped_samples", 0) + self.dropped_samples
             self._timing = dict(data.get("timing", self._timing))
             return Event(event.kind, event.tick, event.t_s, event.reason, data, event.wall_time_s)
-        if event.kind in (EventKind.SAFETY_TRIP, EventKind.ESTOP):
+        if event.kind == EventKind.SAFETY_TRIP:
             self.outcome, self.reason = Outcome.FAULTED, event.reason
+        elif event.kind == EventKind.ESTOP:
+            self.outcome, self.reason = Outcome.ESTOPPED, event.reason
         elif event.kind == EventKind.STOP:
             self.outcome, self.reason = Outcome.STOPPED, event.reason
         return event

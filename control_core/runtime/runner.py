@@ -1,24 +1,38 @@
-"""The fixed-rate control loop: read -> trajectory -> controller -> supervisor -> write.
+"""The fixed-rate control loop: read -> target -> controller -> supervisor -> write.
 
-:class:`SessionRunner` owns one actuator for one session. :meth:`SessionRunner.start`
-opens the actuator in the caller's thread (so a refusal, e.g. an angle outside the
-range of motion, is raised to the caller), then runs the loop in a background thread
+:class:`SessionRunner` owns one actuator for one session and runs it in a loop thread
 at a fixed period on absolute deadlines (:class:`~control_core.runtime.timing.DeadlinePacer`).
 No signal handlers are installed: the runner works when started from any thread.
 
-The loop never waits on anything outside it:
+**Start.** :meth:`SessionRunner.start` starts the loop thread and waits until it has
+opened the actuator (a refusal, e.g. an angle outside the range of motion, is raised to
+the caller). The thread does its slow set-up first (a quiet heap, real-time priority),
+then enables the motor and sends the first command at once: nothing moves the leg
+unattended in between. Tick 0 uses the reading the motor gave when it was enabled (it
+is fresh, and its age is checked like any other); the trajectory fades in from that
+angle, and the law's torque authority fades in over ``authority_fade_s``.
 
-- samples go to a bounded queue with ``put_nowait``; a full queue is counted and
-  reported as an event, never waited on;
-- the latest state is published as one tuple reference (:meth:`snapshot` reads it);
-- commands (:class:`~control_core.runtime.commands.Command`) arrive through a
-  ``SimpleQueue`` and the e-stop through a signal read at every tick, all taken at the
-  start of the next tick.
+**Sample time.** The law is stepped with the time between the samples it sees
+(``ActuatorReading.sample_time_s``: the plant's time for a simulated leg, the reception
+time for a motor), not with a fixed period: the control notes define the laws with
+backward differences over the sample time T, and after a late tick the sample interval
+is longer than a period. Dividing by the nominal period would turn the motion of a late
+interval into a derivative kick. A stale reading (no new sample) does not step the law
+at all: its last output is held (flag ``HELD_OUTPUT``) and the next fresh sample is
+taken with the whole interval since the last one, so a reply gap neither kicks the
+torque nor winds up the integral. The supervisor's feedback timeout bounds how long an
+output is held.
 
-Every ending goes through the supervisor's safe stop (ramp to damping, damping, ramp to
-zero, motor out of active mode); the outcome says why: ``completed`` (the trajectory
-ended), ``stopped`` (operator stop), ``faulted`` (a safety trip or e-stop, with its
-reason).
+**Ending.** When the exercise is over (the trajectory completed, or an operator stopped
+it) the leg is wound down under control (:mod:`control_core.wind_down`): brought to its
+resting posture, held, then its torque released gradually; only then is the motor
+disabled. Faults and the e-stop take the supervisor's one safe stop instead. The
+outcome says which: ``completed``, ``stopped``, ``estopped`` or ``faulted``.
+
+The loop never waits on anything outside it: samples go to a bounded queue with
+``put_nowait`` (a full queue is counted and reported, never waited on); the latest
+state is one tuple reference (:meth:`snapshot`); commands arrive through a
+``SimpleQueue`` and the e-stop through a signal read at every tick.
 """
 
 from __future__ import annotations
@@ -29,13 +43,14 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from typing import Any, Protocol
 
 from control_core.actuators.base import Actuator, ActuatorError, ActuatorReading
 from control_core.contract import Event, EventKind, Outcome, Sample, SampleFlag, gain_limit_names
-from control_core.controllers import Controller, ControllerOutput, ControllerParams, GainLimits
+from control_core.controllers import Controller, ControllerOutput, GainLimits
 from control_core.runtime.commands import Command, CommandKind, EstopSignal, LocalEstop
+from control_core.runtime.config import RunConfig
 from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
 from control_core.runtime.snapshot import snapshot_dict
 from control_core.runtime.timing import (
@@ -46,10 +61,18 @@ from control_core.runtime.timing import (
     set_switch_interval,
 )
 from control_core.safety import SafetyLimits, SafetySupervisor
-from control_core.trajectories import BaseTrajectory, FadeIn, check_trajectory
-from control_core.wearer import WearerParams, WearerState, wearer_step
+from control_core.trajectories import FadeIn, check_trajectory
+from control_core.validation import ParameterError
+from control_core.wearer import WearerState, wearer_step
+from control_core.wind_down import WindDown, WindDownParams, authority_fade_in, plan_wind_down
 
 __all__ = ["RunConfig", "SessionRunner", "StartRefusedError"]
+
+START_TIMEOUT_S = 30.0
+"""Longest :meth:`SessionRunner.start` waits for the loop thread to enable the actuator."""
+
+MAX_SAMPLE_INTERVAL_PERIODS = 50
+"""Longest sample interval the law is stepped with, in periods (longer gaps trip first)."""
 
 
 class SampleSink(Protocol):
@@ -64,33 +87,23 @@ class EventSink(Protocol):
     def put(self, item: Event, /) -> None: ...
 
 
-@dataclass(frozen=True)
-class RunConfig:
-    """What a session runs.
-
-    Attributes:
-        controller: Control law and parameters.
-        trajectory: Desired angle (the runner fades into it from the measured angle).
-        safety: Supervisor limits.
-        period_s: Loop period (1 kHz by default).
-        fade_in_s: Duration of the blend from the start angle into the trajectory.
-        wearer: Simulated wearer torque (simulated legs only; None: relaxed / real).
-        realtime_priority: Ask the OS for SCHED_FIFO for the loop thread.
-    """
-
-    controller: ControllerParams
-    trajectory: BaseTrajectory
-    safety: SafetyLimits = field(default_factory=SafetyLimits)
-    period_s: float = 0.001
-    fade_in_s: float = 1.0
-    wearer: WearerParams | None = None
-    realtime_priority: bool = True
-
-
 class _Tick:
     """What the loop carries from one tick to the next (one thread uses it)."""
 
-    __slots__ = ("gain_limit_active", "last_tau", "now", "overflowing", "t", "tick", "wstate")
+    __slots__ = (
+        "ending",
+        "ending_t0",
+        "gain_limit_active",
+        "last_sample_s",
+        "last_sample_tick",
+        "last_tau",
+        "now",
+        "out",
+        "overflowing",
+        "t",
+        "tick",
+        "wstate",
+    )
 
     def __init__(self) -> None:
         self.tick = 0
@@ -100,6 +113,11 @@ class _Tick:
         self.gain_limit_active = 0
         self.overflowing = False
         self.wstate = WearerState(0.0)
+        self.out: ControllerOutput | None = None
+        self.last_sample_s: float | None = None
+        self.last_sample_tick = 0
+        self.ending: WindDown | None = None
+        self.ending_t0 = 0.0
 
 
 class SessionRunner(CommandMethods):
@@ -152,10 +170,15 @@ class SessionRunner(CommandMethods):
         self._thread: threading.Thread | None = None
         self._state = LoopState.IDLE
         self._snapshot: Sample | None = None
+        self._opened = threading.Event()
+        self._refusal: str | None = None
+        self._first_reading: ActuatorReading | None = None
         self.outcome: Outcome | None = None
         self.reason = ""
         self.dropped_samples = 0
         self.end_tick = -1
+        self.first_command_delay_s = math.nan
+        """Time from the motor being enabled to the first command (the leg is unattended then)."""
         self.finished = threading.Event()
         self.trajectory: FadeIn | None = None
         self.start_angle_rad = math.nan
@@ -163,43 +186,22 @@ class SessionRunner(CommandMethods):
     # ----- control from other threads -------------------------------------------------
 
     def start(self) -> float:
-        """Open the actuator, check the start angle and launch the loop thread.
-
-        Returns:
-            The measured start angle.
+        """Start the loop thread, which enables the actuator; returns the measured start angle.
 
         Raises:
             StartRefusedError: The actuator could not start, or the measured angle is
                 outside the range of motion, or the faded trajectory breaks a limit.
         """
-        if self._state != LoopState.IDLE:
+        if self._state != LoopState.IDLE or self._thread is not None:
             raise StartRefusedError("this runner has already been started")
-        reading = self._open_actuator()
-        self.start_angle_rad = reading.angle_rad
-        self._state = LoopState.RUNNING
         self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
         self._thread.start()
-        return reading.angle_rad
-
-    def _open_actuator(self) -> ActuatorReading:
-        try:
-            reading = self.actuator.start()
-        except ActuatorError as exc:
-            self.actuator.stop()
-            raise StartRefusedError(f"actuator did not start: {exc}") from exc
-        refusal = self.supervisor.start_check(reading.angle_rad)
-        if refusal is not None:
-            self.actuator.stop()
-            raise StartRefusedError(refusal)
-        lim = self.config.safety
-        traj = FadeIn(self.config.trajectory, reading.angle_rad, self.config.fade_in_s)
-        try:
-            check_trajectory(traj, lim.rom_min_rad, lim.rom_max_rad, lim.velocity_limit_rad_s)
-        except ValueError as exc:
-            self.actuator.stop()
-            raise StartRefusedError(str(exc)) from exc
-        self.trajectory = traj
-        return reading
+        if not self._opened.wait(START_TIMEOUT_S):
+            self._estop.raise_estop("the actuator did not start in time")
+            raise StartRefusedError(f"the actuator did not start within {START_TIMEOUT_S:g} s")
+        if self._refusal is not None:
+            raise StartRefusedError(self._refusal)
+        return self.start_angle_rad
 
     def submit(self, command: Command) -> None:
         """Queue a command for the next tick."""
@@ -208,7 +210,7 @@ class SessionRunner(CommandMethods):
         self._commands.put(command)
 
     def estop(self, reason: str = "e-stop") -> None:
-        """Emergency stop: acts at the next tick, outcome ``faulted``."""
+        """Emergency stop: acts at the next tick (short safe stop), outcome ``estopped``."""
         self._estop.raise_estop(reason)
 
     def join(self, timeout_s: float | None = None) -> bool:
@@ -242,10 +244,66 @@ class SessionRunner(CommandMethods):
         status = str(self.outcome) if self.outcome is not None else "running"
         return snapshot_dict(self._state, status, reason, self._snapshot, self.dropped_samples)
 
-    # ----- the loop thread: its steps ------------------------------------------------
+    # ----- the loop thread: start and end ---------------------------------------------
+
+    def _prepare(self) -> None:
+        """Loop-thread set-up before the motor is enabled: switch interval, heap, priority."""
+        set_switch_interval()
+        freeze_heap()
+        if self.config.realtime_priority:
+            self.pacer.realtime_priority = request_realtime_priority()
+
+    def _open_actuator(self) -> ActuatorReading:
+        """Enable the actuator and check its first reading; refusals raise StartRefusedError."""
+        try:
+            reading = self.actuator.start()
+        except ActuatorError as exc:
+            self.actuator.stop()
+            raise StartRefusedError(f"actuator did not start: {exc}") from exc
+        refusal = self.supervisor.start_check(reading.angle_rad)
+        if refusal is not None:
+            self.actuator.stop()
+            raise StartRefusedError(refusal)
+        lim = self.config.safety
+        traj = FadeIn(self.config.trajectory, reading.angle_rad, self.config.fade_in_s)
+        try:
+            check_trajectory(traj, lim.rom_min_rad, lim.rom_max_rad, lim.velocity_limit_rad_s)
+        except ValueError as exc:
+            self.actuator.stop()
+            raise StartRefusedError(str(exc)) from exc
+        self.trajectory = traj
+        return reading
+
+    def _begin(self) -> bool:
+        """Set up and enable the actuator; tells :meth:`start` how it went."""
+        try:
+            self._prepare()
+            reading = self._open_actuator()
+        except StartRefusedError as exc:
+            self._refusal = str(exc)  # nothing ran: the state stays idle
+            self._opened.set()
+            self.finished.set()
+            return False
+        self._first_reading = reading
+        self.start_angle_rad = reading.angle_rad
+        self._state = LoopState.RUNNING
+        self._opened.set()
+        return True
 
     def _emit(self, kind: EventKind, tick: int, t_s: float, reason: str = "", **data: Any) -> None:
         self.events.put(Event(kind=kind, tick=tick, t_s=t_s, reason=reason, data=data))
+
+    def _emit_start(self) -> None:
+        self._emit(
+            EventKind.START,
+            0,
+            0.0,
+            "session started",
+            start_angle_rad=self.start_angle_rad,
+            realtime_priority=self.pacer.realtime_priority,
+            period_s=self.config.period_s,
+            first_command_delay_s=self.first_command_delay_s,
+        )
 
     def _trip(self, loop: _Tick, reason: str, outcome: Outcome, kind: EventKind | None) -> None:
         """Start the safe stop for ``reason``; the first reason and outcome stay."""
@@ -255,21 +313,32 @@ class SessionRunner(CommandMethods):
             if kind is not None:
                 self._emit(kind, loop.tick, loop.t, reason)
 
-    def _prepare(self) -> None:
-        """Loop-thread set-up: switch interval, a quiet heap, real-time priority, START."""
-        set_switch_interval()
-        freeze_heap()
-        if self.config.realtime_priority:
-            self.pacer.realtime_priority = request_realtime_priority()
+    def _begin_ending(self, loop: _Tick, outcome: Outcome, reason: str) -> None:
+        """The exercise is over: plan the wind-down from the target's angle and speed now."""
+        traj = self.trajectory
+        assert traj is not None
+        limits = self.supervisor.limits
+        rom = (limits.rom_min_rad, limits.rom_max_rad)
+        params = self.config.wind_down or WindDownParams()
+        try:
+            ending = plan_wind_down(params, traj.position(loop.t), traj.velocity(loop.t), rom, self.start_angle_rad)
+        except ParameterError as exc:
+            self._trip(loop, f"cannot wind down: {exc}", Outcome.FAULTED, EventKind.SAFETY_TRIP)
+            return
+        loop.ending, loop.ending_t0 = ending, loop.t
+        self.outcome, self.reason = outcome, reason
+        self._state = LoopState.STOPPING
         self._emit(
-            EventKind.START,
-            0,
-            0.0,
-            "session started",
-            start_angle_rad=self.start_angle_rad,
-            realtime_priority=self.pacer.realtime_priority,
-            period_s=self.config.period_s,
+            EventKind.WIND_DOWN,
+            loop.tick,
+            loop.t,
+            f"{reason}: bringing the leg to rest at {ending.rest_rad:.3f} rad",
+            rest_angle_rad=ending.rest_rad,
+            release_at_s=loop.t + ending.release_start_s,
+            ends_at_s=loop.t + ending.duration_s,
         )
+
+    # ----- the loop thread: the steps of a tick ----------------------------------------
 
     def _take_requests(self, loop: _Tick) -> None:
         """The e-stop signal, then the queued commands, at the start of the tick."""
@@ -278,7 +347,7 @@ class SessionRunner(CommandMethods):
             # E-stop overrides any stop already under way (shorter profile).
             reason = self._estop.reason() or "e-stop"
             sup.trip(reason, loop.now, loop.last_tau, estop=True)
-            self.outcome = Outcome.FAULTED
+            self.outcome = Outcome.ESTOPPED
             self.reason = reason
             self._emit(EventKind.ESTOP, loop.tick, loop.t, reason)
         while True:
@@ -291,7 +360,9 @@ class SessionRunner(CommandMethods):
     def _apply(self, loop: _Tick, command: Command) -> None:
         kind = command.kind
         if kind is CommandKind.STOP:
-            self._trip(loop, command.reason, Outcome.STOPPED, EventKind.STOP)
+            if loop.ending is None and not self.supervisor.tripped:
+                self._emit(EventKind.STOP, loop.tick, loop.t, command.reason)
+                self._begin_ending(loop, Outcome.STOPPED, command.reason)
         elif kind is CommandKind.FAULT:
             self._trip(loop, command.reason, Outcome.FAULTED, EventKind.SAFETY_TRIP)
         elif kind is CommandKind.SAFETY_LIMITS and isinstance(command.limits, SafetyLimits):
@@ -301,72 +372,113 @@ class SessionRunner(CommandMethods):
             self.controller.set_gain_limits(command.limits)
             self._emit(EventKind.LIMITS_CHANGED, loop.tick, loop.t, command.reason, gain_limits=asdict(command.limits))
 
-    def _read(self, loop: _Tick) -> tuple[float, float, bool, int]:
-        """Angle, velocity, freshness and error code of this tick's reading."""
+    def _read(self, loop: _Tick) -> ActuatorReading:
+        """This tick's reading (tick 0: the one the motor gave when it was enabled)."""
+        if loop.tick == 0 and self._first_reading is not None:
+            return self._first_reading
         try:
-            r = self.actuator.read()
+            return self.actuator.read()
         except ActuatorError as exc:
             self._trip(loop, f"actuator read failed: {exc}", Outcome.FAULTED, EventKind.SAFETY_TRIP)
-            return math.nan, math.nan, False, 0
-        return r.angle_rad, r.velocity_rad_s, r.fresh, r.error_code
+            return ActuatorReading(math.nan, math.nan, math.nan, loop.now, fresh=False)
 
-    def _control(self, loop: _Tick, q_des: float, q: float) -> tuple[ControllerOutput, float]:
-        """The wearer's torque (simulated legs) and the law's output for this tick."""
+    def _target(self, loop: _Tick) -> tuple[float, float]:
+        """The desired angle and the law's torque authority this tick."""
+        if loop.ending is not None:
+            into = loop.t - loop.ending_t0
+            return loop.ending.position(into), loop.ending.authority(into)
+        traj = self.trajectory
+        assert traj is not None
+        return traj.position(loop.t), authority_fade_in(loop.t, self.config.authority_fade_s)
+
+    def _sample_interval_s(self, loop: _Tick, reading: ActuatorReading) -> float:
+        """Time since the last sample the law saw (see the module docstring), bounded."""
         period = self.config.period_s
-        wearer = self.config.wearer
-        tau_h = math.nan
-        if wearer is not None:
-            loop.wstate, wout = wearer_step(wearer, loop.wstate, loop.t, period)
-            tau_h = wout.torque_nm
-            self.actuator.set_wearer_torque(tau_h)
-        out = self.controller.step(q_des, q if math.isfinite(q) else q_des, period)
-        return out, tau_h
+        if reading.sample_time_s is not None and loop.last_sample_s is not None:
+            dt = reading.sample_time_s - loop.last_sample_s
+        else:
+            dt = (loop.tick - loop.last_sample_tick) * period
+        return min(max(dt, 0.5 * period), MAX_SAMPLE_INTERVAL_PERIODS * period)
 
-    def _flags(self, loop: _Tick, out: ControllerOutput, fresh: bool, fading: bool) -> int:
+    def _control(self, loop: _Tick, q_des: float, reading: ActuatorReading) -> tuple[ControllerOutput, bool]:
+        """The law's output this tick, and whether it was held (stale reading)."""
+        if not reading.fresh and loop.out is not None:
+            return loop.out, True
+        dt = self._sample_interval_s(loop, reading) if loop.out is not None else self.config.period_s
+        q = reading.angle_rad
+        out = self.controller.step(q_des, q if math.isfinite(q) else q_des, dt)
+        loop.out = out
+        loop.last_sample_s = reading.sample_time_s
+        loop.last_sample_tick = loop.tick
+        return out, False
+
+    def _wearer(self, loop: _Tick) -> float:
+        """The simulated wearer's torque this tick (NaN without a simulated wearer)."""
+        wearer = self.config.wearer
+        if wearer is None:
+            return math.nan
+        loop.wstate, wout = wearer_step(wearer, loop.wstate, loop.t, self.config.period_s)
+        self.actuator.set_wearer_torque(wout.torque_nm)
+        return wout.torque_nm
+
+    def _flags(self, loop: _Tick, out: ControllerOutput, fresh: bool, held: bool, authority: float) -> int:
         """The tick's flag bits; the first tick of a gain-limit episode is an event."""
-        flags = SampleFlag.TORQUE_SATURATED if out.saturated else 0
+        flags = SampleFlag.TORQUE_SATURATED if out.saturated else SampleFlag.NONE
         bits = out.limit_bits
-        if bits:
+        if bits and not held:
             flags |= bits
             new_bits = bits & ~loop.gain_limit_active
             if new_bits:
-                held = gain_limit_names(new_bits)
+                held_gains = gain_limit_names(new_bits)
+                reason = f"gain limit holds {', '.join(held_gains)}"
                 self._emit(
-                    EventKind.GAIN_LIMIT,
-                    loop.tick,
-                    loop.t,
-                    f"gain limit holds {', '.join(held)}",
-                    gains=held,
-                    kp=out.kp,
-                    ki=out.ki,
-                    kd=out.kd,
+                    EventKind.GAIN_LIMIT, loop.tick, loop.t, reason, gains=held_gains, kp=out.kp, ki=out.ki, kd=out.kd
                 )
-        loop.gain_limit_active = bits
+        if not held:
+            loop.gain_limit_active = bits
         if not fresh:
             flags |= SampleFlag.STALE_FEEDBACK
+        if held:
+            flags |= SampleFlag.HELD_OUTPUT
         if self.pacer.last_missed:
             flags |= SampleFlag.LATE_TICK
-        if fading:
+        if loop.ending is not None:
+            flags |= SampleFlag.WIND_DOWN
+        elif self.trajectory is not None and self.trajectory.fading(loop.t):
             flags |= SampleFlag.FADE_IN
+        if authority < 1.0:
+            flags |= SampleFlag.TORQUE_RAMP
         return int(flags)
 
     def _supervise(
-        self, loop: _Tick, reading: tuple[float, float, bool, int], q_des: float, out: ControllerOutput
+        self, loop: _Tick, reading: ActuatorReading, q_des: float, torque_nm: float, out: ControllerOutput
     ) -> tuple[float, bool]:
-        """Checks (or the trajectory's end); the torque to write and whether the stop is done."""
+        """Checks, the exercise's end and the wind-down's; the torque to write and whether it is over."""
         sup = self.supervisor
-        q, qd, fresh, err = reading
         if not sup.tripped:
             gains = out.kp + out.ki + out.kd
-            reason = sup.check(loop.now, q, qd, fresh, err, q_des, out.torque_nm, gains, self.pacer.last_missed)
+            reason = sup.check(
+                loop.now,
+                reading.angle_rad,
+                reading.velocity_rad_s,
+                reading.fresh,
+                reading.error_code,
+                q_des,
+                torque_nm,
+                gains,
+                self.pacer.last_missed,
+                reading_time_s=reading.timestamp_s,
+            )
             if reason is not None:
                 self._trip(loop, reason, Outcome.FAULTED, EventKind.SAFETY_TRIP)
-            elif loop.t >= self.config.trajectory.duration_s:
-                self._trip(loop, "trajectory completed", Outcome.COMPLETED, None)
+            elif loop.ending is None and loop.t >= self.config.trajectory.duration_s:
+                self._begin_ending(loop, Outcome.COMPLETED, "exercise completed")
+            elif loop.ending is not None and loop.t - loop.ending_t0 >= loop.ending.duration_s:
+                return 0.0, True
         if not sup.tripped:
-            return out.torque_nm, False
+            return torque_nm, False
         self._state = LoopState.STOPPING
-        return sup.safe_stop_torque(loop.now, qd)
+        return sup.safe_stop_torque(loop.now, reading.velocity_rad_s)
 
     def _write(self, loop: _Tick, torque_nm: float) -> float:
         try:
@@ -386,46 +498,41 @@ class SessionRunner(CommandMethods):
                 self._emit(EventKind.QUEUE_OVERFLOW, loop.tick, loop.t, "sample queue full: samples dropped")
         self._snapshot = sample
 
+    def _tick(self, loop: _Tick) -> bool:
+        """One tick's steps; True when the session is over."""
+        self._take_requests(loop)
+        reading = self._read(loop)
+        q_des, authority = self._target(loop)
+        out, held = self._control(loop, q_des, reading)
+        tau_h = self._wearer(loop)
+        flags = self._flags(loop, out, reading.fresh, held, authority)
+        torque, done = self._supervise(loop, reading, q_des, authority * out.torque_nm, out)
+        if self.supervisor.tripped:
+            flags |= SampleFlag.SAFE_STOP
+        sent = self._write(loop, torque)
+        loop.last_tau = sent
+        q, qd = reading.angle_rad, reading.velocity_rad_s
+        sample: Sample = (loop.tick, loop.t, q_des, q, qd, sent, out.proxy_rad, out.kp, out.ki, out.kd, tau_h, flags)
+        self._publish(loop, sample)
+        return done
+
     def _run(self) -> None:
-        traj = self.trajectory
-        assert traj is not None
+        if not self._begin():
+            return
+        opened_s = self._clock()
         period = self.config.period_s
         pacer = self.pacer
-        clock = self._clock
         loop = _Tick()
-        self._prepare()
         pacer.start()
         try:
             while True:
                 pacer.wait()
-                loop.now = clock()
+                loop.now = self._clock()
                 loop.t = loop.tick * period
-                self._take_requests(loop)
-                reading = self._read(loop)
-                q_des = traj.position(loop.t)
-                out, tau_h = self._control(loop, q_des, reading[0])
-                flags = self._flags(loop, out, reading[2], traj.fading(loop.t))
-                torque, done = self._supervise(loop, reading, q_des, out)
-                if self.supervisor.tripped:
-                    flags |= SampleFlag.SAFE_STOP
-                sent = self._write(loop, torque)
-                loop.last_tau = sent
-                q, qd = reading[0], reading[1]
-                sample: Sample = (
-                    loop.tick,
-                    loop.t,
-                    q_des,
-                    q,
-                    qd,
-                    sent,
-                    out.proxy_rad,
-                    out.kp,
-                    out.ki,
-                    out.kd,
-                    tau_h,
-                    flags,
-                )
-                self._publish(loop, sample)
+                done = self._tick(loop)
+                if loop.tick == 0:
+                    self.first_command_delay_s = self._clock() - opened_s
+                    self._emit_start()
                 loop.tick += 1
                 if done:
                     break

@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-ServiceState = Literal["idle", "running", "stopping", "faulted"]
+ServiceState = Literal["idle", "running", "stopping", "faulted", "estopped"]
 
 
 class HealthOut(BaseModel):

@@ -40,6 +40,7 @@ class PlantOverrides(Body):
     rom_max_rad: Finite | None = _bounded("rom_max_rad")
     velocity_limit_rad_s: Finite | None = _bounded("velocity_limit_rad_s")
     torque_limit_nm: Finite | None = _bounded("torque_limit_nm")
+    rest_posture_rad: Finite | None = _bounded("rest_posture_rad")
 
 
 class SubjectCreate(Body):

@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from control_core.contract import ANALOG_FIELDS, SAMPLE_FIELDS, SampleFlag, error_rad
+from control_core.contract import ANALOG_FIELDS, EXERCISE_EXCLUDED, SAMPLE_FIELDS, SampleFlag, error_rad
 from sessions.storage.overview import compute_entries, pack_entries
 
 LAYOUT_VERSION = 1
@@ -85,8 +85,8 @@ class ChunkStats:
     """Summary statistics of one chunk, from the float64 samples.
 
     Attributes:
-        n: Number of samples.
-        err_n: Samples with a finite tracking error ``q_des_rad - q_rad``.
+        n: Number of samples (all of them).
+        err_n: Exercise samples with a finite tracking error ``q_des_rad - q_rad``.
         err_sq_sum_rad2: Sum of the squared finite errors.
         max_abs_err_rad: Largest finite ``|q_des_rad - q_rad|`` (0 when none).
         max_abs_tau_nm: Largest finite ``|tau_nm|`` (0 when none).
@@ -179,12 +179,19 @@ def split_runs(block: FloatArray) -> list[FloatArray]:
 
 
 def chunk_stats(block: FloatArray) -> ChunkStats:
-    """Summary statistics of a run of samples (float64, before packing)."""
-    err = error_rad(block[:, _Q_DES], block[:, _Q])
+    """Summary statistics of a run of samples (float64, before packing).
+
+    Only the exercise counts: samples flagged ``WIND_DOWN`` or ``SAFE_STOP``
+    (:data:`~control_core.contract.EXERCISE_EXCLUDED`) are left out of every statistic
+    but ``n``; they stay in the recording.
+    """
+    all_flags = block[:, _FLAGS].astype(np.int64)
+    exercise = (all_flags & int(EXERCISE_EXCLUDED)) == 0
+    err = error_rad(block[exercise, _Q_DES], block[exercise, _Q])
     err = np.abs(err[np.isfinite(err)])
-    tau = np.abs(block[:, _TAU])
+    tau = np.abs(block[exercise, _TAU])
     tau = tau[np.isfinite(tau)]
-    flags = block[:, _FLAGS].astype(np.int64)
+    flags = all_flags[exercise]
     return ChunkStats(
         n=len(block),
         err_n=len(err),

@@ -149,18 +149,65 @@ def _v2(conn: sqlite3.Connection) -> None:
             )
 
 
+_SESSIONS_V3 = _V1_CORE[_V1_CORE.index("CREATE TABLE sessions") : _V1_CORE.index("CREATE TABLE events")].replace(
+    "'running', 'completed', 'stopped', 'faulted', 'aborted'",
+    "'running', 'completed', 'stopped', 'estopped', 'faulted', 'aborted'",
+)
+
+_V3_DEVICE = """
+CREATE TABLE device_profile (
+    id INTEGER PRIMARY KEY CHECK (id = 1),
+    motor_model TEXT NOT NULL,
+    firmware TEXT NOT NULL,
+    motor_id INTEGER NOT NULL CHECK (motor_id BETWEEN 1 AND 255),
+    angle_offset_rad REAL NOT NULL,
+    direction INTEGER NOT NULL CHECK (direction IN (-1, 1)),
+    torque_scale REAL NOT NULL CHECK (torque_scale > 0),
+    zeroed_at TEXT,
+    updated_at TEXT NOT NULL
+);
+"""
+
+
+def _v3(conn: sqlite3.Connection) -> None:
+    """Sessions may end ``estopped``; the device profile (calibration) table.
+
+    SQLite cannot change a CHECK constraint in place: the sessions table is rebuilt
+    (SQLite's documented procedure: new table, copy, drop, rename, indexes), with
+    foreign keys off so that dropping the old table deletes nothing that refers to it.
+    """
+    columns = [row[1] for row in conn.execute("PRAGMA table_info(sessions)")]
+    names = ", ".join(columns)
+    table, indexes = _SESSIONS_V3.split("CREATE INDEX", 1)
+    _execute_script(conn, table.replace("CREATE TABLE sessions", "CREATE TABLE sessions_v3", 1))
+    conn.execute(f"INSERT INTO sessions_v3 ({names}) SELECT {names} FROM sessions")
+    conn.execute("DROP TABLE sessions")
+    conn.execute("ALTER TABLE sessions_v3 RENAME TO sessions")
+    _execute_script(conn, "CREATE INDEX" + indexes)
+    _execute_script(conn, _V3_DEVICE)
+    broken = conn.execute("PRAGMA foreign_key_check").fetchall()
+    if broken:
+        raise SchemaError(f"migration 3 would break {len(broken)} foreign key reference(s)")
+
+
 @dataclass(frozen=True, slots=True)
 class Migration:
-    """One schema step: ``apply`` runs inside the migration's transaction."""
+    """One schema step: ``apply`` runs inside the migration's transaction.
+
+    ``rebuilds_tables``: the step rebuilds a table others refer to, so foreign keys are
+    off while it runs (checked with ``foreign_key_check`` before it commits).
+    """
 
     version: int
     name: str
     apply: Callable[[sqlite3.Connection], None]
+    rebuilds_tables: bool = False
 
 
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "core tables: subjects, sessions, events, samples", _v1),
     Migration(2, "sample_overview for plot decimation, backfilled", _v2),
+    Migration(3, "outcome 'estopped'; device_profile", _v3, rebuilds_tables=True),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version
@@ -206,11 +253,22 @@ def migrate(conn: sqlite3.Connection, target: int | None = None) -> list[int]:
     for migration in MIGRATIONS:
         if migration.version > target:
             break
+        if _apply(conn, migration):
+            applied.append(migration.version)
+    return applied
+
+
+def _apply(conn: sqlite3.Connection, migration: Migration) -> bool:
+    """Run one migration in its own transaction; False when another process ran it first."""
+    foreign_keys = int(conn.execute("PRAGMA foreign_keys").fetchone()[0])
+    if migration.rebuilds_tables:
+        conn.execute("PRAGMA foreign_keys = OFF")  # a no-op inside a transaction: set before
+    try:
         conn.execute("BEGIN IMMEDIATE")
         try:
             if check_not_newer(conn) >= migration.version:
                 conn.execute("ROLLBACK")
-                continue
+                return False
             migration.apply(conn)
             conn.execute(
                 "INSERT INTO schema_migrations (version, name, applied_at) VALUES (?, ?, ?)",
@@ -222,5 +280,7 @@ def migrate(conn: sqlite3.Connection, target: int | None = None) -> list[int]:
         except BaseException:
             conn.execute("ROLLBACK")
             raise
-        applied.append(migration.version)
-    return applied
+    finally:
+        if migration.rebuilds_tables:
+            conn.execute(f"PRAGMA foreign_keys = {'ON' if foreign_keys else 'OFF'}")
+    return True

@@ -81,11 +81,11 @@ class App:
         return int(r.json()["total"])
 
     def wait_idle(self, timeout_s: float = 20.0) -> dict:
-        """Wait until no session runs (state idle or faulted)."""
+        """Wait until no session runs (state idle, faulted or estopped)."""
         deadline = time.monotonic() + timeout_s
         while True:
             status = self.http.get("/api/status").json()
-            if status["state"] in ("idle", "faulted"):
+            if status["state"] in ("idle", "faulted", "estopped"):
                 return status
             assert time.monotonic() < deadline, f"a session still runs: {status}"
             time.sleep(0.05)

@@ -136,16 +136,16 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     expect(page.get_by_test_id("st-timing")).to_contain_text("missed ticks")
     page.screenshot(path=str(screenshots / "02-live.png"))
 
-    # E-STOP by click: the session ends faulted with the reason.
+    # E-STOP by click: the session ends e-stopped with the reason.
     page.get_by_test_id("estop").click()
     expect(page.get_by_test_id("notice")).to_contain_text("E-STOP sent (button) — accepted by the server")
     banner = page.get_by_test_id("fault-banner")
     expect(banner).to_be_visible()
     expect(banner).to_contain_text(re.compile("e-stop", re.I))
     expect(page.get_by_test_id("last-session")).to_contain_text(f"#{sid}")
-    expect(page.get_by_test_id("last-session")).to_contain_text("faulted")
+    expect(page.get_by_test_id("last-session")).to_contain_text("estopped")
     session = app.session(sid)
-    assert session["status"] == "faulted"
+    assert session["status"] == "estopped"
     assert "e-stop" in session["reason"].lower()
     page.screenshot(path=str(screenshots / "03-estop-click.png"))
 
@@ -175,7 +175,7 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     expect(banner).to_contain_text(re.compile("e-stop", re.I))
     page.screenshot(path=str(screenshots / "04-estop-key.png"))
     session = app.session(sid)
-    assert session["status"] == "faulted", session
+    assert session["status"] == "estopped", session
     assert "e-stop" in session["reason"].lower()
     # Let the held requests through (unroute continues them).
     page.unroute(re.compile(r"/api/trajectories/preview"))
@@ -299,7 +299,7 @@ def test_limits_of_the_running_session_change_from_the_live_panel(
     expect(banner).to_contain_text(re.compile("e-stop", re.I))
     expect(panel).to_be_hidden()
     session = app.session(sid)
-    assert session["status"] == "faulted", session
+    assert session["status"] == "estopped", session
     assert "e-stop" in session["reason"].lower()
     # Let the held request through: the session no longer runs.
     with page.expect_response(re.compile(r"/limits$")) as answer:

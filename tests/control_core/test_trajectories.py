@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from control_core.subject import subject_preset
 from control_core.trajectories import (
@@ -119,3 +121,60 @@ def test_make_trajectory_round_trip_and_errors() -> None:
     with pytest.raises(ParameterError) as err:
         Sine(period_s=0.0)
     assert err.value.field == "period_s"
+
+
+def _dense_check(traj: object, rom: tuple[float, float], v_max: float, step_s: float = 0.002) -> str | None:
+    """The check by sampling the whole duration: the reference for the sampling windows."""
+    n = max(1, math.ceil(traj.duration_s / step_s))  # type: ignore[attr-defined]
+    for i in range(n + 1):
+        t = min(i * step_s, traj.duration_s)  # type: ignore[attr-defined]
+        q = traj.position(t)  # type: ignore[attr-defined]
+        if q < rom[0]:
+            return "rom_min"
+        if q > rom[1]:
+            return "rom_max"
+        if abs(traj.velocity(t)) > v_max:  # type: ignore[attr-defined]
+            return "velocity"
+    return None
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    kind=st.sampled_from(["sine", "safety_step", "min_jerk", "hold"]),
+    a=st.floats(-1.6, -0.1),
+    b=st.floats(0.0, 0.8),
+    period=st.floats(0.3, 5.0),
+    duration=st.floats(0.5, 40.0),
+    fade=st.floats(0.0, 3.0),
+    start=st.floats(-1.7, 0.0),
+)
+def test_sampling_windows_find_what_dense_sampling_finds(
+    kind: str, a: float, b: float, period: float, duration: float, fade: float, start: float
+) -> None:
+    inner: Sine | SafetyStep | MinimumJerk | Hold
+    if kind == "sine":
+        inner = Sine(centre_rad=a, amplitude_rad=b, period_s=period, duration_s=duration)
+    elif kind == "safety_step":
+        inner = SafetyStep(
+            centre_rad=a,
+            amplitude_rad=b,
+            period_s=period,
+            switch_time_s=duration / 2,
+            final_rad=a + b / 2,
+            duration_s=duration,
+        )
+    elif kind == "min_jerk":
+        inner = MinimumJerk(
+            start_rad=a, end_rad=a + b, move_time_s=period, start_time_s=duration / 4, duration_s=duration
+        )
+    else:
+        inner = Hold(angle_rad=a, duration_s=duration)
+    rom, v_max = (-1.5, 0.0), 3.0
+    for traj in (inner, FadeIn(inner, start, fade)):
+        expected = _dense_check(traj, rom, v_max)
+        try:
+            check_trajectory(traj, rom[0], rom[1], v_max)
+            found = None
+        except TrajectoryLimitError as exc:
+            found = exc.limit
+        assert found == expected, (traj, found, expected)

@@ -62,7 +62,7 @@ def leave_idle(client: httpx.Client) -> Iterator[None]:
     yield
     if client.get("/api/status").json()["state"] in ("running", "stopping"):
         client.post("/api/estop")
-    wait_state(client, ("idle", "faulted"))
+    wait_state(client, ("idle", "faulted", "estopped"))
 
 
 def start(client: httpx.Client, subject_id: int, **body: Any) -> dict[str, Any]:
@@ -171,7 +171,7 @@ def test_bad_bodies_answer_422_naming_the_field(client: httpx.Client, subject_id
     r = client.post("/api/subjects", json={"code": "bad name!", "body_mass_kg": 58, "height_m": 1.72})
     assert _loc(r) == ["body", "code"]
     assert client.get("/api/sessions").json()["total"] == before  # nothing half-created
-    assert client.get("/api/status").json()["state"] in ("idle", "faulted")
+    assert client.get("/api/status").json()["state"] in ("idle", "faulted", "estopped")
 
 
 def test_refused_start_leaves_no_session(client: httpx.Client, subject_id: int) -> None:
@@ -194,7 +194,7 @@ def test_missing_things_answer_404(client: httpx.Client) -> None:
     assert client.post("/api/sessions/9999/stop").status_code == 404
 
 
-def test_estop_ends_the_session_faulted_within_50_ms(client: httpx.Client, subject_id: int) -> None:
+def test_estop_ends_the_session_estopped_within_50_ms(client: httpx.Client, subject_id: int) -> None:
     sid = start(client, subject_id)["id"]
     deadline = time.monotonic() + 5
     # "running" comes with t_s None until the loop's first tick has been seen.
@@ -205,7 +205,7 @@ def test_estop_ends_the_session_faulted_within_50_ms(client: httpx.Client, subje
     r = client.post("/api/estop")
     assert r.status_code == 202 and r.json()["id"] == sid
     accepted = r.json()["accepted_wall_time"]
-    status = wait_state(client, ("faulted",))
+    status = wait_state(client, ("estopped",))
     assert status["reason"] == "e-stop (operator)"
     events = client.get(f"/api/sessions/{sid}/events").json()
     end = next(e for e in events if e["kind"] == "end")
@@ -218,7 +218,7 @@ def test_estop_ends_the_session_faulted_within_50_ms(client: httpx.Client, subje
     assert end["wall_time"] - t_post < 0.250, f"END {1000 * (end['wall_time'] - t_post):.1f} ms after the POST"
     assert any(e["kind"] == "estop" for e in events)
     info = client.get(f"/api/sessions/{sid}").json()
-    assert info["status"] == "faulted" and info["reason"] == "e-stop (operator)"
+    assert info["status"] == "estopped" and info["reason"] == "e-stop (operator)"
     assert client.post("/api/estop").status_code == 202  # idempotent, also when idle
 
 

@@ -67,11 +67,19 @@ def test_cli_refuses_a_public_address_without_token(tmp_path: Path) -> None:
     assert not (tmp_path / "db.sqlite3").exists()
 
 
-def test_sigterm_during_a_session_closes_it_as_stopped(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("sig", "to_group"),
+    [(signal.SIGTERM, False), (signal.SIGTERM, True), (signal.SIGINT, True)],
+    ids=["sigterm-server", "sigterm-group", "sigint-group"],
+)
+def test_a_signal_during_a_session_closes_it_as_stopped(tmp_path: Path, sig: signal.Signals, to_group: bool) -> None:
+    """The server alone, or its whole process group (Ctrl+C, a service manager's stop)."""
     db = tmp_path / "orthosis.sqlite3"
     port = free_port()
     cmd = [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--db", str(db), "--viser-port", "0"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
     try:
         url = f"http://127.0.0.1:{port}"
         deadline = time.monotonic() + 20
@@ -94,8 +102,11 @@ def test_sigterm_during_a_session_closes_it_as_stopped(tmp_path: Path) -> None:
             session = c.post("/api/sessions", json=body).json()
             while (c.get("/api/status").json().get("t_s") or 0) < 0.5:
                 time.sleep(0.05)
-        proc.send_signal(signal.SIGTERM)
-        output, _ = proc.communicate(timeout=20)
+        if to_group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        output, _ = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -104,10 +115,10 @@ def test_sigterm_during_a_session_closes_it_as_stopped(tmp_path: Path) -> None:
     with SessionStore(db) as store:
         info = store.queries.get_session(session["id"])
         assert str(info.status) == "stopped", (info.status, info.reason, output)
-        assert info.reason == "server shutting down"
+        assert info.reason == "server shutdown"
         assert info.summary.n_samples > 400
         kinds = [str(e.kind) for e in store.queries.list_events(session["id"])]
-        assert kinds[0] == "start" and kinds[-1] == "end"
+        assert kinds[0] == "start" and kinds[-1] == "end" and "wind_down" in kinds
 
 
 def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path) -> None:

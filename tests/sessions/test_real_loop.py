@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from control_core.actuators.registry import create_actuator
+from control_core.contract import EXERCISE_EXCLUDED
 from control_core.controllers import controller_preset
 from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import RunConfig, SessionRunner
@@ -50,7 +51,9 @@ def test_real_loop_loses_no_tick_and_summary_matches(tmp_path: Path, where: str)
     assert len(ticks) == runner.timing().ticks
     assert np.array_equal(ticks, np.arange(len(ticks)))
     assert store.reader().find_gaps(sid) == []
-    err = np.asarray(window["q_des_rad"]) - np.asarray(window["q_rad"])
+    exercise = (np.asarray(window["flags"]).astype(int) & EXERCISE_EXCLUDED) == 0
+    assert 0 < np.count_nonzero(exercise) < len(ticks)  # the wind-down is recorded, and left out
+    err = np.asarray(window["q_des_rad"])[exercise] - np.asarray(window["q_rad"])[exercise]
     rmse = float(np.sqrt(np.mean(err**2)))
     assert info.summary.rmse_rad == pytest.approx(rmse, rel=1e-3)
     kinds = [e.kind for e in store.queries.list_events(sid)]

@@ -17,6 +17,7 @@ from control_core.runtime.runner import RunConfig, SessionRunner
 from control_core.safety import SafetyLimits
 from control_core.subject import subject_preset
 from control_core.trajectories import BaseTrajectory, Sine
+from control_core.wind_down import WindDownParams
 
 MACHINE_STALL_STREAK = 250
 """Missed-deadline limit for tests that do not test that check.
@@ -50,6 +51,10 @@ STALL_TOLERANT_SAFETY: dict[str, float] = {
 def tolerant(**limits: Any) -> SafetyLimits:
     """Safety limits with ``limits`` and the machine-stall tolerance above."""
     return SafetyLimits(**{**STALL_TOLERANT_SAFETY, **limits})
+
+
+QUICK_WIND_DOWN = WindDownParams(move_speed_rad_s=2.0, min_move_s=0.2, hold_s=0.1, release_s=0.2)
+"""A short ending (back to the start angle) for tests that are not about the ending."""
 
 
 RELEASES: list[dict[str, Any]] = []
@@ -115,6 +120,7 @@ def make_runner(
     """A runner on ``backend`` for preset subject ``subject`` (not started)."""
     plant = subject_preset(subject).plant()
     act = actuator or create_actuator(backend, plant=plant, initial_angle_rad=initial_angle_rad)
+    config.setdefault("wind_down", QUICK_WIND_DOWN)
     cfg = RunConfig(
         controller=controller_preset(controller),
         trajectory=trajectory or Sine(duration_s=2.0),
@@ -151,4 +157,22 @@ def assert_safe_stop(out: RunOutput, reason_part: str, trip_tick: int | None = N
     ramp_ticks = round(limits.ramp_s / out.runner.config.period_s) + 2
     after_ramp = np.abs(s["tau_nm"][first + ramp_ticks :])
     assert np.all(after_ramp <= limits.damping_torque_max_nm + 1e-9)
+    assert not out.runner.actuator.active
+
+
+def assert_wound_down(out: RunOutput, reason_part: str, *, rest_rad: float, speed_bound_rad_s: float = 0.5) -> None:
+    """The run ended with the wind-down: to ``rest_rad``, held, released, never a safe stop."""
+    s = out.samples
+    flags = s["flags"].astype(int)
+    assert reason_part in out.end.reason, out.end.reason
+    assert not np.any(flags & SampleFlag.SAFE_STOP), "a safe stop ran"
+    ending = np.flatnonzero(flags & SampleFlag.WIND_DOWN)
+    assert len(ending) > 0 and np.all(np.diff(ending) == 1) and ending[-1] == len(flags) - 1
+    assert s["q_des_rad"][-1] == pytest.approx(rest_rad, abs=1e-3)
+    assert s["q_rad"][-1] == pytest.approx(rest_rad, abs=0.1)
+    assert abs(s["tau_nm"][-1]) < 0.05 * TORQUE_LIMIT_NM
+    released = ending[flags[ending] & SampleFlag.TORQUE_RAMP != 0]
+    assert len(released) > 0
+    assert np.max(np.abs(s["qd_rad_s"][released])) < speed_bound_rad_s
+    assert np.max(np.abs(np.diff(s["tau_nm"][ending[0] - 1 :]))) < 1.0, "the torque jumped"
     assert not out.runner.actuator.active

@@ -461,6 +461,10 @@ class AkMitMotor(Actuator):
             generated_wall_s = msg.timestamp
         self._matcher.arrived(ReplyArrival(reply, generated_wall_s, rx_mono_s))
 
+    def _sample_time_s(self, received_mono_s: float) -> float:
+        """When the motor took the sample of a reply: its reception time (a real motor runs in real time)."""
+        return received_mono_s
+
     def _reading(self) -> ActuatorReading:
         fresh = self._matcher.fresh
         reply = None if fresh is None else fresh[1].reply
@@ -475,6 +479,7 @@ class AkMitMotor(Actuator):
             fresh=True,
             temperature_c=reply.temperature_c,
             error_code=reply.error_code,
+            sample_time_s=self._sample_time_s(arrival.received_mono_s),
         )
         self._last_reading = reading
         self.last_reply_seq = pending.seq

@@ -58,6 +58,13 @@ class CanEmulatedActuator(AkMitMotor):
     def set_wearer_torque(self, tau_h_nm: float) -> None:
         self.emulator.set_wearer_torque(tau_h_nm)
 
+    def _sample_time_s(self, received_mono_s: float) -> float:
+        """On a command-clocked emulator, the plant's time (each command advances it one step)."""
+        step_s = self.emulator.step_per_command_s
+        if step_s is None:
+            return received_mono_s
+        return self.emulator.frames_received * step_s
+
     def _start(self) -> ActuatorReading:
         self.emulator.start()
         try:

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 
 from control_core.actuators.can.emulated import CanEmulatedActuator
-from control_core.contract import Outcome, SampleFlag
+from control_core.contract import EXERCISE_EXCLUDED, Outcome, SampleFlag
 from control_core.runtime.runner import SessionRunner
 from control_core.trajectories import Hold, Sine
 from tests.support.runtime import assert_safe_stop, collect, make_runner, tolerant
 
 
 def rmse_after_fade(samples: dict[str, np.ndarray]) -> float:
-    window = (samples["t_s"] >= 1.0) & ((samples["flags"].astype(int) & SampleFlag.SAFE_STOP) == 0)
+    window = (samples["t_s"] >= 1.0) & ((samples["flags"].astype(int) & EXERCISE_EXCLUDED) == 0)
     err = samples["q_des_rad"][window] - samples["q_rad"][window]
     return float(np.sqrt(np.mean(err**2)))
 

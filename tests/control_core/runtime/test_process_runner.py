@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from control_core.actuators import registry
-from control_core.contract import EventKind, Outcome, SampleFlag
+from control_core.contract import EXERCISE_EXCLUDED, EventKind, Outcome
 from control_core.controllers import controller_preset
 from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import RunConfig, StartRefusedError
@@ -50,7 +50,7 @@ def test_tracks_and_completes_with_every_sample_delivered() -> None:
     assert np.array_equal(ticks, np.arange(len(ticks)))
     assert out.end.data["status"] == Outcome.COMPLETED
     assert out.end.tick == ticks[-1]
-    window = (s["t_s"] >= 1.0) & ((s["flags"].astype(int) & SampleFlag.SAFE_STOP) == 0)
+    window = (s["t_s"] >= 1.0) & ((s["flags"].astype(int) & EXERCISE_EXCLUDED) == 0)
     rmse = float(np.sqrt(np.mean((s["q_des_rad"][window] - s["q_rad"][window]) ** 2)))
     assert rmse < 0.05
     assert runner.timing().ticks == len(ticks)
@@ -83,7 +83,7 @@ def test_estop_ends_the_session_within_50_ms() -> None:
     runner.estop()
     assert runner.finished.wait(2.0)
     out = collect(runner)  # type: ignore[arg-type]
-    assert out.end.data["status"] == Outcome.FAULTED
+    assert out.end.data["status"] == Outcome.ESTOPPED
     assert "e-stop" in out.end.reason
     assert len(out.events_of(EventKind.ESTOP)) == 1
     # Stamped by the control process when the motor is off, so the figure does not
@@ -106,6 +106,21 @@ def test_operator_stop_and_new_limits_cross_the_process_boundary() -> None:
     out = collect(runner)  # type: ignore[arg-type]
     assert out.end.data["status"] == Outcome.STOPPED
     assert len(out.events_of(EventKind.LIMITS_CHANGED)) == 1
+
+
+def test_sigint_and_sigterm_are_left_to_the_parent() -> None:
+    runner = make(Hold(angle_rad=-0.8, duration_s=30.0))
+    runner.start()
+    time.sleep(0.5)
+    pid = runner.child_pid
+    assert pid is not None
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        os.kill(pid, sig)
+    time.sleep(0.5)
+    assert runner.state == "running" and not runner.finished.is_set()
+    runner.stop("the parent stops it in order")
+    out = collect(runner)  # type: ignore[arg-type]
+    assert out.end.data["status"] == Outcome.STOPPED
 
 
 def hold_then_signal(sig: signal.Signals) -> tuple[ProcessSessionRunner, RunOutput, float]:

@@ -18,13 +18,14 @@ import pytest
 
 from control_core.actuators.base import ActuatorReading
 from control_core.actuators.sim import SimulatedLeg
-from control_core.contract import EventKind, Outcome, SampleFlag
+from control_core.contract import EXERCISE_EXCLUDED, EventKind, Outcome, SampleFlag
+from control_core.plant import resting_angle_rad
 from control_core.runtime.runner import StartRefusedError
 from control_core.safety import SafetyLimits
 from control_core.subject import subject_preset
 from control_core.trajectories import Hold, Sine
 from control_core.wearer import EmgBurst, WearerParams
-from tests.support.runtime import SLACK_TICKS, assert_safe_stop, collect, make_runner, tolerant
+from tests.support.runtime import SLACK_TICKS, assert_safe_stop, assert_wound_down, collect, make_runner, tolerant
 
 TORQUE_LIMIT_NM = 18.0
 
@@ -39,8 +40,7 @@ def test_tracks_a_sine_in_real_time_and_completes() -> None:
     assert out.end.data["status"] == Outcome.COMPLETED, out.end.reason
     assert 3.0 <= wall < 6.0
     after_fade = s["t_s"] >= 1.0
-    done = s["flags"].astype(int) & SampleFlag.SAFE_STOP
-    window = after_fade & (done == 0)
+    window = after_fade & ((s["flags"].astype(int) & EXERCISE_EXCLUDED) == 0)
     rmse = float(np.sqrt(np.mean((s["q_des_rad"][window] - s["q_rad"][window]) ** 2)))
     assert rmse < 0.05
     ticks = s["tick"].astype(int)
@@ -65,17 +65,20 @@ def test_start_refused_outside_range_of_motion() -> None:
     with pytest.raises(StartRefusedError, match="outside the range of motion"):
         runner.start()
     assert not runner.actuator.active
-    assert runner.state == "idle"
+    assert runner.state == "idle" and runner.finished.is_set()
 
 
-def test_operator_stop_ends_as_stopped_through_the_safe_stop() -> None:
-    runner = make_runner(trajectory=Hold(angle_rad=-0.6, duration_s=30.0))
+def test_operator_stop_ends_as_stopped_through_the_wind_down() -> None:
+    # The leg starts hanging relaxed, where the wind-down brings it back before the release.
+    rest = resting_angle_rad(subject_preset("A").plant())
+    runner = make_runner(trajectory=Hold(angle_rad=-0.6, duration_s=30.0), initial_angle_rad=rest)
     runner.start()
     time.sleep(1.2)
     runner.stop("therapist pressed stop")
     out = collect(runner)
     assert out.end.data["status"] == Outcome.STOPPED
-    assert_safe_stop(out, "therapist pressed stop")
+    assert [e.kind for e in out.events].count(EventKind.WIND_DOWN) == 1
+    assert_wound_down(out, "therapist pressed stop", rest_rad=rest, speed_bound_rad_s=0.1)
 
 
 def test_estop_acts_at_the_next_tick_and_ends_quickly() -> None:
@@ -88,7 +91,7 @@ def test_estop_acts_at_the_next_tick_and_ends_quickly() -> None:
     assert runner.finished.wait(1.0)
     elapsed = time.monotonic() - t_request
     out = collect(runner)
-    assert out.end.data["status"] == Outcome.FAULTED
+    assert out.end.data["status"] == Outcome.ESTOPPED
     estops = out.events_of(EventKind.ESTOP)
     assert len(estops) == 1
     assert estops[0].tick <= tick_before + 2
