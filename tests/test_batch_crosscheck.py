@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from control_core.batch import REASON_NAMES, BatchCase, NonIdealities, numba_available, simulate_batch
@@ -14,7 +16,7 @@ from control_core.plant import EncoderParams, PlantState, measure_init, measure_
 from control_core.safety import SafetyLimits, SafetySupervisor
 from control_core.simulate import simulate
 from control_core.subject import subject_preset
-from control_core.trajectories import FadeIn, Hold, MinimumJerk, SafetyStep, Sine
+from control_core.trajectories import BaseTrajectory, FadeIn, Hold, MinimumJerk, SafetyStep, Sine
 from control_core.wearer import PAPER_DISTURBANCE, RELAXED, WearerState, wearer_step
 
 BACKENDS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(not numba_available(), reason="no numba"))]
@@ -61,7 +63,11 @@ def test_every_law_subject_trajectory_wearer_and_friction_matches_scalar(backend
 def test_other_trajectories_encoders_and_explicit_targets_match_scalar(backend: str) -> None:
     plant = subject_preset("A").plant()
     ctrl = controller_preset("apsmc")
-    trajs = [Hold(-0.9, 2.0), MinimumJerk(-1.2, -0.4, 1.0, 0.2, 2.0), FadeIn(Sine(duration_s=2.0), -1.3, 0.7)]
+    trajs: list[BaseTrajectory | FadeIn] = [
+        Hold(-0.9, 2.0),
+        MinimumJerk(-1.2, -0.4, 1.0, 0.2, 2.0),
+        FadeIn(Sine(duration_s=2.0), -1.3, 0.7),
+    ]
     cases = [BatchCase(plant, ctrl, t, initial_angle_rad=-1.3) for t in trajs]
     coarse = EncoderParams(counts_per_rev=4096, velocity_cutoff_hz=40.0)
     cases.append(BatchCase(plant, ctrl, trajs[1], encoder=coarse))
@@ -78,7 +84,15 @@ def test_other_trajectories_encoders_and_explicit_targets_match_scalar(backend: 
         np.testing.assert_allclose(res.series[i]["qd_rad_s"], ref["qd_rad_s"], atol=1e-6, rtol=0)
 
 
-def scalar_supervised(case: BatchCase, duration_s: float, dt_s: float = 0.001) -> dict[str, object]:
+class Supervised(NamedTuple):
+    """Angles, trip time and reason of a scalar supervised run."""
+
+    q_rad: npt.NDArray[np.float64]
+    trip_time_s: float
+    reason: str
+
+
+def scalar_supervised(case: BatchCase, duration_s: float, dt_s: float = 0.001) -> Supervised:
     """The runner's tick (measure, law, wearer, supervisor, safe stop, write) on the scalar functions."""
     assert case.trajectory is not None and case.safety is not None
     n = round(duration_s / dt_s) + 1
@@ -108,7 +122,7 @@ def scalar_supervised(case: BatchCase, duration_s: float, dt_s: float = 0.001) -
         last_tau = min(max(tau, -limit), limit)
         angles.append(ps.angle_rad)
         ps = plant_step(case.plant, ps, last_tau, wout.torque_nm, dt_s)
-    return {"q_rad": np.array(angles), "trip_time_s": trip_t, "reason": sup.reason}
+    return Supervised(np.array(angles), trip_t, sup.reason)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -137,14 +151,14 @@ def test_supervisor_trips_and_safe_stop_match_the_scalar_supervisor(backend: str
     expected = ["tracking_error", "velocity", "range_of_motion", "none"]
     for i, c in enumerate(cases):
         ref = scalar_supervised(c, 4.0)
-        np.testing.assert_allclose(res.series[i]["q_rad"], ref["q_rad"], atol=TOLERANCE_RAD, rtol=0)
+        np.testing.assert_allclose(res.series[i]["q_rad"], ref.q_rad, atol=TOLERANCE_RAD, rtol=0)
         assert REASON_NAMES[int(res.metrics["trip_reason"][i])] == expected[i]
         assert bool(res.metrics["tripped"][i]) == (expected[i] != "none")
         if expected[i] != "none":
-            assert res.metrics["trip_time_s"][i] == pytest.approx(ref["trip_time_s"], abs=1e-12)
+            assert res.metrics["trip_time_s"][i] == pytest.approx(ref.trip_time_s, abs=1e-12)
             k_trip = round(float(res.metrics["trip_time_s"][i]) / 0.001)
             assert res.metrics["rmse_rad"][i] == pytest.approx(
-                float(np.sqrt(np.mean((res.series[i]["q_des_rad"] - ref["q_rad"])[: k_trip + 1] ** 2))), rel=1e-9
+                float(np.sqrt(np.mean((res.series[i]["q_des_rad"] - ref.q_rad)[: k_trip + 1] ** 2))), rel=1e-9
             )
             # After the safe stop the motor is released: zero torque to the end.
             stop_s = c.safety.safe_stop_duration_s() if c.safety else 0.0
