@@ -31,10 +31,11 @@ from typing import Any
 
 import numpy as np
 
+from control_core.batch import BatchCase, simulate_batch
 from control_core.controllers import CONTROLLER_KINDS, ControllerParams, controller_preset
 from control_core.plant import EncoderParams
 from control_core.reproduce import metrics
-from control_core.simulate import SERIES_COLUMNS, SimulationResult, simulate
+from control_core.simulate import SERIES_COLUMNS, SimulationResult
 from control_core.subject import subject_preset
 from control_core.trajectories import BaseTrajectory, SafetyStep, Sine, check_trajectory
 from control_core.validation import ParameterError, require_positive
@@ -188,29 +189,62 @@ def plan_runs(config: ReproductionConfig) -> list[RunSpec]:
 
 def run_one(spec: RunSpec, dt_s: float = 0.001, encoder: EncoderParams | None = None) -> SimulationResult:
     """Check the trajectory against the subject's limits, then simulate it from on-trajectory."""
+    return run_batch([spec], dt_s, encoder)[0]
+
+
+def _batch_case(spec: RunSpec, encoder: EncoderParams | None) -> BatchCase:
     subject = subject_preset(spec.subject)
     check_trajectory(spec.trajectory, subject.rom_min_rad, subject.rom_max_rad, subject.velocity_limit_rad_s)
-    return simulate(
+    return BatchCase(
         subject.plant(),
         spec.controller,
         spec.trajectory,
-        dt_s=dt_s,
         wearer=spec.wearer,
-        encoder=encoder,
+        encoder=encoder or EncoderParams(),
         initial_velocity_rad_s=spec.trajectory.velocity(0.0),
     )
 
 
+def run_batch(
+    specs: list[RunSpec], dt_s: float = 0.001, encoder: EncoderParams | None = None
+) -> list[SimulationResult]:
+    """Simulate runs of one duration together in the batch simulator (same series as :func:`simulate`)."""
+    cases = [_batch_case(spec, encoder) for spec in specs]
+    duration = specs[0].trajectory.duration_s
+    if any(spec.trajectory.duration_s != duration for spec in specs):
+        raise ValueError("runs of one batch must share their duration")
+    batch = simulate_batch(cases, duration_s=duration, dt_s=dt_s, record=range(len(cases)))
+    results = []
+    for i, case in enumerate(cases):
+        if batch.metrics["diverged"][i]:
+            raise FloatingPointError(f"simulation of {specs[i].stem} diverged")
+        series = {name: batch.series[i][name] for name in SERIES_COLUMNS}
+        hits = {g: int(batch.metrics[f"{g}_limit_hits"][i]) for g in ("kp", "ki", "kd")}
+        results.append(
+            SimulationResult(
+                series=series, dt_s=dt_s, controller=case.controller, plant=case.plant, gain_limit_hits=hits
+            )
+        )
+    return results
+
+
 def run_all(config: ReproductionConfig, progress: ProgressCallback | None = None, extra_steps: int = 0) -> list[Run]:
-    """Run every planned run, reporting progress (total = runs + ``extra_steps``)."""
+    """Run every planned run, the runs of each experiment as one batch; progress per run.
+
+    The total passed to ``progress`` is the number of runs plus ``extra_steps``.
+    """
     specs = plan_runs(config)
     total = len(specs) + extra_steps
-    runs: list[Run] = []
+    experiments: dict[str, list[int]] = {}
     for i, spec in enumerate(specs):
-        runs.append(Run(spec, run_one(spec, config.dt_s)))
-        if progress is not None:
-            progress(i + 1, total, spec.stem)
-    return runs
+        experiments.setdefault(spec.experiment, []).append(i)
+    results: dict[int, SimulationResult] = {}
+    for indices in experiments.values():
+        for i, result in zip(indices, run_batch([specs[i] for i in indices], config.dt_s), strict=True):
+            results[i] = result
+            if progress is not None:
+                progress(len(results), total, specs[i].stem)
+    return [Run(spec, results[i]) for i, spec in enumerate(specs)]
 
 
 def _by(runs: list[Run], experiment: str) -> dict[tuple[str, str], Run]:
