@@ -4,11 +4,20 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
+import threading
 from pathlib import Path
 from typing import Any
 
 from control_core.reproduce.claims import evaluate_claims
-from control_core.reproduce.experiments import ProgressCallback, ReproductionConfig, run_all, summarise, write_csv
+from control_core.reproduce.experiments import (
+    ProgressCallback,
+    ReproductionConfig,
+    Run,
+    run_all,
+    summarise,
+    write_csv,
+)
 from control_core.reproduce.figures import make_figures
 from control_core.reproduce.report import render_report
 
@@ -25,6 +34,28 @@ def _json_safe(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [_json_safe(v) for v in value]
     return value
+
+
+def _write_csvs(out: Path, runs: list[Run]) -> None:
+    for run in runs:
+        write_csv(out / f"{run.spec.stem}.csv", run.result)
+
+
+def _start_csv_writer(out: Path, runs: list[Run]) -> multiprocessing.process.BaseProcess | None:
+    """A forked process writing the CSVs, or None (then they are written at the join)."""
+    if "fork" not in multiprocessing.get_all_start_methods() or threading.active_count() > 1:
+        return None
+    child = multiprocessing.get_context("fork").Process(target=_write_csvs, args=(out, runs), daemon=True)
+    child.start()
+    return child
+
+
+def _finish_csv_writer(child: multiprocessing.process.BaseProcess | None, out: Path, runs: list[Run]) -> None:
+    if child is not None:
+        child.join()
+        if child.exitcode == 0:
+            return
+    _write_csvs(out, runs)
 
 
 def run_reproduction(
@@ -54,14 +85,14 @@ def run_reproduction(
     runs = run_all(cfg, progress, extra_steps=extra)
     total = len(runs) + extra
     results = summarise(cfg, runs)
-    csv_files = []
-    for run in runs:
-        name = f"{run.spec.stem}.csv"
-        write_csv(out / name, run.result)
-        csv_files.append(name)
+    csv_files = [f"{run.spec.stem}.csv" for run in runs]
+    # Formatting the CSVs and drawing the figures each take about as long as the runs
+    # themselves; in a single-threaded process a forked child writes the CSVs meanwhile.
+    writer = _start_csv_writer(out, runs)
+    figures = make_figures(runs, results, out)
+    _finish_csv_writer(writer, out, runs)
     if progress is not None:
         progress(len(runs) + 1, total, "csv files")
-    figures = make_figures(runs, results, out)
     if progress is not None:
         progress(len(runs) + 2, total, "figures")
     claims = evaluate_claims(results)
