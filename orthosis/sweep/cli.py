@@ -93,9 +93,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         config = load_config(args.config)
         check_memory(config)
-        store.prepare(Path(args.out), config, resume=args.resume)
         if args.cluster:
             client = _connect(args.cluster)
+        store.prepare(Path(args.out), config, resume=args.resume)
         try:
             if args.quiet:
                 result = run_sweep(config, args.out, client=client, resume=args.resume, backend=args.backend)

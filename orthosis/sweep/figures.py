@@ -89,7 +89,8 @@ def _sobol(summary: dict[str, Any], path: Path) -> str | None:
     if not sob:
         return None
     metrics = [(n, m) for n, m in sob["metrics"].items() if "skipped" not in m]
-    metrics = [nm for nm in metrics if nm[0].startswith(("RMSE APSMC - PSMC", "Table II", "any safe stop"))][:6]
+    preferred = [nm for nm in metrics if nm[0].startswith(("RMSE APSMC - PSMC", "Table II", "any safe stop"))]
+    metrics = (preferred or metrics)[:6]
     if not metrics:
         return None
     factors = sob["factors"]

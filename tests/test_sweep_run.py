@@ -1,0 +1,159 @@
+"""Running sweeps for real: Parquet chunks, interruption and resume, the report's numbers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from control_core.controllers import controller_preset
+from control_core.simulate import simulate
+from control_core.subject import PlantParams
+from control_core.trajectories import Sine
+from orthosis.cli import main
+from orthosis.sweep import parse_config, run_sweep
+from orthosis.sweep.parameters import PLANT_FIELDS
+from tests.sweep_helpers import assert_same_rows
+
+SMALL = """
+[sweep]
+cases = 6
+seed = 11
+chunk_size = 2
+tracking_duration_s = 1.0
+safety_duration_s = 3.0
+disturbance_duration_s = 3.5
+
+[subjects.A]
+around = "A"
+spread = 0.2
+
+[subjects.B]
+around = "B"
+spread = 0.2
+
+[supervisor]
+tracking_error_limit_rad = 1.5
+
+[parameters.nonideal]
+actuator_delay_s = { dist = "uniform", min = 0.0, max = 0.003 }
+backlash_rad = { dist = "uniform", min = 0.0, max = 0.004 }
+can_drop_probability = 0.02
+random_bursts_per_s = 0.5
+"""
+
+
+def test_a_sweep_writes_one_row_per_case_population_and_law(tmp_path: Path) -> None:
+    cfg = parse_config(SMALL)
+    res = run_sweep(cfg, tmp_path / "out")
+    files = sorted((tmp_path / "out" / "cases").glob("*.parquet"))
+    assert [f.name for f in files] == ["chunk-00000.parquet", "chunk-00001.parquet", "chunk-00002.parquet"]
+    table = pq.read_table(tmp_path / "out" / "cases")
+    assert table.num_rows == 6 * 2 * 4
+    for name in (
+        "case",
+        "subject",
+        "law",
+        "plant.J",
+        "nonideal.backlash_rad",
+        "tracking.rmse_rad",
+        "safety.overshoot_rad",
+        "disturbance.max_abs_deviation_in_window_rad",
+        "tracking.tripped",
+    ):
+        assert name in table.column_names
+    assert sorted(set(table.column("law").to_pylist())) == ["apid", "apsmc", "pid", "psmc"]
+    # The two populations share each case's device draw and relative patient draw.
+    rows = table.to_pylist()
+    a = {(r["case"], r["law"]): r for r in rows if r["subject"] == "A"}
+    b = {(r["case"], r["law"]): r for r in rows if r["subject"] == "B"}
+    assert all(a[k]["nonideal.backlash_rad"] == b[k]["nonideal.backlash_rad"] for k in a)
+    assert len({r["plant.J"] for r in rows if r["subject"] == "A"}) == 6
+    # Report numbers come from the dataset.
+    beats = [a[(c, "apsmc")]["tracking.rmse_rad"] < a[(c, "psmc")]["tracking.rmse_rad"] for c in range(6)]
+    untripped = not any(a[(c, k)]["tracking.tripped"] for c in range(6) for k in ("apsmc", "psmc"))
+    if untripped:
+        assert res.summary["p_beats"]["A"]["apsmc_beats_psmc"] == pytest.approx(np.mean(beats))
+    report = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
+    for heading in (
+        "## Tracking RMSE per law",
+        "P(APSMC beats PSMC)",
+        "## Safety test",
+        "## Safe stops",
+        "## The paper's claims, case by case",
+        "Table II's ranking and magnitudes",
+    ):
+        assert heading in report
+    assert all((tmp_path / "out" / name).is_file() for name in res.figures)
+    assert "rmse_by_law.png" in res.figures
+
+
+def test_an_ideal_sweep_row_equals_the_scalar_simulator(tmp_path: Path) -> None:
+    text = """
+[sweep]
+cases = 2
+seed = 5
+tests = ["tracking"]
+laws = ["apsmc"]
+supervisor = false
+tracking_duration_s = 1.0
+[subjects.A]
+around = "A"
+spread = 0.2
+"""
+    row = run_sweep(parse_config(text), tmp_path / "out").table.to_pylist()[1]
+    plant = PlantParams(**{field: row[f"plant.{symbol}"] for symbol, field in PLANT_FIELDS.items()})
+    traj = Sine(duration_s=1.0)
+    ref = simulate(plant, controller_preset("apsmc"), traj, initial_velocity_rad_s=traj.velocity(0.0))
+    assert row["tracking.rmse_rad"] == pytest.approx(ref.rmse_rad(), abs=1e-12)
+    assert row["tracking.final_kp"] == pytest.approx(float(ref["kp"][-1]), rel=1e-9)
+
+
+class _StopAfter:
+    """A progress callback that interrupts the sweep after ``n`` chunks."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def __call__(self, done: int, total: int, label: str) -> None:
+        if label.startswith("chunk") and done >= self.n:
+            raise KeyboardInterrupt
+
+
+def test_interrupted_sweep_keeps_its_chunks_and_resumes_to_the_same_rows(tmp_path: Path) -> None:
+    cfg = parse_config(SMALL)
+    full = run_sweep(cfg, tmp_path / "full").table
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(cfg, tmp_path / "cut", progress=_StopAfter(1))
+    assert len(list((tmp_path / "cut" / "cases").glob("*.parquet"))) == 1
+    assert not (tmp_path / "cut" / "report.md").exists()
+    first = (tmp_path / "cut" / "cases" / "chunk-00000.parquet").stat().st_mtime_ns
+    resumed = run_sweep(cfg, tmp_path / "cut", resume=True)
+    assert resumed.chunks_run == 2
+    assert (tmp_path / "cut" / "cases" / "chunk-00000.parquet").stat().st_mtime_ns == first
+    assert_same_rows(resumed.table, full)
+
+
+def test_same_seed_same_rows_other_seed_other_rows(tmp_path: Path) -> None:
+    cfg = parse_config(SMALL)
+    again = run_sweep(cfg, tmp_path / "again").table
+    assert_same_rows(again, run_sweep(cfg, tmp_path / "again2").table)
+    other = run_sweep(parse_config(SMALL.replace("seed = 11", "seed = 12")), tmp_path / "other").table
+    assert not np.array_equal(other.column("plant.J").to_numpy(), again.column("plant.J").to_numpy())
+
+
+def test_cli_refuses_to_mix_sweeps_and_resumes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "sweep.toml"
+    cfg.write_text(SMALL, encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--quiet"]) == 0
+    assert "report:" in capsys.readouterr().out
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--quiet"]) == 2
+    assert "add --resume" in capsys.readouterr().err
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--quiet", "--resume"]) == 0
+    other = tmp_path / "other.toml"
+    other.write_text(SMALL.replace("seed = 11", "seed = 3"), encoding="utf-8")
+    assert main(["sweep", "--config", str(other), "--out", str(out), "--quiet", "--resume"]) == 2
+    assert "another configuration" in capsys.readouterr().err
