@@ -196,26 +196,65 @@ def evaluate_claims(config: SweepConfig, f: Frame) -> list[dict[str, Any]]:
     return out
 
 
+def _paper_order(code: str) -> list[str]:
+    return sorted(PAPER_TABLE_II[code], key=lambda k: PAPER_TABLE_II[code][k])
+
+
+def table_ii_parts(config: SweepConfig, f: Frame) -> dict[str, dict[str, np.ndarray]] | None:
+    """Per case, each pairwise order of Table II and each RMSE within the factor, per population around A or B."""
+    if not _paper_pops(config) or not _needs(config, KINDS, "tracking"):
+        return None
+    parts: dict[str, dict[str, np.ndarray]] = {}
+    for name, code in _paper_pops(config):
+        order = _paper_order(code)
+        rmse = {k: _col(f, name, k, "tracking.rmse_rad") for k in KINDS}
+        row = {}
+        for i, a in enumerate(order):
+            for b in order[i + 1 :]:
+                row[f"{a.upper()} < {b.upper()}"] = rmse[a] < rmse[b]
+        for k in KINDS:
+            ratio = rmse[k] / PAPER_TABLE_II[code][k]
+            row[f"{k.upper()} within x{paper.MAGNITUDE_FACTOR:g}"] = (
+                np.maximum(ratio, 1.0 / ratio) <= paper.MAGNITUDE_FACTOR
+            )
+        parts[name] = row
+    return parts
+
+
+def table_ii_scores(config: SweepConfig, f: Frame) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per case, the share of Table II's pairwise orders that hold and of its RMSEs within the factor."""
+    parts = table_ii_parts(config, f)
+    if parts is None:
+        return None
+    orders = [v for row in parts.values() for k, v in row.items() if "<" in k]
+    within = [v for row in parts.values() for k, v in row.items() if "within" in k]
+    return np.mean(orders, axis=0), np.mean(within, axis=0)
+
+
 def table_ii_conditions(config: SweepConfig, f: Frame) -> dict[str, Any]:
-    """Share of cases with Table II's ranking and magnitudes, overall and per tercile of each factor."""
+    """Table II's ranking and magnitudes: overall, per part, and per tercile of each factor."""
     ranking, magnitude = ranking_holds(config, f), magnitude_holds(config, f)
-    if ranking is None or magnitude is None:
+    parts, scores = table_ii_parts(config, f), table_ii_scores(config, f)
+    if ranking is None or magnitude is None or parts is None or scores is None:
         return {"evaluated": False}
     both = ranking & magnitude
+    order_score, size_score = scores
     key = next(iter(f))
     by_factor = {}
     for factor in config.factors:
         values = np.asarray(f[key][factor], dtype=np.float64)
-        edges = np.quantile(values, [1 / 3, 2 / 3])
-        bins = np.digitize(values, edges)
-        rows = {}
+        bins = np.digitize(values, np.quantile(values, [1 / 3, 2 / 3]))
+        rows: dict[str, dict[str, Any] | None] = {}
         for b, label in enumerate(("low", "mid", "high")):
             sel = bins == b
+            if not np.any(sel):
+                rows[label] = None
+                continue
             rows[label] = {
-                "range": [float(values[sel].min()), float(values[sel].max())] if np.any(sel) else None,
-                "ranking": float(np.mean(ranking[sel])) if np.any(sel) else None,
-                "magnitude": float(np.mean(magnitude[sel])) if np.any(sel) else None,
-                "both": float(np.mean(both[sel])) if np.any(sel) else None,
+                "range": [float(values[sel].min()), float(values[sel].max())],
+                "order_score": float(np.mean(order_score[sel])),
+                "magnitude_score": float(np.mean(size_score[sel])),
+                "both": float(np.mean(both[sel])),
             }
         by_factor[factor] = rows
     return {
@@ -223,6 +262,9 @@ def table_ii_conditions(config: SweepConfig, f: Frame) -> dict[str, Any]:
         "ranking": float(np.mean(ranking)),
         "magnitude": float(np.mean(magnitude)),
         "both": float(np.mean(both)),
+        "order_score": float(np.mean(order_score)),
+        "magnitude_score": float(np.mean(size_score)),
+        "parts": {pop: {name: float(np.mean(v)) for name, v in row.items()} for pop, row in parts.items()},
         "by_factor": by_factor,
         "factor_population": key[0],
     }

@@ -69,18 +69,21 @@ def _terciles(summary: dict[str, Any], path: Path) -> str | None:
     t2 = summary["table_ii"]
     if not t2.get("evaluated") or not t2["by_factor"]:
         return None
-    factors = list(t2["by_factor"])
-    fig = Figure(figsize=(max(6.0, 0.6 * len(factors) + 2), 4.2))
-    ax = fig.subplots()
+    factors = [n for n, t in t2["by_factor"].items() if all(t[b] is not None for b in ("low", "mid", "high"))]
+    fig = Figure(figsize=(max(6.0, 0.6 * len(factors) + 2), 6.0))
+    axes = fig.subplots(2, 1, sharex=True)
     x = np.arange(len(factors))
-    for j, label in enumerate(("low", "mid", "high")):
-        shares = [t2["by_factor"][n][label]["both"] or 0.0 for n in factors]
-        ax.bar(x + (j - 1) * 0.27, shares, width=0.27, label=f"{label} third")
-    ax.set_xticks(x, [n.split(".", 1)[1] for n in factors], rotation=60, ha="right", fontsize=8)
-    ax.set_ylabel("share of cases")
-    ax.set_title("Table II's ranking and magnitudes both hold, by factor tercile")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, axis="y")
+    titles = {"order_score": "Table II pairwise orders holding", "magnitude_score": "Table II RMSEs within a factor 2"}
+    for ax, (score, title) in zip(axes, titles.items(), strict=True):
+        for j, label in enumerate(("low", "mid", "high")):
+            ax.bar(x + (j - 1) * 0.27, [t2["by_factor"][n][label][score] for n in factors], width=0.27,
+                   label=f"{label} third of the factor")  # fmt: skip
+        ax.set_ylabel("mean share per case")
+        ax.set_ylim(0.0, 1.2)
+        ax.set_title(title)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=8, loc="upper center", ncol=3)
+    axes[1].set_xticks(x, [n.split(".", 1)[1] for n in factors], rotation=60, ha="right", fontsize=8)
     return _save(fig, path)
 
 

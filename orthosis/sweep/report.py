@@ -113,6 +113,10 @@ def _claims(s: dict[str, Any]) -> list[str]:
     return lines + _table(["claim", "source", "statement", "check per case", "holds in"], rows)
 
 
+def _agreement(rows: dict[str, Any]) -> float:
+    return float(rows["order_score"] + rows["magnitude_score"])
+
+
 def _table_ii(s: dict[str, Any]) -> list[str]:
     t2 = s["table_ii"]
     if not t2.get("evaluated"):
@@ -122,40 +126,43 @@ def _table_ii(s: dict[str, Any]) -> list[str]:
             "Not evaluated: it needs the four laws, the tracking test and a population around A or B.",
             "",
         ]
-    lines = ["## Under which non-idealities do Table II's ranking and magnitudes appear?", "",
-             f"Table II's ranking holds in {_pct(t2['ranking'])} of the cases, its magnitudes (every RMSE within a "
-             f"factor 2) in {_pct(t2['magnitude'])}, both in {_pct(t2['both'])}.", ""]  # fmt: skip
-    spread = []
-    for factor, rows in t2["by_factor"].items():
-        values = [rows[b]["both"] for b in ("low", "mid", "high") if rows[b]["both"] is not None]
-        spread.append((max(values) - min(values) if values else 0.0, factor, rows))
-    spread.sort(reverse=True)
-    table_rows = []
-    for _, factor, rows in spread:
-        cells = [
-            f"{_pct(rows[b]['both'])} ({_pct(rows[b]['ranking'])} / {_pct(rows[b]['magnitude'])})"
-            for b in ("low", "mid", "high")
-        ]
-        rng = rows["low"]["range"], rows["high"]["range"]
-        table_rows.append(
-            [f"`{factor}`", *cells, f"{_f(rng[0][0], '.4g')} .. {_f(rng[1][1], '.4g')}" if rng[0] and rng[1] else "-"]
-        )
+    lines = [
+        "## Under which non-idealities do Table II's ranking and magnitudes appear?", "",
+        f"Table II's full ranking (the order of the four laws, on every population around A and B) holds in "
+        f"{_pct(t2['ranking'])} of the cases, its magnitudes (every RMSE within a factor 2 of the paper's) in "
+        f"{_pct(t2['magnitude'])}, both in {_pct(t2['both'])}. On average a case reproduces "
+        f"{_pct(t2['order_score'])} of Table II's pairwise orders and {_pct(t2['magnitude_score'])} of its RMSEs "
+        "within the factor.", "",
+    ]  # fmt: skip
+    rows = [[pop, name, _pct(share)] for pop, parts in t2["parts"].items() for name, share in parts.items()]
+    lines += ["Each part of Table II, share of cases in which it holds:", ""]
+    lines += _table(["population", "part of Table II", "holds in"], rows)
+    ranked = []
+    for factor, terciles in t2["by_factor"].items():
+        if any(terciles[b] is None for b in ("low", "mid", "high")):
+            continue
+        values = [_agreement(terciles[b]) for b in ("low", "mid", "high")]
+        ranked.append((max(values) - min(values), factor, terciles))
+    ranked.sort(key=lambda r: r[0], reverse=True)
+    rows = []
+    for _, factor, t in ranked:
+        cells = [f"{_pct(t[b]['order_score'])} / {_pct(t[b]['magnitude_score'])}" for b in ("low", "mid", "high")]
+        rows.append([f"`{factor}`", *cells, f"{t['low']['range'][0]:.4g} .. {t['high']['range'][1]:.4g}"])
     lines += [
-        "Per factor, share of cases with both (ranking / magnitudes) in the factor's lower, middle and upper third "
-        f"(values of population {t2['factor_population']}), factors ordered by how much the share moves:",
-        "",
-    ]
-    lines += _table(["factor", "low third", "middle third", "high third", "range"], table_rows)
-    if spread and spread[0][0] > 0:
-        top = spread[:3]
+        "Per factor: mean share of Table II's pairwise orders / of its RMSEs within x2, in the factor's lower, middle "
+        f"and upper third (values of population {t2['factor_population']}); the factors that move it most first:", "",
+    ]  # fmt: skip
+    lines += _table(["factor", "low third", "middle third", "high third", "range"], rows)
+    if ranked and ranked[0][0] > 0:
         parts = []
-        for _, factor, rows in top:
-            best = max(("low", "mid", "high"), key=lambda b: rows[b]["both"] or 0.0)
-            r = rows[best]["range"]
-            parts.append(
-                f"`{factor}` in its {best} third ({_f(r[0], '.4g')} .. {_f(r[1], '.4g')}: {_pct(rows[best]['both'])})"
-            )
-        lines += ["The ranking and magnitudes of Table II appear most often with " + "; ".join(parts) + ".", ""]
+        for _, factor, t in ranked[:3]:
+            best = max(("low", "mid", "high"), key=lambda b: _agreement(t[b]))
+            lo, hi = t[best]["range"]
+            parts.append(f"`{factor}` in {lo:.4g} .. {hi:.4g} ({_pct(t[best]['order_score'])} of the orders, "
+                         f"{_pct(t[best]['magnitude_score'])} of the magnitudes)")  # fmt: skip
+        verdict = "in none of the cases" if t2["both"] == 0 else f"together in {_pct(t2['both'])} of the cases"
+        lines += [f"Answer: Table II's ranking and magnitudes appear {verdict}; the agreement is highest with "
+                  + "; ".join(parts) + ".", ""]  # fmt: skip
     return lines
 
 

@@ -12,14 +12,14 @@ from typing import Any
 import numpy as np
 
 from orthosis.sweep.analysis import Frame
-from orthosis.sweep.claims import magnitude_holds, ranking_holds
+from orthosis.sweep.claims import table_ii_scores
 from orthosis.sweep.config import SweepConfig
 
 NUM_RESAMPLES = 200
 
 
 def outputs(config: SweepConfig, f: Frame) -> dict[str, np.ndarray]:
-    """Metrics analysed: RMSE per law, APSMC - PSMC, overshoot per law, trips, Table II indicators."""
+    """Metrics analysed: RMSE per law, APSMC - PSMC, overshoot per law, trips, agreement with Table II."""
     out: dict[str, np.ndarray] = {}
     for pop in config.populations:
         p = pop.name
@@ -34,10 +34,10 @@ def outputs(config: SweepConfig, f: Frame) -> dict[str, np.ndarray]:
                 out[f"safety overshoot {k.upper()} ({p})"] = f[(p, k)]["safety.overshoot_rad"]
         trips = [f[(p, k)][f"{t}.tripped"] for k in config.laws for t in config.tests]
         out[f"any safe stop ({p})"] = np.any(np.stack(trips), axis=0).astype(np.float64)
-    ranking, magnitude = ranking_holds(config, f), magnitude_holds(config, f)
-    if ranking is not None and magnitude is not None:
-        out["Table II ranking holds"] = ranking.astype(np.float64)
-        out["Table II magnitudes hold"] = magnitude.astype(np.float64)
+    scores = table_ii_scores(config, f)
+    if scores is not None:
+        out["Table II pairwise orders holding (share)"] = scores[0]
+        out["Table II RMSEs within x2 (share)"] = scores[1]
     return out
 
 
