@@ -120,29 +120,83 @@ def _metrics(
             fa[F_WIN_DEV] = max(fa[F_WIN_DEV], abs(e - ref_e[pair_slot, k]))
 
 
+S_TRIPPED, S_TRIP_T, S_TAU_TRIP, S_LAST_FRESH, S_LAST_TAU = range(5)
+"""Entries of the kernel's supervisor state row."""
+
+
+@njit(cache=True, inline="always")
+def _wearer(w: WearerArrays, i: int, t: float, act: FloatArray) -> tuple[float, float]:
+    """Wearer torque and EMG envelope; ``act`` = [activation, opposite muscle's activation], in place."""
+    main, opp = parts.emg(w, i, t)
+    act[0] = parts.activation(w, i, act[0], main)
+    tau_h = w.gain[i] * act[0]
+    if w.any_opposite:
+        act[1] = parts.activation(w, i, act[1], opp)
+        tau_h = tau_h - w.gain[i] * act[1]
+    return tau_h, main
+
+
+@njit(cache=True, inline="always")
+def _supervise(
+    sf: SafetyArrays, i: int, t: float, st: FloatArray, fresh: bool, q_des: float, tau: float, g: FloatArray,
+    sv: FloatArray, ia: IntArray,
+) -> float:  # fmt: skip
+    """Check, trip and safe stop of one tick; returns the torque to write."""
+    if sf.enabled[i] and sv[S_TRIPPED] == 0.0:
+        reason = parts.check(sf, i, t, sv[S_LAST_FRESH], st[2], st[3], fresh, q_des, tau, g[0] + g[1] + g[2])
+        if fresh or math.isnan(sv[S_LAST_FRESH]):
+            sv[S_LAST_FRESH] = t
+        if reason > 0:
+            sv[S_TRIPPED] = 1.0
+            sv[S_TRIP_T] = t
+            sv[S_TAU_TRIP] = sv[S_LAST_TAU] if math.isfinite(sv[S_LAST_TAU]) else 0.0
+            ia[I_REASON] = reason
+    if sv[S_TRIPPED] != 0.0:
+        return parts.safe_stop(sf, i, t - sv[S_TRIP_T], st[3], sv[S_TAU_TRIP])
+    return tau
+
+
+@njit(cache=True, inline="always")
+def _accumulate(
+    m: MetricArrays, fa: FloatArray, ia: IntArray, i: int, k: int, t: float, e: float, q: float, v: float,
+    tau: float, tau_h: float, saturated: bool, fresh: bool, bits: int, g: FloatArray, ref_e: FloatArray,
+    pair_slot: int,
+) -> None:  # fmt: skip
+    """Add one tick of a case still in its session to its metrics."""
+    fa[F_SUM_E2] += e * e
+    ia[I_TICKS] += 1
+    fa[F_MAX_E] = max(fa[F_MAX_E], abs(e))
+    fa[F_MAX_TAU] = max(fa[F_MAX_TAU], abs(tau))
+    fa[F_MAX_TAU_H] = max(fa[F_MAX_TAU_H], abs(tau_h))
+    if saturated:
+        ia[I_SAT] += 1
+    if not fresh:
+        ia[I_STALE] += 1
+    for j in range(3):
+        ia[I_HITS + j] += (bits >> (j + 1)) & 1
+        fa[F_GAINS + j] = g[j]
+    _metrics(m, fa, ia, i, k, t, e, q, v, ref_e, pair_slot)
+
+
+@njit(cache=True, inline="always")
+def _fresh_accumulators() -> tuple[FloatArray, IntArray]:
+    fa = np.zeros(N_FLOAT)
+    fa[F_OVERSHOOT] = -np.inf
+    fa[F_PEAK] = -np.inf
+    fa[F_TRIP_T] = math.nan
+    ia = np.zeros(N_INT, dtype=np.int64)
+    ia[I_FIRST_AFTER] = -1
+    ia[I_LAST_OUT] = -1
+    return fa, ia
+
+
 @njit(cache=True, parallel=True)
 def _run_rows(
-    rows: IntArray,
-    p: PlantArrays,
-    c: ControlArrays,
-    tr: TrajArrays,
-    w: WearerArrays,
-    sn: SensorArrays,
-    sf: SafetyArrays,
-    m: MetricArrays,
-    q0: FloatArray,
-    qd0: FloatArray,
-    facc: FloatArray,
-    iacc: IntArray,
-    n_steps: int,
-    dt_s: float,
-    substeps: int,
-    rec: FloatArray,
-    rec_slot: IntArray,
-    ref_e: FloatArray,
-    ref_slot: IntArray,
-    pair_slot: IntArray,
-) -> None:
+    rows: IntArray, p: PlantArrays, c: ControlArrays, tr: TrajArrays, w: WearerArrays, sn: SensorArrays,
+    sf: SafetyArrays, m: MetricArrays, q0: FloatArray, qd0: FloatArray, facc: FloatArray, iacc: IntArray,
+    n_steps: int, dt_s: float, substeps: int, rec: FloatArray, rec_slot: IntArray, ref_e: FloatArray,
+    ref_slot: IntArray, pair_slot: IntArray,
+) -> None:  # fmt: skip
     can = sn.stale.shape[1] > 1
     buf_size = sn.delay_steps.max() + 1
     for r in prange(rows.shape[0]):
@@ -156,84 +210,43 @@ def _run_rows(
         mem = np.zeros(3)
         g = np.empty(3)
         g[0], g[1], g[2] = c.kp[i], c.ki[i], c.kd[i]
-        buf = np.zeros(buf_size)
-        lag = np.zeros(1)
-        drives = np.zeros(substeps)
-        act_main = act_opp = 0.0
-        tripped = False
-        trip_t = math.nan
-        tau_trip = 0.0
-        last_fresh = math.nan
-        last_tau = 0.0
-        fa = np.zeros(N_FLOAT)
-        fa[F_OVERSHOOT] = -np.inf
-        fa[F_PEAK] = -np.inf
-        fa[F_TRIP_T] = math.nan
-        ia = np.zeros(N_INT, dtype=np.int64)
-        ia[I_FIRST_AFTER] = -1
-        ia[I_LAST_OUT] = -1
+        buf, lag, drives, act = np.zeros(buf_size), np.zeros(1), np.zeros(substeps), np.zeros(2)
+        sv = np.zeros(5)
+        sv[S_TRIP_T] = math.nan
+        sv[S_LAST_FRESH] = math.nan
+        fa, ia = _fresh_accumulators()
         for k in range(n_steps):
             t = k * dt_s
             fresh = _sense(sn, i, k, q, st, dt_s, can)
             q_des = parts.target(tr, i, k, t)
-            e_seen = q_des - st[2]
             if k == 0:
-                mem[2] = e_seen
-            tau, proxy, bits, saturated = parts.law(c, i, mem, g, e_seen, st[2], q_des, dt_s)
-            main, opp = parts.emg(w, i, t)
-            act_main = parts.activation(w, i, act_main, main)
-            tau_h = w.gain[i] * act_main
-            if w.any_opposite:
-                act_opp = parts.activation(w, i, act_opp, opp)
-                tau_h = tau_h - w.gain[i] * act_opp
-            active = not tripped
-            if sf.enabled[i] and not tripped:
-                reason = parts.check(sf, i, t, last_fresh, st[2], st[3], fresh, q_des, tau, g[0] + g[1] + g[2])
-                if fresh or math.isnan(last_fresh):
-                    last_fresh = t
-                if reason > 0:
-                    tripped = True
-                    trip_t = t
-                    tau_trip = last_tau if math.isfinite(last_tau) else 0.0
-                    ia[I_REASON] = reason
-            if tripped:
-                tau = parts.safe_stop(sf, i, t - trip_t, st[3], tau_trip)
+                mem[2] = q_des - st[2]
+            tau, proxy, bits, saturated = parts.law(c, i, mem, g, q_des - st[2], st[2], q_des, dt_s)
+            tau_h, emg_mv = _wearer(w, i, t, act)
+            active = sv[S_TRIPPED] == 0.0
+            tau = _supervise(sf, i, t, st, fresh, q_des, tau, g, sv, ia)
             e = q_des - q
             if active:
-                fa[F_SUM_E2] += e * e
-                ia[I_TICKS] += 1
-                fa[F_MAX_E] = max(fa[F_MAX_E], abs(e))
-                fa[F_MAX_TAU] = max(fa[F_MAX_TAU], abs(tau))
-                fa[F_MAX_TAU_H] = max(fa[F_MAX_TAU_H], abs(tau_h))
-                if saturated:
-                    ia[I_SAT] += 1
-                if not fresh:
-                    ia[I_STALE] += 1
-                for j in range(3):
-                    ia[I_HITS + j] += (bits >> (j + 1)) & 1
-                    fa[F_GAINS + j] = g[j]
-                _metrics(m, fa, ia, i, k, t, e, q, st[3], ref_e, pair_slot[i])
+                _accumulate(m, fa, ia, i, k, t, e, q, st[3], tau, tau_h, saturated, fresh, bits, g, ref_e, pair_slot[i])
             if ref_slot[i] >= 0:
                 ref_e[ref_slot[i], k] = e
-            j = rec_slot[i]
-            if j >= 0:
-                vals = (t, q_des, q, st[2], st[3], proxy, tau, g[0], g[1], g[2], tau_h, main, 1.0 * bits,
-                        1.0 if saturated else 0.0, 0.0 if fresh else 1.0, 1.0 if tripped else 0.0)  # fmt: skip
-                for ci in range(len(vals)):
-                    rec[ci, j, k] = vals[ci]
             sent = tau if math.isfinite(tau) else 0.0
             limit = p.torque_limit[i]
             sent = limit if sent > limit else (-limit if sent < -limit else sent)
-            last_tau = sent
+            sv[S_LAST_TAU] = sent
             _actuate(sn, i, k, sent, buf, lag, tau_h, drives)
+            j = rec_slot[i]
             if j >= 0:
-                rec[N_SERIES - 1, j, k] = lag[0]
+                vals = (t, q_des, q, st[2], st[3], proxy, tau, g[0], g[1], g[2], tau_h, emg_mv, 1.0 * bits,
+                        1.0 if saturated else 0.0, 0.0 if fresh else 1.0, sv[S_TRIPPED], lag[0])  # fmt: skip
+                for ci in range(N_SERIES):
+                    rec[ci, j, k] = vals[ci]
             for j2 in range(substeps):
                 q, qd = parts.plant_substep(p, i, q, qd, drives[j2], karnopp)
             if not (math.isfinite(q) and math.isfinite(qd)):
                 ia[I_DIVERGED] = 1
-        ia[I_TRIPPED] = 1 if tripped else 0
-        fa[F_TRIP_T] = trip_t
+        ia[I_TRIPPED] = 1 if sv[S_TRIPPED] != 0.0 else 0
+        fa[F_TRIP_T] = sv[S_TRIP_T]
         facc[i, :] = fa
         iacc[i, :] = ia
 
