@@ -96,6 +96,11 @@ def pack_wearer(cases: Sequence[BatchCase], dt_s: float, duration_s: float, seed
     )
 
 
+def _filter_alpha(cutoff_hz: float, dt_s: float) -> float:
+    """Gain of the velocity low-pass as :func:`~control_core.plant.measure_step` computes it (0: off)."""
+    return dt_s / (dt_s + 1.0 / (2.0 * math.pi * cutoff_hz)) if cutoff_hz > 0.0 else 0.0
+
+
 def pack_sensor(cases: Sequence[BatchCase], dt_s: float, substeps: int, n_steps: int, seed: int) -> SensorArrays:
     """Encoder, noise, backlash, CAN and actuator arrays, with the random draws they need."""
     n = len(cases)
@@ -135,13 +140,9 @@ def pack_sensor(cases: Sequence[BatchCase], dt_s: float, substeps: int, n_steps:
         for i, d in enumerate(dev):
             if d != first[int(groups[i])]:
                 raise ValueError(f"case {i}: cases of one noise group must share their non-idealities")
-    alpha = []
-    for c in cases:
-        cutoff = c.encoder.velocity_cutoff_hz
-        alpha.append(dt_s / (dt_s + 1.0 / (2.0 * math.pi * cutoff)) if cutoff > 0.0 else 0.0)
     return SensorArrays(
         res=np.asarray([c.encoder.resolution_rad for c in cases], dtype=np.float64),
-        alpha=np.asarray(alpha, dtype=np.float64),
+        alpha=np.asarray([_filter_alpha(c.encoder.velocity_cutoff_hz, dt_s) for c in cases], dtype=np.float64),
         backlash_half=np.asarray([0.5 * d.backlash_rad for d in dev], dtype=np.float64),
         delay_steps=np.asarray([round(d.actuator_delay_s / dt_s) for d in dev], dtype=np.int64),
         lag_alpha=np.asarray(

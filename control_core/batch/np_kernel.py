@@ -13,7 +13,7 @@ import numpy as np
 
 from control_core.batch import np_device as dev
 from control_core.batch import np_laws as laws
-from control_core.batch.arrays import BoolArray, FloatArray, IntArray, Packed
+from control_core.batch.arrays import BoolArray, FloatArray, IntArray, Packed, SensorArrays
 from control_core.batch.result import SERIES_NAMES, Accumulators, new_accumulators
 
 BLOCK = 256
@@ -150,9 +150,7 @@ def run(pk: Packed, n_steps: int, dt_s: float, substeps: int, record: IntArray) 
     )
     safety_on = bool(np.any(pk.safety.enabled))
     can = sn.stale.size > 1
-    max_delay = int(sn.delay_steps.max(initial=0))
-    delay_buf = np.zeros((max_delay + 1, n))
-    rows = np.arange(n)
+    delay_buf = np.zeros((int(sn.delay_steps.max(initial=0)) + 1, n))
     lag_on = bool(np.any(sn.lag_alpha > 0.0))
     tau_act = np.zeros(n)
     last_tau = np.zeros(n)
@@ -169,11 +167,7 @@ def run(pk: Packed, n_steps: int, dt_s: float, substeps: int, record: IntArray) 
             if k == 0:
                 st = st._replace(e_prev=q_des - s.seen_q)
             st, out = law_step(pk, st, q_des, s.seen_q, dt_s)
-            act_main = laws.activation(pk.wearer, act_main, emg_blk[k - k0])
-            tau_h = pk.wearer.gain * act_main
-            if pk.wearer.any_opposite:
-                act_opp = laws.activation(pk.wearer, act_opp, opp_blk[k - k0])
-                tau_h = tau_h - pk.wearer.gain * act_opp
+            act_main, act_opp, tau_h = _wearer(pk, act_main, act_opp, emg_blk[k - k0], opp_blk[k - k0])
             active = ~sup.tripped
             tau = out.torque
             if safety_on:
@@ -184,28 +178,17 @@ def run(pk: Packed, n_steps: int, dt_s: float, substeps: int, record: IntArray) 
                     tau = np.where(sup.tripped, dev.safe_stop(pk.safety, sup, t, s.seen_v), tau)
             e = q_des - q
             accumulate(pk, acc, k, t, active, e, q, s.seen_v, tau, out, st.gains, tau_h, fresh)
-            if record.shape[0]:
-                g = st.gains
-                cols = (q_des, q, s.seen_q, s.seen_v, out.proxy, tau, g[:, 0], g[:, 1], g[:, 2], tau_h,
-                        emg_blk[k - k0], out.bits, out.saturated, ~fresh, sup.tripped)  # fmt: skip
-                rec[0, :, k] = t
-                for ci, col in enumerate(cols):
-                    rec[ci + 1, :, k] = col[record]
             sent = np.where(np.isfinite(tau), tau, 0.0)
             sent = np.minimum(np.maximum(sent, -p.torque_limit), p.torque_limit)
             last_tau = sent
-            command = sent
-            if max_delay:
-                delay_buf[k % (max_delay + 1)] = sent
-                command = delay_buf[(k - sn.delay_steps) % (max_delay + 1), rows]
-                command = np.where(k >= sn.delay_steps, command, 0.0)
-            if lag_on:
-                tau_act, drives = dev.lagged_drives(tau_act, command, sn.lag_alpha, tau_h, substeps)
-            else:
-                tau_act = command
-                drives = [command + tau_h] * substeps
+            tau_act, drives = _actuate(sn, k, sent, delay_buf, tau_act, tau_h, substeps, lag_on)
             if record.shape[0]:
-                rec[-1, :, k] = tau_act[record]
+                g = st.gains
+                cols = (q_des, q, s.seen_q, s.seen_v, out.proxy, tau, g[:, 0], g[:, 1], g[:, 2], tau_h,
+                        emg_blk[k - k0], out.bits, out.saturated, ~fresh, sup.tripped, tau_act)  # fmt: skip
+                rec[0, :, k] = t
+                for ci, col in enumerate(cols):
+                    rec[ci + 1, :, k] = col[record]
             with np.errstate(all="ignore"):
                 q, qd = dev.plant_substeps(p, q, qd, drives, karnopp, any_t, any_k)
             bad = ~(np.isfinite(q) & np.isfinite(qd))
@@ -213,6 +196,34 @@ def run(pk: Packed, n_steps: int, dt_s: float, substeps: int, record: IntArray) 
                 acc.diverged[bad] = True
     _close(acc, sup)
     return acc, rec
+
+
+def _wearer(
+    pk: Packed, act_main: FloatArray, act_opp: FloatArray, emg_mv: FloatArray, opp_mv: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Activations of the wearer's muscle and of the opposite one, and the wearer's torque."""
+    act_main = laws.activation(pk.wearer, act_main, emg_mv)
+    tau_h = pk.wearer.gain * act_main
+    if pk.wearer.any_opposite:
+        act_opp = laws.activation(pk.wearer, act_opp, opp_mv)
+        tau_h = tau_h - pk.wearer.gain * act_opp
+    return act_main, act_opp, tau_h
+
+
+def _actuate(
+    sn: SensorArrays, k: int, sent: FloatArray, buf: FloatArray, tau_act: FloatArray, tau_h: FloatArray,
+    substeps: int, lag_on: bool,
+) -> tuple[FloatArray, list[FloatArray]]:  # fmt: skip
+    """Delay (ring buffer ``buf``, in place) and torque loop; the joint torque and each sub-step's drive."""
+    command = sent
+    if buf.shape[0] > 1:
+        size = buf.shape[0]
+        buf[k % size] = sent
+        command = buf[(k - sn.delay_steps) % size, np.arange(sent.shape[0])]
+        command = np.where(k >= sn.delay_steps, command, 0.0)
+    if lag_on:
+        return dev.lagged_drives(tau_act, command, sn.lag_alpha, tau_h, substeps)
+    return command, [command + tau_h] * substeps
 
 
 def _close(acc: Accumulators, sup: dev.Supervision) -> None:
