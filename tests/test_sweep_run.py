@@ -157,3 +157,33 @@ def test_cli_refuses_to_mix_sweeps_and_resumes(tmp_path: Path, capsys: pytest.Ca
     other.write_text(SMALL.replace("seed = 11", "seed = 3"), encoding="utf-8")
     assert main(["sweep", "--config", str(other), "--out", str(out), "--quiet", "--resume"]) == 2
     assert "another configuration" in capsys.readouterr().err
+
+
+def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    text = SMALL.replace("cases = 6", "cases = 40").replace("chunk_size = 2", "chunk_size = 4")
+    cfg = tmp_path / "sweep.toml"
+    cfg.write_text(text, encoding="utf-8")
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "orthosis.cli", "sweep", "--config", str(cfg), "--out", str(out), "--quiet"]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 60.0
+        while not list((out / "cases").glob("*.parquet")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    kept = len(list((out / "cases").glob("*.parquet")))
+    assert proc.returncode == 130
+    assert f"interrupted: {kept} of 10 chunks kept" in err and "--resume" in err
+    assert 1 <= kept < 10
+    assert subprocess.run([*argv, "--resume"], env=env, capture_output=True, timeout=120).returncode == 0
+    assert_same_rows(pq.read_table(out / "cases"), run_sweep(parse_config(text), tmp_path / "full").table)
