@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from control_core.batch import BatchCase, simulate_batch
+from control_core.batch import BatchCase, numba_available, simulate_batch
 from control_core.controllers import CONTROLLER_KINDS, ControllerParams, controller_preset
 from control_core.plant import EncoderParams
 from control_core.reproduce import metrics
-from control_core.simulate import SERIES_COLUMNS, SimulationResult
+from control_core.simulate import SERIES_COLUMNS, SimulationResult, simulate
 from control_core.subject import subject_preset
 from control_core.trajectories import BaseTrajectory, SafetyStep, Sine, check_trajectory
 from control_core.validation import ParameterError, require_positive
@@ -208,11 +208,22 @@ def _batch_case(spec: RunSpec, encoder: EncoderParams | None) -> BatchCase:
 def run_batch(
     specs: list[RunSpec], dt_s: float = 0.001, encoder: EncoderParams | None = None
 ) -> list[SimulationResult]:
-    """Simulate runs of one duration together in the batch simulator (same series as :func:`simulate`)."""
+    """Simulate runs of one duration together (same series as :func:`simulate`).
+
+    With numba the batch simulator's compiled kernel runs them all at once; without it the
+    scalar :func:`simulate` runs them one by one (the batch simulator's numpy back end is
+    slower than the scalar loop for a handful of cases).
+    """
     cases = [_batch_case(spec, encoder) for spec in specs]
     duration = specs[0].trajectory.duration_s
     if any(spec.trajectory.duration_s != duration for spec in specs):
         raise ValueError("runs of one batch must share their duration")
+    if not numba_available():
+        return [
+            simulate(c.plant, c.controller, s.trajectory, dt_s=dt_s, wearer=c.wearer, encoder=c.encoder,
+                     initial_velocity_rad_s=c.initial_velocity_rad_s)
+            for c, s in zip(cases, specs, strict=True)
+        ]  # fmt: skip
     batch = simulate_batch(cases, duration_s=duration, dt_s=dt_s, record=range(len(cases)))
     results = []
     for i, case in enumerate(cases):
