@@ -189,3 +189,17 @@ def test_both_back_ends_agree_with_every_nonideality_on() -> None:
         np.testing.assert_allclose(a.series[i]["q_rad"], b.series[i]["q_rad"], atol=TOLERANCE_RAD, rtol=0)
     for name, values in a.metrics.items():
         np.testing.assert_allclose(values, b.metrics[name], atol=1e-9, rtol=1e-9, err_msg=name)
+
+
+def test_reproduction_runs_are_the_same_with_and_without_the_compiled_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
+    from control_core.reproduce import experiments
+
+    if not numba_available():
+        pytest.skip("no numba")
+    specs = [s for s in experiments.plan_runs(experiments.ReproductionConfig()) if s.experiment == "disturbance"]
+    batched = experiments.run_batch(specs)
+    monkeypatch.setattr(experiments, "numba_available", lambda: False)
+    scalar = experiments.run_batch(specs)
+    for b, s in zip(batched, scalar, strict=True):
+        np.testing.assert_allclose(b["q_rad"], s["q_rad"], atol=TOLERANCE_RAD, rtol=0)
+        assert b.gain_limit_hits == s.gain_limit_hits
