@@ -1,7 +1,7 @@
 """The ``orthosis`` console script.
 
-Commands: ``serve``, ``demo``, ``sessions``, ``reproduce``, ``simulate`` (one module
-each in :mod:`orthosis.commands`). Every command's handler takes the parsed arguments
+Commands: ``serve``, ``demo``, ``sessions``, ``reproduce``, ``simulate``, ``sweep`` (one
+module each in :mod:`orthosis.commands`). Every command's handler takes the parsed arguments
 and returns an exit code. Bad parameters print ``error: <field>: <reason>`` on stderr
 and exit with status 2; no traceback is shown for them.
 """
@@ -15,13 +15,13 @@ from collections.abc import Callable, Sequence
 from typing import NoReturn
 
 from control_core.validation import ParameterError
-from orthosis.commands import demo, reproduce, serve, sessions, simulate
+from orthosis.commands import demo, reproduce, serve, sessions, simulate, sweep
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
 
-COMMANDS = (serve, demo, sessions, reproduce, simulate)
+COMMANDS = (serve, demo, sessions, reproduce, simulate, sweep)
 """The command modules, in the order ``--help`` lists them."""
 
 Handler = Callable[[argparse.Namespace], int]
