@@ -1,0 +1,199 @@
+"""Identification of eq. 1 from pendulum trials or a tracking session.
+
+Steps: check every segment (:mod:`~control_core.identification.checks`), regress on
+filtered derivatives (:mod:`~control_core.identification.regression`), refine by
+simulation error (:mod:`~control_core.identification.refine`), refuse a fit whose VAF
+is below ``min_vaf_percent``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from control_core.identification.checks import check_release, check_torque_segment
+from control_core.identification.errors import IdentificationError
+from control_core.identification.model import LOWER_BOUNDS, PARAM_NAMES, REFLEX_NAMES, UPPER_BOUNDS
+from control_core.identification.options import IdentificationOptions
+from control_core.identification.refine import make_windows, refine, simulate_windows, vaf_percent
+from control_core.identification.regression import regress
+from control_core.identification.result import SCALE_SOURCES, IdentificationResult
+from control_core.pendulum.recorded import PendulumTrialData, Segment
+
+DEFAULT_OPTIONS = IdentificationOptions()
+
+
+def identify_segments(
+    releases: Sequence[Segment],
+    scale_segments: Sequence[Segment],
+    scale_source: str,
+    *,
+    inertia_kgm2: float | None = None,
+    options: IdentificationOptions = DEFAULT_OPTIONS,
+) -> IdentificationResult:
+    """Fit eq. 1 to free swings plus the segments that carry the scale.
+
+    Args:
+        releases: Free swings (may be empty for a tracking session alone).
+        scale_segments: Segments with known torque (ignored when ``inertia_kgm2`` is
+            the scale).
+        scale_source: One of :data:`SCALE_SOURCES`.
+        inertia_kgm2: The anthropometric J (required for "anthropometric J").
+        options: Checks, filter and fit settings.
+
+    Raises:
+        IdentificationError: Bad data (see :mod:`~control_core.identification.checks`),
+            no scale, an ill-posed regression, or a VAF below ``min_vaf_percent``.
+    """
+    began = time.perf_counter()
+    if scale_source not in SCALE_SOURCES:
+        raise IdentificationError(f"unknown scale source {scale_source!r} (known: {', '.join(SCALE_SOURCES)})")
+    fixed_j = scale_source == "anthropometric J"
+    if fixed_j and (inertia_kgm2 is None or not inertia_kgm2 > 0.0):
+        raise IdentificationError("the anthropometric J is missing or not positive")
+    scale = [] if fixed_j else list(scale_segments)
+    if not releases and not scale:
+        raise IdentificationError("no data: neither a free swing nor a segment with known torque")
+    if not fixed_j and not scale:
+        raise IdentificationError(f"the scale source is the {scale_source}, but no such segment was given")
+    periods = [check_release(s, options) for s in releases]
+    periods += [check_torque_segment(s, options) for s in scale]
+    dt = _common_period(periods, options)
+    segments = [*releases, *scale]
+    regression = regress(segments, dt, options, inertia_kgm2=inertia_kgm2 if fixed_j else None)
+    start = _start_values(regression, segments)
+    free = [n for n in PARAM_NAMES if not (fixed_j and n == "J")]
+    if options.fit_reflex:
+        free += list(REFLEX_NAMES)
+    if not options.refine:
+        return _regression_only(regression, start, segments, dt, scale_source, options, began)
+    fit = refine(start, free, make_windows(segments, dt, options), dt, options)
+    _check_vaf(fit.vaf_percent, options)
+    _check_physical(fit.params)
+    std: dict[str, float | None] = {n: fit.std_errors.get(n) for n in fit.params}
+    return IdentificationResult(
+        params=fit.params,
+        std_errors=std,
+        vaf_percent=fit.vaf_percent,
+        scale_source=scale_source,
+        n_samples=fit.n_samples,
+        regression=regression,
+        rms_error_rad=fit.rms_error_rad,
+        n_segments=len(segments),
+        nfev=fit.nfev,
+        fit_time_s=time.perf_counter() - began,
+    )
+
+
+def _common_period(periods: Sequence[float], options: IdentificationOptions) -> float:
+    dt = float(np.median(periods))
+    if any(abs(p - dt) > options.max_dt_jitter * dt for p in periods):
+        raise IdentificationError(f"segments are sampled at different periods: {sorted(set(periods))}")
+    return dt
+
+
+def _start_values(regression: Mapping[str, float], segments: Sequence[Segment]) -> dict[str, float]:
+    """The regression clipped into the parameter bounds (a start for the refinement)."""
+    start = dict(regression)
+    if not math.isfinite(start["q_r"]):
+        start["q_r"] = float(np.mean([s.angle_rad[-1] for s in segments]))
+    for name, value in start.items():
+        if not math.isfinite(value):
+            raise IdentificationError(f"the regression gives a non-finite {name}")
+        start[name] = min(max(value, LOWER_BOUNDS[name]), UPPER_BOUNDS[name])
+    return start
+
+
+def _check_physical(params: Mapping[str, float]) -> None:
+    """Refuse a fit that ran into the lower bound of a physically positive parameter."""
+    for name in ("J", "tau_g"):
+        if params[name] <= LOWER_BOUNDS[name] * 1.01 + 1e-6:
+            raise IdentificationError(
+                f"the fit drove {name} to its lower bound ({params[name]:.4g}): eq. 1 does not describe the data "
+                "(an unmodelled reflex or a disturbed swing?)"
+            )
+
+
+def _check_vaf(vaf: float, options: IdentificationOptions) -> None:
+    if not vaf >= options.min_vaf_percent:
+        raise IdentificationError(
+            f"the model accounts for only {vaf:.1f} % of the angle's variance "
+            f"(at least {options.min_vaf_percent:g} % needed): the data do not follow eq. 1"
+        )
+
+
+def _regression_only(
+    regression: dict[str, float],
+    start: dict[str, float],
+    segments: Sequence[Segment],
+    dt: float,
+    scale_source: str,
+    options: IdentificationOptions,
+    began: float,
+) -> IdentificationResult:
+    windows = make_windows(segments, dt, options)
+    simulated = simulate_windows(start, windows, dt, options)
+    idx = [i for i, w in enumerate(windows) if w.is_release] or list(range(len(windows)))
+    measured = np.concatenate([windows[i].measured_rad for i in idx])
+    vaf = vaf_percent(measured, np.concatenate([simulated[i] for i in idx]))
+    _check_vaf(vaf, options)
+    _check_physical(start)
+    residual = measured - np.concatenate([simulated[i] for i in idx])
+    return IdentificationResult(
+        params=start,
+        std_errors={n: None for n in start},
+        vaf_percent=vaf,
+        scale_source=scale_source,
+        n_samples=int(measured.size),
+        regression=regression,
+        rms_error_rad=float(np.sqrt(np.mean(residual**2))),
+        n_segments=len(segments),
+        nfev=0,
+        fit_time_s=time.perf_counter() - began,
+    )
+
+
+def identify_pendulum(
+    trials: Sequence[PendulumTrialData],
+    *,
+    scale: str | None = None,
+    inertia_kgm2: float | None = None,
+    tracking: Segment | None = None,
+    options: IdentificationOptions = DEFAULT_OPTIONS,
+) -> IdentificationResult:
+    """Fit eq. 1 to the free swings of pendulum trials.
+
+    Args:
+        trials: Trials from :func:`control_core.pendulum.recorded.pendulum_trials`.
+        scale: Where the scale comes from (:data:`SCALE_SOURCES`). None chooses: the
+            anthropometric J when ``inertia_kgm2`` is given, else the tracking session
+            when ``tracking`` is given, else the trials' known-torque segments.
+        inertia_kgm2: Anthropometric J (for ``scale="anthropometric J"``).
+        tracking: A tracking session's segment (for ``scale="tracking session"``).
+        options: Checks, filter and fit settings.
+
+    Raises:
+        IdentificationError: See :func:`identify_segments`; also no trial.
+    """
+    if not trials:
+        raise IdentificationError("no pendulum trial in the data")
+    if scale is None:
+        scale = (
+            "anthropometric J"
+            if inertia_kgm2 is not None
+            else ("tracking session" if tracking is not None else "known-torque segment")
+        )
+    releases = [t.release for t in trials]
+    if scale == "known-torque segment":
+        missing = [t.trial + 1 for t in trials if t.known_torque is None]
+        if missing:
+            raise IdentificationError(f"trial(s) {missing} have no recorded lift/hold to fix the scale")
+        scale_segments = [t.known_torque for t in trials if t.known_torque is not None]
+    elif scale == "tracking session":
+        scale_segments = [] if tracking is None else [tracking]
+    else:
+        scale_segments = []
+    return identify_segments(releases, scale_segments, scale, inertia_kgm2=inertia_kgm2, options=options)

@@ -1,0 +1,174 @@
+"""The model that is fitted: eq. 1 (plus an optional stretch reflex), simulated fast.
+
+``J q'' = -tau_g cos q - A tanh(q'/eps) - B q' - K (q - q_r) + tau + tau_reflex``
+
+The parameter vector is :data:`PARAM_NAMES` (SI units), optionally followed by
+:data:`REFLEX_NAMES` (gain in N m s/rad and threshold in rad/s of the reflex of
+:mod:`control_core.reflex`; its delay and activation time stay fixed). The simulator
+is semi-implicit Euler with ``substeps`` steps per sample, the torque held over each
+sample, and the reflex stepped once per sample on the simulated state, as in the
+offline pendulum session. Sample ``k`` of the output is the angle at ``t_k``, before
+the torque of sample ``k`` acts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import numpy.typing as npt
+
+from control_core.reflex import ReflexParams
+
+FloatArray = npt.NDArray[np.float64]
+
+PARAM_NAMES: tuple[str, ...] = ("J", "tau_g", "A", "B", "K", "q_r")
+"""Parameters of eq. 1, in the paper's symbols."""
+
+REFLEX_NAMES: tuple[str, ...] = ("reflex_gain", "reflex_threshold")
+"""Reflex parameters fitted on request."""
+
+PARAM_UNITS: dict[str, str] = {
+    "J": "kg m^2",
+    "tau_g": "N m",
+    "A": "N m",
+    "B": "N m s/rad",
+    "K": "N m/rad",
+    "q_r": "rad",
+    "reflex_gain": "N m s/rad",
+    "reflex_threshold": "rad/s",
+}
+
+LOWER_BOUNDS: dict[str, float] = {
+    "J": 1e-3,
+    "tau_g": 0.0,
+    "A": 0.0,
+    "B": 0.0,
+    "K": 0.0,
+    "q_r": -math.pi,
+    "reflex_gain": 0.0,
+    "reflex_threshold": 0.0,
+}
+UPPER_BOUNDS: dict[str, float] = {
+    "J": 10.0,
+    "tau_g": 200.0,
+    "A": 20.0,
+    "B": 50.0,
+    "K": 100.0,
+    "q_r": math.pi,
+    "reflex_gain": 50.0,
+    "reflex_threshold": 5.0,
+}
+
+DIVERGED_RAD = 1e3
+"""Angle magnitude at which a candidate model counts as diverged (the rest is filled)."""
+
+
+def reflex_with(base: ReflexParams, gain_nm_s_rad: float, threshold_rad_s: float) -> ReflexParams:
+    """``base`` with a new gain and threshold (kept within the reflex's valid domain)."""
+    return replace(base, gain_nm_s_rad=max(0.0, gain_nm_s_rad), threshold_rad_s=max(0.0, threshold_rad_s))
+
+
+def simulate_angles(
+    params: dict[str, float],
+    q0_rad: float,
+    v0_rad_s: float,
+    torque_nm: FloatArray,
+    dt_s: float,
+    *,
+    substeps: int = 1,
+    coulomb_smoothing_rad_s: float = 0.02,
+    reflex: ReflexParams | None = None,
+) -> FloatArray:
+    """Simulated angle at every sample of a segment.
+
+    Args:
+        params: Values of :data:`PARAM_NAMES` (and of :data:`REFLEX_NAMES` when
+            ``reflex`` is given).
+        q0_rad: Angle at the first sample.
+        v0_rad_s: Velocity at the first sample.
+        torque_nm: Torque acting over each sample.
+        dt_s: Sample period.
+        substeps: Integration steps per sample.
+        coulomb_smoothing_rad_s: eps of ``tanh(q'/eps)``.
+        reflex: Reflex whose delay and activation are used (gain and threshold from
+            ``params``); None for the passive model.
+
+    Returns:
+        The angles; a diverging candidate's remaining samples are set to
+        :data:`DIVERGED_RAD`.
+    """
+    taus = torque_nm.tolist()
+    if reflex is None:
+        return _simulate_passive(params, q0_rad, v0_rad_s, taus, dt_s, substeps, coulomb_smoothing_rad_s)
+    rparams = reflex_with(reflex, params["reflex_gain"], params["reflex_threshold"])
+    return _simulate_reflex(params, rparams, q0_rad, v0_rad_s, taus, dt_s, substeps, coulomb_smoothing_rad_s)
+
+
+def _simulate_passive(
+    params: dict[str, float], q0: float, v0: float, taus: list[float], dt_s: float, substeps: int, eps: float
+) -> FloatArray:
+    inv_j = 1.0 / params["J"]
+    tau_g, a_c, b, k, q_r = params["tau_g"], params["A"], params["B"], params["K"], params["q_r"]
+    h = dt_s / substeps
+    inv_eps = 1.0 / eps
+    cos, tanh = math.cos, math.tanh
+    out = [DIVERGED_RAD] * len(taus)
+    q, v = float(q0), float(v0)
+    for i, u in enumerate(taus):
+        if not abs(q) < DIVERGED_RAD:
+            break
+        out[i] = q
+        for _ in range(substeps):
+            v += h * inv_j * (u - tau_g * cos(q) - a_c * tanh(v * inv_eps) - b * v - k * (q - q_r))
+            q += h * v
+    return np.asarray(out, dtype=np.float64)
+
+
+def _simulate_reflex(
+    params: dict[str, float],
+    reflex: ReflexParams,
+    q0: float,
+    v0: float,
+    taus: list[float],
+    dt_s: float,
+    substeps: int,
+    eps: float,
+) -> FloatArray:
+    """The passive loop plus :func:`control_core.reflex.reflex_step`, inlined.
+
+    The delay line is a ring buffer here instead of the step function's tuple; the
+    arithmetic is the same (a test holds the two against each other).
+    """
+    inv_j = 1.0 / params["J"]
+    tau_g, a_c, b, k, q_r = params["tau_g"], params["A"], params["B"], params["K"], params["q_r"]
+    h = dt_s / substeps
+    inv_eps = 1.0 / eps
+    cos, tanh = math.cos, math.tanh
+    gain, threshold, cap = reflex.gain_nm_s_rad, reflex.threshold_rad_s, reflex.max_torque_nm
+    decay = math.exp(-dt_s / reflex.activation_time_s) if reflex.activation_time_s > 0.0 else 0.0
+    n_delay = reflex.delay_ticks(dt_s)
+    ring = [0.0] * n_delay
+    head = 0
+    activation = 0.0
+    out = [DIVERGED_RAD] * len(taus)
+    q, v = float(q0), float(v0)
+    for i, u in enumerate(taus):
+        if not abs(q) < DIVERGED_RAD:
+            break
+        out[i] = q
+        if n_delay:
+            delayed = ring[head]
+            ring[head] = -v
+            head = head + 1 if head + 1 < n_delay else 0
+        else:
+            delayed = -v
+        excess = delayed - threshold
+        drive = min(gain * excess, cap) if excess > 0.0 else 0.0
+        activation = drive + (activation - drive) * decay
+        u += activation
+        for _ in range(substeps):
+            v += h * inv_j * (u - tau_g * cos(q) - a_c * tanh(v * inv_eps) - b * v - k * (q - q_r))
+            q += h * v
+    return np.asarray(out, dtype=np.float64)

@@ -1,0 +1,245 @@
+"""Second estimate: simulation-error refinement with ``scipy.optimize.least_squares``.
+
+Each free swing (and each known-torque segment) is simulated from its measured start
+with the candidate parameters and the recorded torque; a tracking session is cut into
+windows of ``tracking_window_s``, each simulated from the measured (filtered) state at
+its start, so that a drifting simulation cannot dominate. The residual is simulated
+minus measured angle over every sample.
+
+Standard errors come from the Jacobian at the solution, ``sqrt(diag(s^2 (J^T J)^-1))``
+with ``s^2`` the residual variance. Simulation errors are strongly correlated in time,
+so these are lower bounds of the real uncertainty; compare trials for a realistic
+spread. The variance accounted for is ``VAF = 100 (1 - var(e) / var(q))`` over the free
+swings (over all windows when there is none).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import least_squares
+
+from control_core.identification.model import LOWER_BOUNDS, UPPER_BOUNDS, simulate_angles
+from control_core.identification.options import IdentificationOptions
+from control_core.identification.regression import derivatives
+from control_core.pendulum.recorded import Segment
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class Window:
+    """A piece of a segment simulated on its own.
+
+    Attributes:
+        q0_rad: Measured angle at its first sample.
+        v0_rad_s: Filtered velocity at its first sample.
+        torque_nm: Torque acting over each sample.
+        measured_rad: Measured angle at each sample.
+        is_release: Part of a free swing (counted in the VAF).
+    """
+
+    q0_rad: float
+    v0_rad_s: float
+    torque_nm: FloatArray
+    measured_rad: FloatArray
+    is_release: bool
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """Outcome of the refinement."""
+
+    params: dict[str, float]
+    std_errors: dict[str, float]
+    vaf_percent: float
+    rms_error_rad: float
+    n_samples: int
+    nfev: int
+
+
+def make_windows(segments: Sequence[Segment], dt_s: float, options: IdentificationOptions) -> list[Window]:
+    """Windows of the segments (tracking segments cut, the others whole)."""
+    windows: list[Window] = []
+    for seg in segments:
+        _, qd, _ = derivatives(seg, dt_s, options)
+        n = len(seg)
+        step = n if seg.kind != "tracking" else max(2, round(options.tracking_window_s / dt_s))
+        for start in range(0, n - 1, step):
+            stop = min(n, start + step)
+            if stop - start < 2:
+                continue
+            windows.append(
+                Window(
+                    q0_rad=float(seg.angle_rad[start]),
+                    v0_rad_s=float(qd[start]),
+                    torque_nm=seg.torque_nm[start:stop],
+                    measured_rad=seg.angle_rad[start:stop],
+                    is_release=seg.kind == "release",
+                )
+            )
+    return windows
+
+
+def simulate_windows(
+    params: dict[str, float], windows: Sequence[Window], dt_s: float, options: IdentificationOptions
+) -> list[FloatArray]:
+    """Simulated angles of every window from its measured start."""
+    return [_sim_window(params, w, w.q0_rad, w.v0_rad_s, dt_s, options) for w in windows]
+
+
+def vaf_percent(measured: FloatArray, simulated: FloatArray) -> float:
+    """Variance accounted for, in percent (100 is a perfect fit)."""
+    var = float(np.var(measured))
+    if var == 0.0:
+        return 0.0
+    return 100.0 * (1.0 - float(np.var(measured - simulated)) / var)
+
+
+def _sim_window(
+    params: dict[str, float], w: Window, q0: float, v0: float, dt_s: float, options: IdentificationOptions
+) -> FloatArray:
+    return simulate_angles(
+        params,
+        q0,
+        v0,
+        w.torque_nm,
+        dt_s,
+        substeps=options.substeps,
+        coulomb_smoothing_rad_s=options.coulomb_smoothing_rad_s,
+        reflex=options.reflex if options.fit_reflex else None,
+    )
+
+
+class _Problem:
+    """Residuals and a finite-difference Jacobian that knows its sparsity.
+
+    The unknowns are the model parameters ``free`` followed by the initial velocity of
+    every window (a nuisance value: the filtered velocity at a segment's edge is noisy,
+    and a wrong start would bias the model; the initial angle is the measured one). A
+    model parameter moves every window; a window's initial velocity moves only that
+    window, so its Jacobian column costs one window's simulation.
+    """
+
+    def __init__(
+        self,
+        start: dict[str, float],
+        free: Sequence[str],
+        windows: Sequence[Window],
+        dt_s: float,
+        options: IdentificationOptions,
+    ) -> None:
+        self.start, self.names, self.windows = dict(start), list(free), list(windows)
+        self.dt_s, self.options = dt_s, options
+        self.p = len(self.names)
+        sizes = [w.measured_rad.size for w in self.windows]
+        self.offsets = np.concatenate(([0], np.cumsum(sizes)))
+        self.measured = np.concatenate([w.measured_rad for w in self.windows])
+        self._cache: tuple[bytes, list[FloatArray]] | None = None
+
+    def bounds(self) -> tuple[FloatArray, FloatArray]:
+        lower = [LOWER_BOUNDS[n] for n in self.names]
+        upper = [UPPER_BOUNDS[n] for n in self.names]
+        lower += [w.v0_rad_s - 1.0 for w in self.windows]
+        upper += [w.v0_rad_s + 1.0 for w in self.windows]
+        return np.array(lower), np.array(upper)
+
+    def x0(self) -> FloatArray:
+        lower, upper = self.bounds()
+        span = upper - lower
+        x = [self.start[n] for n in self.names] + [w.v0_rad_s for w in self.windows]
+        return np.asarray(np.clip(np.array(x), lower + 1e-6 * span, upper - 1e-6 * span), dtype=np.float64)
+
+    def params(self, x: FloatArray) -> dict[str, float]:
+        p = dict(self.start)
+        p.update(zip(self.names, (float(v) for v in x[: self.p]), strict=True))
+        return p
+
+    def simulate(self, x: FloatArray) -> list[FloatArray]:
+        key = x.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        params = self.params(x)
+        sims = [
+            _sim_window(params, w, w.q0_rad, float(x[self.p + i]), self.dt_s, self.options)
+            for i, w in enumerate(self.windows)
+        ]
+        self._cache = (key, sims)
+        return sims
+
+    def residuals(self, x: FloatArray) -> FloatArray:
+        return np.asarray(np.concatenate(self.simulate(x)) - self.measured, dtype=np.float64)
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        base = np.concatenate(self.simulate(x))
+        lower, upper = self.bounds()
+        jac = np.zeros((base.size, x.size))
+        for j in range(self.p):
+            xj, h = _stepped(x, j, lower, upper)
+            params = self.params(xj)
+            moved = [
+                _sim_window(params, w, w.q0_rad, float(x[self.p + i]), self.dt_s, self.options)
+                for i, w in enumerate(self.windows)
+            ]
+            jac[:, j] = (np.concatenate(moved) - base) / h
+        params = self.params(x)
+        for i, w in enumerate(self.windows):
+            rows = slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+            col = self.p + i
+            xk, h = _stepped(x, col, lower, upper)
+            moved_w = _sim_window(params, w, w.q0_rad, float(xk[col]), self.dt_s, self.options)
+            jac[rows, col] = (moved_w - base[rows]) / h
+        return jac
+
+
+def _stepped(x: FloatArray, j: int, lower: FloatArray, upper: FloatArray) -> tuple[FloatArray, float]:
+    """``x`` with element ``j`` moved by a small step inside the bounds, and the signed step."""
+    h = 1e-6 * max(abs(float(x[j])), 1e-2)
+    if x[j] + h > upper[j]:
+        h = -h
+    moved = x.copy()
+    moved[j] += h
+    return moved, h
+
+
+def refine(
+    start: dict[str, float],
+    free: Sequence[str],
+    windows: Sequence[Window],
+    dt_s: float,
+    options: IdentificationOptions,
+) -> RefineResult:
+    """Minimise the simulation error over the ``free`` parameters, from ``start``."""
+    problem = _Problem(start, free, windows, dt_s, options)
+    fit = least_squares(
+        problem.residuals,
+        problem.x0(),
+        jac=problem.jacobian,
+        bounds=problem.bounds(),
+        x_scale="jac",
+        max_nfev=options.max_nfev,
+    )
+    params = problem.params(fit.x)
+    simulated = problem.simulate(fit.x)
+    release = [i for i, w in enumerate(windows) if w.is_release] or list(range(len(windows)))
+    vaf = vaf_percent(
+        np.concatenate([windows[i].measured_rad for i in release]), np.concatenate([simulated[i] for i in release])
+    )
+    m, n_unknowns = fit.fun.size, fit.x.size
+    s2 = 2.0 * float(fit.cost) / max(1, m - n_unknowns)
+    try:
+        cov = np.linalg.inv(fit.jac.T @ fit.jac) * s2
+        se = np.sqrt(np.clip(np.diag(cov)[: problem.p], 0.0, None))
+    except np.linalg.LinAlgError:
+        se = np.full(problem.p, np.inf)
+    return RefineResult(
+        params=params,
+        std_errors={n: float(v) for n, v in zip(problem.names, se, strict=True)},
+        vaf_percent=vaf,
+        rms_error_rad=float(np.sqrt(np.mean(fit.fun**2))),
+        n_samples=int(m),
+        nfev=int(fit.nfev),
+    )
