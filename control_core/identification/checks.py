@@ -95,7 +95,7 @@ def check_release(segment: Segment, options: IdentificationOptions) -> float:
     """Checks of a free swing on top of :func:`check_samples`; returns the sample period.
 
     Refused also: shorter than ``min_release_s``, commanded torque not zero, a flat
-    trace, fewer than ``min_reversals`` direction reversals.
+    trace, fewer direction reversals than ``options.reversals_required``.
     """
     dt = check_samples(segment, options)
     name = _name(segment)
@@ -115,10 +115,11 @@ def check_release(segment: Segment, options: IdentificationOptions) -> float:
             f"flat trace: {name} moves by only {span:.4f} rad (at least {options.min_swing_rad:g})"
         )
     reversals = len(turning_points(segment.angle_rad, options.reversal_threshold_rad))
-    if reversals < options.min_reversals:
+    needed = options.reversals_required
+    if reversals < needed:
         raise IdentificationError(
             f"too few oscillations to fit: {name} has {reversals} direction reversal(s) larger than "
-            f"{options.reversal_threshold_rad:g} rad (at least {options.min_reversals} needed)"
+            f"{options.reversal_threshold_rad:g} rad (at least {needed} needed)"
         )
     return dt
 

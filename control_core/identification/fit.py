@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -60,6 +61,7 @@ def identify_segments(
     if not fixed_j and not scale:
         raise IdentificationError(f"the scale source is the {scale_source}, but no such segment was given")
     periods = [check_release(s, options) for s in releases]
+    releases = [trim_release(s, options) for s in releases]
     periods += [check_torque_segment(s, options) for s in scale]
     dt = _common_period(periods, options)
     segments = [*releases, *scale]
@@ -85,6 +87,27 @@ def identify_segments(
         n_segments=len(segments),
         nfev=fit.nfev,
         fit_time_s=time.perf_counter() - began,
+    )
+
+
+def trim_release(segment: Segment, options: IdentificationOptions) -> Segment:
+    """A free swing cut ``trim_margin_s`` after it last left ``trim_band_rad`` of its final angle."""
+    q = segment.angle_rad
+    dt = segment.duration_s / max(1, len(segment) - 1)
+    tail = max(1, round(options.trim_margin_s / dt))
+    final = float(np.mean(q[-tail:]))
+    outside = np.flatnonzero(np.abs(q - final) > options.trim_band_rad)
+    stop = min(len(segment), (int(outside[-1]) if outside.size else 0) + tail + 1)
+    if stop >= len(segment):
+        return segment
+    keep = slice(0, stop)
+    return replace(
+        segment,
+        t_s=segment.t_s[keep],
+        angle_rad=q[keep],
+        velocity_rad_s=segment.velocity_rad_s[keep],
+        torque_nm=segment.torque_nm[keep],
+        flags=segment.flags[keep],
     )
 
 
@@ -190,7 +213,7 @@ def identify_pendulum(
     if scale == "known-torque segment":
         missing = [t.trial + 1 for t in trials if t.known_torque is None]
         if missing:
-            raise IdentificationError(f"trial(s) {missing} have no recorded lift/hold to fix the scale")
+            raise IdentificationError(f"trial(s) {missing} have no recorded hold to fix the scale")
         scale_segments = [t.known_torque for t in trials if t.known_torque is not None]
     elif scale == "tracking session":
         scale_segments = [] if tracking is None else [tracking]

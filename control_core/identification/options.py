@@ -24,9 +24,16 @@ class IdentificationOptions:
         min_release_s: Shortest free swing accepted.
         min_swing_rad: Smallest angle range of a free swing accepted.
         min_reversals: Fewest direction reversals (above ``reversal_threshold_rad``)
-            a free swing must show.
+            a free swing must show. None: 1 for the passive model (a swing that never
+            passes its rest and comes back is refused: an unmodelled reflex braking it
+            would be fitted as friction), 0 when the reflex is fitted (a spastic swing
+            is often braked before it reverses).
         reversal_threshold_rad: Hysteresis of a direction reversal.
         min_vaf_percent: Smallest variance accounted for accepted.
+        trim_band_rad: A free swing is fitted up to ``trim_margin_s`` after the last
+            sample further than this from its final angle (a long quiet tail carries
+            no information, only noise and cost).
+        trim_margin_s: Quiet time kept after the swing.
         rom_min_rad: Lower range-of-motion (or mechanical) limit of the test; a trace
             that comes within ``rom_margin_rad`` of it was cut short (None: unchecked).
         rom_max_rad: Upper limit, likewise.
@@ -41,19 +48,28 @@ class IdentificationOptions:
     coulomb_smoothing_rad_s: float = 0.02
     substeps: int = 2
     refine: bool = True
-    max_nfev: int = 60
+    max_nfev: int = 100
     tracking_window_s: float = 2.0
     min_release_s: float = 1.0
     min_swing_rad: float = 0.1
-    min_reversals: int = 2
+    min_reversals: int | None = None
     reversal_threshold_rad: float = 0.035
     min_vaf_percent: float = 99.0
+    trim_band_rad: float = 0.005
+    trim_margin_s: float = 0.5
     rom_min_rad: float | None = None
     rom_max_rad: float | None = None
     rom_margin_rad: float = 0.01
     max_dt_jitter: float = 0.01
     fit_reflex: bool = False
     reflex: ReflexParams = field(default_factory=lambda: ReflexParams(gain_nm_s_rad=2.0, threshold_rad_s=0.5))
+
+    @property
+    def reversals_required(self) -> int:
+        """``min_reversals``, or its default for the model being fitted."""
+        if self.min_reversals is not None:
+            return self.min_reversals
+        return 0 if self.fit_reflex else 1
 
     def __post_init__(self) -> None:
         require_positive("sg_window_s", self.sg_window_s)
@@ -67,10 +83,14 @@ class IdentificationOptions:
         require_positive("tracking_window_s", self.tracking_window_s)
         require_non_negative("min_release_s", self.min_release_s)
         require_non_negative("min_swing_rad", self.min_swing_rad)
-        if isinstance(self.min_reversals, bool) or not isinstance(self.min_reversals, int) or self.min_reversals < 0:
-            raise ParameterError("min_reversals", f"must be a non-negative integer, got {self.min_reversals!r}")
+        if self.min_reversals is not None and (
+            isinstance(self.min_reversals, bool) or not isinstance(self.min_reversals, int) or self.min_reversals < 0
+        ):
+            raise ParameterError("min_reversals", f"must be a non-negative integer or None, got {self.min_reversals!r}")
         require_positive("reversal_threshold_rad", self.reversal_threshold_rad)
         require_range("min_vaf_percent", self.min_vaf_percent, 0.0, 100.0)
+        require_positive("trim_band_rad", self.trim_band_rad)
+        require_positive("trim_margin_s", self.trim_margin_s)
         if self.rom_min_rad is not None and self.rom_max_rad is not None and self.rom_min_rad >= self.rom_max_rad:
             raise ParameterError("rom_min_rad", f"must be below rom_max_rad ({self.rom_max_rad})")
         require_non_negative("rom_margin_rad", self.rom_margin_rad)

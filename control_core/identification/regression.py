@@ -11,7 +11,7 @@ threshold) when the reflex gain g is fitted. q_r enters only through the product
 ``K q_r``, recovered as ``phi[5] / phi[4]``.
 
 Rows of a free swing have tau = 0: alone they fix phi only up to a common factor.
-The scale comes from rows with a known, non-zero torque (lift/hold, tracking), or
+The scale comes from rows with a known, non-zero torque (the hold before a release, tracking), or
 from a given J, which then moves ``J q''`` to the right-hand side.
 """
 

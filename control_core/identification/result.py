@@ -15,7 +15,7 @@ SCALE_SOURCES: tuple[str, ...] = ("known-torque segment", "tracking session", "a
 """Where the scale of the model (its J) came from.
 
 A free swing with zero torque fixes every term of eq. 1 only relative to J: the scale
-comes from a segment with known torque (the lift and hold before a release), from a
+comes from a segment with known torque (the hold before a release), from a
 recorded tracking session with torque, or from an anthropometric J held fixed.
 """
 

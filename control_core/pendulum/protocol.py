@@ -59,10 +59,11 @@ class PendulumProtocol:
         hold_s: Hold at the start angle before the release.
         min_release_s: Release time before settling may end the phase.
         max_release_s: Longest release.
-        settle_speed_rad_s: Filtered |q'| below which the leg counts as quiet.
+        settle_speed_rad_s: Magnitude of the filtered q' below which the leg counts
+            as quiet.
         settle_angle_rad: Largest angle change while quiet.
         settle_time_s: How long the leg must stay quiet to count as settled.
-        settle_filter_s: Time constant of the |q'| low-pass used by the settle test.
+        settle_filter_s: Time constant of the q' low-pass used by the settle test.
         return_ramp_s: Ramp of the torque authority at the start of the return.
         rest_s: Quiet time at rest after the return, before the next trial.
         trials: Number of trials (1-10).
@@ -85,7 +86,7 @@ class PendulumProtocol:
     settle_speed_rad_s: float = 0.02
     settle_angle_rad: float = 0.005
     settle_time_s: float = 0.5
-    settle_filter_s: float = 0.05
+    settle_filter_s: float = 0.1
     return_ramp_s: float = 0.2
     rest_s: float = 1.0
     trials: int = 3

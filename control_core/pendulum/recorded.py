@@ -3,8 +3,12 @@
 A :class:`Segment` is a stretch of samples the identification treats as one piece:
 
 - ``"release"``: a free swing (commanded torque zero), from the release tick on;
-- ``"known-torque"``: the lift and hold before a release, where the torque written
-  to the actuator is recorded and the wearer is relaxed;
+- ``"known-torque"``: the hold before a release, where the torque written to the
+  actuator is recorded, the leg is still and the wearer relaxed. The lift before it is
+  left out on purpose: its torque is a feedback of the measured state, and replaying
+  it open-loop into the model is sensitive to its timing (a 1 ms actuator delay the
+  model does not know biased K by up to 18 % in the benchmark), while the hold is
+  static, so its timing does not matter;
 - ``"tracking"``: a tracking session with recorded torque, wearer relaxed.
 
 :func:`pendulum_trials` splits a pendulum session by the phase bits of
@@ -78,12 +82,12 @@ class Segment:
 
 @dataclass(frozen=True)
 class PendulumTrialData:
-    """One trial: its free swing and the known-torque lift/hold before it.
+    """One trial: its free swing and the known-torque hold before it.
 
     Attributes:
         trial: 0-based trial index.
         release: The free swing.
-        known_torque: Lift and hold before the release (None when not recorded).
+        known_torque: The hold before the release (None when not recorded).
     """
 
     trial: int
@@ -162,7 +166,7 @@ def pendulum_trials(columns: Mapping[str, npt.ArrayLike], *, actuator_delay_tick
         release = (trials == k) & (phases == int(PendulumPhase.RELEASE))
         if not np.any(release):
             continue
-        before = (trials == k) & ((phases == int(PendulumPhase.LIFT)) | (phases == int(PendulumPhase.HOLD)))
+        before = (trials == k) & (phases == int(PendulumPhase.HOLD))
         known = (
             segment_from_columns(columns, "known-torque", before, actuator_delay_ticks=actuator_delay_ticks, trial=k)
             if np.any(before)

@@ -1,11 +1,11 @@
 """Settle test of the free swing: has the leg come to rest?
 
-The leg counts as quiet while the low-passed speed ``|q'|`` (first order, time
-constant ``settle_filter_s``) is below ``settle_speed_rad_s`` and the angle stays
+The leg counts as quiet while the magnitude of the low-passed velocity (first order,
+time constant ``settle_filter_s``) is below ``settle_speed_rad_s`` and the angle stays
 within ``settle_angle_rad`` of the angle where the quiet spell began. It is settled once
-it has been quiet for ``settle_time_s``. The low-pass keeps the encoder's velocity
-quantum (one count per tick, 0.048 rad/s at 2^17 counts and 1 kHz) from breaking a
-quiet spell.
+it has been quiet for ``settle_time_s``. The velocity is filtered before its magnitude
+is taken, so the encoder's velocity quantum (one count per tick, 0.048 rad/s at 2^17
+counts and 1 kHz) and measurement noise average out instead of adding up.
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ class SettleState(NamedTuple):
     Attributes:
         reference_angle_rad: Angle at the start of the current quiet spell.
         quiet_s: Duration of the current quiet spell.
-        speed_rad_s: Low-passed |q'|.
+        velocity_rad_s: Low-passed q'.
     """
 
     reference_angle_rad: float
     quiet_s: float
-    speed_rad_s: float
+    velocity_rad_s: float
 
 
 def settle_init(angle_rad: float) -> SettleState:
@@ -37,7 +37,7 @@ def settle_init(angle_rad: float) -> SettleState:
     the first milliseconds; :func:`~control_core.pendulum.protocol.phase_finished`
     therefore also waits for ``min_release_s``.
     """
-    return SettleState(angle_rad, 0.0, math.inf)
+    return SettleState(angle_rad, 0.0, math.nan)
 
 
 def settle_step(
@@ -45,10 +45,11 @@ def settle_step(
 ) -> tuple[SettleState, bool]:
     """Update the settle test with one measurement; returns the state and ``settled``."""
     alpha = 1.0 - math.exp(-dt_s / protocol.settle_filter_s)
-    speed = abs(velocity_rad_s) if math.isinf(state.speed_rad_s) else state.speed_rad_s
-    speed += alpha * (abs(velocity_rad_s) - speed)
+    filtered = velocity_rad_s if math.isnan(state.velocity_rad_s) else state.velocity_rad_s
+    filtered += alpha * (velocity_rad_s - filtered)
     quiet = (
-        speed < protocol.settle_speed_rad_s and abs(angle_rad - state.reference_angle_rad) < protocol.settle_angle_rad
+        abs(filtered) < protocol.settle_speed_rad_s
+        and abs(angle_rad - state.reference_angle_rad) < protocol.settle_angle_rad
     )
     if quiet:
         quiet_s = state.quiet_s + dt_s
@@ -56,4 +57,4 @@ def settle_step(
     else:
         quiet_s = 0.0
         reference = angle_rad
-    return SettleState(reference, quiet_s, speed), quiet_s >= protocol.settle_time_s
+    return SettleState(reference, quiet_s, filtered), quiet_s >= protocol.settle_time_s
