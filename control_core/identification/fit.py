@@ -87,6 +87,7 @@ def identify_segments(
         n_segments=len(segments),
         nfev=fit.nfev,
         fit_time_s=time.perf_counter() - began,
+        release_start_velocities_rad_s=fit.start_velocities_rad_s[: len(releases)],
     )
 
 

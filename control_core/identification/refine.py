@@ -51,7 +51,7 @@ class Window:
 
 @dataclass(frozen=True)
 class RefineResult:
-    """Outcome of the refinement."""
+    """Outcome of the refinement (``start_velocities_rad_s``: fitted, one per window)."""
 
     params: dict[str, float]
     std_errors: dict[str, float]
@@ -59,6 +59,7 @@ class RefineResult:
     rms_error_rad: float
     n_samples: int
     nfev: int
+    start_velocities_rad_s: tuple[float, ...] = ()
 
 
 def make_windows(segments: Sequence[Segment], dt_s: float, options: IdentificationOptions) -> list[Window]:
@@ -242,4 +243,5 @@ def refine(
         rms_error_rad=float(np.sqrt(np.mean(fit.fun**2))),
         n_samples=int(m),
         nfev=int(fit.nfev),
+        start_velocities_rad_s=tuple(float(v) for v in fit.x[problem.p :]),
     )

@@ -47,6 +47,8 @@ class IdentificationResult:
         n_segments: Segments used (free swings plus scale segments).
         nfev: Model evaluations of the refinement (0: regression only).
         fit_time_s: Wall-clock time of the identification.
+        release_start_velocities_rad_s: Fitted velocity at the release of each free
+            swing, in the order given (empty when only the regression ran).
     """
 
     params: dict[str, float]
@@ -59,6 +61,7 @@ class IdentificationResult:
     n_segments: int = 0
     nfev: int = 0
     fit_time_s: float = 0.0
+    release_start_velocities_rad_s: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.scale_source not in SCALE_SOURCES:
@@ -99,4 +102,5 @@ class IdentificationResult:
             "n_segments": self.n_segments,
             "nfev": self.nfev,
             "fit_time_s": self.fit_time_s,
+            "release_start_velocities_rad_s": list(self.release_start_velocities_rad_s),
         }

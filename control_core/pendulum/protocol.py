@@ -83,10 +83,10 @@ class PendulumProtocol:
     hold_s: float = 1.0
     min_release_s: float = 2.0
     max_release_s: float = 10.0
-    settle_speed_rad_s: float = 0.02
+    settle_speed_rad_s: float = 0.05
     settle_angle_rad: float = 0.005
     settle_time_s: float = 0.5
-    settle_filter_s: float = 0.1
+    settle_filter_s: float = 0.2
     return_ramp_s: float = 0.2
     rest_s: float = 1.0
     trials: int = 3

@@ -31,13 +31,13 @@ class SettleState(NamedTuple):
 
 
 def settle_init(angle_rad: float) -> SettleState:
-    """Settle state at the release: no quiet spell yet, no speed measured yet.
+    """Settle state at the release: no quiet spell yet, the held leg's velocity (0).
 
     The leg is at rest when released, so the test alone could call it settled within
-    the first milliseconds; :func:`~control_core.pendulum.protocol.phase_finished`
-    therefore also waits for ``min_release_s``.
+    the first milliseconds if it did not move; :func:`~control_core.pendulum.protocol.
+    phase_finished` therefore also waits for ``min_release_s``.
     """
-    return SettleState(angle_rad, 0.0, math.nan)
+    return SettleState(angle_rad, 0.0, 0.0)
 
 
 def settle_step(
@@ -45,8 +45,7 @@ def settle_step(
 ) -> tuple[SettleState, bool]:
     """Update the settle test with one measurement; returns the state and ``settled``."""
     alpha = 1.0 - math.exp(-dt_s / protocol.settle_filter_s)
-    filtered = velocity_rad_s if math.isnan(state.velocity_rad_s) else state.velocity_rad_s
-    filtered += alpha * (velocity_rad_s - filtered)
+    filtered = state.velocity_rad_s + alpha * (velocity_rad_s - state.velocity_rad_s)
     quiet = (
         abs(filtered) < protocol.settle_speed_rad_s
         and abs(angle_rad - state.reference_angle_rad) < protocol.settle_angle_rad
