@@ -30,6 +30,7 @@ EXIT_USAGE = 2
 COMMAND_PROVIDERS: tuple[tuple[str, str], ...] = (
     ("sessions.cli", "add_sessions_commands"),
     ("server.cli", "add_server_commands"),
+    ("orthosis.identify", "add_identify_command"),
 )
 """(module, function) pairs called with the subparsers action to add subcommands."""
 
