@@ -18,7 +18,8 @@ for legs the actuator cannot hold near extension (:func:`feasible_start_angle_ra
 the swing range is widened to [-2.9, 0.1] rad so that very loose legs are not cut by
 the supervisor. The identification is not told the actuator delay.
 
-Targets: J, tau_g, B and K within 5 % of truth, A within 20 %, q_r within 0.02 rad,
+Targets (over the subjects identified; ``every_subject_identified`` says whether any
+was refused): J, tau_g, B and K within 5 % of truth, A within 20 %, q_r within 0.02 rad,
 R2 lower with the spastic reflex than relaxed on every subject, the 10 s fit under 2 s
 (wall clock; its CPU time is printed too, since the machine may be shared). The last
 line printed is one JSON object with the worst case of each figure.
@@ -158,10 +159,11 @@ def summarise(results: list[dict[str, Any]], args: argparse.Namespace) -> dict[s
     gaps = [min(r["r2_relaxed"]) - max(r["r2_spastic"]) for r in with_r2]
     times = [r["fit_10s_s"] for r in ok]
     cpu_times = [r["fit_10s_cpu_s"] for r in ok]
-    met = {n: worst.get(n, math.inf) <= TARGET_REL[n] and len(ok) == len(results) for n in TARGET_REL}
-    met["q_r"] = worst.get("q_r", math.inf) <= TARGET_Q_R_RAD and len(ok) == len(results)
+    met = {n: worst.get(n, math.inf) <= TARGET_REL[n] for n in TARGET_REL}
+    met["q_r"] = worst.get("q_r", math.inf) <= TARGET_Q_R_RAD
     met["r2_separation"] = bool(gaps) and min(gaps) > 0.0 and len(with_r2) == len(results)
     met["fit_time"] = bool(times) and max(times) < TARGET_FIT_S
+    met["every_subject_identified"] = len(ok) == len(results)
     return {
         "benchmark": "identification",
         "subjects": len(results),

@@ -19,7 +19,7 @@ from control_core.identification.checks import check_release, check_torque_segme
 from control_core.identification.errors import IdentificationError
 from control_core.identification.model import LOWER_BOUNDS, PARAM_NAMES, REFLEX_NAMES, UPPER_BOUNDS
 from control_core.identification.options import IdentificationOptions
-from control_core.identification.refine import make_windows, refine, simulate_windows, vaf_percent
+from control_core.identification.refine import RefineResult, make_windows, refine, simulate_windows, vaf_percent
 from control_core.identification.regression import regress
 from control_core.identification.result import SCALE_SOURCES, IdentificationResult
 from control_core.pendulum.recorded import PendulumTrialData, Segment
@@ -75,6 +75,12 @@ def identify_segments(
     fit = refine(start, free, make_windows(segments, dt, options), dt, options)
     _check_vaf(fit.vaf_percent, options)
     _check_physical(fit.params)
+    return _refined_result(fit, regression, scale_source, len(releases), len(segments), began)
+
+
+def _refined_result(
+    fit: RefineResult, regression: dict[str, float], scale_source: str, n_releases: int, n_segments: int, began: float
+) -> IdentificationResult:
     std: dict[str, float | None] = {n: fit.std_errors.get(n) for n in fit.params}
     return IdentificationResult(
         params=fit.params,
@@ -84,10 +90,10 @@ def identify_segments(
         n_samples=fit.n_samples,
         regression=regression,
         rms_error_rad=fit.rms_error_rad,
-        n_segments=len(segments),
+        n_segments=n_segments,
         nfev=fit.nfev,
         fit_time_s=time.perf_counter() - began,
-        release_start_velocities_rad_s=fit.start_velocities_rad_s[: len(releases)],
+        release_start_velocities_rad_s=fit.start_velocities_rad_s[:n_releases],
     )
 
 

@@ -38,6 +38,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+FloatArray = npt.NDArray[np.float64]
+
 R2_UNIMPAIRED = 1.6
 """R2 of an unimpaired leg (Bajd & Vodovnik 1984), the normalisation of ``r2_normalised``."""
 
@@ -149,6 +151,32 @@ def _first_stop_angle(
     return float(np.min(q[begin : max(end, begin + 1)]))
 
 
+def _plateau_angle(t: FloatArray, q: FloatArray, window_s: float, band_rad: float) -> float:
+    """Mean angle over the final window; refuses a trace that has not settled there."""
+    if t[-1] - t[0] < 2.0 * window_s:
+        raise PendulumIndexError(f"the trace lasts {t[-1] - t[0]:.2f} s; at least {2 * window_s:.2f} s is needed")
+    tail = t >= t[-1] - window_s
+    plateau = float(np.mean(q[tail]))
+    spread = float(np.max(np.abs(q[tail] - plateau)))
+    if spread > band_rad:
+        raise PendulumIndexError(
+            f"the swing has not settled: the angle is still {spread:.3f} rad from its mean over the last "
+            f"{window_s:g} s (band {band_rad:g} rad)"
+        )
+    return plateau
+
+
+def _first_period_s(t: FloatArray, q: FloatArray, points: list[int], start: float) -> float | None:
+    """First to second flexion minimum; twice the first half cycle with two turning points."""
+    first_is_min = bool(points) and q[points[0]] < start
+    minima = points[0::2] if first_is_min else points[1::2]
+    if len(minima) >= 2:
+        return float(t[minima[1]] - t[minima[0]])
+    if len(points) >= 2:
+        return float(2.0 * (t[points[1]] - t[points[0]]))
+    return None
+
+
 def pendulum_indices(
     t_s: npt.ArrayLike,
     angle_rad: npt.ArrayLike,
@@ -184,33 +212,15 @@ def pendulum_indices(
     q = np.asarray(angle_rad, dtype=np.float64)
     v = np.asarray(velocity_rad_s, dtype=np.float64)
     _check_trace(t, q, v)
-    tail = t >= t[-1] - plateau_window_s
-    if t[-1] - t[0] < 2.0 * plateau_window_s:
-        raise PendulumIndexError(
-            f"the trace lasts {t[-1] - t[0]:.2f} s; at least {2 * plateau_window_s:.2f} s is needed"
-        )
-    plateau = float(np.mean(q[tail]))
-    spread = float(np.max(np.abs(q[tail] - plateau)))
-    if spread > settle_band_rad:
-        raise PendulumIndexError(
-            f"the swing has not settled: the angle is still {spread:.3f} rad from its mean over the last "
-            f"{plateau_window_s:g} s (band {settle_band_rad:g} rad)"
-        )
+    plateau = _plateau_angle(t, q, plateau_window_s, settle_band_rad)
     start = float(q[0])
     a0 = start - plateau
     if abs(a0) < min_swing_rad:
         raise PendulumIndexError(f"flat trace: start and rest angles differ by {abs(a0):.4f} rad (< {min_swing_rad:g})")
     first_min = _first_stop_angle(t, q, stop_speed_rad_s, smoothing_s)
     points = turning_points(q, reversal_threshold_rad)
-    first_is_min = bool(points) and q[points[0]] < start
     a1 = start - first_min
-    minima = points[0::2] if first_is_min else points[1::2]
-    if len(minima) >= 2:
-        period: float | None = float(t[minima[1]] - t[minima[0]])
-    elif len(points) >= 2:
-        period = float(2.0 * (t[points[1]] - t[points[0]]))
-    else:
-        period = None
+    period = _first_period_s(t, q, points, start)
     outside = np.flatnonzero(np.abs(q - plateau) > settle_band_rad)
     duration = float(t[outside[-1]] - t[0]) if outside.size else 0.0
     r2 = a1 / a0
