@@ -118,6 +118,15 @@ class SampleFlag(enum.IntFlag):
     """The reading was stale: the law was not stepped and its last output was held."""
 
 
+PROTOCOL_PHASE_SHIFT = 11
+"""Lowest bit of the protocol phase code in ``flags`` (bits 11-13).
+
+A protocol with phases (the pendulum test: lift, hold, release, return) writes its
+phase code there at every tick; 0 means no such protocol. The codes belong to the
+protocol (``control_core.pendulum.protocol.PendulumPhase``)."""
+PROTOCOL_PHASE_MASK = 0b111 << PROTOCOL_PHASE_SHIFT
+"""Bits of ``flags`` holding the protocol phase code."""
+
 EXERCISE_EXCLUDED = SampleFlag.WIND_DOWN | SampleFlag.SAFE_STOP
 """Samples with any of these bits are not part of the exercise (summaries leave them out)."""
 
@@ -230,6 +239,7 @@ def contract_description() -> dict[str, Any]:
         ],
         "flags": {flag.name: int(flag) for flag in SampleFlag if flag.name and flag is not SampleFlag.NONE},
         "gain_limit_flags": {name: int(bit) for name, bit in GAIN_LIMIT_FLAGS},
+        "protocol_phase": {"shift": PROTOCOL_PHASE_SHIFT, "mask": PROTOCOL_PHASE_MASK},
         "event_kinds": [str(k) for k in EventKind],
         "outcomes": [str(o) for o in Outcome],
     }

@@ -1,0 +1,1 @@
+"""Reports drawn from recorded sessions: figures and documents for the clinic (matplotlib)."""
