@@ -49,7 +49,9 @@ from server.supervision import RecorderWatch
 from server.telemetry import TelemetryHub
 from server.viewer import LegViewer
 from sessions.errors import NotFoundError
-from sessions.store import SessionStore
+from sessions.owner import DatabaseOwner
+from sessions.read_only import ReadOnlyStore
+from sessions.store import SessionStore, Store
 
 log = logging.getLogger("orthosis.server")
 
@@ -92,14 +94,27 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     if switch_interval_s is not None:
         # A loop thread in this process must get the GIL back quickly.
         sys.setswitchinterval(switch_interval_s)
-    store = await asyncio.to_thread(SessionStore, settings.db_path)
-    aborted = await asyncio.to_thread(store.mark_unfinished_aborted)
-    if aborted:
-        log.warning("sessions left running by a previous process marked aborted: %s", aborted)
-    if settings.demo_subjects:
-        await asyncio.to_thread(_seed_demo_subjects, store)
+    owner: DatabaseOwner | None = None
+    store: Store
+    if settings.read_only:
+        store = await asyncio.to_thread(ReadOnlyStore, settings.db_path)
+        log.warning("read-only history mode: %s is shown, nothing is recorded or changed", settings.db_path)
+    else:
+        # Only a dead owner's sessions may be marked aborted: take the database first.
+        owner = DatabaseOwner(settings.db_path, port=settings.port)
+        await asyncio.to_thread(owner.acquire)
+        store = await asyncio.to_thread(SessionStore, settings.db_path)
+        aborted = await asyncio.to_thread(store.mark_unfinished_aborted)
+        if aborted:
+            log.warning("sessions left running by a previous process marked aborted: %s", aborted)
+        if settings.demo_subjects:
+            await asyncio.to_thread(_seed_demo_subjects, store)
     service = ControlService(
-        store, settings.backend, loop_in_process=settings.loop_in_process, can_options=dict(settings.can_options)
+        store,
+        settings.backend,
+        loop_in_process=settings.loop_in_process,
+        can_options=dict(settings.can_options),
+        read_only=settings.read_only,
     )
     hub = TelemetryHub(service)
     watch = RecorderWatch(service)
@@ -126,6 +141,8 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
             await asyncio.to_thread(viewer.stop)
         await app.state.viser_http.aclose()
         await asyncio.to_thread(store.close)
+        if owner is not None:
+            owner.release()
         sys.setswitchinterval(previous_switch_interval_s)
         log.info("shut down cleanly")
 

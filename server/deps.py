@@ -15,7 +15,7 @@ from starlette.requests import HTTPConnection
 from server.service import ControlService
 from server.settings import Settings
 from server.telemetry import TelemetryHub
-from sessions.store import SessionStore
+from sessions.store import Store
 
 
 async def get_settings(conn: HTTPConnection) -> Settings:
@@ -23,7 +23,7 @@ async def get_settings(conn: HTTPConnection) -> Settings:
     return conn.app.state.settings  # type: ignore[no-any-return]
 
 
-async def get_store(conn: HTTPConnection) -> SessionStore:
+async def get_store(conn: HTTPConnection) -> Store:
     """The session store."""
     return conn.app.state.store  # type: ignore[no-any-return]
 
@@ -39,6 +39,6 @@ async def get_hub(conn: HTTPConnection) -> TelemetryHub:
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
-StoreDep = Annotated[SessionStore, Depends(get_store)]
+StoreDep = Annotated[Store, Depends(get_store)]
 ServiceDep = Annotated[ControlService, Depends(get_service)]
 HubDep = Annotated[TelemetryHub, Depends(get_hub)]

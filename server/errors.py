@@ -31,12 +31,17 @@ from sessions.errors import (
     StoreError,
     SubjectHasSessionsError,
 )
+from sessions.read_only import ReadOnlyStoreError
 
 log = logging.getLogger("orthosis.server")
 
 
 class ConflictError(Exception):
     """The request is valid but conflicts with the current state (answers 409)."""
+
+
+class UnavailableError(Exception):
+    """The server cannot do this now (read-only history mode...): answers 503."""
 
 
 def field_error(
@@ -78,6 +83,10 @@ async def _not_found(_: Request, exc: Exception) -> JSONResponse:
 
 async def _conflict(_: Request, exc: Exception) -> JSONResponse:
     return _json(409, str(exc))
+
+
+async def _unavailable(_: Request, exc: Exception) -> JSONResponse:
+    return _json(503, str(exc))
 
 
 async def _invalid_value(_: Request, exc: Exception) -> JSONResponse:
@@ -129,5 +138,7 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(DuplicateSubjectError, _conflict)
     app.add_exception_handler(SubjectHasSessionsError, _conflict)
     app.add_exception_handler(ConflictError, _conflict)
+    app.add_exception_handler(UnavailableError, _unavailable)
+    app.add_exception_handler(ReadOnlyStoreError, _unavailable)
     app.add_exception_handler(InvalidValueError, _invalid_value)
     app.add_exception_handler(StoreError, _store_error)

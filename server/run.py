@@ -9,7 +9,9 @@ then uvicorn shuts down and the lifespan waits for the session to close as ``sto
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
+import socket
 import sqlite3
 import sys
 from collections.abc import Iterator
@@ -61,14 +63,40 @@ def _find_service(app: Any) -> Any:
 
 
 def check_database(settings: Settings) -> str | None:
-    """Open (create, migrate) the database once; the error text when that fails."""
+    """Make sure the database can be served; the error text when it cannot.
+
+    A server that records must be the database's only owner (a live owner is named, with
+    the option that still lets this one show the history); a read-only one needs a
+    database that exists. The file is created and migrated here when missing.
+    """
     from sessions.errors import StoreError
+    from sessions.owner import DatabaseOwnedError, DatabaseOwner
+    from sessions.read_only import ReadOnlyStore
     from sessions.store import SessionStore
 
     try:
-        SessionStore(settings.db_path).close()
+        if settings.read_only:
+            ReadOnlyStore(settings.db_path).close()
+            return None
+        with DatabaseOwner(settings.db_path):
+            SessionStore(settings.db_path).close()
+    except DatabaseOwnedError as exc:
+        return f"{exc}; stop it first, or add --read-only to show its history without recording"
     except (StoreError, OSError, sqlite3.Error) as exc:
         return f"cannot open the database {settings.db_path}: {exc}"
+    return None
+
+
+def check_port(settings: Settings) -> str | None:
+    """The error text when the HTTP port cannot be bound (in use, or not allowed)."""
+    family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((settings.host, settings.port))
+        except OSError as exc:
+            reason = "is in use (another server?)" if exc.errno == errno.EADDRINUSE else f"cannot be bound: {exc}"
+            return f"port {settings.port} on {settings.host} {reason}; choose another with --port (ORTHOSIS_PORT)"
     return None
 
 
@@ -76,7 +104,7 @@ def serve(settings: Settings, *, log_level: str = "info", access_log: bool = Fal
     """Run the server until SIGTERM / Ctrl+C; returns the exit code."""
     from server.app import create_app  # heavy imports only when serving
 
-    problem = check_database(settings)
+    problem = check_port(settings) or check_database(settings)
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2

@@ -44,12 +44,12 @@ from control_core.safety import SafetyLimits
 from control_core.subject import SubjectParams
 from control_core.trajectories import BaseTrajectory, TrajectoryLimitError, check_trajectory
 from server.build import plan_session, request_errors, subject_params
-from server.errors import ConflictError, field_error
+from server.errors import ConflictError, UnavailableError, field_error
 from server.schemas.common import set_fields
 from server.schemas.sessions import LimitsPatch, SessionStart
 from sessions.models import SessionInfo
 from sessions.recorder import Recorder
-from sessions.store import SessionStore
+from sessions.store import SessionStore, Store
 
 log = logging.getLogger("orthosis.server")
 
@@ -96,18 +96,21 @@ class ControlService:
         can_options: Options of the ``can`` backend (interface, channel, bitrate,
             motor_id, model).
         start_lock_timeout_s: Longest wait for a start already in progress.
+        read_only: The store is a read-only history: starts answer 503.
     """
 
     def __init__(
         self,
-        store: SessionStore,
+        store: Store,
         default_backend: str,
         *,
         loop_in_process: bool = True,
         can_options: dict[str, Any] | None = None,
         start_lock_timeout_s: float = 10.0,
+        read_only: bool = False,
     ) -> None:
         self.store = store
+        self.read_only = read_only
         self.loop_in_process = loop_in_process
         self.can_options = dict(can_options or {})
         self.default_backend = default_backend
@@ -129,6 +132,8 @@ class ControlService:
             NotFoundError: No such subject.
             RequestValidationError: The request does not fit the subject.
         """
+        if self.read_only:
+            raise UnavailableError("this server shows the history read-only: sessions run on the server that owns it")
         if not self._start_lock.acquire(timeout=self._lock_timeout_s):
             raise ConflictError("another start is in progress")
         try:
@@ -148,6 +153,9 @@ class ControlService:
             self._start_lock.release()
 
     def _launch(self, subject_id: int, subject: SubjectParams, plan: RunPlan) -> ActiveSession:
+        store = self.store
+        if not isinstance(store, SessionStore):  # read-only: refused in start() already
+            raise UnavailableError("this server shows the history read-only")
         backend_options = {
             "plant": subject.plant(),
             "period_s": plan.run_config.period_s,
@@ -174,7 +182,7 @@ class ControlService:
         samples: queue.Queue[Any] = queue.Queue(maxsize=SAMPLE_QUEUE_SIZE)
         events: queue.Queue[Any] = queue.Queue()
         recorder = Recorder(
-            self.store, session_id, samples, events, on_error=lambda text: self._recorder_failed(session_id, text)
+            store, session_id, samples, events, on_error=lambda text: self._recorder_failed(session_id, text)
         )
         runner: Runner
         if actuator is None:

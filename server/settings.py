@@ -58,6 +58,8 @@ class Settings:
         viewer: Start the viser 3D view (tests of the REST API may turn it off).
         shutdown_timeout_s: How long the shutdown waits for a running session to end.
         demo_subjects: Create the paper's subjects A and B at start when missing (demo).
+        read_only: Show the database's history only (no sessions, no changes, no
+            ownership): for a database another server owns, or a copy.
         can_options: Options of the ``can`` backend, python-can style (``interface``,
             ``channel``, ``bitrate``) plus ``motor_id`` and ``model``; e.g.
             ``(("interface", "socketcan"), ("channel", "can0"))``.
@@ -82,6 +84,7 @@ class Settings:
     viewer: bool = True
     shutdown_timeout_s: float = 15.0
     demo_subjects: bool = False
+    read_only: bool = False
     loop_in_process: bool = True
     switch_interval_s: float | None = None
     can_options: tuple[tuple[str, str | int], ...] = ()
@@ -165,6 +168,7 @@ def settings_from_env(env: Mapping[str, str] | None = None) -> Settings:
         viser_port=get_int("VISER_PORT", DEFAULT_VISER_PORT),
         cors_origins=tuple(o.strip() for o in origins.split(",") if o.strip()) if origins else (),
         loop_in_process=_loop_in_process(get("LOOP")),
+        read_only=(get("READ_ONLY") or "0").lower() in ("1", "true", "yes"),
         can_options=_can_options(get),
     )
 

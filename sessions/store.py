@@ -28,6 +28,7 @@ from sessions.errors import (
     SubjectHasSessionsError,
 )
 from sessions.models import SessionInfo, SessionSummary, Subject
+from sessions.read_only import ReadOnlyStore
 from sessions.status import SessionStatus
 from sessions.storage.appending import SampleAppender
 from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
@@ -329,4 +330,7 @@ class SessionStore(SampleAppender):
         self._reclaim_space()
 
 
-__all__ = ["ABORTED_REASON", "NumberedChunk", "SessionStore"]
+Store = SessionStore | ReadOnlyStore
+"""The store a server holds: the writer of a database it owns, or a read-only view."""
+
+__all__ = ["ABORTED_REASON", "NumberedChunk", "SessionStore", "Store"]

@@ -32,6 +32,11 @@ def add_server_options(p: argparse.ArgumentParser) -> None:
         "--cors-origin", action="append", default=None, metavar="ORIGIN", help="allow this CORS origin (repeatable)"
     )
     p.add_argument("--no-viewer", action="store_true", help="do not start the viser 3D view")
+    p.add_argument(
+        "--read-only",
+        action="store_true",
+        help="show the database's history only, e.g. while another server owns it (ORTHOSIS_READ_ONLY)",
+    )
     can = p.add_argument_group("CAN motor (backend 'can'; python-can's names)")
     can.add_argument("--can-interface", help="python-can interface: socketcan, pcan, kvaser, slcan, gs_usb, ...")
     can.add_argument("--can-channel", help="python-can channel, e.g. can0 or PCAN_USBBUS1")
@@ -88,6 +93,8 @@ def settings_from_args(args: argparse.Namespace, base: Settings | None = None) -
         changes["viewer"] = False
     if getattr(args, "loop_in_thread", False):
         changes["loop_in_process"] = False
+    if getattr(args, "read_only", False):
+        changes["read_only"] = True
     can_options = dict(settings.can_options)
     for arg, key in _CAN_OPTIONS:
         value = getattr(args, arg, None)

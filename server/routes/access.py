@@ -30,7 +30,12 @@ class LoginOut(BaseModel):
 @router.get("/health", response_model=HealthOut)
 async def health(settings: SettingsDep) -> dict[str, object]:
     """Liveness (never needs the token). ``token_required`` tells a page whether to ask."""
-    return {"ok": True, "version": __version__, "token_required": bool(settings.token)}
+    return {
+        "ok": True,
+        "version": __version__,
+        "token_required": bool(settings.token),
+        "read_only": settings.read_only,
+    }
 
 
 @router.post("/login", response_model=LoginOut)

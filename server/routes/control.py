@@ -35,6 +35,7 @@ async def get_status(request: Request, service: ServiceDep, settings: SettingsDe
     out["backend"] = active.plan.backend if active is not None else settings.backend
     viewer = request.app.state.viewer
     out["viewer"] = viewer.info if viewer is not None else {"enabled": False}
+    out["read_only"] = settings.read_only
     return out
 
 

@@ -19,7 +19,6 @@ from sessions.export import write_csv
 from sessions.reader import SessionReader
 from sessions.status import SessionStatus
 from sessions.storage.values import to_db_time
-from sessions.store import SessionStore
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
@@ -113,7 +112,7 @@ def get_samples(
     return out
 
 
-def _csv_chunks(store: SessionStore, reader: SessionReader, session_id: int) -> Iterator[str]:
+def _csv_chunks(reader: SessionReader, session_id: int) -> Iterator[str]:
     try:
         yield ",".join(SAMPLE_FIELDS) + "\n"
         for cols in reader.iter_chunks(session_id):
@@ -131,7 +130,7 @@ def export_csv(session_id: int, store: StoreDep) -> StreamingResponse:
     store.queries.get_session(session_id)
     reader = store.reader()
     return StreamingResponse(
-        _csv_chunks(store, reader, session_id),
+        _csv_chunks(reader, session_id),
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="session-{session_id}.csv"'},
     )

@@ -15,6 +15,7 @@ class HealthOut(BaseModel):
     ok: bool
     version: str
     token_required: bool = False
+    read_only: bool = False
 
 
 class TimingOut(BaseModel):
@@ -67,4 +68,5 @@ class StatusOut(BaseModel):
     timing: TimingOut = Field(default_factory=TimingOut)
     backend: str
     recorder_ok: bool = True
+    read_only: bool = False
     viewer: ViewerOut

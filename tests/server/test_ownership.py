@@ -1,0 +1,68 @@
+"""One server owns a database: a second one is refused by name, or shows the history read-only."""
+
+from __future__ import annotations
+
+import socket
+import time
+from pathlib import Path
+
+import httpx
+
+from sessions.store import SessionStore
+from tests.support.runtime import STALL_TOLERANT_SAFETY
+from tests.support.servers import run_server_expecting_refusal, start_server, stop
+
+SUBJECT = {"code": "OWN01", "body_mass_kg": 70, "height_m": 1.75}
+
+
+def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouched(tmp_path: Path) -> None:
+    db = tmp_path / "orthosis.sqlite3"
+    first, url = start_server(db)
+    try:
+        with httpx.Client(base_url=url, timeout=10) as c:
+            subject = c.post("/api/subjects", json=SUBJECT).json()
+            body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 4}}
+            body["safety"] = STALL_TOLERANT_SAFETY
+            session = c.post("/api/sessions", json=body).json()
+            assert session["status"] == "running"
+
+            refused = run_server_expecting_refusal(db)
+            assert refused.returncode == 2
+            assert f"pid {first.pid}" in refused.stderr and "--read-only" in refused.stderr
+            assert "Traceback" not in refused.stderr
+
+            second, second_url = start_server(db, "--read-only")
+            try:
+                with httpx.Client(base_url=second_url, timeout=10) as ro:
+                    assert ro.get("/api/health").json()["read_only"] is True
+                    assert ro.get("/api/status").json()["read_only"] is True
+                    listed = ro.get("/api/sessions").json()["items"]
+                    assert [s["id"] for s in listed] == [session["id"]] and listed[0]["status"] == "running"
+                    refusal = ro.post("/api/sessions", json=body)
+                    assert refusal.status_code == 503 and "read-only" in refusal.json()["detail"]
+                    assert ro.post("/api/subjects", json={**SUBJECT, "code": "OWN02"}).status_code == 503
+            finally:
+                stop(second)
+
+            deadline = time.monotonic() + 30
+            while c.get("/api/status").json()["state"] not in ("idle", "faulted", "estopped"):
+                assert time.monotonic() < deadline
+                time.sleep(0.2)
+    finally:
+        stop(first)
+    with SessionStore(db) as store:
+        info = store.queries.get_session(session["id"])
+        assert str(info.status) == "completed", (info.status, info.reason)
+        kinds = [str(e.kind) for e in store.queries.list_events(session["id"])]
+        assert "recorder_error" not in kinds
+
+
+def test_port_in_use_says_which_option_changes_it(tmp_path: Path) -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        done = run_server_expecting_refusal(tmp_path / "orthosis.sqlite3", port=port)
+    assert done.returncode == 2
+    assert f"port {port}" in done.stderr and "in use" in done.stderr and "--port" in done.stderr
+    assert "Traceback" not in done.stderr
