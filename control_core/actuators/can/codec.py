@@ -61,6 +61,9 @@ EXIT_MOTOR_MODE = _SPECIAL_PREFIX + b"\xfd"
 SET_ZERO = _SPECIAL_PREFIX + b"\xfe"
 """Take the current position as zero."""
 
+_SPECIAL_TORQUE_CODES = frozenset({0xFFC, 0xFFD, 0xFFE})
+"""With every other field at its maximum, these torque codes pack to the special frames."""
+
 TEMPERATURE_MIN_C = 0
 TEMPERATURE_MAX_C = 255
 
@@ -124,14 +127,31 @@ class MotorRanges:
         return min(-self.t_min_nm, self.t_max_nm)
 
 
-MOTOR_MODELS: Mapping[str, MotorRanges] = MappingProxyType(
+CURRENT_FIRMWARE = "current"
+"""The range table of the firmware sold today (the CubeMars AK manual's MIT-mode table)."""
+
+MOTOR_TABLES: Mapping[str, Mapping[str, MotorRanges]] = MappingProxyType(
     {
-        "AK80-9": MotorRanges(-12.5, 12.5, -50.0, 50.0, -18.0, 18.0),
-        "AK70-10": MotorRanges(-12.5, 12.5, -50.0, 50.0, -25.0, 25.0),
-        "AK60-6": MotorRanges(-12.5, 12.5, -50.0, 50.0, -15.0, 15.0),
+        "AK80-9": MappingProxyType(
+            {
+                CURRENT_FIRMWARE: MotorRanges(-12.5, 12.5, -50.0, 50.0, -18.0, 18.0),
+                "V2.0": MotorRanges(-12.5, 12.5, -25.64, 25.64, -18.0, 18.0),
+                "V1.1": MotorRanges(-12.5, 12.5, -22.5, 22.5, -18.0, 18.0),
+            }
+        ),
+        "AK70-10": MappingProxyType({CURRENT_FIRMWARE: MotorRanges(-12.5, 12.5, -50.0, 50.0, -25.0, 25.0)}),
+        "AK60-6": MappingProxyType({CURRENT_FIRMWARE: MotorRanges(-12.5, 12.5, -45.0, 45.0, -15.0, 15.0)}),
     }
 )
-"""Ranges of the supported models, by name. Read-only."""
+"""Ranges by model, then by firmware range table. The motor packs and unpacks its frames
+with the table of its firmware: a driver using another table reads wrong velocities (the
+AK80-9's older firmwares use +-22.5 rad/s (V1.1) or +-25.64 rad/s (V2.0) where today's
+uses +-50; the AK60-6 is +-45 rad/s in the manual). Read-only."""
+
+MOTOR_MODELS: Mapping[str, MotorRanges] = MappingProxyType(
+    {model: tables[CURRENT_FIRMWARE] for model, tables in MOTOR_TABLES.items()}
+)
+"""Ranges of the supported models with today's firmware, by name. Read-only."""
 
 
 class MitCommand(NamedTuple):
@@ -164,17 +184,20 @@ class MotorReply(NamedTuple):
     error_code: int = ERROR_NONE
 
 
-def motor_ranges(model: str) -> MotorRanges:
-    """The ranges of ``model`` (a key of :data:`MOTOR_MODELS`).
+def motor_ranges(model: str, firmware: str = CURRENT_FIRMWARE) -> MotorRanges:
+    """The ranges of ``model`` with the range table of ``firmware`` (see :data:`MOTOR_TABLES`).
 
     Raises:
-        ValueError: Unknown model.
+        ValueError: Unknown model, or a firmware table the model does not have.
     """
-    try:
-        return MOTOR_MODELS[model]
-    except KeyError:
-        known = ", ".join(sorted(MOTOR_MODELS))
-        raise ValueError(f"unknown motor model {model!r}; known: {known}") from None
+    tables = MOTOR_TABLES.get(model)
+    if tables is None:
+        known = ", ".join(sorted(MOTOR_TABLES))
+        raise ValueError(f"unknown motor model {model!r}; known: {known}")
+    ranges = tables.get(firmware)
+    if ranges is None:
+        raise ValueError(f"the {model} has no firmware table {firmware!r}; known: {', '.join(tables)}")
+    return ranges
 
 
 def error_name(code: int) -> str:
@@ -193,10 +216,10 @@ def float_to_uint(x: float, lo: float, hi: float, bits: int) -> int:
     ``x`` is clamped to the range first; the result is truncated, as in the firmware.
 
     Raises:
-        ValueError: ``x`` is NaN.
+        ValueError: ``x`` is NaN or infinite.
     """
-    if math.isnan(x):
-        raise ValueError("cannot encode NaN")
+    if not math.isfinite(x):
+        raise ValueError(f"cannot encode {x!r}")
     clamped = lo if x < lo else (hi if x > hi else x)
     top = (1 << bits) - 1
     value = int((clamped - lo) * top / (hi - lo))
@@ -227,7 +250,14 @@ def pack_command(
 ) -> bytes:
     """Encode an MIT-mode command (8 bytes). Each field is clamped to its range.
 
-    Torque control is ``pack_command(ranges, 0, 0, 0, 0, torque_nm)``.
+    Torque control is ``pack_command(ranges, 0, 0, 0, 0, torque_nm)``. A command whose
+    bytes would read as a special frame (every field at its maximum, the torque within 3
+    steps of it: ``FF x7`` then ``FC``/``FD``/``FE``) has its torque lowered to the
+    code below them (at most 3 steps, 0.03 N m on an AK80-9), so no command ever
+    enables, disables or zeroes the motor.
+
+    Raises:
+        ValueError: A field is NaN or infinite.
     """
     r = ranges
     p = float_to_uint(position_rad, r.p_min_rad, r.p_max_rad, P_BITS)
@@ -235,6 +265,8 @@ def pack_command(
     kp = float_to_uint(kp_nm_rad, r.kp_min_nm_rad, r.kp_max_nm_rad, KP_BITS)
     kd = float_to_uint(kd_nm_s_rad, r.kd_min_nm_s_rad, r.kd_max_nm_s_rad, KD_BITS)
     t = float_to_uint(torque_nm, r.t_min_nm, r.t_max_nm, T_BITS)
+    if p == 0xFFFF and v == 0xFFF and kp == 0xFFF and kd == 0xFFF and t in _SPECIAL_TORQUE_CODES:
+        t = min(_SPECIAL_TORQUE_CODES) - 1
     return bytes(
         (
             p >> 8,

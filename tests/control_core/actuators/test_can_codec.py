@@ -213,8 +213,11 @@ def test_range_ends_and_beyond(model: str) -> None:
     assert bottom == b"\x00" * 8
     assert pack_command(r, 1e3, 1e3, 1e4, 1e2, 1e3) == top
     assert pack_command(r, -1e3, -1e3, -1.0, -1.0, -1e3) == bottom
-    assert pack_command(r, math.inf, math.inf, math.inf, math.inf, math.inf) == top
-    assert pack_command(r, -math.inf, -math.inf, -math.inf, -math.inf, -math.inf) == bottom
+    for bad in (math.inf, -math.inf, math.nan):
+        with pytest.raises(ValueError):
+            pack_command(r, 0.0, 0.0, 0.0, 0.0, bad)
+        with pytest.raises(ValueError):
+            pack_command(r, bad, 0.0, 0.0, 0.0, 0.0)
     back = unpack_command(r, pack_command(r, 0.0, 0.0, 0.0, 0.0, 2 * r.t_max_nm))
     assert back.torque_nm == pytest.approx(r.t_max_nm)
     reply = unpack_reply(r, pack_reply(r, 1, -99.0, 99.0, -99.0, 30.0, 0))
@@ -285,8 +288,9 @@ def test_model_table() -> None:
     assert AK80.torque_max_nm == 18.0
     assert MOTOR_MODELS["AK70-10"].torque_max_nm == 25.0
     assert MOTOR_MODELS["AK60-6"].torque_max_nm == 15.0
-    for r in MOTOR_MODELS.values():
-        assert (r.p_min_rad, r.p_max_rad, r.v_min_rad_s, r.v_max_rad_s) == (-12.5, 12.5, -50.0, 50.0)
+    speeds = {"AK80-9": 50.0, "AK70-10": 50.0, "AK60-6": 45.0}  # the AK manual's MIT-mode table
+    for model, r in MOTOR_MODELS.items():
+        assert (r.p_min_rad, r.p_max_rad, r.v_min_rad_s, r.v_max_rad_s) == (-12.5, 12.5, -speeds[model], speeds[model])
         assert (r.kp_min_nm_rad, r.kp_max_nm_rad, r.kd_min_nm_s_rad, r.kd_max_nm_s_rad) == (0, 500, 0, 5)
     with pytest.raises(TypeError):
         MOTOR_MODELS["X"] = AK80  # type: ignore[index]
@@ -294,3 +298,30 @@ def test_model_table() -> None:
         motor_ranges("AK10-9")
     with pytest.raises(ValueError):
         MotorRanges(1.0, -1.0, -50.0, 50.0, -18.0, 18.0)
+
+
+@pytest.mark.parametrize(("firmware", "speed"), [("current", 50.0), ("V2.0", 25.64), ("V1.1", 22.5)])
+def test_each_ak80_9_firmware_table_has_its_speed_range(firmware: str, speed: float) -> None:
+    r = motor_ranges("AK80-9", firmware)
+    assert (r.v_min_rad_s, r.v_max_rad_s) == (-speed, speed)
+    assert r.torque_max_nm == 18.0 and (r.p_min_rad, r.p_max_rad) == (-12.5, 12.5)
+    # A reply packed by a motor on this table reads back right only with this table.
+    frame = pack_reply(r, 1, 0.0, 10.0, 0.0, 30.0, 0)
+    assert unpack_reply(r, frame).velocity_rad_s == pytest.approx(10.0, abs=2 * quantum(-speed, speed, V_BITS))
+    if firmware != "current":
+        assert abs(unpack_reply(MOTOR_MODELS["AK80-9"], frame).velocity_rad_s - 10.0) > 5.0
+    with pytest.raises(ValueError, match="no firmware table"):
+        motor_ranges("AK60-6", "V1.1")
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("special", [ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, SET_ZERO])
+def test_no_command_packs_to_a_special_frame(model: str, special: bytes) -> None:
+    r = MOTOR_MODELS[model]
+    step = quantum(r.t_min_nm, r.t_max_nm, T_BITS)
+    for k in range(8):  # every field at its maximum, the torque within a few steps of it
+        t = r.t_max_nm - k * step + 1e-9
+        frame = pack_command(r, r.p_max_rad, r.v_max_rad_s, r.kp_max_nm_rad, r.kd_max_nm_s_rad, t)
+        assert frame != special
+        assert frame[:7] != b"\xff" * 7 or frame[7] not in (0xFC, 0xFD, 0xFE)
+        assert unpack_command(r, frame).torque_nm == pytest.approx(t, abs=4 * step)
