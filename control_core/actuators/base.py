@@ -51,7 +51,8 @@ class ActuatorReading:
         error_code: Motor error code, 0 when none (named by the backend's ``fault_name``).
         sample_time_s: When the sample was taken, on the actuator's own clock: the
             difference between two readings is the time between their samples (the
-            plant's time for a simulated leg, the reception time for a CAN motor).
+            plant's time for a simulated leg; for a CAN motor, when the command it answers
+            was sent).
             None when unknown (the loop then counts periods).
     """
 
@@ -76,6 +77,10 @@ class Actuator(ABC):
     """
 
     name: str = "abstract"
+    samples_on_wall_clock: bool = False
+    """True when ``sample_time_s`` is the wall-clock time a sample was taken (a motor that
+    samples as a command arrives); False when the backend samples once per command on
+    its own clock (a simulated plant). See :mod:`control_core.runtime.sample_clock`."""
 
     def __init__(self, *, torque_limit_nm: float) -> None:
         if not (math.isfinite(torque_limit_nm) and torque_limit_nm > 0):

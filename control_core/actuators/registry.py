@@ -1,39 +1,38 @@
 """Backends by name, imported only when chosen (hardware drivers stay unloaded otherwise).
 
-``create_actuator("sim", plant=..., period_s=..., initial_angle_rad=...)`` returns a
-ready (not yet started) :class:`~control_core.actuators.base.Actuator`. Extra keyword
-options go to the backend's factory, e.g. ``interface``, ``channel``, ``bitrate``,
-``motor_id``, ``model`` for ``can``.
+Each backend is a module with:
 
-``release_actuator(name, **options)`` makes a backend's motor safe from another process
-after the process that drove it died (see ``RELEASERS``).
+- ``create(**options) -> Actuator``: a ready (not yet started) actuator; ``options``
+  include the loop's generic ``plant``, ``period_s`` and ``initial_angle_rad`` and the
+  backend's own (for ``can``: ``interface``, ``channel``, ``bitrate``, ``motor_id``,
+  ``model``, ``firmware``, the calibration...);
+- ``torque_capacity_nm(**options) -> float``: the largest joint torque it can deliver;
+- optionally ``release(**options) -> bool``: make its motor safe from another process
+  after the process that drove it died (only backends whose motor outlives that
+  process have one: a ``sim`` or ``can-emulated`` leg dies with it).
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any
 
 from control_core.actuators.base import Actuator
 
-# name -> "module:factory"; the factory has the signature of ``create_actuator`` minus name.
 BACKENDS: dict[str, str] = {
-    "sim": "control_core.actuators.sim:create",
-    "can": "control_core.actuators.can.driver:create",
-    "can-emulated": "control_core.actuators.can.emulated:create",
+    "sim": "control_core.actuators.sim",
+    "can": "control_core.actuators.can.backend",
+    "can-emulated": "control_core.actuators.can.emulated",
 }
+"""Backend name -> module."""
 
 SIMULATED_BACKENDS = frozenset({"sim", "can-emulated"})
 """Backends whose leg is a model: it starts at rest at a chosen angle and takes a simulated wearer."""
 
-
-# name -> "module:function(**options) -> bool" that zeroes the torque and disables the motor
-# from a fresh connection. Only backends whose motor outlives the driving process have one:
-# a ``sim`` or ``can-emulated`` leg dies with that process.
-RELEASERS: dict[str, str] = {
-    "can": "control_core.actuators.can.driver:release",
-}
+HARDWARE_BACKENDS = frozenset({"can", "can-emulated"})
+"""Backends with a motor to calibrate and check (``can-emulated``: an emulated one)."""
 
 
 class UnknownBackendError(KeyError):
@@ -45,15 +44,24 @@ def backend_names() -> list[str]:
     return sorted(BACKENDS)
 
 
-def create_actuator(name: str, **options: Any) -> Actuator:
-    """Build the backend registered as ``name`` with ``options``."""
+def _module(name: str) -> ModuleType:
     try:
         target = BACKENDS[name]
     except KeyError:
         raise UnknownBackendError(f"unknown backend {name!r}; known: {', '.join(backend_names())}") from None
-    module_name, _, attr = target.partition(":")
-    factory: Callable[..., Actuator] = getattr(importlib.import_module(module_name), attr)
+    return importlib.import_module(target)
+
+
+def create_actuator(name: str, **options: Any) -> Actuator:
+    """Build the backend registered as ``name`` with ``options``."""
+    factory: Callable[..., Actuator] = _module(name).create
     return factory(**options)
+
+
+def torque_capacity_nm(name: str, **options: Any) -> float:
+    """The largest joint torque backend ``name`` configured by ``options`` can deliver."""
+    capacity: Callable[..., float] = _module(name).torque_capacity_nm
+    return capacity(**options)
 
 
 def release_actuator(name: str, **options: Any) -> bool | None:
@@ -62,9 +70,7 @@ def release_actuator(name: str, **options: Any) -> bool | None:
     Returns:
         None when the backend needs no release, else whether the motor confirmed it.
     """
-    target = RELEASERS.get(name)
-    if target is None:
+    releaser: Callable[..., bool] | None = getattr(_module(name), "release", None)
+    if releaser is None:
         return None
-    module_name, _, attr = target.partition(":")
-    releaser: Callable[..., bool] = getattr(importlib.import_module(module_name), attr)
     return releaser(**options)

@@ -90,6 +90,11 @@ class SimulatedLeg(Actuator):
             time.sleep(self.stop_delay_s)
 
 
+def torque_capacity_nm(*, plant: PlantParams, torque_limit_nm: float | None = None, **_: object) -> float:
+    """Registry capacity for ``sim``: the plant's actuator limit."""
+    return plant.torque_limit_nm
+
+
 def create(
     *,
     plant: PlantParams,

@@ -12,16 +12,14 @@ unattended in between. Tick 0 uses the reading the motor gave when it was enable
 is fresh, and its age is checked like any other); the trajectory fades in from that
 angle, and the law's torque authority fades in over ``authority_fade_s``.
 
-**Sample time.** The law is stepped with the time between the samples it sees
-(``ActuatorReading.sample_time_s``: the plant's time for a simulated leg, the reception
-time for a motor), not with a fixed period: the control notes define the laws with
-backward differences over the sample time T, and after a late tick the sample interval
-is longer than a period. Dividing by the nominal period would turn the motion of a late
-interval into a derivative kick. A stale reading (no new sample) does not step the law
-at all: its last output is held (flag ``HELD_OUTPUT``) and the next fresh sample is
-taken with the whole interval since the last one, so a reply gap neither kicks the
-torque nor winds up the integral. The supervisor's feedback timeout bounds how long an
-output is held.
+**Sample time.** The law sees its samples on the loop's schedule, one period apart: a
+motor's sample taken late (the command it answers went out late) is moved back along
+the measured velocity, and after a skipped deadline the session time follows the
+schedule, see :mod:`control_core.runtime.sample_clock`. A stale reading (no new sample)
+does not step the law at all: its last output is held (flag ``HELD_OUTPUT``); the next
+fresh sample steps it once per period missed, on angles interpolated from the last
+sample, so a reply gap neither kicks the torque nor winds up the integral. The
+supervisor's feedback timeout bounds how long an output is held.
 
 **Ending.** When the exercise is over (the trajectory completed, or an operator stopped
 it) the leg is wound down under control (:mod:`control_core.wind_down`): brought to its
@@ -52,6 +50,7 @@ from control_core.controllers import Controller, ControllerOutput, GainLimits
 from control_core.runtime.commands import Command, CommandKind, EstopSignal, LocalEstop
 from control_core.runtime.config import RunConfig
 from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
+from control_core.runtime.sample_clock import SampleClock
 from control_core.runtime.snapshot import snapshot_dict
 from control_core.runtime.timing import (
     DeadlinePacer,
@@ -71,9 +70,6 @@ __all__ = ["RunConfig", "SessionRunner", "StartRefusedError"]
 START_TIMEOUT_S = 30.0
 """Longest :meth:`SessionRunner.start` waits for the loop thread to enable the actuator."""
 
-MAX_SAMPLE_INTERVAL_PERIODS = 50
-"""Longest sample interval the law is stepped with, in periods (longer gaps trip first)."""
-
 
 class SampleSink(Protocol):
     """Where the loop puts each tick's sample: never blocks, raises ``queue.Full`` when full."""
@@ -91,12 +87,12 @@ class _Tick:
     """What the loop carries from one tick to the next (one thread uses it)."""
 
     __slots__ = (
+        "clock",
         "ending",
         "ending_t0",
         "gain_limit_active",
-        "last_sample_s",
-        "last_sample_tick",
         "last_tau",
+        "law_q",
         "now",
         "out",
         "overflowing",
@@ -105,17 +101,17 @@ class _Tick:
         "wstate",
     )
 
-    def __init__(self) -> None:
+    def __init__(self, period_s: float, *, wall_clock: bool) -> None:
+        self.clock = SampleClock(period_s, wall_clock=wall_clock)
         self.tick = 0
         self.t = 0.0
         self.now = 0.0
         self.last_tau = 0.0
+        self.law_q = math.nan
         self.gain_limit_active = 0
         self.overflowing = False
         self.wstate = WearerState(0.0)
         self.out: ControllerOutput | None = None
-        self.last_sample_s: float | None = None
-        self.last_sample_tick = 0
         self.ending: WindDown | None = None
         self.ending_t0 = 0.0
 
@@ -387,29 +383,38 @@ class SessionRunner(CommandMethods):
         if loop.ending is not None:
             into = loop.t - loop.ending_t0
             return loop.ending.position(into), loop.ending.authority(into)
+        return self._desired_at(loop, loop.t), authority_fade_in(loop.t, self.config.authority_fade_s)
+
+    def _desired_at(self, loop: _Tick, t: float) -> float:
+        """The desired angle at session time ``t`` (this tick's or an earlier one)."""
+        if loop.ending is not None and t >= loop.ending_t0:
+            return loop.ending.position(t - loop.ending_t0)
         traj = self.trajectory
         assert traj is not None
-        return traj.position(loop.t), authority_fade_in(loop.t, self.config.authority_fade_s)
-
-    def _sample_interval_s(self, loop: _Tick, reading: ActuatorReading) -> float:
-        """Time since the last sample the law saw (see the module docstring), bounded."""
-        period = self.config.period_s
-        if reading.sample_time_s is not None and loop.last_sample_s is not None:
-            dt = reading.sample_time_s - loop.last_sample_s
-        else:
-            dt = (loop.tick - loop.last_sample_tick) * period
-        return min(max(dt, 0.5 * period), MAX_SAMPLE_INTERVAL_PERIODS * period)
+        return traj.position(t)
 
     def _control(self, loop: _Tick, q_des: float, reading: ActuatorReading) -> tuple[ControllerOutput, bool]:
-        """The law's output this tick, and whether it was held (stale reading)."""
+        """The law's output this tick, and whether it was held (stale reading).
+
+        After stale readings the law is stepped once per missed period, on the angle
+        interpolated between its last sample and this one: its differences stay over
+        one period, as the laws are defined, and the gap's motion is spread over it
+        instead of arriving as one step.
+        """
         if not reading.fresh and loop.out is not None:
             return loop.out, True
-        dt = self._sample_interval_s(loop, reading) if loop.out is not None else self.config.period_s
-        q = reading.angle_rad
-        out = self.controller.step(q_des, q if math.isfinite(q) else q_des, dt)
+        periods = loop.clock.periods_since_last()
+        q = loop.clock.on_schedule_rad(reading)
+        if not math.isfinite(q):
+            q = q_des
+        period = self.config.period_s
+        law = self.controller
+        for i in range(1, periods):
+            q_i = loop.law_q + (q - loop.law_q) * i / periods
+            law.step(self._desired_at(loop, loop.t - (periods - i) * period), q_i, period)
+        out = law.step(q_des, q, period)
         loop.out = out
-        loop.last_sample_s = reading.sample_time_s
-        loop.last_sample_tick = loop.tick
+        loop.law_q = q
         return out, False
 
     def _wearer(self, loop: _Tick) -> float:
@@ -502,6 +507,7 @@ class SessionRunner(CommandMethods):
         """One tick's steps; True when the session is over."""
         self._take_requests(loop)
         reading = self._read(loop)
+        loop.t = loop.clock.observe(loop.tick, reading)
         q_des, authority = self._target(loop)
         out, held = self._control(loop, q_des, reading)
         tau_h = self._wearer(loop)
@@ -522,13 +528,13 @@ class SessionRunner(CommandMethods):
         opened_s = self._clock()
         period = self.config.period_s
         pacer = self.pacer
-        loop = _Tick()
+        loop = _Tick(period, wall_clock=self.actuator.samples_on_wall_clock)
         pacer.start()
         try:
             while True:
                 pacer.wait()
                 loop.now = self._clock()
-                loop.t = loop.tick * period
+                loop.t = loop.clock.begin_tick(loop.tick, pacer.missed_ticks)
                 done = self._tick(loop)
                 if loop.tick == 0:
                     self.first_command_delay_s = self._clock() - opened_s

@@ -58,13 +58,7 @@ QUICK_WIND_DOWN = WindDownParams(move_speed_rad_s=2.0, min_move_s=0.2, hold_s=0.
 
 
 RELEASES: list[dict[str, Any]] = []
-"""Options :func:`record_release` was called with, in order."""
-
-
-def record_release(**options: Any) -> bool:
-    """A releaser (see ``control_core.actuators.registry.RELEASERS``) that records its call."""
-    RELEASES.append(options)
-    return True
+"""Options the recording releaser (``tests.support.recording_sim``) was called with, in order."""
 
 
 def drain(q: queue.Queue[Any]) -> list[Any]:

@@ -3,17 +3,25 @@
 :class:`CanEmulatedActuator` is the real :class:`~control_core.actuators.can.driver.AkMitMotor`
 driver on a python-can ``virtual`` channel of its own, with an
 :class:`~control_core.actuators.can.emulator.AkMotorEmulator` answering on it; faults are
-injected through its :attr:`~CanEmulatedActuator.emulator`.
+injected through ``emulator.faults``. The driver takes the device profile (model,
+firmware table, calibration) like the ``can`` backend; the emulator's mount, firmware
+and drive are its own (``mount_*`` and ``emulated_*`` options), matching the profile's
+defaults unless a test says otherwise.
 """
 
 from __future__ import annotations
 
 import os
+from typing import Any
 
 from control_core.actuators.base import ActuatorReading
-from control_core.actuators.can.driver import AkMitMotor, warn_unknown_options
+from control_core.actuators.can.backend import torque_capacity_nm, warn_unknown_options
+from control_core.actuators.can.codec import CURRENT_FIRMWARE
+from control_core.actuators.can.driver import AkMitMotor
 from control_core.actuators.can.emulator import AkMotorEmulator
 from control_core.plant import PlantParams
+
+__all__ = ["CanEmulatedActuator", "create", "torque_capacity_nm"]
 
 
 class CanEmulatedActuator(AkMitMotor):
@@ -21,48 +29,41 @@ class CanEmulatedActuator(AkMitMotor):
 
     ``start()`` starts the emulator, ``stop()`` stops it too; :meth:`set_wearer_torque`
     goes to the emulator, which stays reachable as :attr:`emulator` for fault injection.
+    Other keywords are the driver's (calibration, timeouts, trace).
     """
 
     name = "can-emulated"
 
-    def __init__(
-        self,
-        emulator: AkMotorEmulator,
-        *,
-        torque_limit_nm: float | None = None,
-        reply_timeout_s: float = 0.0008,
-        init_timeout_s: float = 0.1,
-        exit_timeout_s: float = 0.02,
-        late_horizon_s: float = 0.05,
-        use_bus_timestamps: bool = True,
-        trace_path: str | os.PathLike[str] | None = None,
-    ) -> None:
+    def __init__(self, emulator: AkMotorEmulator, **driver: Any) -> None:
         self.emulator = emulator
+        driver.setdefault("model", emulator.model)
+        # The frame keeps the stamp the driver took as it sent it, as a bus adapter's
+        # hardware stamp would: the emulated motor samples at that instant.
+        options = {"preserve_timestamps": True, **(driver.pop("bus_options", None) or {})}
         super().__init__(
+            bus_options=options,
             interface="virtual",
             channel=emulator.channel,
             bitrate=None,
             motor_id=emulator.motor_id,
-            model=emulator.model,
-            torque_limit_nm=torque_limit_nm,
-            reply_timeout_s=reply_timeout_s,
-            init_timeout_s=init_timeout_s,
-            exit_timeout_s=exit_timeout_s,
-            late_horizon_s=late_horizon_s,
             reply_id=emulator.reply_id,
-            use_bus_timestamps=use_bus_timestamps,
-            trace_path=trace_path,
             ignore_config=True,
+            **driver,
         )
 
     def set_wearer_torque(self, tau_h_nm: float) -> None:
         self.emulator.set_wearer_torque(tau_h_nm)
 
-    def _sample_time_s(self, received_mono_s: float) -> float:
+    @property
+    def samples_on_wall_clock(self) -> bool:  # type: ignore[override]
+        """A command-clocked emulator samples on its plant's clock, like ``sim``."""
+        return self.emulator.step_per_command_s is None
+
+    def _sample_time_s(self, sent_mono_s: float) -> float:
         """On a command-clocked emulator, the plant's time (each command advances it one step)."""
         step_s = self.emulator.step_per_command_s
         if step_s is None:
-            return received_mono_s
+            return sent_mono_s
         return self.emulator.frames_received * step_s
 
     def _start(self) -> ActuatorReading:
@@ -80,6 +81,20 @@ class CanEmulatedActuator(AkMitMotor):
             self.emulator.stop()
 
 
+_DRIVER_KEYWORDS = (
+    "firmware",
+    "angle_offset_rad",
+    "direction",
+    "torque_scale",
+    "reply_timeout_s",
+    "init_timeout_s",
+    "exit_timeout_s",
+    "zero_timeout_s",
+    "late_horizon_s",
+    "use_bus_timestamps",
+)
+
+
 def create(
     *,
     plant: PlantParams,
@@ -90,12 +105,14 @@ def create(
     motor_id: int = 1,
     plant_clock: str = "wall",
     temperature_c: float = 30.0,
-    reply_timeout_s: float = 0.0008,
-    init_timeout_s: float = 0.1,
-    late_horizon_s: float = 0.05,
     trace_path: str | os.PathLike[str] | None = None,
     emulator_priority: int | None = 49,
-    **others: object,
+    emulated_firmware: str | None = None,
+    mount_direction: int | None = None,
+    mount_offset_rad: float | None = None,
+    emulated_torque_scale: float | None = None,
+    zero_silence_s: float = 1.0,
+    **others: Any,
 ) -> CanEmulatedActuator:
     """Registry factory for ``can-emulated``: an emulator and the driver on its channel.
 
@@ -103,36 +120,43 @@ def create(
         plant: The leg.
         period_s: Loop period; the plant step per command when ``plant_clock="command"``.
         initial_angle_rad: Starting angle.
-        torque_limit_nm: Command clamp; defaults to the smaller of the model's range and
-            the plant's actuator limit.
+        torque_limit_nm: Joint torque clamp; the smaller of this (the plant's actuator
+            limit when None) and the motor's capacity at the joint.
         model, motor_id: Motor model and id.
         plant_clock: ``"wall"`` (default, real time) or ``"command"`` (one ``period_s``
             per command frame, for exact comparisons with ``sim``).
         temperature_c: Reported temperature.
-        reply_timeout_s, init_timeout_s, late_horizon_s, trace_path: Driver options.
+        trace_path: Write the session's CAN trace there.
         emulator_priority: SCHED_FIFO priority asked for the emulator thread (just below
             the control loop's 50), None to leave it a normal thread.
-        **others: Ignored (logged).
+        emulated_firmware, mount_direction, mount_offset_rad, emulated_torque_scale: The
+            emulated motor's own firmware table, mount and drive; by default those of the
+            driver's profile (``firmware``, ``direction``, ``angle_offset_rad``,
+            ``torque_scale``), so the profile is right.
+        zero_silence_s: How long the emulated motor is silent after set-zero.
+        **others: The driver's keywords (see :data:`_DRIVER_KEYWORDS`); anything else is
+            logged and ignored.
     """
     if plant_clock not in ("wall", "command"):
         raise ValueError(f"plant_clock: must be 'wall' or 'command', got {plant_clock!r}")
-    warn_unknown_options("can-emulated", others)
+    driver = {k: v for k, v in others.items() if k in _DRIVER_KEYWORDS}
+    warn_unknown_options("can-emulated", {k: v for k, v in others.items() if k not in _DRIVER_KEYWORDS})
     emulator = AkMotorEmulator(
         plant,
         model=model,
+        firmware=emulated_firmware or driver.get("firmware", CURRENT_FIRMWARE),
+        mount_direction=mount_direction if mount_direction is not None else driver.get("direction", 1),
+        mount_offset_rad=mount_offset_rad if mount_offset_rad is not None else driver.get("angle_offset_rad", 0.0),
+        torque_scale=emulated_torque_scale if emulated_torque_scale is not None else driver.get("torque_scale", 1.0),
+        zero_silence_s=zero_silence_s,
         motor_id=motor_id,
         initial_angle_rad=initial_angle_rad,
         temperature_c=temperature_c,
         step_per_command_s=period_s if plant_clock == "command" else None,
         realtime_priority=emulator_priority,
     )
-    if torque_limit_nm is None:
-        torque_limit_nm = min(plant.torque_limit_nm, emulator.ranges.torque_max_nm)
+    capacity = torque_capacity_nm(model=model, **driver)
+    wanted = plant.torque_limit_nm if torque_limit_nm is None else torque_limit_nm
     return CanEmulatedActuator(
-        emulator,
-        torque_limit_nm=torque_limit_nm,
-        reply_timeout_s=reply_timeout_s,
-        init_timeout_s=init_timeout_s,
-        late_horizon_s=late_horizon_s,
-        trace_path=trace_path,
+        emulator, model=model, torque_limit_nm=min(wanted, capacity), trace_path=trace_path, **driver
     )

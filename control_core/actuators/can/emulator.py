@@ -22,20 +22,15 @@ comparison with ``sim`` that is exact up to the frame quantisation, give
 that, with the new torque, before the reply, and idle time does not move it
 (:func:`control_core.actuators.can.emulated.create` with ``plant_clock="command"``).
 
-Faults, injected from any thread:
+Mount. The motor sits on the joint as a real one does: its position is
+``p = mount_direction * (q - mount_offset_rad) - zero``, where ``zero`` is stored by the
+set-zero frame (the motor then stays silent for ``zero_silence_s``, as the AK firmware
+does for about a second), and its torque field acts on the joint as
+``mount_direction * torque_scale * t``. A driver whose device profile matches the mount
+reads and drives the joint's own units.
 
-- :meth:`drop_replies` (n): the next n frames are handled but not answered.
-- :meth:`go_silent` / :meth:`resume`: frames are neither handled nor answered (a motor
-  cut off the bus); the motor keeps applying its last command meanwhile.
-- :meth:`send_malformed` (n): the next n answers are malformed (3, 7 or 0 data bytes, or a
-  remote frame).
-- :meth:`report_error` (code): answers carry that error code (0 clears it); the motor
-  keeps applying torque, the host must react.
-- :meth:`add_latency` (seconds): answers reach the bus that much later, in order,
-  stamped with the time they were generated (a transport delay, as a USB adapter with
-  hardware timestamps shows it).
-- :meth:`stall` (seconds): the firmware thread stops once for that long; frames queue and
-  are then answered in a burst (what a descheduled thread does on this machine).
+Faults are injected through :attr:`AkMotorEmulator.faults`
+(:class:`~control_core.actuators.can.emulator_faults.InjectedFaults`).
 
 Timestamps: the emulator's bus keeps the timestamps it sets (``preserve_timestamps``),
 the generation time on the host's ``time.time()`` clock.
@@ -54,7 +49,9 @@ from typing import NamedTuple
 
 import can
 
+from control_core.actuators.can.clock import wall_minus_monotonic_s
 from control_core.actuators.can.codec import (
+    CURRENT_FIRMWARE,
     ENTER_MOTOR_MODE,
     EXIT_MOTOR_MODE,
     SET_ZERO,
@@ -63,15 +60,17 @@ from control_core.actuators.can.codec import (
     pack_reply,
     unpack_command,
 )
+from control_core.actuators.can.emulator_faults import InjectedFaults
 from control_core.plant import PlantParams, PlantState, plant_step
-from control_core.validation import require_non_negative, require_positive
+from control_core.validation import require_finite, require_positive
 
 _log = logging.getLogger(__name__)
 
 _IDLE_TICK_S = 0.001
 _SEND_TIMEOUT_S = 0.01
 _FRAME_LOG_LENGTH = 20_000
-_MALFORMED_LENGTHS = (3, 7, 0, -1)  # -1: a remote frame
+_WIRE_LATENCY_S = 0.0001  # a frame on a 1 Mbit/s bus plus the motor's decoding
+_LATE_FRAME_S = 0.02  # how late this thread may read a frame and still act on it at its time
 
 
 class FrameRecord(NamedTuple):
@@ -96,6 +95,11 @@ class AkMotorEmulator:
     Args:
         plant: The leg it drives.
         model: Motor model (ranges of the frames).
+        firmware: The firmware's range table.
+        mount_direction: +1 or -1, how the motor sits on the joint.
+        mount_offset_rad: Joint angle where the motor's raw position is zero.
+        torque_scale: Joint torque per unit of the torque field (the drive).
+        zero_silence_s: How long the motor is silent after a set-zero frame.
         motor_id: Its CAN id.
         reply_id: Arbitration id of its replies (the firmware's master id).
         initial_angle_rad: Starting angle, at rest.
@@ -121,13 +125,18 @@ class AkMotorEmulator:
         plant: PlantParams,
         *,
         model: str = "AK80-9",
+        firmware: str = CURRENT_FIRMWARE,
+        mount_direction: int = 1,
+        mount_offset_rad: float = 0.0,
+        torque_scale: float = 1.0,
+        zero_silence_s: float = 1.0,
         motor_id: int = 1,
         reply_id: int = 0,
         initial_angle_rad: float = -1.5,
         temperature_c: float = 30.0,
         reply_length: int = 8,
         step_per_command_s: float | None = None,
-        max_advance_s: float = 0.005,
+        max_advance_s: float = 0.1,
         substep_s: float = 0.00025,
         channel: str | None = None,
         realtime_priority: int | None = None,
@@ -142,9 +151,20 @@ class AkMotorEmulator:
             require_positive("step_per_command_s", step_per_command_s)
         require_positive("max_advance_s", max_advance_s)
         require_positive("substep_s", substep_s)
+        if mount_direction not in (1, -1):
+            raise ValueError(f"mount_direction: must be +1 or -1, got {mount_direction!r}")
+        require_finite("mount_offset_rad", mount_offset_rad)
+        require_positive("torque_scale", torque_scale)
+        require_finite("zero_silence_s", zero_silence_s)
         self.plant = plant
-        self.ranges = motor_ranges(model)
+        self.ranges = motor_ranges(model, firmware)
         self.model = model
+        self.firmware = firmware
+        self.mount_direction = mount_direction
+        self.mount_offset_rad = mount_offset_rad
+        self.torque_scale = torque_scale
+        self.zero_silence_s = zero_silence_s
+        self.faults = InjectedFaults()
         self.motor_id = motor_id
         self.reply_id = reply_id
         self.reply_length = reply_length
@@ -160,19 +180,14 @@ class AkMotorEmulator:
         self._thread: threading.Thread | None = None
         self._bus: can.BusABC | None = None
         self._state = PlantState(initial_angle_rad, 0.0)
-        self._zero_offset_rad = 0.0
+        self._zero_rad = 0.0
+        self._zeroing_until_s = -math.inf
         self._motor_mode = False
         self._command: MitCommand | None = None
         self._tau_h_nm = 0.0
         self._applied_torque_nm = 0.0
+        self._field_nm = 0.0
         self._temperature_c = temperature_c
-        self._error_code = 0
-        self._drop_remaining = 0
-        self._malformed_remaining = 0
-        self._malformed_sent = 0
-        self._silent = False
-        self._latency_s = 0.0
-        self._stall_s = 0.0
         self._outbox: deque[tuple[float, can.Message]] = deque()
         self._last_due_s = 0.0
         self._frames_received = 0
@@ -279,54 +294,6 @@ class AkMotorEmulator:
         with self._lock:
             self._temperature_c = temperature_c
 
-    def drop_replies(self, n: int) -> None:
-        """Handle the next ``n`` frames without answering them."""
-        require_non_negative("n", n)
-        with self._lock:
-            self._drop_remaining = int(n)
-
-    def go_silent(self) -> None:
-        """Neither handle nor answer frames until :meth:`resume`."""
-        with self._lock:
-            self._silent = True
-
-    def resume(self) -> None:
-        """End :meth:`go_silent`."""
-        with self._lock:
-            self._silent = False
-
-    def send_malformed(self, n: int) -> None:
-        """Answer the next ``n`` frames with malformed frames."""
-        require_non_negative("n", n)
-        with self._lock:
-            self._malformed_remaining = int(n)
-
-    def report_error(self, code: int) -> None:
-        """Put ``code`` (0..255) in every answer; 0 clears it."""
-        if not 0 <= code <= 0xFF:
-            raise ValueError(f"code: must be 0..255, got {code}")
-        with self._lock:
-            self._error_code = code
-
-    def add_latency(self, seconds: float) -> None:
-        """Delay every answer by ``seconds`` on its way to the bus (0 removes the delay)."""
-        require_non_negative("seconds", seconds)
-        with self._lock:
-            self._latency_s = seconds
-
-    def stall(self, seconds: float) -> None:
-        """Stop the firmware thread once for ``seconds``."""
-        require_non_negative("seconds", seconds)
-        with self._lock:
-            self._stall_s = seconds
-
-    def clear_faults(self) -> None:
-        """Remove every injected fault."""
-        with self._lock:
-            self._drop_remaining = self._malformed_remaining = self._error_code = 0
-            self._silent = False
-            self._latency_s = self._stall_s = 0.0
-
     # -- firmware thread ----------------------------------------------------------------
 
     def _run(self) -> None:
@@ -339,10 +306,10 @@ class AkMotorEmulator:
             except OSError:
                 self.realtime_granted = False
         last_s = time.monotonic()
+        wall_offset_s = wall_minus_monotonic_s()
         try:
             while not self._stop_event.is_set():
-                with self._lock:
-                    stall_s, self._stall_s = self._stall_s, 0.0
+                stall_s = self.faults.take_stall()
                 if stall_s > 0.0:
                     time.sleep(stall_s)
                 timeout_s = _IDLE_TICK_S
@@ -351,9 +318,16 @@ class AkMotorEmulator:
                 msg = bus.recv(timeout=timeout_s)
                 now_s = time.monotonic()
                 if self.step_per_command_s is None:
+                    # A frame acts at its bus time (plus the wire's latency), not when this
+                    # thread got round to it: the plant runs up to that instant only, so a
+                    # late wake-up does not shift the sample the reply carries.
+                    # An idle wake-up runs the plant to a little before now only: a frame
+                    # stamped just before the wake-up may not have been read yet.
+                    until_s = now_s - _LATE_FRAME_S if msg is None else msg.timestamp - wall_offset_s + _WIRE_LATENCY_S
+                    until_s = min(max(until_s, last_s), now_s)
                     with self._lock:
-                        self._advance(min(now_s - last_s, self.max_advance_s))
-                    last_s = now_s
+                        self._advance(min(until_s - last_s, self.max_advance_s))
+                    last_s = until_s
                 if msg is not None:
                     self._handle(msg)
                 self._flush(bus)
@@ -363,17 +337,25 @@ class AkMotorEmulator:
         finally:
             bus.shutdown()
 
+    def _motor_position_locked(self) -> float:
+        """What the motor's encoder reads: the joint angle through the mount, minus the stored zero."""
+        return self.mount_direction * (self._state.angle_rad - self.mount_offset_rad) - self._zero_rad
+
     def _torque_locked(self) -> float:
+        """The joint torque the motor applies now (and its torque field, kept for the reply)."""
         cmd = self._command
         if not self._motor_mode or cmd is None:
+            self._field_nm = 0.0
             return 0.0
-        q, qd = self._state
-        tau = cmd.kp_nm_rad * (cmd.position_rad - (q - self._zero_offset_rad))
-        tau += cmd.kd_nm_s_rad * (cmd.velocity_rad_s - qd) + cmd.torque_nm
-        # The model's range, and the actuator saturation of the plant (the same limit).
-        hi = min(self.ranges.t_max_nm, self.plant.torque_limit_nm)
-        lo = max(self.ranges.t_min_nm, -self.plant.torque_limit_nm)
-        return lo if tau < lo else (hi if tau > hi else tau)
+        d = self.mount_direction
+        field = cmd.kp_nm_rad * (cmd.position_rad - self._motor_position_locked())
+        field += cmd.kd_nm_s_rad * (cmd.velocity_rad_s - d * self._state.velocity_rad_s) + cmd.torque_nm
+        # The model's range in the motor's units, the actuator saturation of the plant at the joint.
+        field = min(max(field, self.ranges.t_min_nm), self.ranges.t_max_nm)
+        self._field_nm = field
+        tau = d * self.torque_scale * field
+        limit = self.plant.torque_limit_nm
+        return -limit if tau < -limit else (limit if tau > limit else tau)
 
     def _advance(self, dt_s: float) -> None:
         if dt_s <= 0.0:
@@ -397,7 +379,8 @@ class AkMotorEmulator:
             index = self._frames_received
             self._frames_received += 1
             data = bytes(msg.data)
-            if self._silent or len(data) != 8:
+            zeroing = time.monotonic() < self._zeroing_until_s
+            if self.faults.silent or zeroing or len(data) != 8:
                 self._frame_log.append(FrameRecord(index, sent_s, None, None))
                 return
             if data == ENTER_MOTOR_MODE:
@@ -407,7 +390,8 @@ class AkMotorEmulator:
                 self._motor_mode = False
                 self._command = None
             elif data == SET_ZERO:
-                self._zero_offset_rad = self._state.angle_rad
+                self._zero_rad += self._motor_position_locked()
+                self._zeroing_until_s = time.monotonic() + self.zero_silence_s
             else:
                 cmd = unpack_command(self.ranges, data)
                 if self._motor_mode:
@@ -420,28 +404,25 @@ class AkMotorEmulator:
                 self._frame_log.append(FrameRecord(index, sent_s, None, None))
             else:
                 self._frame_log.append(FrameRecord(index, sent_s, bytes(reply.data), reply.timestamp))
-                due_s = max(time.monotonic() + self._latency_s, self._last_due_s)
+                delay_s = self.faults.latency_s + (self.zero_silence_s if data == SET_ZERO else 0.0)
+                due_s = max(time.monotonic() + delay_s, self._last_due_s)
                 self._last_due_s = due_s
                 self._outbox.append((due_s, reply))
 
     def _reply_locked(self) -> can.Message | None:
-        if self._drop_remaining > 0:
-            self._drop_remaining -= 1
+        if self.faults.take_drop():
             return None
-        q, qd = self._state
         data = pack_reply(
             self.ranges,
             self.motor_id,
-            q - self._zero_offset_rad,
-            qd,
-            self._applied_torque_nm,
-            *((self._temperature_c, self._error_code) if self.reply_length == 8 else (None, None)),
+            self._motor_position_locked(),
+            self.mount_direction * self._state.velocity_rad_s,
+            self._field_nm,
+            *((self._temperature_c, self.faults.error_code) if self.reply_length == 8 else (None, None)),
         )
         remote = False
-        if self._malformed_remaining > 0:
-            self._malformed_remaining -= 1
-            length = _MALFORMED_LENGTHS[self._malformed_sent % len(_MALFORMED_LENGTHS)]
-            self._malformed_sent += 1
+        length = self.faults.take_malformed()
+        if length is not None:
             remote = length < 0
             data = b"" if remote else (data + b"\x00\x00")[:length]
         return can.Message(

@@ -12,7 +12,7 @@ import logging
 import math
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -22,6 +22,7 @@ from control_core.actuators.base import ActuatorInitError, ActuatorReading
 from control_core.actuators.can.codec import (
     ENTER_MOTOR_MODE,
     EXIT_MOTOR_MODE,
+    P_BITS,
     SET_ZERO,
     T_BITS,
     float_to_uint,
@@ -47,24 +48,6 @@ ROOMY_TIMEOUT_S = 0.02
 this 2-core machine) delays a reply past the default 0.8 ms now and then, and under
 heavy load past 5 ms."""
 Tick = tuple[ActuatorReading, int | None]
-
-
-@pytest.fixture
-def cleanup() -> Iterator[list[AkMitMotor]]:
-    made: list[AkMitMotor] = []
-    yield made
-    for actuator in made:
-        actuator.stop()
-
-
-@pytest.fixture
-def emulated(cleanup: list[AkMitMotor]) -> Callable[..., CanEmulatedActuator]:
-    def make(**options: object) -> CanEmulatedActuator:
-        actuator = create_emulated(plant=PLANT, period_s=PERIOD_S, **options)  # type: ignore[arg-type]
-        cleanup.append(actuator)
-        return actuator
-
-    return make
 
 
 def start(actuator: AkMitMotor) -> ActuatorReading:
@@ -116,12 +99,11 @@ def assert_matched_to_the_right_frame(
             continue
         record = emulator.frame_record(seq)
         assert record is not None and record.reply_data is not None, f"frame {seq} got no answer"
-        values = (reading.angle_rad, reading.velocity_rad_s, reading.torque_nm)
-        if _values(actuator, record.reply_data) == values:
+        if _answers(actuator, reading, record.reply_data):
             continue
         earlier = (emulator.frame_record(j) for j in range(seq - 1, max(seq - 100, -1), -1))
         match = next(
-            (r for r in earlier if r is not None and r.reply_data and _values(actuator, r.reply_data) == values),
+            (r for r in earlier if r is not None and r.reply_data and _answers(actuator, reading, r.reply_data)),
             None,
         )
         assert match is not None and match.reply_timestamp_s is not None, (
@@ -135,11 +117,14 @@ def assert_matched_to_the_right_frame(
     assert misattributed <= misattributed_allowed, f"{misattributed} readings matched to a later frame"
 
 
-def _values(actuator: CanEmulatedActuator, data: bytes) -> tuple[float, float, float] | None:
+def _answers(actuator: CanEmulatedActuator, reading: ActuatorReading, data: bytes) -> bool:
+    """The reading decodes from this reply: velocity and torque as sent, the angle in its cell."""
     if len(data) not in (6, 8):
-        return None
+        return False
     reply = unpack_reply(actuator.ranges, data)
-    return reply.position_rad, reply.velocity_rad_s, reply.torque_nm
+    step = quantum(actuator.ranges.p_min_rad, actuator.ranges.p_max_rad, P_BITS)
+    in_cell = reply.position_rad - 1e-12 <= reading.angle_rad <= reply.position_rad + step + 1e-12
+    return in_cell and (reading.velocity_rad_s, reading.torque_nm) == (reply.velocity_rad_s, reply.torque_nm)
 
 
 # -- start, stop, state -----------------------------------------------------------------
@@ -289,10 +274,10 @@ def test_replies_decoded_with_temperature_and_error_code(emulated: Callable[...,
     ticks = run_ticks(actuator, 5)
     assert all(r.temperature_c == 41.0 and r.error_code == 0 for r, _ in ticks)
     actuator.emulator.set_temperature(77.4)
-    actuator.emulator.report_error(1)
+    actuator.emulator.faults.report_error(1)
     ticks = run_ticks(actuator, 5)[2:]
     assert all(r.temperature_c == 77.0 and r.error_code == 1 and r.fresh for r, _ in ticks)
-    actuator.emulator.report_error(0)
+    actuator.emulator.faults.report_error(0)
     assert all(r.error_code == 0 for r, _ in run_ticks(actuator, 5)[2:])
     assert_matched_to_the_right_frame(actuator, ticks)
 
@@ -312,7 +297,7 @@ def test_dropped_replies_give_exactly_n_stale_reads(emulated: Callable[..., CanE
     start(actuator)
     before = run_ticks(actuator, 10)
     missing_before, late_before = actuator.replies_missing, actuator.replies_late
-    actuator.emulator.drop_replies(3)
+    actuator.emulator.faults.drop_replies(3)
     ticks = run_ticks(actuator, 20)
     flags = fresh_flags(ticks)
     first_stale = flags.index(False)
@@ -332,10 +317,10 @@ def test_silent_motor_is_stale_until_resume(emulated: Callable[..., CanEmulatedA
     actuator = emulated(reply_timeout_s=ROOMY_TIMEOUT_S)
     start(actuator)
     assert all(fresh_flags(run_ticks(actuator, 5)))
-    actuator.emulator.go_silent()
+    actuator.emulator.faults.go_silent()
     silent = run_ticks(actuator, 15)
     assert not any(fresh_flags(silent)[2:])  # a reply already on its way may still land
-    actuator.emulator.resume()
+    actuator.emulator.faults.resume()
     after = run_ticks(actuator, 20)
     assert all(fresh_flags(after)[2:])
     assert actuator.replies_missing >= 13
@@ -346,7 +331,7 @@ def test_malformed_replies_are_counted_and_stale(emulated: Callable[..., CanEmul
     actuator = emulated(reply_timeout_s=ROOMY_TIMEOUT_S)
     start(actuator)
     run_ticks(actuator, 5)
-    actuator.emulator.send_malformed(4)  # 3 bytes, 7 bytes, 0 bytes, a remote frame
+    actuator.emulator.faults.send_malformed(4)  # 3 bytes, 7 bytes, 0 bytes, a remote frame
     ticks = run_ticks(actuator, 15)
     assert fresh_flags(ticks).count(False) == 4
     assert actuator.malformed_frames == 4
@@ -374,7 +359,7 @@ def test_frames_of_other_devices_are_ignored(emulated: Callable[..., CanEmulated
 def test_error_code_reaches_the_reading(emulated: Callable[..., CanEmulatedActuator]) -> None:
     actuator = emulated(reply_timeout_s=ROOMY_TIMEOUT_S)
     start(actuator)
-    actuator.emulator.report_error(5)
+    actuator.emulator.faults.report_error(5)
     reading = run_ticks(actuator, 4)[-1][0]
     assert reading.fresh and reading.error_code == 5
 
@@ -385,11 +370,11 @@ def test_latency_beyond_the_timeout_is_late_not_the_next_reply(
     actuator = emulated(reply_timeout_s=0.002)
     start(actuator)
     run_ticks(actuator, 5)
-    actuator.emulator.add_latency(0.010)  # ten ticks: far beyond tick + timeout
+    actuator.emulator.faults.add_latency(0.010)  # ten ticks: far beyond tick + timeout
     delayed = run_ticks(actuator, 40)
     assert fresh_flags(delayed)[2:].count(True) == 0, "a late reply was taken for a newer command"
     assert actuator.replies_late >= 25
-    actuator.emulator.add_latency(0.0)
+    actuator.emulator.faults.add_latency(0.0)
     after = run_ticks(actuator, 40)
     assert fresh_flags(after)[-20:].count(True) >= 18
     assert actuator.replies_late >= 35  # the ones still in flight came, late
@@ -403,7 +388,7 @@ def test_a_stalled_motor_answers_in_a_burst_matched_in_order(
     start(actuator)
     run_ticks(actuator, 5)
     late_before = actuator.replies_late
-    actuator.emulator.stall(0.030)  # frames queue, then come back answered in one burst
+    actuator.emulator.faults.stall(0.030)  # frames queue, then come back answered in one burst
     ticks = run_ticks(actuator, 40)
     assert fresh_flags(ticks).count(False) >= 4
     assert actuator.replies_late - late_before >= 4
@@ -446,9 +431,9 @@ def test_emulator_honours_kp_kd_and_modes() -> None:
     bus = can.Bus(interface="virtual", channel=emulator.channel, ignore_config=True)
     ranges = emulator.ranges
 
-    def exchange(data: bytes) -> tuple[float, float, float]:
+    def exchange(data: bytes, timeout_s: float = 0.5) -> tuple[float, float, float]:
         bus.send(can.Message(arbitration_id=emulator.motor_id, data=data, is_extended_id=False))
-        msg = bus.recv(timeout=0.5)
+        msg = bus.recv(timeout=timeout_s)
         assert msg is not None and msg.arbitration_id == 0
         reply = unpack_reply(ranges, bytes(msg.data))
         return reply.position_rad, reply.velocity_rad_s, reply.torque_nm
@@ -466,7 +451,10 @@ def test_emulator_honours_kp_kd_and_modes() -> None:
         assert exchange(pack_command(ranges, 12.0, 0.0, 500.0, 0.0, 0.0))[2] == pytest.approx(18.0)
         exchange(EXIT_MOTOR_MODE)
         assert emulator.applied_torque_nm == 0.0 and not emulator.motor_mode
-        assert exchange(SET_ZERO)[0] == pytest.approx(0.0, abs=1e-3)
+        # Zeroing: silent for about a second (as the AK firmware is), then answering from zero.
+        started = time.monotonic()
+        assert exchange(SET_ZERO, timeout_s=2.0)[0] == pytest.approx(0.0, abs=1e-3)
+        assert time.monotonic() - started >= emulator.zero_silence_s - 0.01
     finally:
         bus.shutdown()
         emulator.stop()

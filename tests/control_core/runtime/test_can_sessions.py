@@ -63,7 +63,7 @@ def start_hold(**safety: float) -> tuple[SessionRunner, CanEmulatedActuator]:
 
 def test_silent_motor_trips_stale_feedback() -> None:
     runner, act = start_hold(feedback_timeout_s=0.02)
-    act.emulator.go_silent()
+    act.emulator.faults.go_silent()
     out = collect(runner)
     assert out.end.data["status"] == Outcome.FAULTED
     assert_safe_stop(out, "feedback stale")
@@ -71,7 +71,7 @@ def test_silent_motor_trips_stale_feedback() -> None:
 
 def test_malformed_replies_trip_stale_feedback() -> None:
     runner, act = start_hold(feedback_timeout_s=0.02)
-    act.emulator.send_malformed(1000)
+    act.emulator.faults.send_malformed(1000)
     out = collect(runner)
     assert_safe_stop(out, "feedback stale")
     assert act.counters()["malformed_frames"] > 10
@@ -79,14 +79,14 @@ def test_malformed_replies_trip_stale_feedback() -> None:
 
 def test_motor_error_code_trips_at_once() -> None:
     runner, act = start_hold()
-    act.emulator.report_error(1)
+    act.emulator.faults.report_error(1)
     out = collect(runner)
     assert_safe_stop(out, "motor error 1 (over-temperature)")
 
 
 def test_added_latency_beyond_the_timeout_trips_stale_feedback() -> None:
     runner, act = start_hold(feedback_timeout_s=0.02)
-    act.emulator.add_latency(0.05)
+    act.emulator.faults.add_latency(0.05)
     out = collect(runner)
     assert_safe_stop(out, "feedback stale")
     assert act.counters()["replies_late"] > 0
@@ -94,7 +94,7 @@ def test_added_latency_beyond_the_timeout_trips_stale_feedback() -> None:
 
 def test_a_few_dropped_replies_are_ridden_through() -> None:
     runner, act = start_hold(feedback_timeout_s=0.02)
-    act.emulator.drop_replies(3)
+    act.emulator.faults.drop_replies(3)
     time.sleep(0.5)
     assert runner.state == "running"
     runner.stop("enough")

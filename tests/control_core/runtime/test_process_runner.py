@@ -58,7 +58,7 @@ def test_tracks_and_completes_with_every_sample_delivered() -> None:
 
 
 def test_start_refused_outside_range_of_motion(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.support.runtime:record_release")
+    monkeypatch.setitem(registry.BACKENDS, "sim", "tests.support.recording_sim")
     RELEASES.clear()
     runner = make(Sine(), initial_angle_rad=0.4)
     with pytest.raises(StartRefusedError, match="outside the range of motion"):
@@ -163,7 +163,7 @@ def test_killed_control_process_has_its_motor_released(monkeypatch: pytest.Monke
     (python-can's virtual bus does not cross processes), so a recording releaser stands
     in for the ``sim`` backend.
     """
-    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.support.runtime:record_release")
+    monkeypatch.setitem(registry.BACKENDS, "sim", "tests.support.recording_sim")
     RELEASES.clear()
     runner, out, _ = hold_then_signal(signal.SIGKILL)
     assert out.end.reason.endswith("; motor released"), out.end.reason
@@ -173,7 +173,7 @@ def test_killed_control_process_has_its_motor_released(monkeypatch: pytest.Monke
 
 def test_hung_control_process_is_killed_and_its_motor_released(monkeypatch: pytest.MonkeyPatch) -> None:
     """SIGSTOP freezes the control process for real: no tick, no answer, no exit."""
-    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.support.runtime:record_release")
+    monkeypatch.setitem(registry.BACKENDS, "sim", "tests.support.recording_sim")
     RELEASES.clear()
     runner, out, elapsed_s = hold_then_signal(signal.SIGSTOP)
     assert runner.hang_timeout_s == 0.5
@@ -183,7 +183,7 @@ def test_hung_control_process_is_killed_and_its_motor_released(monkeypatch: pyte
 
 
 def test_a_slow_actuator_stop_after_the_last_tick_is_not_taken_for_a_hang(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.support.runtime:record_release")
+    monkeypatch.setitem(registry.BACKENDS, "sim", "tests.support.recording_sim")
     RELEASES.clear()
     runner = make(Sine(duration_s=0.5), backend_options={"stop_delay_s": 1.5})
     runner.start()
@@ -193,7 +193,7 @@ def test_a_slow_actuator_stop_after_the_last_tick_is_not_taken_for_a_hang(monkey
 
 
 def test_an_actuator_stop_that_never_ends_is_killed_and_released(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.support.runtime:record_release")
+    monkeypatch.setitem(registry.BACKENDS, "sim", "tests.support.recording_sim")
     RELEASES.clear()
     runner = make(Sine(duration_s=0.5), backend_options={"stop_delay_s": 60.0}, teardown_timeout_s=1.0)
     runner.start()
@@ -208,7 +208,7 @@ def test_an_actuator_stop_that_never_ends_is_killed_and_released(monkeypatch: py
 
 def test_control_process_dying_while_starting_has_its_motor_released(monkeypatch: pytest.MonkeyPatch) -> None:
     """It may already have entered motor mode: the parent releases the motor."""
-    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.support.runtime:record_release")
+    monkeypatch.setitem(registry.BACKENDS, "sim", "tests.support.recording_sim")
     RELEASES.clear()
     runner = make(Hold(angle_rad=-0.8, duration_s=30.0))
     errors: list[BaseException] = []
@@ -233,7 +233,7 @@ def test_control_process_dying_while_starting_has_its_motor_released(monkeypatch
 
 
 def test_normal_end_releases_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(registry.RELEASERS, "sim", "tests.support.runtime:record_release")
+    monkeypatch.setitem(registry.BACKENDS, "sim", "tests.support.recording_sim")
     RELEASES.clear()
     runner = make(Sine(duration_s=0.5))
     runner.start()
