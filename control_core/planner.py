@@ -221,11 +221,15 @@ def plan_run(
     fade_in_s: float = 1.0,
     authority_fade_s: float = 0.25,
     period_s: float = PERIOD_S,
+    actuator_torque_limit_nm: float | None = None,
 ) -> RunPlan:
     """Check a session's parts against the subject and build its run configuration.
 
-    The controller's output clamp is set to the subject's torque limit. A simulated
-    leg starts at its resting angle, so the fade-in from there is checked too.
+    The torque limit is the smaller of the subject's and the actuator's
+    (``actuator_torque_limit_nm``: what the motor can deliver at the joint); the
+    controller's output is clamped to it and the session's configuration says which
+    limit applies. A simulated leg starts at its resting angle, so the fade-in from there
+    is checked too.
 
     Raises:
         ParameterError: Naming the value to change (see the module docstring).
@@ -234,8 +238,11 @@ def plan_run(
         raise ParameterError("backend", f"unknown backend {backend!r}; known: {', '.join(backend_names())}")
     if wearer not in WEARER_PRESETS:
         raise ParameterError("wearer", f"unknown wearer {wearer!r}; known: {', '.join(WEARER_PRESETS)}")
+    torque_limit = subject.torque_limit_nm
+    if actuator_torque_limit_nm is not None:
+        torque_limit = min(torque_limit, actuator_torque_limit_nm)
     with under("controller"):
-        controller = replace(controller, torque_limit_nm=subject.torque_limit_nm)
+        controller = replace(controller, torque_limit_nm=torque_limit)
     limits = merge_safety(default_safety(subject), safety, subject)
     rom = (limits.rom_min_rad, limits.rom_max_rad)
     velocity_limit = min(subject.velocity_limit_rad_s, limits.velocity_limit_rad_s)
@@ -269,6 +276,8 @@ def plan_run(
         "wearer": wearer,
         "fade_in_s": fade_in_s,
         "authority_fade_s": authority_fade_s,
+        "torque_limit_nm": torque_limit,
+        "torque_limits_nm": {"subject": subject.torque_limit_nm, "actuator": actuator_torque_limit_nm},
         "rest_posture_rad": rest,
         "period_s": period_s,
         "initial_angle_rad": initial,

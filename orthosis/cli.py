@@ -1,9 +1,10 @@
 """The ``orthosis`` console script.
 
-Commands: ``serve``, ``demo``, ``sessions``, ``reproduce``, ``simulate``, ``sweep``,
-``identify`` (one module each in :mod:`orthosis.commands`). Every command's handler takes the parsed arguments
-and returns an exit code. Bad parameters print ``error: <field>: <reason>`` on stderr
-and exit with status 2; no traceback is shown for them.
+Commands: ``serve``, ``demo``, ``sessions``, ``hardware``, ``reproduce``, ``simulate``,
+``sweep``, ``identify`` (one module each in :mod:`orthosis.commands`). Every command's
+handler takes the parsed arguments and returns an exit code. Bad parameters print
+``error: <field>: <reason>`` on stderr and exit with status 2; no traceback is shown
+for them.
 """
 
 from __future__ import annotations
@@ -15,13 +16,13 @@ from collections.abc import Callable, Sequence
 from typing import NoReturn
 
 from control_core.validation import ParameterError
-from orthosis.commands import demo, identify, reproduce, serve, sessions, simulate, sweep
+from orthosis.commands import demo, hardware, identify, reproduce, serve, sessions, simulate, sweep
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
 
-COMMANDS = (serve, demo, sessions, reproduce, simulate, sweep, identify)
+COMMANDS = (serve, demo, sessions, hardware, reproduce, simulate, sweep, identify)
 """The command modules, in the order ``--help`` lists them."""
 
 Handler = Callable[[argparse.Namespace], int]

@@ -42,7 +42,8 @@ from control_core.subject import SUBJECT_PRESETS, SubjectParams
 from server import __version__
 from server.auth import require_token
 from server.errors import install_error_handlers
-from server.routes import access, control, sessions, subjects, telemetry, viser_relay
+from server.hardware import HardwareService
+from server.routes import access, control, device, sessions, subjects, telemetry, viser_relay
 from server.service import ControlService
 from server.settings import Settings
 from server.supervision import RecorderWatch
@@ -113,10 +114,12 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         store,
         settings.backend,
         loop_in_process=settings.loop_in_process,
-        can_options=dict(settings.can_options),
+        can_options=settings.bus_options(),
         read_only=settings.read_only,
+        can_trace_dir=settings.can_trace_dir,
     )
     hub = TelemetryHub(service)
+    app.state.hardware = HardwareService(service)
     watch = RecorderWatch(service)
     viewer: LegViewer | None = None
     if settings.viewer:
@@ -176,7 +179,7 @@ def create_app(settings: Settings) -> FastAPI:
         )
     protected = [Depends(require_token)]
     app.include_router(access.router)
-    for module in (control, subjects, sessions, telemetry, viser_relay):
+    for module in (control, subjects, sessions, device, telemetry, viser_relay):
         app.include_router(module.router, dependencies=protected)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=protected)

@@ -67,8 +67,10 @@ def request_trajectory(body: TrajectoryBody, *prefix: str) -> BaseTrajectory:
             raise ParameterError(exc.field.removeprefix("trajectory."), exc.reason) from None
 
 
-def plan_session(body: SessionStart, subject: SubjectParams, default_backend: str) -> RunPlan:
-    """Check a start request against the subject and plan the run.
+def plan_session(
+    body: SessionStart, subject: SubjectParams, backend: str, actuator_torque_limit_nm: float | None = None
+) -> RunPlan:
+    """Check a start request against the subject and plan the run on ``backend``.
 
     Raises:
         RequestValidationError: A field is refused (loc names it).
@@ -82,7 +84,6 @@ def plan_session(body: SessionStart, subject: SubjectParams, default_backend: st
             changes=gains,
             adaptation=set_fields(c.adaptation),
             gain_limits=set_fields(c.gain_limits),
-            torque_limit_nm=subject.torque_limit_nm,
         )
     trajectory = request_trajectory(body.trajectory, "body", "trajectory")
     with request_errors("body"):
@@ -91,7 +92,8 @@ def plan_session(body: SessionStart, subject: SubjectParams, default_backend: st
             controller,
             trajectory,
             safety=set_fields(body.safety),
-            backend=body.backend or default_backend,
+            backend=backend,
             wearer=str(body.wearer),
             fade_in_s=body.fade_in_s,
+            actuator_torque_limit_nm=actuator_torque_limit_nm,
         )

@@ -29,10 +29,19 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from control_core.actuators.registry import create_actuator
+from control_core.actuators.profile import DeviceProfile
+from control_core.actuators.registry import (
+    HARDWARE_BACKENDS,
+    UnknownBackendError,
+    create_actuator,
+    torque_capacity_nm,
+)
 from control_core.contract import Outcome, finite_or_none, gain_limit_names
 from control_core.controllers import GainLimits
 from control_core.planner import RunPlan, merge_gain_limits, merge_safety
@@ -97,6 +106,7 @@ class ControlService:
             motor_id, model).
         start_lock_timeout_s: Longest wait for a start already in progress.
         read_only: The store is a read-only history: starts answer 503.
+        can_trace_dir: Write each CAN session's trace there (``session-<id>.asc``).
     """
 
     def __init__(
@@ -108,9 +118,13 @@ class ControlService:
         can_options: dict[str, Any] | None = None,
         start_lock_timeout_s: float = 10.0,
         read_only: bool = False,
+        can_trace_dir: Path | None = None,
     ) -> None:
         self.store = store
         self.read_only = read_only
+        self.can_trace_dir = can_trace_dir
+        self._device_lock = threading.Lock()
+        self._device_holder = ""
         self.loop_in_process = loop_in_process
         self.can_options = dict(can_options or {})
         self.default_backend = default_backend
@@ -142,73 +156,130 @@ class ControlService:
             estops_before = self._estops
             record = self.store.queries.get_subject(body.subject_id)
             subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
-            plan = plan_session(body, subject, self.default_backend)
+            backend = body.backend or self.default_backend
+            options = self._backend_options(backend, subject)
+            capacity = self._capacity(backend, options)
+            plan = plan_session(body, subject, backend, actuator_torque_limit_nm=capacity)
             if self.busy:
                 raise ConflictError(f"session {self._active.id if self._active else '?'} is running; stop it first")
-            active = self._launch(record.id, subject, plan)
+            with self.exclusive("a session"):
+                active = self._launch(record.id, subject, plan, options)
             if self._estops != estops_before:
                 active.runner.estop("e-stop (requested while the session was starting)")
             return self.store.queries.get_session(active.id)
         finally:
             self._start_lock.release()
 
-    def _launch(self, subject_id: int, subject: SubjectParams, plan: RunPlan) -> ActiveSession:
+    @contextmanager
+    def exclusive(self, what: str) -> Iterator[None]:
+        """Hold the device for ``what`` (a session start, a calibration, a hardware check).
+
+        Raises:
+            ConflictError: The device is held by something else.
+        """
+        if not self._device_lock.acquire(blocking=False):
+            raise ConflictError(f"the device is busy ({self._device_holder}); try again when it is done")
+        self._device_holder = what
+        try:
+            yield
+        finally:
+            self._device_holder = ""
+            self._device_lock.release()
+
+    def device_profile(self) -> DeviceProfile:
+        """This device's profile as stored."""
+        return self.store.device_profile()
+
+    def _backend_options(self, backend: str, subject: SubjectParams) -> dict[str, Any]:
+        """The backend's options for a session of ``subject``: the device's profile, the bus."""
+        options: dict[str, Any] = {"plant": subject.plant()}
+        if backend in HARDWARE_BACKENDS:
+            options.update(self.device_profile().driver_options())
+        if backend == "can":
+            options.update(self.can_options)
+        return options
+
+    def _capacity(self, backend: str, options: dict[str, Any]) -> float:
+        try:
+            return torque_capacity_nm(backend, **options)
+        except (ValueError, UnknownBackendError) as exc:
+            raise field_error(("body", "backend"), str(exc)) from None
+
+    def _launch(self, subject_id: int, subject: SubjectParams, plan: RunPlan, options: dict[str, Any]) -> ActiveSession:
         store = self.store
         if not isinstance(store, SessionStore):  # read-only: refused in start() already
             raise UnavailableError("this server shows the history read-only")
-        backend_options = {
-            "plant": subject.plant(),
-            "period_s": plan.run_config.period_s,
-            "initial_angle_rad": plan.initial_angle_rad if plan.initial_angle_rad is not None else -1.5,
-            "torque_limit_nm": subject.torque_limit_nm,
-        }
-        if plan.backend == "can":
-            backend_options.update(self.can_options)
-        actuator = None
-        if not self.loop_in_process:
-            try:
-                actuator = create_actuator(plan.backend, **backend_options)
-            except Exception as exc:
-                raise ConflictError(f"actuator {plan.backend!r} could not be created: {exc}") from None
         cfg = plan.run_config
-        session_id = self.store.create_session(
+        config = dict(plan.config_json)
+        if plan.backend in HARDWARE_BACKENDS:
+            config["device"] = self.device_profile().to_dict()  # the calibration it ran with
+            if plan.backend == "can":
+                config["bus"] = dict(self.can_options)
+        session_id = store.create_session(
             subject_id,
-            plan.config_json,
+            config,
             controller=cfg.controller.kind,
             trajectory_kind=cfg.trajectory.kind,
             backend=plan.backend,
             period_s=cfg.period_s,
         )
-        samples: queue.Queue[Any] = queue.Queue(maxsize=SAMPLE_QUEUE_SIZE)
-        events: queue.Queue[Any] = queue.Queue()
-        recorder = Recorder(
-            store, session_id, samples, events, on_error=lambda text: self._recorder_failed(session_id, text)
-        )
-        runner: Runner
-        if actuator is None:
-            runner = ProcessSessionRunner(plan.backend, backend_options, cfg, sample_queue=samples, event_queue=events)
-        else:
-            runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events)
+        backend_options = {
+            **options,
+            "period_s": cfg.period_s,
+            "initial_angle_rad": plan.initial_angle_rad if plan.initial_angle_rad is not None else -1.5,
+            "torque_limit_nm": cfg.controller.torque_limit_nm,
+        }
+        if self.can_trace_dir is not None and plan.backend in HARDWARE_BACKENDS:
+            trace = self.can_trace_dir / f"session-{session_id}.asc"
+            backend_options["trace_path"] = str(trace)
+            store.update_config(session_id, can_trace=str(trace))
         try:
-            recorder.start()
-        except Exception:
-            if actuator is not None:
-                actuator.stop()
-            self.store.delete_session(session_id)
+            runner, recorder = self._prepare_runner(session_id, plan, backend_options)
+        except BaseException:
+            store.delete_session(session_id)
             raise
-        if actuator is not None:
-            freeze_heap()
         try:
             runner.start()
         except StartRefusedError as exc:
             recorder.request_stop()
             recorder.join(5.0)
-            self.store.delete_session(session_id)
+            store.delete_session(session_id)
             raise ConflictError(f"start refused: {exc}") from None
         active = ActiveSession(session_id, runner, recorder, subject, plan, cfg.controller.gain_limits, cfg.trajectory)
         self._active = active
         log.info("session %d started (%s, %s)", session_id, cfg.controller.kind, plan.backend)
         return active
+
+    def _prepare_runner(
+        self, session_id: int, plan: RunPlan, backend_options: dict[str, Any]
+    ) -> tuple[Runner, Recorder]:
+        """The session's runner (in a control process, or a thread here) and its recorder, claimed."""
+        assert isinstance(self.store, SessionStore)
+        cfg = plan.run_config
+        samples: queue.Queue[Any] = queue.Queue(maxsize=SAMPLE_QUEUE_SIZE)
+        events: queue.Queue[Any] = queue.Queue()
+        runner: Runner
+        actuator = None
+        if self.loop_in_process:
+            runner = ProcessSessionRunner(plan.backend, backend_options, cfg, sample_queue=samples, event_queue=events)
+        else:
+            try:
+                actuator = create_actuator(plan.backend, **backend_options)
+            except Exception as exc:
+                raise ConflictError(f"actuator {plan.backend!r} could not be created: {exc}") from None
+            runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events)
+        recorder = Recorder(
+            self.store, session_id, samples, events, on_error=lambda text: self._recorder_failed(session_id, text)
+        )
+        try:
+            recorder.start()
+        except Exception:
+            if actuator is not None:
+                actuator.stop()
+            raise
+        if actuator is not None:
+            freeze_heap()
+        return runner, recorder
 
     def _recorder_failed(self, session_id: int, text: str) -> None:
         active = self._active

@@ -60,6 +60,10 @@ class Settings:
         demo_subjects: Create the paper's subjects A and B at start when missing (demo).
         read_only: Show the database's history only (no sessions, no changes, no
             ownership): for a database another server owns, or a copy.
+        can_trace_dir: Write each CAN session's trace there, one file per session,
+            linked from the session's record.
+        can_bus_options: More ``can.Bus`` keywords, as python-can's tools take them
+            (``KEY=VALUE``; numbers and true/false are converted).
         can_options: Options of the ``can`` backend, python-can style (``interface``,
             ``channel``, ``bitrate``) plus ``motor_id`` and ``model``; e.g.
             ``(("interface", "socketcan"), ("channel", "can0"))``.
@@ -85,9 +89,18 @@ class Settings:
     shutdown_timeout_s: float = 15.0
     demo_subjects: bool = False
     read_only: bool = False
+    can_trace_dir: Path | None = None
+    can_bus_options: tuple[tuple[str, str | int | float | bool], ...] = ()
     loop_in_process: bool = True
     switch_interval_s: float | None = None
     can_options: tuple[tuple[str, str | int], ...] = ()
+
+    def bus_options(self) -> dict[str, object]:
+        """The ``can`` backend's options: the CAN motor options and, under ``bus_options``, the extra bus keywords."""
+        options: dict[str, object] = dict(self.can_options)
+        if self.can_bus_options:
+            options["bus_options"] = dict(self.can_bus_options)
+        return options
 
     def effective_switch_interval_s(self) -> float | None:
         """The switch interval to set while serving (None: leave CPython's)."""

@@ -13,6 +13,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
 
+from control_core.actuators.profile import DeviceProfile
 from sessions.errors import StoreError
 from sessions.reader import SessionReader
 
@@ -67,6 +68,16 @@ class ReadOnlyStore:
         raise ReadOnlyStoreError
 
     def delete_session(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def device_profile(self) -> DeviceProfile:
+        """The owner's device profile, as stored."""
+        return self._reader.device_profile()
+
+    def save_device_profile(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def update_config(self, *args: Any, **kwargs: Any) -> Any:
         raise ReadOnlyStoreError
 
     def close(self) -> None:

@@ -18,6 +18,7 @@ from typing import IO, Any, Self
 
 import numpy as np
 
+from control_core.actuators.profile import DeviceProfile
 from control_core.contract import error_rad
 from sessions.errors import InvalidValueError, NotFoundError, SchemaError
 from sessions.export import write_csv
@@ -127,6 +128,17 @@ class SessionReader:
             (page_limit(limit), max(0, int(offset))),
         )
         return [subject_from_row(r) for r in rows]
+
+    # -- the device ------------------------------------------------------------------
+
+    def device_profile(self) -> DeviceProfile:
+        """The device's profile (the defaults until one is saved)."""
+        row = self._one(
+            "SELECT motor_model, firmware, motor_id, angle_offset_rad, direction, torque_scale, zeroed_at"
+            " FROM device_profile WHERE id = 1",
+            (),
+        )
+        return DeviceProfile() if row is None else DeviceProfile(*row)
 
     # -- sessions --------------------------------------------------------------------
 

@@ -19,6 +19,7 @@ import sqlite3
 from datetime import datetime
 from typing import Any
 
+from control_core.actuators.profile import DeviceProfile
 from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
 from sessions.errors import (
     DuplicateSubjectError,
@@ -38,7 +39,7 @@ from sessions.storage.sql import (
     summary_from_chunks,
     write_summary,
 )
-from sessions.storage.values import dumps_json, to_db_time, utc_now
+from sessions.storage.values import dumps_json, loads_json, to_db_time, utc_now
 
 ABORTED_REASON = "process ended before the session finished (found running at startup)"
 
@@ -314,6 +315,49 @@ class SessionStore(SampleAppender):
             for session_id in ids:
                 self._finish(conn, session_id, SessionStatus.ABORTED, reason, None, None, None)
         return ids
+
+    def update_config(self, session_id: int, **entries: Any) -> None:
+        """Add entries to a session's stored configuration (e.g. the file its trace went to).
+
+        Raises:
+            NotFoundError: No such session.
+        """
+        with self._transaction() as conn:
+            row = conn.execute("SELECT config FROM sessions WHERE id = ?", (session_id,)).fetchone()
+            if row is None:
+                raise NotFoundError("session", session_id)
+            config = {**loads_json(row[0], {}), **entries}
+            conn.execute("UPDATE sessions SET config = ? WHERE id = ?", (dumps_json(config), session_id))
+
+    # -- the device ------------------------------------------------------------------
+
+    def device_profile(self) -> DeviceProfile:
+        """This device's profile (the defaults until one is saved)."""
+        return self.queries.device_profile()
+
+    def save_device_profile(self, profile: DeviceProfile) -> DeviceProfile:
+        """Store this device's profile (replacing the one before)."""
+        with self._transaction() as conn:
+            conn.execute(
+                "INSERT INTO device_profile (id, motor_model, firmware, motor_id, angle_offset_rad, direction,"
+                " torque_scale, zeroed_at, updated_at) VALUES (1, ?, ?, ?, ?, ?, ?, ?, ?)"
+                " ON CONFLICT (id) DO UPDATE SET motor_model = excluded.motor_model,"
+                " firmware = excluded.firmware, motor_id = excluded.motor_id,"
+                " angle_offset_rad = excluded.angle_offset_rad, direction = excluded.direction,"
+                " torque_scale = excluded.torque_scale, zeroed_at = excluded.zeroed_at,"
+                " updated_at = excluded.updated_at",
+                (
+                    profile.motor_model,
+                    profile.firmware,
+                    profile.motor_id,
+                    profile.angle_offset_rad,
+                    profile.direction,
+                    profile.torque_scale,
+                    profile.zeroed_at,
+                    to_db_time(utc_now()),
+                ),
+            )
+        return profile
 
     def delete_session(self, session_id: int) -> None:
         """Delete a session with its samples and events.

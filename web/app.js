@@ -4,6 +4,7 @@
 // in a field, and while the embedded 3D view has the focus).
 
 import { get, getToken, setTokenPrompt, urgentPost } from "./api.js";
+import { DeviceView } from "./device.js";
 import { HistoryView, SessionView } from "./history.js";
 import { LiveLimitsView } from "./limits.js";
 import { StatusView, Telemetry } from "./live.js";
@@ -29,6 +30,7 @@ const run = new RunView({ notify });
 const liveLimits = new LiveLimitsView({ notify, safetyNames: () => Object.keys(run.presets?.safety || {}) });
 const historyView = new HistoryView();
 const sessionView = new SessionView({ notify });
+const deviceView = new DeviceView({ notify });
 
 // ------------------------------------------------------------------ E-STOP
 let estopAttempts = 0;
@@ -195,6 +197,7 @@ function currentRoute() {
   const [view, id] = h.split("/");
   if (view === "session" && id) return { view: "session", id };
   if (view === "history") return { view: "history" };
+  if (view === "device") return { view: "device" };
   return { view: "run" };
 }
 
@@ -209,6 +212,7 @@ async function route() {
   try {
     if (r.view === "history") await historyView.load();
     if (r.view === "session") await sessionView.show(r.id);
+    if (r.view === "device") await deviceView.show();
   } catch (err) {
     notify(`Could not load: ${err.message}`, { kind: "fault", sticky: true });
   }
@@ -276,6 +280,7 @@ async function init() {
   });
   historyView.bind();
   sessionView.bind();
+  deviceView.bind();
   liveLimits.bind();
   run.onSubjectsChanged = (subjects) => historyView.setSubjects(subjects);
   window.addEventListener("hashchange", route);

@@ -42,7 +42,17 @@ def add_server_options(p: argparse.ArgumentParser) -> None:
     can.add_argument("--can-channel", help="python-can channel, e.g. can0 or PCAN_USBBUS1")
     can.add_argument("--can-bitrate", type=int, help="bit rate (default 1000000)")
     can.add_argument("--motor-id", type=int, help="the motor's CAN id (default 1)")
-    can.add_argument("--motor-model", choices=sorted(MOTOR_MODELS), help="AK-series model (default AK80-9)")
+    can.add_argument(
+        "--motor-model", choices=sorted(MOTOR_MODELS), help="AK-series model (default: the device profile's)"
+    )
+    can.add_argument(
+        "--can-option",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        help="another can.Bus option, as python-can's tools take it (repeatable)",
+    )
+    can.add_argument("--can-trace", type=Path, metavar="DIR", help="write each CAN session's trace to DIR")
     p.add_argument(
         "--loop-in-thread",
         action="store_true",
@@ -102,7 +112,31 @@ def settings_from_args(args: argparse.Namespace, base: Settings | None = None) -
             can_options[key] = value
     if can_options:
         changes["can_options"] = tuple(can_options.items())
+    if getattr(args, "can_option", None):
+        changes["can_bus_options"] = tuple(parse_bus_option(text) for text in args.can_option)
+    if getattr(args, "can_trace", None):
+        changes["can_trace_dir"] = args.can_trace
     return settings.with_updates(**changes).check()
+
+
+def parse_bus_option(text: str) -> tuple[str, str | int | float | bool]:
+    """``KEY=VALUE`` as python-can's tools read it: numbers and true/false converted.
+
+    Raises:
+        SettingsError: Not ``KEY=VALUE``.
+    """
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise SettingsError(f"--can-option {text!r}: expected KEY=VALUE")
+    value = value.strip()
+    if value.lower() in ("true", "false"):
+        return key.strip(), value.lower() == "true"
+    for kind in (int, float):
+        try:
+            return key.strip(), kind(value)
+        except ValueError:
+            continue
+    return key.strip(), value
 
 
 def run_server(args: argparse.Namespace, base: Settings | None = None) -> int:

@@ -5,16 +5,18 @@ from __future__ import annotations
 import io
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, status
-from fastapi.responses import StreamingResponse
+from fastapi.responses import FileResponse, StreamingResponse
 
 from control_core.contract import SAMPLE_FIELDS
 from server.convert import event_out, session_out
-from server.deps import ServiceDep, StoreDep
+from server.deps import ServiceDep, SettingsDep, StoreDep
 from server.errors import field_error
 from server.schemas.sessions import LimitsPatch, SessionList, SessionOut, SessionStart, StopAnswer
+from sessions.errors import NotFoundError
 from sessions.export import write_csv
 from sessions.reader import SessionReader
 from sessions.status import SessionStatus
@@ -122,6 +124,17 @@ def _csv_chunks(reader: SessionReader, session_id: int) -> Iterator[str]:
             yield text[text.index("\n") + 1 :]
     finally:
         reader.close()
+
+
+@router.get("/{session_id}/trace", response_class=FileResponse)
+def get_trace(session_id: int, store: StoreDep, settings: SettingsDep) -> FileResponse:
+    """The session's CAN trace (``.asc``), when the server wrote one (``--can-trace DIR``)."""
+    path = store.queries.get_session(session_id).config.get("can_trace")
+    folder = settings.can_trace_dir
+    trace = Path(path) if isinstance(path, str) else None
+    if trace is None or folder is None or trace.parent.resolve() != folder.resolve() or not trace.is_file():
+        raise NotFoundError("CAN trace of session", session_id)
+    return FileResponse(trace, media_type="text/plain", filename=trace.name)
 
 
 @router.get("/{session_id}/export.csv", response_class=StreamingResponse)

@@ -168,12 +168,12 @@ def test_console_script_exits_2_without_traceback() -> None:
 def test_parser_has_the_core_subcommands() -> None:
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    assert set(sub.choices) == {"serve", "demo", "sessions", "reproduce", "simulate", "sweep", "identify"}
+    assert set(sub.choices) == {"serve", "demo", "sessions", "hardware", "reproduce", "simulate", "sweep", "identify"}
 
 
 def test_python_m_orthosis_lists_every_command() -> None:
     proc = subprocess.run([sys.executable, "-m", "orthosis", "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0
-    for command in ("serve", "demo", "sessions", "reproduce", "simulate", "sweep", "identify"):
+    for command in ("serve", "demo", "sessions", "hardware", "reproduce", "simulate", "sweep", "identify"):
         assert command in proc.stdout
     assert cli.main(["--help"]) == 0
