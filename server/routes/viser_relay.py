@@ -13,7 +13,8 @@ accepted), so it needs one address, one port and one token.
   messages both ways until either side closes.
 
 The view is view-only: the scene holds no GUI control that can change a session, and
-the relay only carries viser's own protocol.
+the relay only carries viser's own protocol. It adds the viewer's key to every request
+upstream: viser's port refuses any client without it (:mod:`server.viewer.gate`).
 """
 
 from __future__ import annotations
@@ -42,6 +43,12 @@ def _viser_port(conn: Request | WebSocket) -> int | None:
     return None if viewer is None else viewer.port
 
 
+def _gate_headers(conn: Request | WebSocket) -> dict[str, str]:
+    """The key viser's port asks for (:mod:`server.viewer.gate`)."""
+    viewer = conn.app.state.viewer
+    return {} if viewer is None else dict(viewer.gate.headers)
+
+
 @router.get("/viser", include_in_schema=False)
 async def viser_root() -> RedirectResponse:
     """The page lives at ``/viser/`` (its socket URL is derived from it)."""
@@ -56,7 +63,9 @@ async def viser_http(path: str, request: Request) -> Response:
         return Response("the 3D view is disabled", status_code=503, media_type="text/plain")
     client: httpx.AsyncClient = request.app.state.viser_http
     try:
-        upstream = await client.get(f"http://127.0.0.1:{port}/{path}", params=request.query_params)
+        upstream = await client.get(
+            f"http://127.0.0.1:{port}/{path}", params=request.query_params, headers=_gate_headers(request)
+        )
     except httpx.HTTPError as exc:
         log.warning("viser relay: %s", exc)
         return Response("the 3D view is not reachable", status_code=502, media_type="text/plain")
@@ -97,6 +106,7 @@ async def viser_ws(ws: WebSocket) -> None:
         upstream = await connect(
             f"ws://127.0.0.1:{port}",
             subprotocols=[Subprotocol(protocol)] if protocol else None,
+            additional_headers=_gate_headers(ws),
             max_size=None,
             compression=None,
             open_timeout=5,

@@ -10,6 +10,9 @@ it: the view cannot start or change a session.
 viser moves silently to the next free port when the requested one is taken; the viewer
 compares :meth:`viser.ViserServer.get_port` with the request, logs a warning and
 reports it in :attr:`LegViewer.info` (shown in ``/api/status``).
+
+viser's own port answers nothing without the key of :attr:`LegViewer.gate`, which only
+the app's relay adds (:mod:`server.viewer.gate`).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from typing import Any
 
 import viser
 
+from server.viewer.gate import ViewerGate, ViewerGateError
 from server.viewer.plots import LivePlots
 from server.viewer.scene import LegDimensions, LegHandles, build_leg, knee_angle_rad, knee_wxyz
 
@@ -68,16 +72,28 @@ class LegViewer:
         self.last_knee_angle_rad = rest_angle_rad
         self.last_target_angle_rad: float | None = None
         self.updates = 0
+        self.gate = ViewerGate()
+        """Only requests with this gate's key reach viser's port (the relay adds it)."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
     # ----- lifecycle -----------------------------------------------------------------
 
     def start(self) -> None:
-        """Start viser, build the scene and the panels, start the update thread."""
+        """Start viser, gate its port, build the scene and the panels, start the update thread.
+
+        Raises:
+            ViewerGateError: viser's port could not be gated (viser is stopped again).
+        """
         server = viser.ViserServer(host="127.0.0.1", port=self.requested_port, label="Knee orthosis", verbose=False)
         self.server = server
         self.port = server.get_port()
+        try:
+            self.gate.install(server, self.port)
+        except ViewerGateError:
+            self.server = None
+            server.stop()
+            raise
         if self.requested_port and self.port != self.requested_port:
             log.warning(
                 "viser port %d is taken; the 3D view runs on port %d instead (relayed at /viser/ all the same)",
