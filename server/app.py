@@ -13,6 +13,10 @@ On shutdown (Ctrl+C, SIGTERM through uvicorn) the order is reversed: telemetry e
 a running session is stopped through the safe stop and closed as ``stopped`` by its
 recorder, viser stops, the database is closed.
 
+Every request first passes the Host/Origin rules, the body limits and the strict JSON
+check (:func:`server.hardening.harden`); the e-stop is also served on a port of its own
+by a thread of its own (:mod:`server.estop_listener`, started by the lifespan).
+
 Routes: ``/api/health`` and ``/api/login`` are open; every other API route, the
 WebSockets and the viser relay need the token when one is set (router dependencies).
 The static page (``web/``) is mounted at ``/`` and open (it holds no data and must load
@@ -42,6 +46,8 @@ from control_core.subject import SUBJECT_PRESETS, SubjectParams
 from server import __version__
 from server.auth import require_token
 from server.errors import install_error_handlers
+from server.hardening import harden, start_estop_listener
+from server.responses import OPEN, PROTECTED
 from server.routes import access, control, sessions, subjects, telemetry, viser_relay
 from server.service import ControlService
 from server.settings import Settings
@@ -114,11 +120,13 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.viser_http = httpx.AsyncClient(timeout=10.0, headers={"Accept-Encoding": "identity"})
     hub.start()
     watch.start()
+    listener = await asyncio.to_thread(start_estop_listener, app, service)
     log.info("orthosis server ready (db %s, backend %s)", settings.db_path, settings.backend)
     try:
         yield
     finally:
         log.info("shutting down")
+        await asyncio.to_thread(listener.stop)
         await watch.stop()
         await hub.stop()
         await asyncio.to_thread(service.shutdown, settings.shutdown_timeout_s)
@@ -158,9 +166,9 @@ def create_app(settings: Settings) -> FastAPI:
             allow_headers=["Authorization", "Content-Type"],
         )
     protected = [Depends(require_token)]
-    app.include_router(access.router)
+    app.include_router(access.router, responses=OPEN)
     for module in (control, subjects, sessions, telemetry, viser_relay):
-        app.include_router(module.router, dependencies=protected)
+        app.include_router(module.router, dependencies=protected, responses=PROTECTED)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=protected)
     async def openapi() -> JSONResponse:
@@ -178,6 +186,7 @@ def create_app(settings: Settings) -> FastAPI:
             return Response("plotly is not installed", status_code=404, media_type="text/plain")
         return FileResponse(plotly, media_type="application/javascript")
 
+    harden(app, settings)
     web = settings.resolved_web_dir()
     if web.is_dir():
         app.mount("/", StaticFiles(directory=web, html=True), name="web")

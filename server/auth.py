@@ -21,6 +21,8 @@ import hmac
 from fastapi import HTTPException, WebSocketException, status
 from starlette.requests import HTTPConnection
 
+from server.ratelimit import FailedAuthLimiter, too_many
+
 COOKIE_NAME = "orthosis_token"
 
 
@@ -51,16 +53,40 @@ def connection_allowed(conn: HTTPConnection) -> bool:
     return token_matches(conn.app.state.settings.token, presented_token(conn))
 
 
+def client_address(conn: HTTPConnection) -> str:
+    """The client's address (the key of its failed-attempt bucket)."""
+    return conn.client.host if conn.client is not None else "unknown"
+
+
+def auth_limiter(conn: HTTPConnection) -> FailedAuthLimiter | None:
+    """The app's limiter of wrong tokens (None when the app has none)."""
+    return getattr(conn.app.state, "auth_limiter", None)
+
+
 async def require_token(conn: HTTPConnection) -> None:
     """Dependency of every protected router.
 
     Raises:
-        HTTPException: 401 for HTTP requests without the right token.
+        HTTPException: 401 for HTTP requests without the right token; 429 while the
+            client must wait after too many wrong ones (:mod:`server.ratelimit`).
         WebSocketException: Policy violation (1008) for WebSockets without it; the
             handshake is refused before it is accepted.
     """
-    if connection_allowed(conn):
+    settings = conn.app.state.settings
+    if not settings.token:
         return
+    presented = presented_token(conn)
+    limiter = auth_limiter(conn)
+    if presented is not None and limiter is not None:
+        wait_s = limiter.retry_after_s(client_address(conn))
+        if wait_s:
+            if conn.scope["type"] == "websocket":
+                raise WebSocketException(code=status.WS_1008_POLICY_VIOLATION, reason="too many wrong tokens")
+            raise too_many(wait_s)
+    if token_matches(settings.token, presented):
+        return
+    if presented is not None and limiter is not None:
+        limiter.failed(client_address(conn))
     if conn.scope["type"] == "websocket":
         raise WebSocketException(code=status.WS_1008_POLICY_VIOLATION, reason="token required")
     raise HTTPException(

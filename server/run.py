@@ -18,6 +18,7 @@ from typing import Any
 
 import uvicorn
 
+from server.connections import uvicorn_options
 from server.settings import Settings
 
 log = logging.getLogger("orthosis.server")
@@ -91,6 +92,7 @@ def serve(settings: Settings, *, log_level: str = "info", access_log: bool = Fal
         timeout_graceful_shutdown=3,
         lifespan="on",
         access_log=access_log,
+        **uvicorn_options(),
     )
     server = _Server(config)
     print(f"orthosis: http://{settings.host}:{settings.port}/  (3D view at /viser/, API docs at /docs)", flush=True)

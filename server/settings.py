@@ -2,7 +2,9 @@
 
 Every option has an environment variable (``ORTHOSIS_HOST``, ``ORTHOSIS_PORT``,
 ``ORTHOSIS_DB``, ``ORTHOSIS_TOKEN``, ``ORTHOSIS_BACKEND``, ``ORTHOSIS_VISER_PORT``,
-``ORTHOSIS_CORS_ORIGIN``, ``ORTHOSIS_LOOP`` = ``process`` or ``thread``). The defaults
+``ORTHOSIS_CORS_ORIGIN``, ``ORTHOSIS_LOOP`` = ``process`` or ``thread``,
+``ORTHOSIS_ALLOWED_HOSTS`` (comma-separated), ``ORTHOSIS_ESTOP_PORT``,
+``ORTHOSIS_MAX_BODY_BYTES``). The defaults
 are the safe ones: loopback only, the simulated leg, the database in the user's data folder, no CORS.
 
 Binding an address other than loopback without a token is refused
@@ -18,6 +20,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from control_core.actuators.registry import backend_names
+from server.limits import DEFAULT_MAX_BODY_BYTES
 from sessions.paths import default_db_path
 
 ENV_PREFIX = "ORTHOSIS_"
@@ -61,6 +64,11 @@ class Settings:
         can_options: Options of the ``can`` backend, python-can style (``interface``,
             ``channel``, ``bitrate``) plus ``motor_id`` and ``model``; e.g.
             ``(("interface", "socketcan"), ("channel", "can0"))``.
+        allowed_hosts: Host names accepted in the ``Host`` header besides localhost, IP
+            addresses and the bound host (``--allowed-host``; see ``server.security``).
+        estop_port: Port of the e-stop listener (``server.estop_listener``); None: the
+            HTTP port + 1; 0: any free port.
+        max_body_bytes: Largest request body (413 above; ``server.limits``).
         loop_in_process: Run each session's control loop in a child process of its own
             (default). False runs it in a thread of the server process, where it shares
             the interpreter lock with the web server and the viewer (for debugging).
@@ -85,6 +93,13 @@ class Settings:
     loop_in_process: bool = True
     switch_interval_s: float | None = None
     can_options: tuple[tuple[str, str | int], ...] = ()
+    allowed_hosts: tuple[str, ...] = ()
+    estop_port: int | None = None
+    max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
+
+    def effective_estop_port(self) -> int:
+        """The e-stop listener's port (0: any free port)."""
+        return self.port + 1 if self.estop_port is None else self.estop_port
 
     def effective_switch_interval_s(self) -> float | None:
         """The switch interval to set while serving (None: leave CPython's)."""
@@ -115,7 +130,17 @@ class Settings:
                 raise SettingsError(f"{name} {port} is not a TCP port")
         if self.viser_port and self.viser_port == self.port:
             raise SettingsError("--viser-port must differ from --port")
+        self._check_limits()
         return self
+
+    def _check_limits(self) -> None:
+        estop = self.effective_estop_port()
+        if not 0 <= estop <= 65535:
+            raise SettingsError(f"--estop-port {estop} is not a TCP port (the default is --port + 1)")
+        if estop and estop in (self.port, self.viser_port):
+            raise SettingsError("--estop-port must differ from --port and --viser-port")
+        if not 1024 <= self.max_body_bytes <= 64 * 1024 * 1024:
+            raise SettingsError("--max-body-bytes must be within [1024, 67108864]")
 
     def resolved_web_dir(self) -> Path:
         """The static page folder: the configured one, else the installed package's, else the source tree's.
@@ -166,6 +191,9 @@ def settings_from_env(env: Mapping[str, str] | None = None) -> Settings:
         cors_origins=tuple(o.strip() for o in origins.split(",") if o.strip()) if origins else (),
         loop_in_process=_loop_in_process(get("LOOP")),
         can_options=_can_options(get),
+        allowed_hosts=tuple(h.strip() for h in (get("ALLOWED_HOSTS") or "").split(",") if h.strip()),
+        estop_port=get_int("ESTOP_PORT", -1) if get("ESTOP_PORT") else None,
+        max_body_bytes=get_int("MAX_BODY_BYTES", DEFAULT_MAX_BODY_BYTES),
     )
 
 

@@ -3,7 +3,7 @@
 >>> with ServerThread(Settings(db_path=tmp / "db.sqlite3", viser_port=0)) as srv:
 ...     httpx.get(srv.url + "/api/health")
 
-The server binds 127.0.0.1 on a free port, and ends by itself when the ``with`` block
+The server binds 127.0.0.1 on a free port (its e-stop listener on another), and ends by itself when the ``with`` block
 ends (the lifespan's shutdown runs: a session still running is stopped and closed).
 """
 
@@ -19,6 +19,7 @@ import uvicorn
 from fastapi import FastAPI
 
 from server.app import create_app
+from server.connections import uvicorn_options
 from server.settings import Settings
 
 
@@ -40,10 +41,17 @@ class ServerThread:
 
     def __init__(self, settings: Settings, *, start_timeout_s: float = 20.0) -> None:
         port = settings.port if settings.port not in (0, 8000) else free_port()
-        self.settings = settings.with_updates(host="127.0.0.1", port=port)
+        estop_port = 0 if settings.estop_port is None else settings.estop_port
+        self.settings = settings.with_updates(host="127.0.0.1", port=port, estop_port=estop_port)
         self.app: FastAPI = create_app(self.settings)
         config = uvicorn.Config(
-            self.app, host="127.0.0.1", port=port, log_level="warning", lifespan="on", timeout_graceful_shutdown=2
+            self.app,
+            host="127.0.0.1",
+            port=port,
+            log_level="warning",
+            lifespan="on",
+            timeout_graceful_shutdown=2,
+            **uvicorn_options(),
         )
         self.server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)
@@ -53,6 +61,11 @@ class ServerThread:
     def url(self) -> str:
         """``http://127.0.0.1:<port>``."""
         return f"http://127.0.0.1:{self.settings.port}"
+
+    @property
+    def estop_url(self) -> str:
+        """``http://127.0.0.1:<e-stop port>/api/estop`` (the e-stop listener)."""
+        return f"http://127.0.0.1:{self.app.state.estop_listener.port}/api/estop"
 
     @property
     def ws_url(self) -> str:

@@ -31,6 +31,17 @@ def add_server_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--cors-origin", action="append", default=None, metavar="ORIGIN", help="allow this CORS origin (repeatable)"
     )
+    p.add_argument(
+        "--allowed-host",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="also accept this name in the Host header (repeatable; ORTHOSIS_ALLOWED_HOSTS)",
+    )
+    p.add_argument(
+        "--estop-port", type=int, help="port of the e-stop listener (ORTHOSIS_ESTOP_PORT; default --port + 1)"
+    )
+    p.add_argument("--max-body-bytes", type=int, help="largest request body (ORTHOSIS_MAX_BODY_BYTES; 65536)")
     p.add_argument("--no-viewer", action="store_true", help="do not start the viser 3D view")
     can = p.add_argument_group("CAN motor (backend 'can'; python-can's names)")
     can.add_argument("--can-interface", help="python-can interface: socketcan, pcan, kvaser, slcan, gs_usb, ...")
@@ -78,12 +89,14 @@ def settings_from_args(args: argparse.Namespace, base: Settings | None = None) -
         value = getattr(args, name, None)
         if value is not None:
             changes[attr] = value
-    for name in ("backend", "viser_port"):
+    for name in ("backend", "viser_port", "estop_port", "max_body_bytes"):
         value = getattr(args, name, None)
         if value is not None:
             changes[name] = value
     if getattr(args, "cors_origin", None):
         changes["cors_origins"] = tuple(args.cors_origin)
+    if getattr(args, "allowed_host", None):
+        changes["allowed_hosts"] = tuple(args.allowed_host)
     if getattr(args, "no_viewer", False):
         changes["viewer"] = False
     if getattr(args, "loop_in_thread", False):

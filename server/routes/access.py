@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Response, status
+from fastapi import APIRouter, HTTPException, Request, Response, status
 from pydantic import BaseModel, Field
 
 from server import __version__
-from server.auth import COOKIE_NAME, token_matches
+from server.auth import COOKIE_NAME, auth_limiter, client_address, token_matches
 from server.deps import SettingsDep
+from server.responses import WRITE, answers
 from server.schemas.common import Body
 from server.schemas.status import HealthOut
 
@@ -28,23 +29,40 @@ class LoginOut(BaseModel):
 
 
 @router.get("/health", response_model=HealthOut)
-async def health(settings: SettingsDep) -> dict[str, object]:
-    """Liveness (never needs the token). ``token_required`` tells a page whether to ask."""
-    return {"ok": True, "version": __version__, "token_required": bool(settings.token)}
+async def health(request: Request, settings: SettingsDep) -> dict[str, object]:
+    """Liveness (never needs the token). ``token_required`` tells a page whether to ask.
+
+    ``estop_port``: the port of the e-stop listener (``POST /api/estop`` there too).
+    """
+    listener = getattr(request.app.state, "estop_listener", None)
+    return {
+        "ok": True,
+        "version": __version__,
+        "token_required": bool(settings.token),
+        "estop_port": None if listener is None else listener.port,
+    }
 
 
-@router.post("/login", response_model=LoginOut)
-async def login(body: LoginBody, response: Response, settings: SettingsDep) -> LoginOut:
-    """Check the token and set it as an HttpOnly cookie (for the page, its WebSockets, /viser/)."""
+@router.post("/login", response_model=LoginOut, responses=answers(*WRITE, 401, 429))
+async def login(body: LoginBody, request: Request, response: Response, settings: SettingsDep) -> LoginOut:
+    """Check the token and set it as an HttpOnly cookie (for the page, its WebSockets, /viser/).
+
+    429 with ``Retry-After`` after too many wrong tokens from the client's address.
+    """
     if not settings.token:
         return LoginOut(ok=True, token_required=False)
+    limiter = auth_limiter(request)
+    if limiter is not None:
+        limiter.check(client_address(request))
     if not token_matches(settings.token, body.token):
+        if limiter is not None:
+            limiter.failed(client_address(request))
         raise HTTPException(status_code=status.HTTP_401_UNAUTHORIZED, detail="wrong token")
     response.set_cookie(COOKIE_NAME, body.token, httponly=True, samesite="strict", path="/")
     return LoginOut(ok=True, token_required=True)
 
 
-@router.post("/logout", response_model=LoginOut)
+@router.post("/logout", response_model=LoginOut, responses=answers(*WRITE))
 async def logout(response: Response, settings: SettingsDep) -> LoginOut:
     """Forget the login cookie."""
     response.delete_cookie(COOKIE_NAME, path="/", httponly=True, samesite="strict")

@@ -20,6 +20,8 @@ from control_core.trajectories import TRAJECTORY_KINDS, TrajectoryLimitError
 from control_core.wearer import WEARER_PRESETS
 from server.build import request_trajectory, subject_params
 from server.deps import ServiceDep, SettingsDep, StoreDep
+from server.responses import WRITE, answers
+from server.schemas.common import MAX_ID, Int
 from server.schemas.sessions import StopAnswer, TrajectoryBody
 from server.schemas.status import StatusOut
 
@@ -38,7 +40,7 @@ async def get_status(request: Request, service: ServiceDep, settings: SettingsDe
     return out
 
 
-@router.post("/estop", status_code=status.HTTP_202_ACCEPTED, response_model=StopAnswer)
+@router.post("/estop", status_code=status.HTTP_202_ACCEPTED, response_model=StopAnswer, responses=answers(*WRITE))
 async def estop(service: ServiceDep) -> StopAnswer:
     """Emergency stop: always accepted, idempotent, acts at the loop's next tick."""
     accepted_wall_time = time.time()
@@ -70,11 +72,11 @@ class PreviewQuery(TrajectoryBody):
 
     model_config = ConfigDict(extra="ignore")
 
-    subject_id: int | None = Field(None, ge=1)
-    points: int = Field(500, ge=2, le=20000)
+    subject_id: Int | None = Field(None, ge=1, le=MAX_ID)
+    points: Int = Field(500, ge=2, le=20000)
 
 
-@router.get("/trajectories/preview")
+@router.get("/trajectories/preview", responses=answers(404, 422, 503))
 def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[str, Any]:
     """The planned desired angle, and whether it fits the subject's limits.
 

@@ -7,13 +7,16 @@ import time
 from collections.abc import Iterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, status
+from fastapi import APIRouter, Path, Query, status
 from fastapi.responses import StreamingResponse
 
 from control_core.contract import SAMPLE_FIELDS
 from server.convert import event_out, session_out
 from server.deps import ServiceDep, StoreDep
 from server.errors import field_error
+from server.json_stream import columns_response
+from server.responses import WRITE, answers
+from server.schemas.common import MAX_ID
 from server.schemas.sessions import LimitsPatch, SessionList, SessionOut, SessionStart, StopAnswer
 from sessions.export import write_csv
 from sessions.reader import SessionReader
@@ -23,23 +26,31 @@ from sessions.store import SessionStore
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
+SessionId = Annotated[int, Path(ge=1, le=MAX_ID)]
+MAX_UNIX_S = 253_402_300_799.0
+"""9999-12-31T23:59:59Z: the latest time a history filter may name."""
+MAX_SESSION_S = 1e9
+"""Largest session time a sample window may name."""
 
-@router.post("", status_code=status.HTTP_201_CREATED, response_model=SessionOut)
+
+@router.post(
+    "", status_code=status.HTTP_201_CREATED, response_model=SessionOut, responses=answers(*WRITE, 404, 409, 503, 507)
+)
 def start_session(body: SessionStart, service: ServiceDep) -> dict[str, Any]:
     """Start a session (409 when one runs or the start is refused, 422 naming a bad field)."""
     return session_out(service.start(body))
 
 
-@router.get("", response_model=SessionList)
+@router.get("", response_model=SessionList, responses=answers(422, 503))
 def list_sessions(
     store: StoreDep,
-    subject_id: Annotated[int | None, Query(ge=1)] = None,
+    subject_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
     status_: Annotated[SessionStatus | None, Query(alias="status")] = None,
     controller: str | None = None,
     since: str | None = None,
     until: str | None = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> dict[str, Any]:
     """Sessions, newest first, filtered (``since``/``until``: ISO 8601 or Unix seconds) and paged."""
     filters: dict[str, Any] = {"subject_id": subject_id, "status": status_, "controller": controller}
@@ -55,50 +66,62 @@ def _time(value: str | None, name: str) -> str | float | None:
     if value is None:
         return None
     try:
-        return float(value)
+        seconds = float(value)
     except ValueError:
         pass
+    else:
+        if not 0.0 <= seconds <= MAX_UNIX_S:  # also NaN and infinities
+            raise field_error(("query", name), f"Unix seconds must be within [0, {MAX_UNIX_S:.0f}]", value)
+        return seconds
     try:
         to_db_time(value)
-    except ValueError:
+    except (ValueError, OverflowError):
         raise field_error(("query", name), "is neither an ISO 8601 time nor Unix seconds", value) from None
     return value
 
 
-@router.get("/{session_id}", response_model=SessionOut)
-def get_session(session_id: int, store: StoreDep) -> dict[str, Any]:
+@router.get("/{session_id}", response_model=SessionOut, responses=answers(404, 422, 503))
+def get_session(session_id: SessionId, store: StoreDep) -> dict[str, Any]:
     """One session (404 when missing)."""
     return session_out(store.queries.get_session(session_id))
 
 
-@router.post("/{session_id}/stop", status_code=status.HTTP_202_ACCEPTED, response_model=StopAnswer)
-def stop_session(session_id: int, service: ServiceDep) -> StopAnswer:
+@router.post(
+    "/{session_id}/stop",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=StopAnswer,
+    responses=answers(*WRITE, 404, 409, 503),
+)
+def stop_session(session_id: SessionId, service: ServiceDep) -> StopAnswer:
     """Stop the running session through the safe stop (409 when it is not running)."""
     accepted_wall_time = time.time()
     return StopAnswer(id=session_id, state=service.stop(session_id), accepted_wall_time=accepted_wall_time)
 
 
-@router.patch("/{session_id}/limits")
-def patch_limits(session_id: int, body: LimitsPatch, service: ServiceDep) -> dict[str, Any]:
+@router.patch("/{session_id}/limits", responses=answers(*WRITE, 404, 409, 503))
+def patch_limits(session_id: SessionId, body: LimitsPatch, service: ServiceDep) -> dict[str, Any]:
     """Change gain and/or safety limits of the running session; applied at the next tick."""
     return service.update_limits(session_id, body)
 
 
-@router.get("/{session_id}/events")
-def list_events(session_id: int, store: StoreDep) -> list[dict[str, Any]]:
+@router.get("/{session_id}/events", responses=answers(404, 422, 503))
+def list_events(session_id: SessionId, store: StoreDep) -> list[dict[str, Any]]:
     """A session's events in tick order."""
     return [event_out(e) for e in store.queries.list_events(session_id)]
 
 
-@router.get("/{session_id}/samples")
+@router.get("/{session_id}/samples", responses=answers(404, 422, 503))
 def get_samples(
-    session_id: int,
+    session_id: SessionId,
     store: StoreDep,
     points: Annotated[int, Query(ge=4, le=200_000)] = 2000,
-    t0: Annotated[float | None, Query(allow_inf_nan=False)] = None,
-    t1: Annotated[float | None, Query(allow_inf_nan=False)] = None,
-) -> dict[str, Any]:
-    """Samples: decimated to ``points`` (min/max kept), or full resolution within ``[t0, t1]`` s."""
+    t0: Annotated[float | None, Query(allow_inf_nan=False, ge=-MAX_SESSION_S, le=MAX_SESSION_S)] = None,
+    t1: Annotated[float | None, Query(allow_inf_nan=False, ge=-MAX_SESSION_S, le=MAX_SESSION_S)] = None,
+) -> StreamingResponse:
+    """Samples: decimated to ``points`` (min/max kept), or full resolution within ``[t0, t1]`` s.
+
+    The answer is streamed (a full-resolution window may hold millions of values).
+    """
     if (t0 is None) != (t1 is None):
         raise field_error(("query", "t1" if t1 is None else "t0"), "t0 and t1 go together")
     if t0 is not None and t1 is not None:
@@ -107,10 +130,8 @@ def get_samples(
         cols = store.queries.get_samples_window(session_id, t0, t1)
     else:
         cols = store.queries.get_samples_decimated(session_id, points)
-    out: dict[str, Any] = cols.to_lists()
-    out["decimated"] = cols.decimated
-    out["source_samples"] = cols.source_samples
-    return out
+    extra = {"decimated": cols.decimated, "source_samples": cols.source_samples}
+    return columns_response(cols.columns, extra)
 
 
 def _csv_chunks(store: SessionStore, reader: SessionReader, session_id: int) -> Iterator[str]:
@@ -125,8 +146,8 @@ def _csv_chunks(store: SessionStore, reader: SessionReader, session_id: int) -> 
         reader.close()
 
 
-@router.get("/{session_id}/export.csv", response_class=StreamingResponse)
-def export_csv(session_id: int, store: StoreDep) -> StreamingResponse:
+@router.get("/{session_id}/export.csv", response_class=StreamingResponse, responses=answers(404, 422, 503))
+def export_csv(session_id: SessionId, store: StoreDep) -> StreamingResponse:
     """All samples as CSV, streamed one chunk at a time (header: the sample field names)."""
     store.queries.get_session(session_id)
     reader = store.reader()

@@ -4,20 +4,25 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, status
+from fastapi import APIRouter, Path, Query, status
 
 from server.build import subject_params
 from server.convert import subject_out
 from server.deps import StoreDep
 from server.errors import ConflictError
-from server.schemas.common import set_fields
+from server.responses import WRITE, answers
+from server.schemas.common import MAX_ID, set_fields
 from server.schemas.subjects import SubjectCreate, SubjectOut, SubjectPatch
 from sessions.errors import NotFoundError, StoreError, SubjectHasSessionsError
 
 router = APIRouter(prefix="/api/subjects", tags=["subjects"])
 
+SubjectId = Annotated[int, Path(ge=1, le=MAX_ID)]
 
-@router.post("", status_code=status.HTTP_201_CREATED, response_model=SubjectOut)
+
+@router.post(
+    "", status_code=status.HTTP_201_CREATED, response_model=SubjectOut, responses=answers(*WRITE, 409, 503, 507)
+)
 def create_subject(body: SubjectCreate, store: StoreDep) -> dict[str, Any]:
     """Add a subject (409 when the code is taken; 422 when its parameters do not fit together)."""
     overrides = set_fields(body.plant_overrides)
@@ -28,24 +33,24 @@ def create_subject(body: SubjectCreate, store: StoreDep) -> dict[str, Any]:
     return subject_out(record)
 
 
-@router.get("", response_model=list[SubjectOut])
+@router.get("", response_model=list[SubjectOut], responses=answers(422, 503))
 def list_subjects(
     store: StoreDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[dict[str, Any]]:
     """Subjects, by code."""
     return [subject_out(s) for s in store.queries.list_subjects(limit=limit, offset=offset)]
 
 
-@router.get("/{subject_id}", response_model=SubjectOut)
-def get_subject(subject_id: int, store: StoreDep) -> dict[str, Any]:
+@router.get("/{subject_id}", response_model=SubjectOut, responses=answers(404, 422, 503))
+def get_subject(subject_id: SubjectId, store: StoreDep) -> dict[str, Any]:
     """One subject (404 when missing)."""
     return subject_out(store.queries.get_subject(subject_id))
 
 
-@router.patch("/{subject_id}", response_model=SubjectOut)
-def patch_subject(subject_id: int, body: SubjectPatch, store: StoreDep) -> dict[str, Any]:
+@router.patch("/{subject_id}", response_model=SubjectOut, responses=answers(*WRITE, 404, 409, 503, 507))
+def patch_subject(subject_id: SubjectId, body: SubjectPatch, store: StoreDep) -> dict[str, Any]:
     """Change some fields; ``plant_overrides`` replaces the whole set of overrides."""
     current = store.queries.get_subject(subject_id)
     changes: dict[str, Any] = {k: v for k, v in body.model_dump(exclude_unset=True).items() if v is not None}
@@ -60,8 +65,8 @@ def patch_subject(subject_id: int, body: SubjectPatch, store: StoreDep) -> dict[
     return subject_out(store.update_subject(subject_id, **changes))
 
 
-@router.delete("/{subject_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_subject(subject_id: int, store: StoreDep, cascade: bool = False) -> None:
+@router.delete("/{subject_id}", status_code=status.HTTP_204_NO_CONTENT, responses=answers(*WRITE, 404, 409, 503, 507))
+def delete_subject(subject_id: SubjectId, store: StoreDep, cascade: bool = False) -> None:
     """Delete a subject (409 when it has sessions, unless ``cascade=true``, or one is recording)."""
     try:
         store.delete_subject(subject_id, cascade=cascade)

@@ -10,7 +10,7 @@ from pydantic import BaseModel, Field
 from control_core.controllers import ControllerKind, ControllerPreset
 from control_core.trajectories import TrajectoryKind
 from control_core.wearer import WearerPreset
-from server.schemas.common import Body, Finite
+from server.schemas.common import Body, Finite, Id, Int
 
 
 class AdaptationBody(Body):
@@ -24,15 +24,15 @@ class AdaptationBody(Body):
 class GainLimitsBody(Body):
     """Gain limits ([min, max] and largest rate per gain); unset fields keep the current ones."""
 
-    kp_min: Finite | None = Field(None, ge=0)
-    kp_max: Finite | None = Field(None, ge=0)
-    ki_min: Finite | None = Field(None, ge=0)
-    ki_max: Finite | None = Field(None, ge=0)
-    kd_min: Finite | None = Field(None, ge=0)
-    kd_max: Finite | None = Field(None, ge=0)
-    kp_rate_max_per_s: Finite | None = Field(None, gt=0)
-    ki_rate_max_per_s: Finite | None = Field(None, gt=0)
-    kd_rate_max_per_s: Finite | None = Field(None, gt=0)
+    kp_min: Finite | None = Field(None, ge=0, le=1e5)
+    kp_max: Finite | None = Field(None, ge=0, le=1e5)
+    ki_min: Finite | None = Field(None, ge=0, le=1e5)
+    ki_max: Finite | None = Field(None, ge=0, le=1e5)
+    kd_min: Finite | None = Field(None, ge=0, le=1e4)
+    kd_max: Finite | None = Field(None, ge=0, le=1e4)
+    kp_rate_max_per_s: Finite | None = Field(None, gt=0, le=1e7)
+    ki_rate_max_per_s: Finite | None = Field(None, gt=0, le=1e7)
+    kd_rate_max_per_s: Finite | None = Field(None, gt=0, le=1e7)
 
 
 class ControllerBody(Body):
@@ -84,7 +84,7 @@ class SafetyBody(Body):
     velocity_limit_rad_s: Finite | None = Field(None, gt=0, le=30)
     tracking_error_limit_rad: Finite | None = Field(None, gt=0, le=math.pi)
     feedback_timeout_s: Finite | None = Field(None, gt=0, le=1)
-    max_missed_streak: int | None = Field(None, ge=1, le=1000)
+    max_missed_streak: Int | None = Field(None, ge=1, le=1000)
     damping_nm_s_rad: Finite | None = Field(None, ge=0, le=50)
     damping_torque_max_nm: Finite | None = Field(None, ge=0, le=50)
     ramp_s: Finite | None = Field(None, gt=0, le=2)
@@ -96,7 +96,7 @@ class SafetyBody(Body):
 class SessionStart(Body):
     """``POST /api/sessions``: everything but ``subject_id`` has defaults."""
 
-    subject_id: int = Field(ge=1)
+    subject_id: Id
     controller: ControllerBody = Field(default_factory=lambda: ControllerBody())
     trajectory: TrajectoryBody = Field(default_factory=lambda: TrajectoryBody())
     safety: SafetyBody = Field(default_factory=lambda: SafetyBody())

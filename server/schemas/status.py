@@ -14,6 +14,7 @@ class HealthOut(BaseModel):
 
     ok: bool
     version: str
+    estop_port: int | None = Field(None, description="Port of the e-stop listener (POST /api/estop there too)")
     token_required: bool = False
 
 

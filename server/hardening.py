@@ -1,0 +1,60 @@
+"""What every request passes before the routes: Host/Origin, body limits, strict JSON.
+
+:func:`harden` wires the pieces into an app (see each module):
+
+- :class:`~server.security.HostOriginMiddleware` (outermost): Host and Origin rules;
+- :class:`~server.limits.RequestGuard`: body size and time, strict JSON;
+- the small, JSON-safe 422 and the 507 / 503 of database failures
+  (:mod:`server.safe_errors`);
+- the back-off on wrong tokens (:class:`~server.ratelimit.FailedAuthLimiter`, on
+  ``app.state.auth_limiter``);
+- the JSON fallback of unknown API paths and methods (:mod:`server.responses`).
+
+:func:`start_estop_listener` builds the e-stop listener of an app's settings.
+"""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+
+from server.estop_listener import EstopListener, EstopTarget
+from server.limits import RequestGuard
+from server.ratelimit import FailedAuthLimiter
+from server.responses import install_api_fallback
+from server.safe_errors import install_safe_error_handlers
+from server.security import HostOriginMiddleware, HostOriginPolicy
+from server.settings import Settings
+
+
+def policy_of(settings: Settings) -> HostOriginPolicy:
+    """The Host and Origin rules of a server with these settings."""
+    return HostOriginPolicy.build(settings.host, settings.port, settings.allowed_hosts, settings.cors_origins)
+
+
+def harden(app: FastAPI, settings: Settings) -> None:
+    """Install the checks; call after the API routers and before the static page's mount."""
+    app.state.auth_limiter = FailedAuthLimiter()
+    install_safe_error_handlers(app)
+    install_api_fallback(app)
+    app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(HostOriginMiddleware, policy=policy_of(settings))
+
+
+def start_estop_listener(app: FastAPI, target: EstopTarget) -> EstopListener:
+    """Start the e-stop listener of ``app`` (its settings' host and e-stop port).
+
+    Raises:
+        OSError: The port cannot be bound.
+    """
+    settings: Settings = app.state.settings
+    listener = EstopListener(
+        target,
+        host=settings.host,
+        port=settings.effective_estop_port(),
+        policy=policy_of(settings),
+        token=settings.token,
+        limiter=getattr(app.state, "auth_limiter", None),
+    )
+    listener.start()
+    app.state.estop_listener = listener
+    return listener
