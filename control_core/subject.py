@@ -45,15 +45,15 @@ HEIGHT_RANGE_M: tuple[float, float] = (0.8, 2.5)
 SUBJECT_FIELD_RANGES: dict[str, tuple[float, float]] = {
     "body_mass_kg": BODY_MASS_RANGE_KG,
     "height_m": HEIGHT_RANGE_M,
-    "orthosis_mass_kg": (0.0, 20.0),
-    "orthosis_com_m": (0.0, 1.0),
-    "orthosis_inertia_kgm2": (0.0, 5.0),
-    "coulomb_nm": (0.0, 20.0),
-    "viscous_nm_s_rad": (0.0, 50.0),
-    "stiffness_nm_rad": (0.0, 200.0),
+    "orthosis_mass_kg": (0.0, 5.0),
+    "orthosis_com_m": (0.0, 0.5),
+    "orthosis_inertia_kgm2": (0.0, 0.5),
+    "coulomb_nm": (0.0, 3.0),
+    "viscous_nm_s_rad": (0.0, 10.0),
+    "stiffness_nm_rad": (0.0, 50.0),
     "rest_angle_rad": (-math.pi, math.pi),
-    "inertia_override_kgm2": (0.0, 10.0),
-    "gravity_torque_override_nm": (0.0, 100.0),
+    "inertia_override_kgm2": (0.02, 1.0),
+    "gravity_torque_override_nm": (0.0, 50.0),
     "rom_min_rad": (-math.pi, math.pi),
     "rom_max_rad": (-math.pi, math.pi),
     "velocity_limit_rad_s": (0.0, 30.0),
@@ -63,9 +63,41 @@ SUBJECT_FIELD_RANGES: dict[str, tuple[float, float]] = {
 """Closed interval allowed for each numeric subject field (SI units).
 
 The one definition of these bounds: the request schemas, the store and the page use it.
+They are what a shank with an orthosis can have (an adult's shank and foot: J about
+0.03-0.08 kg m^2, tau_g 5-20 N m; an orthosis' shank part: up to a few kg and 0.5 kg m^2;
+joint friction and passive stiffness of a few N m and tens of N m/rad).
 ``inertia_override_kgm2``, ``velocity_limit_rad_s`` and ``torque_limit_nm`` must
-also be strictly positive.
+also be strictly positive. Within them the subject must also pass
+:func:`check_simulation_stable` (a light leg with heavy friction would make the
+simulated leg diverge).
 """
+
+SIMULATION_SUBSTEP_S = 0.00025
+"""The simulated leg's integration step: four sub-steps of the 1 kHz loop."""
+
+
+def check_simulation_stable(plant: PlantParams, field: str, substep_s: float = SIMULATION_SUBSTEP_S) -> None:
+    """Refuse a plant the simulated leg's integrator cannot follow.
+
+    Semi-implicit Euler on ``J q'' = -c q' - k q`` is stable for ``h c / J < 2`` and
+    ``h^2 k / J < 4 - 2 h c / J``; the check asks for half of that (``h c / J <= 1`` and
+    ``h^2 k / J <= 1``) with the steepest slopes of the model: ``c = B + A / eps`` (the
+    smoothed Coulomb friction at rest) and ``k = K + tau_g``.
+
+    Raises:
+        ParameterError: At ``field`` (the inertia to raise), with the smallest J allowed.
+    """
+    damping = plant.viscous_nm_s_rad + plant.coulomb_nm / plant.coulomb_smoothing_rad_s
+    stiffness = plant.stiffness_nm_rad + plant.gravity_torque_nm
+    needed_kgm2 = max(substep_s * damping, substep_s**2 * stiffness)
+    if plant.inertia_kgm2 < needed_kgm2:
+        raise ParameterError(
+            field,
+            f"J = {plant.inertia_kgm2:.4g} kg m^2 is too light for this friction and stiffness "
+            f"(the simulated leg would diverge): J must be at least {needed_kgm2:.3g} kg m^2, "
+            "or lower coulomb_nm / viscous_nm_s_rad",
+        )
+
 
 OPTIONAL_SUBJECT_FIELDS = frozenset({"inertia_override_kgm2", "gravity_torque_override_nm", "rest_posture_rad"})
 """Fields that may be None (the derived value is used)."""
@@ -122,6 +154,8 @@ class SubjectParams:
         require_ordered("rom", self.rom_min_rad, self.rom_max_rad)
         require_positive("velocity_limit_rad_s", self.velocity_limit_rad_s)
         require_positive("torque_limit_nm", self.torque_limit_nm)
+        inertia_field = "inertia_override_kgm2" if self.inertia_override_kgm2 is not None else "orthosis_inertia_kgm2"
+        check_simulation_stable(self.plant(), inertia_field)
 
     @property
     def shank_length_m(self) -> float:

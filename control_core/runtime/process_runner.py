@@ -320,7 +320,8 @@ class ProcessSessionRunner(CommandMethods):
             self._timing = dict(data.get("timing", self._timing))
             return Event(event.kind, event.tick, event.t_s, event.reason, data, event.wall_time_s)
         if event.kind == EventKind.SAFETY_TRIP:
-            self.outcome, self.reason = Outcome.FAULTED, event.reason
+            if self.outcome not in (Outcome.FAULTED, Outcome.ESTOPPED):  # the first fault's reason stays
+                self.outcome, self.reason = Outcome.FAULTED, event.reason
         elif event.kind == EventKind.ESTOP:
             self.outcome, self.reason = Outcome.ESTOPPED, event.reason
         elif event.kind == EventKind.STOP:

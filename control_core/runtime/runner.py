@@ -537,9 +537,12 @@ class SessionRunner(CommandMethods):
                 if done:
                     break
         except Exception as exc:  # the loop must always end with the motor off
-            self.outcome = Outcome.FAULTED
-            self.reason = f"control loop error: {type(exc).__name__}: {exc}"
-            self._emit(EventKind.SAFETY_TRIP, loop.tick, loop.tick * period, self.reason)
+            error = f"control loop error: {type(exc).__name__}: {exc}"
+            # A fault or e-stop already under way keeps its reason: it is the cause.
+            if not (self.supervisor.tripped and self.outcome in (Outcome.FAULTED, Outcome.ESTOPPED)):
+                self.outcome = Outcome.FAULTED
+                self.reason = error
+            self._emit(EventKind.SAFETY_TRIP, loop.tick, loop.tick * period, error)
         finally:
             self._shut_down(loop.tick)
 
