@@ -36,7 +36,7 @@ def harden(app: FastAPI, settings: Settings) -> None:
     app.state.auth_limiter = FailedAuthLimiter()
     install_safe_error_handlers(app)
     install_api_fallback(app)
-    app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, body_timeout_s=settings.request_timeout_s)
     app.add_middleware(HostOriginMiddleware, policy=policy_of(settings))
 
 

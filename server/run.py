@@ -92,7 +92,7 @@ def serve(settings: Settings, *, log_level: str = "info", access_log: bool = Fal
         timeout_graceful_shutdown=3,
         lifespan="on",
         access_log=access_log,
-        **uvicorn_options(),
+        **uvicorn_options(header_timeout_s=settings.request_timeout_s),
     )
     server = _Server(config)
     print(f"orthosis: http://{settings.host}:{settings.port}/  (3D view at /viser/, API docs at /docs)", flush=True)

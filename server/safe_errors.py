@@ -7,6 +7,8 @@
 - **SQLite failures** that are about the file, not the request: a full disk (or a size
   limit) answers **507**, a read-only or locked file or an I/O error **503**; nothing was
   written (each write is one transaction). Other database errors stay a 500.
+- Before a write: :func:`require_writable` (503 in read-only history mode) and, before
+  a session start, :func:`require_room_to_record` (507 while the disk is full).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import math
 import sqlite3
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
@@ -100,3 +102,30 @@ def install_safe_error_handlers(app: FastAPI) -> None:
     """Register the small 422 and the 507 / 503 of database failures."""
     app.add_exception_handler(RequestValidationError, validation_error)
     app.add_exception_handler(sqlite3.Error, database_error)
+
+
+async def require_writable(request: Request) -> None:
+    """Dependency of the routes that write: 503 while the server shows the history only.
+
+    Raises:
+        HTTPException: 503 in read-only history mode (``Settings.read_only``).
+    """
+    if getattr(request.app.state.settings, "read_only", False):
+        raise HTTPException(
+            status_code=503,
+            detail="this server shows the history only (read-only mode): nothing can be changed or started",
+        )
+
+
+async def require_room_to_record(request: Request) -> None:
+    """Dependency of a session start: 507 while the database's disk cannot take a session.
+
+    Raises:
+        HTTPException: 503 in read-only mode; 507 when the disk is full (see
+            :mod:`sessions.storage.reserve`).
+    """
+    await require_writable(request)
+    check = getattr(request.app.state.store, "write_problem", None)
+    problem = check() if check is not None else None
+    if problem is not None:
+        raise HTTPException(status_code=507, detail=f"cannot start a session: {problem}")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from control_core.actuators.registry import backend_names
-from server.limits import DEFAULT_MAX_BODY_BYTES
+from server.limits import DEFAULT_BODY_TIMEOUT_S, DEFAULT_MAX_BODY_BYTES
 from sessions.paths import default_db_path
 
 ENV_PREFIX = "ORTHOSIS_"
@@ -67,8 +67,10 @@ class Settings:
         allowed_hosts: Host names accepted in the ``Host`` header besides localhost, IP
             addresses and the bound host (``--allowed-host``; see ``server.security``).
         estop_port: Port of the e-stop listener (``server.estop_listener``); None: the
-            HTTP port + 1; 0: any free port.
+            HTTP port + 1 (+ 2 when that is viser's); 0: any free port.
         max_body_bytes: Largest request body (413 above; ``server.limits``).
+        request_timeout_s: Longest time a client may take to send a request's headers,
+            and then its body (``server.connections``, ``server.limits``).
         loop_in_process: Run each session's control loop in a child process of its own
             (default). False runs it in a thread of the server process, where it shares
             the interpreter lock with the web server and the viewer (for debugging).
@@ -96,10 +98,13 @@ class Settings:
     allowed_hosts: tuple[str, ...] = ()
     estop_port: int | None = None
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
+    request_timeout_s: float = DEFAULT_BODY_TIMEOUT_S
 
     def effective_estop_port(self) -> int:
-        """The e-stop listener's port (0: any free port)."""
-        return self.port + 1 if self.estop_port is None else self.estop_port
+        """The e-stop listener's port (0: any free port; by default the HTTP port + 1, or + 2 if viser has + 1)."""
+        if self.estop_port is not None:
+            return self.estop_port
+        return self.port + (2 if self.viser_port == self.port + 1 else 1)
 
     def effective_switch_interval_s(self) -> float | None:
         """The switch interval to set while serving (None: leave CPython's)."""
@@ -141,6 +146,8 @@ class Settings:
             raise SettingsError("--estop-port must differ from --port and --viser-port")
         if not 1024 <= self.max_body_bytes <= 64 * 1024 * 1024:
             raise SettingsError("--max-body-bytes must be within [1024, 67108864]")
+        if not 0.1 <= self.request_timeout_s <= 600:
+            raise SettingsError("the request timeout must be within [0.1, 600] s")
 
     def resolved_web_dir(self) -> Path:
         """The static page folder: the configured one, else the installed package's, else the source tree's.

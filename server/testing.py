@@ -51,7 +51,7 @@ class ServerThread:
             log_level="warning",
             lifespan="on",
             timeout_graceful_shutdown=2,
-            **uvicorn_options(),
+            **uvicorn_options(header_timeout_s=self.settings.request_timeout_s),
         )
         self.server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)

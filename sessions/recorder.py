@@ -23,8 +23,10 @@ recorder does not raise: it keeps the error text in :attr:`Recorder.error`, sets
 event, and from then on keeps draining the queues (so the loop never blocks) while
 discarding samples, counted in :attr:`RecorderStats.samples_dropped`. The owner should
 stop the loop when ``failed`` is set; at the END event the recorder tries to finish
-the session as ``faulted`` ("recording failed: ..."). If even that write fails the
-session stays ``running`` in the file and the next start's
+the session as ``faulted`` ("recording failed: ..."). These closing writes may use the
+space the store keeps in reserve for them (:mod:`sessions.storage.reserve`), so a full
+disk still ends with the real reason in the session's row. If even that write fails
+the session stays ``running`` in the file and the next start's
 ``SessionStore.mark_unfinished_aborted()`` marks it aborted with its samples.
 """
 
@@ -331,9 +333,10 @@ class Recorder:
             status = SessionStatus.FAULTED
             reason = f"recording failed: {self.error}" + (f"; loop: {reason}" if reason else "")
         try:
+            # On a full disk the store frees its reserve for these (sessions.storage.reserve).
             if end is not None:
-                self.store.append_events(self.session_id, [end])
-            self.store.finish_session(self.session_id, status, reason, timing=timing)
+                self.store.write_final(lambda: self.store.append_events(self.session_id, [end]))
+            self.store.write_final(lambda: self.store.finish_session(self.session_id, status, reason, timing=timing))
         except Exception as exc:
             self._fail(exc, "finishing the session")
             return
@@ -355,7 +358,7 @@ class Recorder:
             data={"samples_written": s.samples_written, "samples_dropped": s.samples_dropped},
         )
         try:
-            self.store.append_events(self.session_id, [event])
+            self.store.write_final(lambda: self.store.append_events(self.session_id, [event]))
         except Exception as again:
             log.error("session %s: could not store the recorder error: %s", self.session_id, again)
         if self._on_error is not None:

@@ -7,7 +7,7 @@ import time
 from collections.abc import Iterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query, status
+from fastapi import APIRouter, Depends, Path, Query, status
 from fastapi.responses import StreamingResponse
 
 from control_core.contract import SAMPLE_FIELDS
@@ -16,6 +16,7 @@ from server.deps import ServiceDep, StoreDep
 from server.errors import field_error
 from server.json_stream import columns_response
 from server.responses import WRITE, answers
+from server.safe_errors import require_room_to_record, require_writable
 from server.schemas.common import MAX_ID
 from server.schemas.sessions import LimitsPatch, SessionList, SessionOut, SessionStart, StopAnswer
 from sessions.export import write_csv
@@ -34,7 +35,11 @@ MAX_SESSION_S = 1e9
 
 
 @router.post(
-    "", status_code=status.HTTP_201_CREATED, response_model=SessionOut, responses=answers(*WRITE, 404, 409, 503, 507)
+    "",
+    status_code=status.HTTP_201_CREATED,
+    response_model=SessionOut,
+    responses=answers(*WRITE, 404, 409, 503, 507),
+    dependencies=[Depends(require_room_to_record)],
 )
 def start_session(body: SessionStart, service: ServiceDep) -> dict[str, Any]:
     """Start a session (409 when one runs or the start is refused, 422 naming a bad field)."""
@@ -98,7 +103,9 @@ def stop_session(session_id: SessionId, service: ServiceDep) -> StopAnswer:
     return StopAnswer(id=session_id, state=service.stop(session_id), accepted_wall_time=accepted_wall_time)
 
 
-@router.patch("/{session_id}/limits", responses=answers(*WRITE, 404, 409, 503))
+@router.patch(
+    "/{session_id}/limits", responses=answers(*WRITE, 404, 409, 503), dependencies=[Depends(require_writable)]
+)
 def patch_limits(session_id: SessionId, body: LimitsPatch, service: ServiceDep) -> dict[str, Any]:
     """Change gain and/or safety limits of the running session; applied at the next tick."""
     return service.update_limits(session_id, body)

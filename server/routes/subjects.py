@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query, status
+from fastapi import APIRouter, Depends, Path, Query, status
 
 from server.build import subject_params
 from server.convert import subject_out
 from server.deps import StoreDep
 from server.errors import ConflictError
 from server.responses import WRITE, answers
+from server.safe_errors import require_writable
 from server.schemas.common import MAX_ID, set_fields
 from server.schemas.subjects import SubjectCreate, SubjectOut, SubjectPatch
 from sessions.errors import NotFoundError, StoreError, SubjectHasSessionsError
@@ -18,10 +19,15 @@ from sessions.errors import NotFoundError, StoreError, SubjectHasSessionsError
 router = APIRouter(prefix="/api/subjects", tags=["subjects"])
 
 SubjectId = Annotated[int, Path(ge=1, le=MAX_ID)]
+WRITES = [Depends(require_writable)]
 
 
 @router.post(
-    "", status_code=status.HTTP_201_CREATED, response_model=SubjectOut, responses=answers(*WRITE, 409, 503, 507)
+    "",
+    status_code=status.HTTP_201_CREATED,
+    response_model=SubjectOut,
+    responses=answers(*WRITE, 409, 503, 507),
+    dependencies=WRITES,
 )
 def create_subject(body: SubjectCreate, store: StoreDep) -> dict[str, Any]:
     """Add a subject (409 when the code is taken; 422 when its parameters do not fit together)."""
@@ -49,7 +55,9 @@ def get_subject(subject_id: SubjectId, store: StoreDep) -> dict[str, Any]:
     return subject_out(store.queries.get_subject(subject_id))
 
 
-@router.patch("/{subject_id}", response_model=SubjectOut, responses=answers(*WRITE, 404, 409, 503, 507))
+@router.patch(
+    "/{subject_id}", response_model=SubjectOut, responses=answers(*WRITE, 404, 409, 503, 507), dependencies=WRITES
+)
 def patch_subject(subject_id: SubjectId, body: SubjectPatch, store: StoreDep) -> dict[str, Any]:
     """Change some fields; ``plant_overrides`` replaces the whole set of overrides."""
     current = store.queries.get_subject(subject_id)
@@ -65,7 +73,12 @@ def patch_subject(subject_id: SubjectId, body: SubjectPatch, store: StoreDep) ->
     return subject_out(store.update_subject(subject_id, **changes))
 
 
-@router.delete("/{subject_id}", status_code=status.HTTP_204_NO_CONTENT, responses=answers(*WRITE, 404, 409, 503, 507))
+@router.delete(
+    "/{subject_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses=answers(*WRITE, 404, 409, 503, 507),
+    dependencies=WRITES,
+)
 def delete_subject(subject_id: SubjectId, store: StoreDep, cascade: bool = False) -> None:
     """Delete a subject (409 when it has sessions, unless ``cascade=true``, or one is recording)."""
     try:

@@ -14,16 +14,25 @@ import os
 import re
 import sqlite3
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, Self, TypeVar
 
 from sessions.errors import InvalidValueError, StoreError
 from sessions.reader import SessionReader
 from sessions.storage.connection import connect_writer
 from sessions.storage.migrations import migrate
+from sessions.storage.reserve import SpaceReserve
+
+T = TypeVar("T")
+_SQLITE_FULL = 13
+
+
+def _is_full(exc: sqlite3.OperationalError) -> bool:
+    code = getattr(exc, "sqlite_errorcode", None)
+    return (code is not None and int(code) & 0xFF == _SQLITE_FULL) or "disk is full" in str(exc)
 
 _PRAGMA_NAME = re.compile(r"^[a-z_]+$")
 _PRAGMA_VALUE = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -54,6 +63,9 @@ class Database:
         self._shared_reader: SessionReader | None = None
         self._recording: set[int] = set()
         self._closed = False
+        self.reserve = SpaceReserve(self.path)
+        """Space freed for the writes that close a session when the disk is full."""
+        self.reserve.ensure()
 
     # -- lifecycle -------------------------------------------------------------------
 
@@ -126,6 +138,31 @@ class Database:
                     with suppress(sqlite3.Error):
                         self._conn.execute("ROLLBACK")
                 raise
+
+    def write_final(self, write: Callable[[], T]) -> T:
+        """Run ``write`` (one store write); on a full disk free the reserve and try once more.
+
+        For the writes that close a session (its error and END events, its final status):
+        they must land even when the disk filled during the session.
+
+        Raises:
+            sqlite3.OperationalError: The write failed again (or for another reason).
+        """
+        try:
+            return write()
+        except sqlite3.OperationalError as exc:
+            if not _is_full(exc):
+                raise
+            with self._lock:
+                freed = self.reserve.release()
+            if not freed:
+                raise
+            return write()
+
+    def write_problem(self) -> str | None:
+        """Why a new session could not be recorded now (a full disk), or None."""
+        with self._lock:
+            return self.reserve.problem()
 
     def _reclaim_space(self) -> None:
         # On failure the free pages are simply reused by later writes.
