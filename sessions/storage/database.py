@@ -34,6 +34,7 @@ def _is_full(exc: sqlite3.OperationalError) -> bool:
     code = getattr(exc, "sqlite_errorcode", None)
     return (code is not None and int(code) & 0xFF == _SQLITE_FULL) or "disk is full" in str(exc)
 
+
 _PRAGMA_NAME = re.compile(r"^[a-z_]+$")
 _PRAGMA_VALUE = re.compile(r"^[A-Za-z0-9_-]+$")
 
