@@ -161,6 +161,41 @@ export function urgentPost(path) {
   });
 }
 
+// ---- E-STOP: the listener on its own port and thread, else the app's route ----
+let estopListenerUrl = null; // from /api/health's estop_port
+
+/** Learn where the e-stop listener is (call once at start; the page works without it). */
+export async function learnEstopUrl() {
+  try {
+    const res = await fetch("/api/health", { cache: "no-store" });
+    const health = await res.json();
+    if (health.estop_port) {
+      estopListenerUrl = `${location.protocol}//${location.hostname}:${health.estop_port}/api/estop`;
+    }
+  } catch {
+    estopListenerUrl = null;
+  }
+}
+
+/**
+ * E-STOP: POST to the e-stop listener, which answers even while the app is busy
+ * parsing other requests; the app's own /api/estop when the listener cannot be reached
+ * or refuses. Returns the response of whichever answered.
+ */
+export function urgentEstop() {
+  if (!estopListenerUrl) return urgentPost("/api/estop");
+  return fetch(estopListenerUrl, {
+    method: "POST",
+    headers: authHeaders(),
+    credentials: "include",
+    mode: "cors",
+    keepalive: true,
+    cache: "no-store",
+  })
+    .then((res) => (res.ok ? res : urgentPost("/api/estop")))
+    .catch(() => urgentPost("/api/estop"));
+}
+
 /** Build a query string from an object, skipping empty values. */
 export function query(params) {
   const q = new URLSearchParams();

@@ -3,7 +3,7 @@
 // E-STOP: the red button, or the Escape key from anywhere on the page (also while typing
 // in a field, and while the embedded 3D view has the focus).
 
-import { get, getToken, setTokenPrompt, urgentPost } from "./api.js";
+import { get, getToken, learnEstopUrl, setTokenPrompt, urgentEstop, urgentPost } from "./api.js";
 import { HistoryView, SessionView } from "./history.js";
 import { LiveLimitsView } from "./limits.js";
 import { StatusView, Telemetry } from "./live.js";
@@ -45,7 +45,7 @@ function estop(source) {
 // Fire-and-forget, outside the request queue; retried if the request did not get through.
 function sendEstop(source) {
   estopAttempts += 1;
-  urgentPost("/api/estop")
+  urgentEstop()
     .then((res) => {
       if (res.ok) notify(`E-STOP sent (${source}) — accepted by the server.`, { kind: "fault" });
       else if (res.status >= 500 && estopAttempts < 10) setTimeout(() => sendEstop(source), 100);
@@ -268,6 +268,7 @@ function applyViewer() {
 async function init() {
   setTokenPrompt(tokenPrompt);
   bindEstop();
+  learnEstopUrl();
   $("#btn-start").addEventListener("click", start);
   $("#btn-stop").addEventListener("click", stop);
   $("#run-form").addEventListener("submit", (ev) => {
