@@ -120,7 +120,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.viser_http = httpx.AsyncClient(timeout=10.0, headers={"Accept-Encoding": "identity"})
     hub.start()
     watch.start()
-    listener = await asyncio.to_thread(start_estop_listener, app, service)
+    listener = await start_estop_listener(app, service)
     log.info("orthosis server ready (db %s, backend %s)", settings.db_path, settings.backend)
     try:
         yield

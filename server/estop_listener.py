@@ -174,6 +174,8 @@ class EstopListener:
         sock = socket.socket(family, socket.SOCK_STREAM)
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            if hasattr(socket, "TCP_DEFER_ACCEPT"):  # accept once the request has arrived
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_DEFER_ACCEPT, 1)
             sock.bind((self.host, self.requested_port))
             sock.listen(128)
             sock.setblocking(False)
@@ -239,6 +241,8 @@ class EstopListener:
             item = _Pending(conn, str(address[0]), time.monotonic() + self.request_timeout_s)
             pending[conn.fileno()] = item
             selector.register(conn, selectors.EVENT_READ, item)
+            # The request is usually there already: answer it without another select.
+            self._readable(selector, pending, item)
 
     def _readable(self, selector: selectors.BaseSelector, pending: dict[int, _Pending], item: _Pending) -> None:
         try:

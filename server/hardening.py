@@ -15,6 +15,9 @@
 
 from __future__ import annotations
 
+import asyncio
+
+import anyio.to_thread
 from fastapi import FastAPI
 
 from server.estop_listener import EstopListener, EstopTarget
@@ -40,12 +43,25 @@ def harden(app: FastAPI, settings: Settings) -> None:
     app.add_middleware(HostOriginMiddleware, policy=policy_of(settings))
 
 
-def start_estop_listener(app: FastAPI, target: EstopTarget) -> EstopListener:
+WORKER_THREADS = 8
+"""Threads running the plain-function routes at once (anyio's default is 40).
+
+Every one of them competes for the interpreter lock with the e-stop listener: with 40
+busy history fetches the listener waited up to 30 ms for it. Requests beyond this many
+wait for a free thread instead.
+"""
+
+
+async def start_estop_listener(app: FastAPI, target: EstopTarget) -> EstopListener:
     """Start the e-stop listener of ``app`` (its settings' host and e-stop port).
+
+    Also bounds the worker threads of the plain-function routes (:data:`WORKER_THREADS`).
+    Call from the lifespan, on the server's event loop.
 
     Raises:
         OSError: The port cannot be bound.
     """
+    anyio.to_thread.current_default_thread_limiter().total_tokens = WORKER_THREADS
     settings: Settings = app.state.settings
     listener = EstopListener(
         target,
@@ -55,6 +71,6 @@ def start_estop_listener(app: FastAPI, target: EstopTarget) -> EstopListener:
         token=settings.token,
         limiter=getattr(app.state, "auth_limiter", None),
     )
-    listener.start()
+    await asyncio.to_thread(listener.start)
     app.state.estop_listener = listener
     return listener

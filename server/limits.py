@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -97,13 +98,23 @@ def _find_bad(value: Any, path: tuple[str | int, ...]) -> NonFiniteNumberError |
     return None
 
 
+_SUSPECT = re.compile(rb"NaN|Infinity|\d{19}|[eE][+-]?0*\d{3}")
+"""What a refused number needs in the text: the constants, 19 digits in a row, or an exponent of 100 or more."""
+
+
 def strict_json_loads(data: bytes | str) -> Any:
     """Parse JSON, refusing non-finite numbers and integers beyond 64 bits.
+
+    A body without anything :data:`_SUSPECT` (nearly all) is parsed by the C parser
+    alone; the others with hooks on every number, which find the refused one.
 
     Raises:
         json.JSONDecodeError: Not JSON at all.
         NonFiniteNumberError: A refused number (its ``loc`` names where).
     """
+    raw = data.encode() if isinstance(data, str) else data
+    if _SUSPECT.search(raw) is None:
+        return json.loads(raw)
     bad_seen: list[bool] = []
 
     def constant(token: str) -> _Bad:
