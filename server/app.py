@@ -15,7 +15,8 @@ recorder, viser stops, the database is closed.
 
 Every request first passes the Host/Origin rules, the body limits and the strict JSON
 check (:func:`server.hardening.harden`); the e-stop is also served on a port of its own
-by a thread of its own (:mod:`server.estop_listener`, started by the lifespan).
+by a process of its own (:mod:`server.estop_process`, started by the lifespan), which
+presses the :class:`~control_core.runtime.commands.EstopLine` every session's loop reads.
 
 Routes: ``/api/health`` and ``/api/login`` are open; every other API route, the
 WebSockets and the viser relay need the token when one is set (router dependencies).
@@ -42,6 +43,7 @@ from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 
+from control_core.runtime.commands import EstopLine
 from control_core.subject import SUBJECT_PRESETS, SubjectParams
 from server import __version__
 from server.auth import require_token
@@ -104,8 +106,13 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         log.warning("sessions left running by a previous process marked aborted: %s", aborted)
     if settings.demo_subjects:
         await asyncio.to_thread(_seed_demo_subjects, store)
+    estop_line = EstopLine()  # pressed by the e-stop listener's process, read by every loop
     service = ControlService(
-        store, settings.backend, loop_in_process=settings.loop_in_process, can_options=dict(settings.can_options)
+        store,
+        settings.backend,
+        loop_in_process=settings.loop_in_process,
+        can_options=dict(settings.can_options),
+        estop_line=estop_line,
     )
     hub = TelemetryHub(service)
     watch = RecorderWatch(service)
@@ -120,7 +127,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.viser_http = httpx.AsyncClient(timeout=10.0, headers={"Accept-Encoding": "identity"})
     hub.start()
     watch.start()
-    listener = await start_estop_listener(app, service)
+    listener = await start_estop_listener(app, estop_line)
     log.info("orthosis server ready (db %s, backend %s)", settings.db_path, settings.backend)
     try:
         yield

@@ -16,14 +16,13 @@ page (it holds no data and must load to ask for the token).
 
 from __future__ import annotations
 
-import hmac
-
 from fastapi import HTTPException, WebSocketException, status
 from starlette.requests import HTTPConnection
 
-from server.ratelimit import FailedAuthLimiter, too_many
+from server.ratelimit import FailedAuthLimiter
+from server.tokens import COOKIE_NAME, token_matches
 
-COOKIE_NAME = "orthosis_token"
+__all__ = ["COOKIE_NAME", "auth_limiter", "client_address", "require_token", "token_matches", "too_many"]
 
 
 def presented_token(conn: HTTPConnection) -> str | None:
@@ -39,13 +38,13 @@ def presented_token(conn: HTTPConnection) -> str | None:
     return query or None
 
 
-def token_matches(expected: str | None, presented: str | None) -> bool:
-    """Constant-time comparison; True when no token is configured."""
-    if not expected:
-        return True
-    if presented is None:
-        return False
-    return hmac.compare_digest(expected.encode(), presented.encode())
+def too_many(wait_s: int) -> HTTPException:
+    """The 429 answer: wait ``wait_s`` seconds."""
+    return HTTPException(
+        status_code=status.HTTP_429_TOO_MANY_REQUESTS,
+        detail=f"too many wrong tokens from this address; try again in {wait_s} s",
+        headers={"Retry-After": str(wait_s)},
+    )
 
 
 def connection_allowed(conn: HTTPConnection) -> bool:

@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 from urllib.parse import parse_qs, urlsplit
 
-from server.auth import COOKIE_NAME, token_matches
+from server.origin_policy import HostOriginPolicy
 from server.ratelimit import FailedAuthLimiter
-from server.security import HostOriginPolicy
+from server.tokens import COOKIE_NAME, token_matches
 
 log = logging.getLogger("orthosis.server")
 

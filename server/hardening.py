@@ -10,7 +10,8 @@
   ``app.state.auth_limiter``);
 - the JSON fallback of unknown API paths and methods (:mod:`server.responses`).
 
-:func:`start_estop_listener` builds the e-stop listener of an app's settings.
+:func:`start_estop_listener` starts the e-stop listener's process of an app's settings
+(:mod:`server.estop_process`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ import asyncio
 import anyio.to_thread
 from fastapi import FastAPI
 
-from server.estop_listener import EstopListener, EstopTarget
+from control_core.runtime.commands import EstopLine
+from server.estop_process import EstopProcess
 from server.limits import RequestGuard
 from server.ratelimit import FailedAuthLimiter
 from server.responses import install_api_fallback
@@ -52,24 +54,24 @@ wait for a free thread instead.
 """
 
 
-async def start_estop_listener(app: FastAPI, target: EstopTarget) -> EstopListener:
-    """Start the e-stop listener of ``app`` (its settings' host and e-stop port).
+async def start_estop_listener(app: FastAPI, line: EstopLine) -> EstopProcess:
+    """Start the e-stop listener's process of ``app`` (its settings' host and e-stop port).
 
-    Also bounds the worker threads of the plain-function routes (:data:`WORKER_THREADS`).
-    Call from the lifespan, on the server's event loop.
+    ``line`` is the e-stop button the listener presses; the control service hands it to
+    every session's loop. Also bounds the worker threads of the plain-function routes
+    (:data:`WORKER_THREADS`). Call from the lifespan, on the server's event loop.
 
     Raises:
         OSError: The port cannot be bound.
     """
     anyio.to_thread.current_default_thread_limiter().total_tokens = WORKER_THREADS
     settings: Settings = app.state.settings
-    listener = EstopListener(
-        target,
+    listener = EstopProcess(
+        line,
         host=settings.host,
         port=settings.effective_estop_port(),
         policy=policy_of(settings),
         token=settings.token,
-        limiter=getattr(app.state, "auth_limiter", None),
     )
     await asyncio.to_thread(listener.start)
     app.state.estop_listener = listener

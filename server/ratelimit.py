@@ -23,8 +23,6 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable
 
-from fastapi import HTTPException, status
-
 
 class FailedAuthLimiter:
     """Token buckets of failed attempts, one per client address.
@@ -70,22 +68,3 @@ class FailedAuthLimiter:
             self._buckets.move_to_end(client)
             while len(self._buckets) > self.max_clients:
                 self._buckets.popitem(last=False)
-
-    def check(self, client: str) -> None:
-        """Raise 429 while ``client`` must wait.
-
-        Raises:
-            HTTPException: 429 with ``Retry-After``.
-        """
-        wait_s = self.retry_after_s(client)
-        if wait_s:
-            raise too_many(wait_s)
-
-
-def too_many(wait_s: int) -> HTTPException:
-    """The 429 answer: wait ``wait_s`` seconds."""
-    return HTTPException(
-        status_code=status.HTTP_429_TOO_MANY_REQUESTS,
-        detail=f"too many wrong tokens from this address; try again in {wait_s} s",
-        headers={"Retry-After": str(wait_s)},
-    )

@@ -36,6 +36,7 @@ from control_core.actuators.registry import create_actuator
 from control_core.contract import Outcome, finite_or_none, gain_limit_names
 from control_core.controllers import GainLimits
 from control_core.planner import RunPlan, merge_gain_limits, merge_safety
+from control_core.runtime.commands import EstopLine, LineEstop
 from control_core.runtime.interface import LoopState, Runner, StartRefusedError
 from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import SessionRunner
@@ -96,6 +97,8 @@ class ControlService:
         can_options: Options of the ``can`` backend (interface, channel, bitrate,
             motor_id, model).
         start_lock_timeout_s: Longest wait for a start already in progress.
+        estop_line: An e-stop button shared with other processes (the e-stop
+            listener's): a press after a start request arrived stops that session.
     """
 
     def __init__(
@@ -106,6 +109,7 @@ class ControlService:
         loop_in_process: bool = True,
         can_options: dict[str, Any] | None = None,
         start_lock_timeout_s: float = 10.0,
+        estop_line: EstopLine | None = None,
     ) -> None:
         self.store = store
         self.loop_in_process = loop_in_process
@@ -118,6 +122,7 @@ class ControlService:
         self._estops = 0
         self._timing: dict[str, Any] = {}
         self._closed = False
+        self.estop_line = estop_line
 
     # ----- start / stop ----------------------------------------------------------------
 
@@ -135,19 +140,20 @@ class ControlService:
             if self._closed:
                 raise ConflictError("the server is shutting down")
             estops_before = self._estops
+            presses_before = self.estop_line.presses if self.estop_line is not None else 0
             record = self.store.queries.get_subject(body.subject_id)
             subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
             plan = plan_session(body, subject, self.default_backend)
             if self.busy:
                 raise ConflictError(f"session {self._active.id if self._active else '?'} is running; stop it first")
-            active = self._launch(record.id, subject, plan)
+            active = self._launch(record.id, subject, plan, presses_before)
             if self._estops != estops_before:
                 active.runner.estop("e-stop (requested while the session was starting)")
             return self.store.queries.get_session(active.id)
         finally:
             self._start_lock.release()
 
-    def _launch(self, subject_id: int, subject: SubjectParams, plan: RunPlan) -> ActiveSession:
+    def _launch(self, subject_id: int, subject: SubjectParams, plan: RunPlan, presses_before: int) -> ActiveSession:
         backend_options = {
             "plant": subject.plant(),
             "period_s": plan.run_config.period_s,
@@ -177,10 +183,14 @@ class ControlService:
             self.store, session_id, samples, events, on_error=lambda text: self._recorder_failed(session_id, text)
         )
         runner: Runner
+        line = self.estop_line
+        estop = LineEstop(line, presses_before) if line is not None else None
         if actuator is None:
-            runner = ProcessSessionRunner(plan.backend, backend_options, cfg, sample_queue=samples, event_queue=events)
+            runner = ProcessSessionRunner(
+                plan.backend, backend_options, cfg, sample_queue=samples, event_queue=events, estop=estop
+            )
         else:
-            runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events)
+            runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events, estop=estop)
         try:
             recorder.start()
         except Exception:
@@ -199,6 +209,8 @@ class ControlService:
             raise ConflictError(f"start refused: {exc}") from None
         active = ActiveSession(session_id, runner, recorder, subject, plan, cfg.controller.gain_limits, cfg.trajectory)
         self._active = active
+        if line is not None:
+            line.session_id = session_id
         log.info("session %d started (%s, %s)", session_id, cfg.controller.kind, plan.backend)
         return active
 

@@ -3,7 +3,8 @@
 Commands (:class:`Command`) are taken at the start of the next tick, in the order they
 were submitted: stop, fault, new safety limits, new gain limits. The e-stop is not a
 command: it is a signal (:class:`LocalEstop` in one process, :class:`SharedEstop`
-across processes) the loop reads at every tick, so it never queues behind anything.
+across processes, :class:`LineEstop` on a button shared by several processes) the loop
+reads at every tick, so it never queues behind anything.
 """
 
 from __future__ import annotations
@@ -122,3 +123,68 @@ class SharedEstop:
 
     def reason(self) -> str:
         return bytes(self._text.raw).rstrip(b"\0").decode("utf-8", "replace")
+
+
+class EstopLine:
+    """An e-stop button shared by processes: a press counter and the last press' reason.
+
+    Made once per server, before any process that presses or watches it is spawned, and
+    handed to each of them as a ``Process`` argument (like :class:`SharedEstop`). A
+    process that only presses it (the e-stop listener) never needs the server's
+    interpreter lock; a loop watches it through :class:`LineEstop`.
+    """
+
+    def __init__(self, ctx: BaseContext | None = None) -> None:
+        ctx = ctx or multiprocessing.get_context("spawn")
+        self._presses: Synchronized[int] = ctx.Value("Q", 0)
+        self._text: Any = ctx.RawArray("c", ESTOP_REASON_BYTES)
+        self._session: Synchronized[int] = ctx.Value("q", -1, lock=False)
+
+    @property
+    def presses(self) -> int:
+        """How many times the button was pressed since it was made."""
+        return int(self._presses.value)
+
+    def press(self, reason: str) -> None:
+        """Press the button (any process): every loop watching it stops at its next tick."""
+        with self._presses.get_lock():
+            self._text.raw = reason.encode("utf-8")[: ESTOP_REASON_BYTES - 1].ljust(ESTOP_REASON_BYTES, b"\0")
+            self._presses.value += 1
+
+    def reason(self) -> str:
+        """The reason of the last press."""
+        return bytes(self._text.raw).rstrip(b"\0").decode("utf-8", "replace")
+
+    @property
+    def session_id(self) -> int | None:
+        """The session a press would stop, as its owner last set it (None: none)."""
+        value = int(self._session.value)
+        return None if value < 0 else value
+
+    @session_id.setter
+    def session_id(self, value: int | None) -> None:
+        self._session.value = -1 if value is None else int(value)
+
+
+class LineEstop:
+    """The e-stop signal of one session on an :class:`EstopLine`: raised by any press after ``baseline``.
+
+    Args:
+        line: The shared button.
+        baseline: Presses before this session's start (earlier presses do not stop it).
+    """
+
+    def __init__(self, line: EstopLine, baseline: int) -> None:
+        self._line = line
+        self._baseline = baseline
+
+    @property
+    def raised(self) -> bool:
+        return self._line.presses != self._baseline
+
+    def raise_estop(self, reason: str) -> None:
+        if not self.raised:
+            self._line.press(reason)
+
+    def reason(self) -> str:
+        return self._line.reason() if self.raised else ""

@@ -31,7 +31,7 @@ import time
 from typing import Any
 
 from control_core.contract import Event
-from control_core.runtime.commands import Command, SharedEstop
+from control_core.runtime.commands import Command, EstopSignal
 from control_core.runtime.config import RunConfig
 from control_core.runtime.interface import StartRefusedError
 from control_core.runtime.ring import SampleRing
@@ -79,7 +79,7 @@ def control_process_main(
     commands: multiprocessing.connection.Connection,
     events: multiprocessing.connection.Connection,
     ring: SampleRing,
-    estop: SharedEstop,
+    estop: EstopSignal,
 ) -> None:
     """Entry point of the control process (see the module docstring)."""
     from control_core.actuators.registry import create_actuator

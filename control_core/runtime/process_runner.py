@@ -37,7 +37,7 @@ from collections.abc import Callable
 from typing import Any
 
 from control_core.contract import FIELD_INDEX, Event, EventKind, Outcome, Sample, SampleFlag
-from control_core.runtime.commands import Command, SharedEstop
+from control_core.runtime.commands import Command, EstopSignal, SharedEstop
 from control_core.runtime.config import RunConfig
 from control_core.runtime.control_process import PARENT_SIGNALS, ChildMessage, control_process_main
 from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
@@ -77,6 +77,8 @@ class ProcessSessionRunner(CommandMethods):
             its loop has ended, stopping the actuator may take up to ``teardown_timeout_s``
             after the last tick instead.
         teardown_timeout_s: See ``hang_timeout_s``.
+        estop: The e-stop signal handed to the child (picklable at spawn: a
+            :class:`SharedEstop` or a :class:`LineEstop`); a new SharedEstop when None.
 
     Concurrency: every public method may be called from any thread.
     """
@@ -92,6 +94,7 @@ class ProcessSessionRunner(CommandMethods):
         on_finish: Callable[[Outcome, str], None] | None = None,
         hang_timeout_s: float = HANG_TIMEOUT_S,
         teardown_timeout_s: float = TEARDOWN_TIMEOUT_S,
+        estop: EstopSignal | None = None,
     ) -> None:
         require_positive("hang_timeout_s", hang_timeout_s)
         require_positive("teardown_timeout_s", teardown_timeout_s)
@@ -104,7 +107,7 @@ class ProcessSessionRunner(CommandMethods):
         self._watch = HangWatch(hang_timeout_s, teardown_timeout_s)
         self._ctx = multiprocessing.get_context("spawn")
         self._ring = SampleRing(self._ctx)
-        self._estop = SharedEstop(self._ctx)
+        self._estop: EstopSignal = estop if estop is not None else SharedEstop(self._ctx)
         self._cmd_send: multiprocessing.connection.Connection | None = None
         self._evt_recv: multiprocessing.connection.Connection | None = None
         self._process: multiprocessing.process.BaseProcess | None = None

@@ -6,7 +6,7 @@ from fastapi import APIRouter, HTTPException, Request, Response, status
 from pydantic import BaseModel, Field
 
 from server import __version__
-from server.auth import COOKIE_NAME, auth_limiter, client_address, token_matches
+from server.auth import COOKIE_NAME, auth_limiter, client_address, token_matches, too_many
 from server.deps import SettingsDep
 from server.responses import WRITE, answers
 from server.schemas.common import Body
@@ -52,8 +52,9 @@ async def login(body: LoginBody, request: Request, response: Response, settings:
     if not settings.token:
         return LoginOut(ok=True, token_required=False)
     limiter = auth_limiter(request)
-    if limiter is not None:
-        limiter.check(client_address(request))
+    wait_s = limiter.retry_after_s(client_address(request)) if limiter is not None else 0
+    if wait_s:
+        raise too_many(wait_s)
     if not token_matches(settings.token, body.token):
         if limiter is not None:
             limiter.failed(client_address(request))

@@ -18,6 +18,7 @@ from websockets.exceptions import InvalidStatus
 
 from server.settings import Settings
 from server.testing import ServerThread
+from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 TOKEN = "a-long-enough-test-token"
 EVIL = "http://evil.example"
@@ -119,11 +120,46 @@ def test_wrong_logins_are_slowed_down_with_429(token_srv: ServerThread) -> None:
         assert "try again" in r.json()["detail"]
         r = client.get("/api/status", headers={"authorization": "Bearer wrong"})
         assert r.status_code == 429
-        # The e-stop is never refused to a client with the right token.
+        # The e-stop listener keeps its own buckets (its own process), and the e-stop is
+        # never refused to a client with the right token.
+        listener = [
+            httpx.post(token_srv.estop_url, headers={"authorization": f"Bearer wrong-{i}"}).status_code
+            for i in range(limiter.burst + 2)
+        ]
+        assert listener[: limiter.burst] == [401] * limiter.burst and set(listener[limiter.burst :]) == {429}
         assert httpx.post(token_srv.estop_url, headers={"authorization": f"Bearer {TOKEN}"}).status_code == 202
-        assert httpx.post(token_srv.estop_url, headers={"authorization": "Bearer wrong"}).status_code == 429
         # Requests without a token are not counted and still get their 401.
         assert client.get("/api/status").status_code == 401
         # The bucket refills: one attempt after Retry-After.
         time.sleep(int(r.headers["retry-after"]) + 0.1)
         assert client.post("/api/login", json={"token": TOKEN}).status_code == 200
+
+
+def _wait(url: str, states: tuple[str, ...], timeout_s: float = 20.0) -> dict[str, object]:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        status: dict[str, object] = httpx.get(url + "/api/status").json()
+        if status["state"] in states:
+            return status
+        assert time.monotonic() < deadline, status
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize("in_process", [True, False], ids=["loop-in-process", "loop-in-thread"])
+def test_the_listener_stops_the_running_loop(tmp_path_factory: pytest.TempPathFactory, in_process: bool) -> None:
+    db = tmp_path_factory.mktemp("stop") / "orthosis.sqlite3"
+    with ServerThread(Settings(db_path=db, viewer=False, loop_in_process=in_process)) as srv:
+        subject = httpx.post(srv.url + "/api/subjects", json={"code": "E1", "body_mass_kg": 60, "height_m": 1.7})
+        hold = {"kind": "hold", "angle_rad": -1.0, "duration_s": 60}
+        body = {"subject_id": subject.json()["id"], "trajectory": hold, "safety": STALL_TOLERANT_SAFETY}
+        assert httpx.post(srv.estop_url).status_code == 202  # pressed while idle: no later session is stopped
+        session = httpx.post(srv.url + "/api/sessions", json=body, timeout=30).json()
+        _wait(srv.url, ("running",))
+        time.sleep(0.3)
+        assert _wait(srv.url, ("running",))["session_id"] == session["id"]
+        answer = httpx.post(srv.estop_url).json()
+        assert answer["id"] == session["id"]
+        assert _wait(srv.url, ("estopped",))["reason"] == "e-stop (operator)"
+        events = httpx.get(f"{srv.url}/api/sessions/{session['id']}/events").json()
+        assert [e["reason"] for e in events if e["kind"] == "estop"] == ["e-stop (operator)"]
+        assert httpx.get(f"{srv.url}/api/sessions/{session['id']}").json()["status"] == "estopped"

@@ -1,0 +1,119 @@
+"""Fuzz the whole API from its OpenAPI document with schemathesis (``--checks all``).
+
+Starts the real app under uvicorn on a loopback port (``server.testing.ServerThread``,
+a token, a temporary database with the demo subjects, the loop in a thread of the
+server so that fuzzed starts spawn no process; each one is e-stopped at once by
+``benchmarks/fuzz_hooks.py``), then runs ``st run --checks all`` against it with
+``--max-examples`` per operation. The back-off on wrong tokens is widened for the run
+(the fuzz sends thousands of wrong logins from one address; 429 is tested on its own).
+
+Prints schemathesis' summary and, as its last line, one JSON object: requests sent,
+operations, failures found (server errors, schema violations, ...), seconds.
+
+Target (issue 11): at least 5,000 requests, no server error, no schema violation.
+
+Usage: ``python benchmarks/fuzz_api.py [--max-examples 300] [--workers 2] [--seed 1]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+TOKEN = "fuzz-token-0123456789"
+
+
+def run_fuzz(url: str, *, max_examples: int, workers: int, seed: int, report_dir: Path) -> dict[str, Any]:
+    """Run ``st run --checks all`` against the server at ``url``; counts from its JSON report."""
+    report = report_dir / "report.ndjson"
+    env = {**os.environ, "SCHEMATHESIS_HOOKS": "fuzz_hooks", "ORTHOSIS_FUZZ_URL": url, "ORTHOSIS_FUZZ_TOKEN": TOKEN}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "benchmarks"), str(ROOT), env.get("PYTHONPATH", "")])
+    st = Path(sys.executable).with_name("st")
+    cmd = [str(st), "run", f"{url}/openapi.json", "--checks", "all", "--max-examples", str(max_examples)]
+    cmd += ["--workers", str(workers), "--seed", str(seed), "-H", f"Authorization: Bearer {TOKEN}"]
+    cmd += ["--report", "ndjson", "--report-ndjson-path", str(report), "--continue-on-failure", "--no-color"]
+    cmd += ["--request-timeout", "30", "--suppress-health-check", "all"]
+    started = time.monotonic()
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    seconds = time.monotonic() - started
+    return {
+        "exit_code": done.returncode,
+        "seconds": round(seconds, 1),
+        "output": done.stdout + done.stderr,
+        **_count(report),
+    }
+
+
+def _count(report: Path) -> dict[str, Any]:
+    """Requests and failures in schemathesis' NDJSON event stream."""
+    requests = 0
+    failures: dict[str, int] = {}
+    operations: set[str] = set()
+    if not report.exists():
+        return {"requests": 0, "operations": 0, "failures": {"no report": 1}}
+    for line in report.read_text().splitlines():
+        event = json.loads(line)
+        for name, body in event.items():
+            if not isinstance(body, dict):
+                continue
+            _collect(name, body, operations, failures)
+            requests += _requests_in(body)
+    return {"requests": requests, "operations": len(operations), "failures": failures}
+
+
+def _requests_in(body: dict[str, Any]) -> int:
+    recorder = body.get("recorder")
+    if isinstance(recorder, dict):
+        return len(recorder.get("interactions", {}))
+    return 0
+
+
+def _collect(name: str, body: dict[str, Any], operations: set[str], failures: dict[str, int]) -> None:
+    label = body.get("label")
+    if isinstance(label, str):
+        operations.add(label)
+    recorder = body.get("recorder")
+    if not isinstance(recorder, dict):
+        return
+    for checks in recorder.get("checks", {}).values():
+        for check in checks:
+            if check.get("status") == "FAILURE":
+                failures[check["name"]] = failures.get(check["name"], 0) + 1
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--max-examples", type=int, default=300)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+    sys.path.insert(0, str(ROOT))
+    from server.ratelimit import FailedAuthLimiter
+    from server.settings import Settings
+    from server.testing import ServerThread
+
+    with tempfile.TemporaryDirectory() as tmp:
+        settings = Settings(db_path=Path(tmp) / "fuzz.sqlite3", token=TOKEN, viewer=False, demo_subjects=True)
+        with ServerThread(settings.with_updates(loop_in_process=False)) as srv:
+            srv.app.state.auth_limiter = FailedAuthLimiter(burst=10**9)
+            result = run_fuzz(
+                srv.url, max_examples=args.max_examples, workers=args.workers, seed=args.seed, report_dir=Path(tmp)
+            )
+    output = result.pop("output")
+    print(output[-6000:])
+    summary = {"benchmark": "fuzz_api", "checks": "all", "max_examples": args.max_examples, **result}
+    summary["met"] = summary["requests"] >= 5000 and not summary["failures"] and summary["exit_code"] == 0
+    print(json.dumps(summary))
+    return 0 if summary["met"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
