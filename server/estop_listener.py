@@ -1,14 +1,13 @@
-"""The e-stop on a port of its own, served by a thread that parses nothing else.
+"""The e-stop on a port of its own, answered by a listener that parses nothing else.
 
 ``POST /api/estop`` on the app waits behind whatever uvicorn's event loop is doing
 (parsing other requests, encoding answers). :class:`EstopListener` answers the same
 request on a second port (``--estop-port``, default the HTTP port + 1) from a thread
 of its own: a ``selectors`` loop that reads at most :data:`MAX_HEAD_BYTES` of request
-head per connection, checks the app's Host, Origin and token rules, and calls
-``service.estop()`` (which raises the control process' shared-memory flag) before
-writing its answer. It shares the interpreter lock with the rest of the server, so its
-latency is bounded by the longest lock-holding step elsewhere (the request body limit,
-the chunked JSON of large answers); ``benchmarks/estop_load.py`` measures it.
+head per connection, checks the app's Host, Origin and token rules, and calls its
+target's ``estop()`` before writing its answer. The server runs it in a process of its
+own (:mod:`server.estop_process`), whose target presses the shared e-stop line, so it
+never waits for the server's interpreter lock; ``benchmarks/estop_load.py`` measures it.
 
 The answer is the app's (202 ``{"id", "state", "accepted_wall_time"}``), with CORS
 headers for the app's own page, whose origin is the HTTP port's. Every connection
