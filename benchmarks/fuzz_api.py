@@ -4,8 +4,10 @@ Starts the real app under uvicorn on a loopback port (``server.testing.ServerThr
 a token, a temporary database with the demo subjects, the loop in a thread of the
 server so that fuzzed starts spawn no process; each one is e-stopped at once by
 ``benchmarks/fuzz_hooks.py``), then runs ``st run --checks all`` against it with
-``--max-examples`` per operation. The back-off on wrong tokens is widened for the run
-(the fuzz sends thousands of wrong logins from one address; 429 is tested on its own).
+``--max-examples`` per operation (configuration: ``benchmarks/schemathesis.toml``, which
+says why a 422 of a cross-field check counts as accepting schema-valid data). The
+back-off on wrong tokens is widened for the run (the fuzz sends thousands of wrong
+logins from one address; 429 is tested on its own).
 
 Prints schemathesis' summary and, as its last line, one JSON object: requests sent,
 operations, failures found (server errors, schema violations, ...), seconds.
@@ -37,7 +39,9 @@ def run_fuzz(url: str, *, max_examples: int, workers: int, seed: int, report_dir
     env = {**os.environ, "SCHEMATHESIS_HOOKS": "fuzz_hooks", "ORTHOSIS_FUZZ_URL": url, "ORTHOSIS_FUZZ_TOKEN": TOKEN}
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "benchmarks"), str(ROOT), env.get("PYTHONPATH", "")])
     st = Path(sys.executable).with_name("st")
-    cmd = [str(st), "run", f"{url}/openapi.json", "--checks", "all", "--max-examples", str(max_examples)]
+    config = ROOT / "benchmarks" / "schemathesis.toml"
+    cmd = [str(st), "--config-file", str(config), "run", f"{url}/openapi.json", "--checks", "all"]
+    cmd += ["--max-examples", str(max_examples)]
     cmd += ["--workers", str(workers), "--seed", str(seed), "-H", f"Authorization: Bearer {TOKEN}"]
     cmd += ["--report", "ndjson", "--report-ndjson-path", str(report), "--continue-on-failure", "--no-color"]
     cmd += ["--request-timeout", "30", "--suppress-health-check", "all"]
@@ -53,40 +57,27 @@ def run_fuzz(url: str, *, max_examples: int, workers: int, seed: int, report_dir
 
 
 def _count(report: Path) -> dict[str, Any]:
-    """Requests and failures in schemathesis' NDJSON event stream."""
+    """Requests, operations and failed checks in schemathesis' NDJSON event stream."""
     requests = 0
     failures: dict[str, int] = {}
     operations: set[str] = set()
     if not report.exists():
         return {"requests": 0, "operations": 0, "failures": {"no report": 1}}
     for line in report.read_text().splitlines():
-        event = json.loads(line)
-        for name, body in event.items():
-            if not isinstance(body, dict):
-                continue
-            _collect(name, body, operations, failures)
-            requests += _requests_in(body)
+        finished = json.loads(line).get("ScenarioFinished")
+        if not isinstance(finished, dict):
+            continue
+        recorder = finished.get("recorder") or {}
+        label = recorder.get("label", "")
+        if label and not label.startswith("Stateful"):
+            operations.add(label)
+        requests += len(recorder.get("interactions") or {})
+        for checks in (recorder.get("checks") or {}).values():
+            for check in checks:
+                if check.get("status") == "failure":
+                    key = f"{check['name']}: {label}"
+                    failures[key] = failures.get(key, 0) + 1
     return {"requests": requests, "operations": len(operations), "failures": failures}
-
-
-def _requests_in(body: dict[str, Any]) -> int:
-    recorder = body.get("recorder")
-    if isinstance(recorder, dict):
-        return len(recorder.get("interactions", {}))
-    return 0
-
-
-def _collect(name: str, body: dict[str, Any], operations: set[str], failures: dict[str, int]) -> None:
-    label = body.get("label")
-    if isinstance(label, str):
-        operations.add(label)
-    recorder = body.get("recorder")
-    if not isinstance(recorder, dict):
-        return
-    for checks in recorder.get("checks", {}).values():
-        for check in checks:
-            if check.get("status") == "FAILURE":
-                failures[check["name"]] = failures.get(check["name"], 0) + 1
 
 
 def main() -> int:

@@ -56,8 +56,8 @@ SUBJECT_FIELD_RANGES: dict[str, tuple[float, float]] = {
     "gravity_torque_override_nm": (0.0, 50.0),
     "rom_min_rad": (-math.pi, math.pi),
     "rom_max_rad": (-math.pi, math.pi),
-    "velocity_limit_rad_s": (0.0, 30.0),
-    "torque_limit_nm": (0.0, 100.0),
+    "velocity_limit_rad_s": (0.1, 30.0),
+    "torque_limit_nm": (0.1, 100.0),
     "rest_posture_rad": (-math.pi, math.pi),
 }
 """Closed interval allowed for each numeric subject field (SI units).
@@ -66,8 +66,7 @@ The one definition of these bounds: the request schemas, the store and the page 
 They are what a shank with an orthosis can have (an adult's shank and foot: J about
 0.03-0.08 kg m^2, tau_g 5-20 N m; an orthosis' shank part: up to a few kg and 0.5 kg m^2;
 joint friction and passive stiffness of a few N m and tens of N m/rad).
-``inertia_override_kgm2``, ``velocity_limit_rad_s`` and ``torque_limit_nm`` must
-also be strictly positive. Within them the subject must also pass
+Within them the subject must also pass
 :func:`check_simulation_stable` (a light leg with heavy friction would make the
 simulated leg diverge).
 """

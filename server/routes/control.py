@@ -21,7 +21,7 @@ from control_core.wearer import WEARER_PRESETS
 from server.build import request_trajectory, subject_params
 from server.deps import ServiceDep, SettingsDep, StoreDep
 from server.responses import WRITE, answers
-from server.schemas.common import MAX_ID, Int
+from server.schemas.common import MAX_ID
 from server.schemas.sessions import StopAnswer, TrajectoryBody
 from server.schemas.status import StatusOut
 
@@ -72,8 +72,8 @@ class PreviewQuery(TrajectoryBody):
 
     model_config = ConfigDict(extra="ignore")
 
-    subject_id: Int | None = Field(None, ge=1, le=MAX_ID)
-    points: Int = Field(500, ge=2, le=20000)
+    subject_id: int | None = Field(None, ge=1, le=MAX_ID)
+    points: int = Field(500, ge=2, le=20000)
 
 
 @router.get("/trajectories/preview", responses=answers(404, 422, 503))

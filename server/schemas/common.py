@@ -1,41 +1,53 @@
 """Shared field types.
 
 Booleans are not numbers here: JSON ``true`` in a number field answers 422 (pydantic
-would otherwise read it as 1). Every integer that reaches SQLite is bounded
-(:data:`MAX_ID`), so an oversized one answers 422 instead of overflowing the column.
+would otherwise read it as 1); :class:`Body` refuses them before the field's own
+checks, which keeps the fields' JSON schemas plain. Every integer that reaches SQLite
+is bounded (:data:`MAX_ID`), so an oversized one answers 422 instead of overflowing
+the column.
 """
 
 from __future__ import annotations
 
+import types
+import typing
 from typing import Annotated, Any
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-MAX_ID = 2**63 - 1
-"""Largest id, offset or count a request may carry (SQLite's INTEGER range)."""
+MAX_ID = 2**53 - 1
+"""Largest id, offset or count a request may carry: within SQLite's INTEGER, and exact as a
+JSON number in every client (JavaScript's largest safe integer)."""
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+"""A finite number (JSON may carry NaN or Infinity through Python's parser)."""
+
+Id = Annotated[int, Field(ge=1, le=MAX_ID)]
+"""A row id in a request body (1 .. 2^53 - 1)."""
 
 
-def refuse_bool(value: Any) -> Any:
-    """Let anything but a boolean through (pydantic's lax mode reads ``true`` as 1)."""
-    if isinstance(value, bool):
-        raise ValueError("must be a number, not a boolean")
-    return value
-
-
-Finite = Annotated[float, BeforeValidator(refuse_bool), Field(allow_inf_nan=False)]
-"""A finite number (JSON int or float, never a boolean, NaN or Infinity)."""
-
-Int = Annotated[int, BeforeValidator(refuse_bool)]
-"""An integer, never a boolean."""
-
-Id = Annotated[int, BeforeValidator(refuse_bool), Field(ge=1, le=MAX_ID)]
-"""A row id in a request body (1 .. 2^63 - 1)."""
+def is_number_type(annotation: Any) -> bool:
+    """True for ``int``, ``float``, their ``Annotated`` forms and optional forms of them."""
+    if typing.get_origin(annotation) is Annotated:
+        return is_number_type(typing.get_args(annotation)[0])
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return any(is_number_type(member) for member in typing.get_args(annotation))
+    return annotation in (int, float)
 
 
 class Body(BaseModel):
-    """Base of request bodies: unknown fields are refused."""
+    """Base of request bodies: unknown fields are refused, booleans are not numbers."""
 
     model_config = ConfigDict(extra="forbid")
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _refuse_bool_for_number(cls, value: Any, info: ValidationInfo) -> Any:
+        if isinstance(value, bool) and info.field_name is not None:
+            field = cls.model_fields.get(info.field_name)
+            if field is not None and is_number_type(field.annotation):
+                raise ValueError("must be a number, not a boolean")
+        return value
 
 
 def set_fields(model: BaseModel) -> dict[str, Any]:

@@ -10,7 +10,7 @@ from pydantic import BaseModel, Field
 from control_core.controllers import ControllerKind, ControllerPreset
 from control_core.trajectories import TrajectoryKind
 from control_core.wearer import WearerPreset
-from server.schemas.common import Body, Finite, Id, Int
+from server.schemas.common import Body, Finite, Id
 
 
 class AdaptationBody(Body):
@@ -30,9 +30,9 @@ class GainLimitsBody(Body):
     ki_max: Finite | None = Field(None, ge=0, le=1e5)
     kd_min: Finite | None = Field(None, ge=0, le=1e4)
     kd_max: Finite | None = Field(None, ge=0, le=1e4)
-    kp_rate_max_per_s: Finite | None = Field(None, gt=0, le=1e7)
-    ki_rate_max_per_s: Finite | None = Field(None, gt=0, le=1e7)
-    kd_rate_max_per_s: Finite | None = Field(None, gt=0, le=1e7)
+    kp_rate_max_per_s: Finite | None = Field(None, ge=1e-6, le=1e7)
+    ki_rate_max_per_s: Finite | None = Field(None, ge=1e-6, le=1e7)
+    kd_rate_max_per_s: Finite | None = Field(None, ge=1e-6, le=1e7)
 
 
 class ControllerBody(Body):
@@ -43,8 +43,8 @@ class ControllerBody(Body):
     kp: Finite | None = Field(None, ge=0, le=1e5)
     ki: Finite | None = Field(None, ge=0, le=1e5)
     kd: Finite | None = Field(None, ge=0, le=1e4)
-    h_s: Finite | None = Field(None, gt=0, le=10)
-    force_limit_nm: Finite | None = Field(None, gt=0, le=100)
+    h_s: Finite | None = Field(None, ge=1e-4, le=10)
+    force_limit_nm: Finite | None = Field(None, ge=0.01, le=100)
     adaptation: AdaptationBody = Field(default_factory=lambda: AdaptationBody())
     gain_limits: GainLimitsBody = Field(default_factory=lambda: GainLimitsBody())
 
@@ -61,15 +61,15 @@ class TrajectoryBody(Body):
     kind: TrajectoryKind = TrajectoryKind.SINE
     centre_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
     amplitude_rad: Finite | None = Field(None, ge=0, le=math.pi)
-    period_s: Finite | None = Field(None, gt=0, le=120)
+    period_s: Finite | None = Field(None, ge=0.05, le=120)
     switch_time_s: Finite | None = Field(None, ge=0, le=3600)
     final_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
     angle_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
     start_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
     end_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
-    move_time_s: Finite | None = Field(None, gt=0, le=600)
+    move_time_s: Finite | None = Field(None, ge=0.05, le=600)
     start_time_s: Finite | None = Field(None, ge=0, le=3600)
-    duration_s: Finite | None = Field(None, gt=0, le=3600)
+    duration_s: Finite | None = Field(None, ge=0.001, le=3600)
 
 
 class SafetyBody(Body):
@@ -81,16 +81,16 @@ class SafetyBody(Body):
     rom_min_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
     rom_max_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
     rom_margin_rad: Finite | None = Field(None, ge=0, le=0.5)
-    velocity_limit_rad_s: Finite | None = Field(None, gt=0, le=30)
-    tracking_error_limit_rad: Finite | None = Field(None, gt=0, le=math.pi)
-    feedback_timeout_s: Finite | None = Field(None, gt=0, le=1)
-    max_missed_streak: Int | None = Field(None, ge=1, le=1000)
+    velocity_limit_rad_s: Finite | None = Field(None, ge=0.01, le=30)
+    tracking_error_limit_rad: Finite | None = Field(None, ge=0.001, le=math.pi)
+    feedback_timeout_s: Finite | None = Field(None, ge=0.001, le=1)
+    max_missed_streak: int | None = Field(None, ge=1, le=1000)
     damping_nm_s_rad: Finite | None = Field(None, ge=0, le=50)
     damping_torque_max_nm: Finite | None = Field(None, ge=0, le=50)
-    ramp_s: Finite | None = Field(None, gt=0, le=2)
+    ramp_s: Finite | None = Field(None, ge=0.001, le=2)
     damping_s: Finite | None = Field(None, ge=0, le=5)
     estop_damping_s: Finite | None = Field(None, ge=0, le=0.1)
-    estop_ramp_s: Finite | None = Field(None, gt=0, le=0.05)
+    estop_ramp_s: Finite | None = Field(None, ge=0.001, le=0.05)
 
 
 class SessionStart(Body):

@@ -9,14 +9,10 @@ from pydantic import BaseModel, Field
 from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M, SUBJECT_FIELD_RANGES
 from server.schemas.common import Body, Finite
 
-_POSITIVE = frozenset({"inertia_override_kgm2", "velocity_limit_rad_s", "torque_limit_nm"})
-
 
 def _bounded(name: str) -> Any:
     """An optional field within the subject's range for ``name`` (``control_core.subject``)."""
     lo, hi = SUBJECT_FIELD_RANGES[name]
-    if name in _POSITIVE and lo <= 0:
-        return Field(None, gt=lo, le=hi)
     return Field(None, ge=lo, le=hi)
 
 

@@ -1,0 +1,38 @@
+"""The whole API fuzzed from its own OpenAPI document (schemathesis, ``--checks all``).
+
+A bounded run of ``benchmarks/fuzz_api.py``'s fuzz (the benchmark runs at least 5,000
+requests) against the real app under uvicorn on a loopback port: no server error, no
+answer outside the documented statuses and schemas, every operation reached.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from benchmarks.fuzz_api import TOKEN, run_fuzz
+from server.ratelimit import FailedAuthLimiter
+from server.settings import Settings
+from server.testing import ServerThread
+
+
+@pytest.fixture
+def srv(tmp_path: Path) -> Iterator[ServerThread]:
+    settings = Settings(db_path=tmp_path / "fuzz.sqlite3", token=TOKEN, viewer=False, demo_subjects=True)
+    with ServerThread(settings.with_updates(loop_in_process=False)) as server:
+        # The fuzz sends thousands of wrong logins from 127.0.0.1; the back-off has its own tests.
+        server.app.state.auth_limiter = FailedAuthLimiter(burst=10**9)
+        yield server
+
+
+@pytest.mark.timeout(240)
+def test_the_fuzz_finds_no_server_error_and_no_schema_violation(srv: ServerThread, tmp_path: Path) -> None:
+    result = run_fuzz(srv.url, max_examples=10, workers=1, seed=11, report_dir=tmp_path)
+    assert result["failures"] == {}, result["output"][-4000:]
+    assert result["exit_code"] == 0, result["output"][-4000:]
+    methods = {"get", "post", "put", "patch", "delete"}
+    operations = sum(len(methods & set(item)) for item in srv.app.openapi()["paths"].values())
+    assert result["operations"] == operations
+    assert result["requests"] >= 1000
