@@ -47,6 +47,9 @@ MAX_PENDING = 64
 
 PATH = "/api/estop"
 
+REASON = "e-stop (operator, e-stop port)"
+"""The reason recorded for a stop from this listener (the app's route records "e-stop (operator)")."""
+
 
 class EstopTarget(Protocol):
     """What the listener stops: the control service."""
@@ -313,7 +316,7 @@ class EstopListener:
             if not token_matches(self.token, presented):
                 return self._wrong_token(presented is not None, client, cors)
         accepted_wall_time = self._clock()
-        session_id = self.target.estop("e-stop (operator)")
+        session_id = self.target.estop(REASON)
         self.accepted += 1
         answer = {"id": session_id, "state": self.target.state(), "accepted_wall_time": accepted_wall_time}
         return 202, answer, cors

@@ -42,7 +42,7 @@ class _LineTarget:
     def __init__(self, line: EstopLine) -> None:
         self.line = line
 
-    def estop(self, reason: str = "e-stop (operator)") -> int | None:
+    def estop(self, reason: str = "e-stop (operator, e-stop port)") -> int | None:
         self.line.press(reason)
         return self.line.session_id
 

@@ -146,7 +146,7 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     expect(page.get_by_test_id("last-session")).to_contain_text("estopped")
     session = app.session(sid)
     assert session["status"] == "estopped"
-    assert "e-stop" in session["reason"].lower()
+    assert session["reason"] == "e-stop (operator, e-stop port)"  # through the e-stop listener
     page.screenshot(path=str(screenshots / "03-estop-click.png"))
 
 
@@ -176,7 +176,7 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     page.screenshot(path=str(screenshots / "04-estop-key.png"))
     session = app.session(sid)
     assert session["status"] == "estopped", session
-    assert "e-stop" in session["reason"].lower()
+    assert session["reason"] == "e-stop (operator, e-stop port)"  # through the e-stop listener
     # Let the held requests through (unroute continues them).
     page.unroute(re.compile(r"/api/trajectories/preview"))
 

@@ -159,7 +159,7 @@ def test_the_listener_stops_the_running_loop(tmp_path_factory: pytest.TempPathFa
         assert _wait(srv.url, ("running",))["session_id"] == session["id"]
         answer = httpx.post(srv.estop_url).json()
         assert answer["id"] == session["id"]
-        assert _wait(srv.url, ("estopped",))["reason"] == "e-stop (operator)"
+        assert _wait(srv.url, ("estopped",))["reason"] == "e-stop (operator, e-stop port)"
         events = httpx.get(f"{srv.url}/api/sessions/{session['id']}/events").json()
-        assert [e["reason"] for e in events if e["kind"] == "estop"] == ["e-stop (operator)"]
+        assert [e["reason"] for e in events if e["kind"] == "estop"] == ["e-stop (operator, e-stop port)"]
         assert httpx.get(f"{srv.url}/api/sessions/{session['id']}").json()["status"] == "estopped"
