@@ -46,7 +46,8 @@ def run_fuzz(url: str, *, max_examples: int, workers: int, seed: int, report_dir
     cmd += ["--report", "ndjson", "--report-ndjson-path", str(report), "--continue-on-failure", "--no-color"]
     cmd += ["--request-timeout", "30", "--suppress-health-check", "all"]
     started = time.monotonic()
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    # Run in the report's folder: schemathesis keeps a cache of its own in the working folder.
+    done = subprocess.run(cmd, env=env, cwd=report_dir, capture_output=True, text=True, check=False)
     seconds = time.monotonic() - started
     return {
         "exit_code": done.returncode,
