@@ -63,7 +63,7 @@ class HardwareService:
     def _backend(self) -> str:
         backend = self.service.default_backend
         if backend not in HARDWARE_BACKENDS:
-            raise UnavailableError(f"the {backend!r} backend has no motor: start the server with --backend can")
+            raise ConflictError(f"the {backend!r} backend has no motor: start the server with --backend can")
         if self.service.read_only:
             raise UnavailableError("this server shows the history read-only: the device belongs to its owner")
         return backend

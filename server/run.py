@@ -20,6 +20,7 @@ from typing import Any
 
 import uvicorn
 
+from server.connections import uvicorn_options
 from server.settings import Settings
 
 log = logging.getLogger("orthosis.server")
@@ -88,15 +89,20 @@ def check_database(settings: Settings) -> str | None:
 
 
 def check_port(settings: Settings) -> str | None:
-    """The error text when the HTTP port cannot be bound (in use, or not allowed)."""
+    """The error text when the HTTP port or the e-stop listener's cannot be bound (in use, or not allowed)."""
+    ports = [(settings.port, "--port (ORTHOSIS_PORT)")]
+    estop = settings.effective_estop_port()
+    if estop != 0:
+        ports.append((estop, "--estop-port (ORTHOSIS_ESTOP_PORT)"))
     family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as probe:
-        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            probe.bind((settings.host, settings.port))
-        except OSError as exc:
-            reason = "is in use (another server?)" if exc.errno == errno.EADDRINUSE else f"cannot be bound: {exc}"
-            return f"port {settings.port} on {settings.host} {reason}; choose another with --port (ORTHOSIS_PORT)"
+    for port, option in ports:
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                probe.bind((settings.host, port))
+            except OSError as exc:
+                reason = "is in use (another server?)" if exc.errno == errno.EADDRINUSE else f"cannot be bound: {exc}"
+                return f"port {port} on {settings.host} {reason}; choose another with {option}"
     return None
 
 
@@ -119,6 +125,7 @@ def serve(settings: Settings, *, log_level: str = "info", access_log: bool = Fal
         timeout_graceful_shutdown=3,
         lifespan="on",
         access_log=access_log,
+        **uvicorn_options(header_timeout_s=settings.request_timeout_s),
     )
     server = _Server(config)
     print(f"orthosis: http://{settings.host}:{settings.port}/  (3D view at /viser/, API docs at /docs)", flush=True)

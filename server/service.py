@@ -45,6 +45,7 @@ from control_core.actuators.registry import (
 from control_core.contract import Outcome, finite_or_none, gain_limit_names
 from control_core.controllers import GainLimits
 from control_core.planner import RunPlan, merge_gain_limits, merge_safety
+from control_core.runtime.commands import EstopLine, LineEstop
 from control_core.runtime.interface import LoopState, Runner, StartRefusedError
 from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import SessionRunner
@@ -107,6 +108,8 @@ class ControlService:
         start_lock_timeout_s: Longest wait for a start already in progress.
         read_only: The store is a read-only history: starts answer 503.
         can_trace_dir: Write each CAN session's trace there (``session-<id>.asc``).
+        estop_line: An e-stop button shared with other processes (the e-stop
+            listener's): a press after a start request arrived stops that session.
     """
 
     def __init__(
@@ -119,6 +122,7 @@ class ControlService:
         start_lock_timeout_s: float = 10.0,
         read_only: bool = False,
         can_trace_dir: Path | None = None,
+        estop_line: EstopLine | None = None,
     ) -> None:
         self.store = store
         self.read_only = read_only
@@ -135,6 +139,7 @@ class ControlService:
         self._estops = 0
         self._timing: dict[str, Any] = {}
         self._closed = False
+        self.estop_line = estop_line
 
     # ----- start / stop ----------------------------------------------------------------
 
@@ -154,6 +159,7 @@ class ControlService:
             if self._closed:
                 raise ConflictError("the server is shutting down")
             estops_before = self._estops
+            presses_before = self.estop_line.presses if self.estop_line is not None else 0
             record = self.store.queries.get_subject(body.subject_id)
             subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
             backend = body.backend or self.default_backend
@@ -163,7 +169,7 @@ class ControlService:
             if self.busy:
                 raise ConflictError(f"session {self._active.id if self._active else '?'} is running; stop it first")
             with self.exclusive("a session"):
-                active = self._launch(record.id, subject, plan, options)
+                active = self._launch(record.id, subject, plan, options, presses_before)
             if self._estops != estops_before:
                 active.runner.estop("e-stop (requested while the session was starting)")
             return self.store.queries.get_session(active.id)
@@ -205,7 +211,9 @@ class ControlService:
         except (ValueError, UnknownBackendError) as exc:
             raise field_error(("body", "backend"), str(exc)) from None
 
-    def _launch(self, subject_id: int, subject: SubjectParams, plan: RunPlan, options: dict[str, Any]) -> ActiveSession:
+    def _launch(
+        self, subject_id: int, subject: SubjectParams, plan: RunPlan, options: dict[str, Any], presses_before: int
+    ) -> ActiveSession:
         store = self.store
         if not isinstance(store, SessionStore):  # read-only: refused in start() already
             raise UnavailableError("this server shows the history read-only")
@@ -234,7 +242,7 @@ class ControlService:
             backend_options["trace_path"] = str(trace)
             store.update_config(session_id, can_trace=str(trace))
         try:
-            runner, recorder = self._prepare_runner(session_id, plan, backend_options)
+            runner, recorder = self._prepare_runner(session_id, plan, backend_options, presses_before)
         except BaseException:
             store.delete_session(session_id)
             raise
@@ -247,27 +255,37 @@ class ControlService:
             raise ConflictError(f"start refused: {exc}") from None
         active = ActiveSession(session_id, runner, recorder, subject, plan, cfg.controller.gain_limits, cfg.trajectory)
         self._active = active
+        if self.estop_line is not None:
+            self.estop_line.session_id = session_id
         log.info("session %d started (%s, %s)", session_id, cfg.controller.kind, plan.backend)
         return active
 
     def _prepare_runner(
-        self, session_id: int, plan: RunPlan, backend_options: dict[str, Any]
+        self, session_id: int, plan: RunPlan, backend_options: dict[str, Any], presses_before: int
     ) -> tuple[Runner, Recorder]:
-        """The session's runner (in a control process, or a thread here) and its recorder, claimed."""
+        """The session's runner (in a control process, or a thread here) and its recorder, claimed.
+
+        ``presses_before``: the e-stop line's presses when the start request arrived (a
+        later press stops this session).
+        """
         assert isinstance(self.store, SessionStore)
         cfg = plan.run_config
         samples: queue.Queue[Any] = queue.Queue(maxsize=SAMPLE_QUEUE_SIZE)
         events: queue.Queue[Any] = queue.Queue()
+        line = self.estop_line
+        estop = LineEstop(line, presses_before) if line is not None else None
         runner: Runner
         actuator = None
         if self.loop_in_process:
-            runner = ProcessSessionRunner(plan.backend, backend_options, cfg, sample_queue=samples, event_queue=events)
+            runner = ProcessSessionRunner(
+                plan.backend, backend_options, cfg, sample_queue=samples, event_queue=events, estop=estop
+            )
         else:
             try:
                 actuator = create_actuator(plan.backend, **backend_options)
             except Exception as exc:
                 raise ConflictError(f"actuator {plan.backend!r} could not be created: {exc}") from None
-            runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events)
+            runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events, estop=estop)
         recorder = Recorder(
             self.store, session_id, samples, events, on_error=lambda text: self._recorder_failed(session_id, text)
         )

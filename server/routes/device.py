@@ -4,13 +4,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Depends, Request
 
 from control_core.actuators.can.codec import MOTOR_TABLES
 from server.build import request_errors
 from server.deps import ServiceDep
 from server.errors import ConflictError
 from server.hardware import HardwareService
+from server.responses import WRITE, answers
+from server.safe_errors import require_writable
 from server.schemas.common import set_fields
 from server.schemas.device import CheckBody, DeviceOut, DeviceProfileBody, ZeroBody
 
@@ -38,7 +40,7 @@ def get_device(service: ServiceDep) -> dict[str, Any]:
     return _device(service)
 
 
-@router.put("", response_model=DeviceOut)
+@router.put("", response_model=DeviceOut, responses=answers(*WRITE, 409, 503), dependencies=[Depends(require_writable)])
 def put_device(body: DeviceProfileBody, service: ServiceDep) -> dict[str, Any]:
     """Change the profile (refused while a session runs: it uses the profile it started with)."""
     if service.busy:
@@ -49,13 +51,13 @@ def put_device(body: DeviceProfileBody, service: ServiceDep) -> dict[str, Any]:
     return _device(service)
 
 
-@router.post("/zero")
+@router.post("/zero", responses=answers(*WRITE, 409, 503), dependencies=[Depends(require_writable)])
 def zero(body: ZeroBody, request: Request) -> dict[str, Any]:
     """Zero the motor with the leg held at ``pose_rad`` (the motor is silent for about 1 s)."""
     return _hardware(request).zero(body.pose_rad)
 
 
-@router.post("/check", status_code=202)
+@router.post("/check", status_code=202, responses=answers(*WRITE, 409, 503))
 def start_check(body: CheckBody, request: Request) -> dict[str, Any]:
     """Start the read-only check: enable with zero torque, read for a few seconds, disable."""
     return _hardware(request).start_check(body.seconds)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from pydantic import BaseModel, Field, StrictInt
+from pydantic import BaseModel, Field
 
 from control_core.actuators.profile import TORQUE_SCALE_RANGE
 from server.schemas.common import Body, Finite
@@ -16,9 +16,9 @@ class DeviceProfileBody(Body):
 
     motor_model: str | None = Field(None, max_length=32)
     firmware: str | None = Field(None, max_length=32)
-    motor_id: StrictInt | None = Field(None, ge=1, le=255)
+    motor_id: int | None = Field(None, ge=1, le=255)
     angle_offset_rad: Finite | None = Field(None, ge=-2 * math.pi, le=2 * math.pi)
-    direction: StrictInt | None = Field(None, description="+1 or -1")
+    direction: int | None = Field(None, description="+1 or -1")
     torque_scale: Finite | None = Field(None, ge=TORQUE_SCALE_RANGE[0], le=TORQUE_SCALE_RANGE[1])
 
 

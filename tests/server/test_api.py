@@ -299,3 +299,11 @@ def test_unexpected_errors_answer_a_short_500(srv: ServerThread, client: httpx.C
     assert r.status_code == 500
     assert r.json() == {"detail": "internal server error"}
     assert "secret" not in r.text and "Traceback" not in r.text
+
+
+def test_zeroing_and_the_hardware_check_need_a_motor(client: httpx.Client) -> None:
+    for path, body in (("/api/device/zero", {"pose_rad": -1.0}), ("/api/device/check", {"seconds": 1})):
+        r = client.post(path, json=body)
+        assert r.status_code == 409, r.text
+        assert "'sim' backend has no motor" in r.json()["detail"]
+    assert client.get("/api/device").json()["profile"]["zeroed_at"] is None
