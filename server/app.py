@@ -49,7 +49,7 @@ from server import __version__
 from server.auth import require_token
 from server.errors import install_error_handlers
 from server.hardening import harden, start_estop_listener
-from server.hardware import HardwareService
+from server.hardware import HardwareService, adopt_profile_options
 from server.responses import OPEN, PROTECTED
 from server.routes import access, control, device, sessions, subjects, telemetry, viser_relay
 from server.service import ControlService
@@ -119,11 +119,13 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         if settings.demo_subjects:
             await asyncio.to_thread(_seed_demo_subjects, store)
     estop_line = EstopLine()  # pressed by the e-stop listener's process, read by every loop
+    writable = store if isinstance(store, SessionStore) else None
+    can_options = await asyncio.to_thread(adopt_profile_options, writable, settings.bus_options())
     service = ControlService(
         store,
         settings.backend,
         loop_in_process=settings.loop_in_process,
-        can_options=settings.bus_options(),
+        can_options=can_options,
         read_only=settings.read_only,
         can_trace_dir=settings.can_trace_dir,
         estop_line=estop_line,

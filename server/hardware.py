@@ -9,6 +9,7 @@ silent while it stores the zero) and updates the device profile's offset.
 
 from __future__ import annotations
 
+import logging
 import threading
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,6 +23,8 @@ from server.errors import ConflictError, UnavailableError
 from server.service import ControlService
 from sessions.storage.values import to_db_time, utc_now
 from sessions.store import SessionStore
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -46,6 +49,30 @@ class CheckRun:
             }
         )
         return out
+
+
+PROFILE_OPTIONS = {"model": "motor_model", "motor_id": "motor_id"}
+"""CAN options of the command line that belong to the device profile (option -> profile field)."""
+
+
+def adopt_profile_options(store: SessionStore | None, can_options: dict[str, Any]) -> dict[str, Any]:
+    """Move the motor model and id given on the command line into the device profile.
+
+    The profile is the one place a session takes its motor from (and records); a model
+    or id given to ``orthosis serve`` is written there at start-up, so the record says
+    what ran. Without a writable store (read-only history) they are dropped.
+
+    Returns:
+        The remaining options: the bus's.
+    """
+    changes = {field: can_options[option] for option, field in PROFILE_OPTIONS.items() if option in can_options}
+    rest = {k: v for k, v in can_options.items() if k not in PROFILE_OPTIONS}
+    if changes and store is not None:
+        profile = store.device_profile()
+        if any(getattr(profile, k) != v for k, v in changes.items()):
+            store.save_device_profile(profile.with_changes(**changes))
+            log.info("device profile updated from the command line: %s", changes)
+    return rest
 
 
 class HardwareService:

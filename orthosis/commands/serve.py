@@ -51,10 +51,10 @@ def add_server_options(p: argparse.ArgumentParser) -> None:
     can = p.add_argument_group("CAN motor (backend 'can'; python-can's names)")
     can.add_argument("--can-interface", help="python-can interface: socketcan, pcan, kvaser, slcan, gs_usb, ...")
     can.add_argument("--can-channel", help="python-can channel, e.g. can0 or PCAN_USBBUS1")
-    can.add_argument("--can-bitrate", type=int, help="bit rate (default 1000000)")
-    can.add_argument("--motor-id", type=int, help="the motor's CAN id (default 1)")
+    can.add_argument("--can-bitrate", type=int, help="bit rate (default: python-can's configuration)")
+    can.add_argument("--motor-id", type=int, help="the motor's CAN id (stored in the device profile)")
     can.add_argument(
-        "--motor-model", choices=sorted(MOTOR_MODELS), help="AK-series model (default: the device profile's)"
+        "--motor-model", choices=sorted(MOTOR_MODELS), help="AK-series model (stored in the device profile)"
     )
     can.add_argument(
         "--can-option",

@@ -161,3 +161,15 @@ def test_the_hardware_check_reads_without_torque(client: httpx.Client) -> None:
     assert latest["fresh"] and latest["error_code"] == 0
     assert latest["temperature_c"] is not None
     assert client.post("/api/device/check", json={"seconds": 1000}).status_code == 422
+
+
+def test_a_model_and_id_given_at_start_up_go_into_the_profile(tmp_path: Path) -> None:
+    settings = Settings(
+        db_path=tmp_path / "o.sqlite3",
+        viewer=False,
+        backend="can-emulated",
+        can_options=(("model", "AK70-10"), ("motor_id", 3)),
+    )
+    with ServerThread(settings) as server, httpx.Client(base_url=server.url, timeout=10.0) as http:
+        profile = http.get("/api/device").json()["profile"]
+    assert (profile["motor_model"], profile["motor_id"]) == ("AK70-10", 3)
