@@ -38,6 +38,8 @@ import httpx
 import numpy as np
 import websockets
 
+from server.testing import clean_env, wait_until_healthy
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -50,24 +52,12 @@ def free_port() -> int:
 
 def start_server(db: Path, port: int, *, viewer: bool = True) -> subprocess.Popen[bytes]:
     """``python -m server`` on ``port`` with ``db``; returns once it answers."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ORTHOSIS_")}
     cmd = [sys.executable, "-m", "server", "--port", str(port), "--db", str(db), "--viser-port", "0"]
     if not viewer:
         cmd.append("--no-viewer")
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 30
-    while True:
-        if proc.poll() is not None:
-            raise RuntimeError("the server exited during start-up")
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
-                return proc
-        except httpx.TransportError:
-            pass
-        if time.monotonic() > deadline:
-            proc.kill()
-            raise RuntimeError("the server did not start")
-        time.sleep(0.1)
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_until_healthy(proc, f"http://127.0.0.1:{port}")
+    return proc
 
 
 class Window:

@@ -43,6 +43,8 @@ from typing import Any
 import httpx
 import numpy as np
 
+from server.testing import clean_env, wait_until_healthy
+
 ROOT = Path(__file__).resolve().parent.parent
 HOLD = {"kind": "hold", "angle_rad": -1.0, "duration_s": 600}
 TOLERANT = {"max_missed_streak": 250, "feedback_timeout_s": 0.25}
@@ -186,23 +188,11 @@ def free_port() -> int:
 
 def start_server(db: Path, port: int, estop_port: int) -> subprocess.Popen[bytes]:
     """``orthosis serve`` on ``port`` (e-stop listener on ``estop_port``); returns once it answers."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ORTHOSIS_")}
     cmd = [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--estop-port", str(estop_port)]
     cmd += ["--db", str(db), "--no-viewer", "--log-level", "warning"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 30
-    while True:
-        if proc.poll() is not None:
-            raise RuntimeError("the server exited during start-up")
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
-                return proc
-        except httpx.TransportError:
-            pass
-        if time.monotonic() > deadline:
-            proc.kill()
-            raise RuntimeError("the server did not start")
-        time.sleep(0.1)
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_until_healthy(proc, f"http://127.0.0.1:{port}")
+    return proc
 
 
 def wait_state(client: httpx.Client, states: tuple[str, ...], timeout_s: float = 30.0) -> dict[str, Any]:

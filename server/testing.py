@@ -9,18 +9,50 @@ ends (the lifespan's shutdown runs: a session still running is stopped and close
 
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
 import threading
 import time
 from types import TracebackType
 from typing import Any, Self
 
+import httpx
 import uvicorn
 from fastapi import FastAPI
 
 from server.app import create_app
 from server.connections import uvicorn_options
 from server.settings import Settings
+
+
+def clean_env(**extra: str) -> dict[str, str]:
+    """This process's environment without ``ORTHOSIS_*`` settings, plus ``extra``."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ORTHOSIS_")}
+    env.update(extra)
+    return env
+
+
+def wait_until_healthy(proc: subprocess.Popen[Any], url: str, timeout_s: float = 30.0) -> None:
+    """Wait until the server process ``proc`` answers ``url``'s ``/api/health``.
+
+    Raises:
+        RuntimeError: The process exited first, or did not answer within ``timeout_s``
+            (it is killed then).
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if proc.poll() is not None:
+            raise RuntimeError(f"the server exited during start-up with {proc.returncode}")
+        try:
+            if httpx.get(url + "/api/health", timeout=1).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        if time.monotonic() > deadline:
+            proc.kill()
+            raise RuntimeError(f"the server did not answer {url}/api/health within {timeout_s} s")
+        time.sleep(0.1)
 
 
 def free_port() -> int:

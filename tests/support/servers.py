@@ -2,23 +2,12 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import httpx
-
-from server.testing import free_port
+from server.testing import clean_env, free_port, wait_until_healthy
 from tests.support import REPO_ROOT
-
-
-def clean_env(**extra: str) -> dict[str, str]:
-    """The environment without ``ORTHOSIS_*`` settings, plus ``extra``."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ORTHOSIS_")}
-    env.update(extra)
-    return env
 
 
 def serve_command(db: Path, port: int, *extra: str) -> list[str]:
@@ -46,19 +35,12 @@ def start_server(
 
 
 def wait_healthy(proc: subprocess.Popen[str], url: str, timeout_s: float = 30.0) -> None:
-    """Wait until ``url``'s health answers (fails when the process exits first)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        if proc.poll() is not None:
-            raise AssertionError(f"the server exited with {proc.returncode}: {proc.communicate()[0]}")
-        try:
-            if httpx.get(url + "/api/health", timeout=1).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        if time.monotonic() > deadline:
-            raise AssertionError("the server did not start in time")
-        time.sleep(0.1)
+    """Wait until ``url``'s health answers (fails, with the server's output, when it does not)."""
+    try:
+        wait_until_healthy(proc, url, timeout_s)
+    except RuntimeError as exc:
+        output = proc.communicate()[0] if proc.poll() is not None else ""
+        raise AssertionError(f"{exc}: {output}") from None
 
 
 def run_server_expecting_refusal(db: Path, *extra: str, port: int | None = None) -> subprocess.CompletedProcess[str]:
