@@ -25,8 +25,9 @@ So for an actuator whose samples follow the wall clock
   time (a thread can run late, never early), and the sample's lateness is how much its
   offset exceeds that. The law is given the angle moved back by the lateness along the
   measured velocity (:meth:`SampleClock.on_schedule_rad`). The least offset is a leaky
-  minimum (it rises by ``LEAK_PERIODS`` of a period per sample) so that a drift between
-  the two clocks cannot build up; lateness is bounded to ``MAX_LATENESS_PERIODS``.
+  minimum (it rises by ``LEAK_PERIODS`` of a period per sample, 10 ns at 1 kHz: well
+  above the drift between two clocks of one machine, well below what a late sample
+  costs the law when the minimum is pulled back) so that a drift cannot build up; lateness is bounded to ``MAX_LATENESS_PERIODS``.
 - **Gaps.** :meth:`SampleClock.periods_since_last` says how many slots passed since the
   last sample the law saw (more than one after stale readings or a skipped deadline);
   the loop fills them in.
@@ -44,8 +45,8 @@ from control_core.actuators.base import ActuatorReading
 MAX_SAMPLE_INTERVAL_PERIODS = 50
 """Longest gap the law is stepped over, in periods (longer gaps trip first)."""
 MAX_LATENESS_PERIODS = 10.0
-LEAK_PERIODS = 0.002
-"""How fast the on-time offset rises per sample, in periods, when no sample is on time."""
+LEAK_PERIODS = 1e-5
+"""How fast the on-time offset rises per sample, in periods (see the module docstring)."""
 
 
 class SampleClock:

@@ -70,7 +70,7 @@ _IDLE_TICK_S = 0.001
 _SEND_TIMEOUT_S = 0.01
 _FRAME_LOG_LENGTH = 20_000
 _WIRE_LATENCY_S = 0.0001  # a frame on a 1 Mbit/s bus plus the motor's decoding
-_LATE_FRAME_S = 0.02  # how late this thread may read a frame and still act on it at its time
+_LATE_FRAME_S = 0.1  # how late this thread may read a frame and still act on it at its time
 
 
 class FrameRecord(NamedTuple):
