@@ -95,5 +95,6 @@ def plan_session(
             backend=backend,
             wearer=str(body.wearer),
             fade_in_s=body.fade_in_s,
+            authority_fade_s=body.authority_fade_s,
             actuator_torque_limit_nm=actuator_torque_limit_nm,
         )

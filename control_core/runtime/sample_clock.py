@@ -27,7 +27,8 @@ So for an actuator whose samples follow the wall clock
   measured velocity (:meth:`SampleClock.on_schedule_rad`). The least offset is a leaky
   minimum (it rises by ``LEAK_PERIODS`` of a period per sample, 10 ns at 1 kHz: well
   above the drift between two clocks of one machine, well below what a late sample
-  costs the law when the minimum is pulled back) so that a drift cannot build up; lateness is bounded to ``MAX_LATENESS_PERIODS``.
+  costs the law when the minimum is pulled back) so that a drift cannot build up;
+  lateness is bounded to ``MAX_LATENESS_PERIODS``.
 - **Gaps.** :meth:`SampleClock.periods_since_last` says how many slots passed since the
   last sample the law saw (more than one after stale readings or a skipped deadline);
   the loop fills them in.

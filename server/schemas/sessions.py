@@ -102,7 +102,10 @@ class SessionStart(Body):
     safety: SafetyBody = Field(default_factory=lambda: SafetyBody())
     backend: str | None = Field(None, description="Actuator backend; the server's default when unset")
     wearer: WearerPreset = WearerPreset.RELAXED
-    fade_in_s: Finite = Field(1.0, ge=0, le=10)
+    fade_in_s: Finite = Field(1.0, ge=0, le=10, description="Trajectory blend from the leg's angle (s)")
+    authority_fade_s: Finite = Field(
+        0.25, ge=0.01, le=5, description="Blend of the law's torque from 0 to full at the start (s)"
+    )
 
 
 class LimitsPatch(Body):

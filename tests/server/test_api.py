@@ -307,3 +307,17 @@ def test_zeroing_and_the_hardware_check_need_a_motor(client: httpx.Client) -> No
         assert r.status_code == 409, r.text
         assert "'sim' backend has no motor" in r.json()["detail"]
     assert client.get("/api/device").json()["profile"]["zeroed_at"] is None
+
+
+def test_the_torque_fade_in_is_chosen_per_session_and_recorded(client: httpx.Client, subject_id: int) -> None:
+    hold = {"kind": "hold", "angle_rad": -1.0, "duration_s": 1.0}
+    session = start(client, subject_id, trajectory=hold, authority_fade_s=0.5)
+    wait_state(client, ("idle",), timeout_s=20.0)
+    info = client.get(f"/api/sessions/{session['id']}").json()
+    assert info["config"]["authority_fade_s"] == 0.5
+    window = client.get(f"/api/sessions/{session['id']}/samples", params={"t0": 0.0, "t1": 0.8}).json()
+    ramp = [(t, int(f) & SampleFlag.TORQUE_RAMP != 0) for t, f in zip(window["t_s"], window["flags"], strict=True)]
+    assert all(on for t, on in ramp if t < 0.49)
+    assert not any(on for t, on in ramp if t > 0.51)
+    r = client.post("/api/sessions", json={"subject_id": subject_id, "authority_fade_s": 0})
+    assert r.status_code == 422 and "authority_fade_s" in r.text
