@@ -12,11 +12,8 @@ from collections.abc import Callable
 import can
 
 from control_core.actuators.can.emulated import CanEmulatedActuator
-from control_core.plant import PlantParams
-from control_core.subject import subject_preset
 from tests.support.can_ticks import ROOMY_TIMEOUT_S, assert_matched_to_the_right_frame, fresh_flags, run_ticks, start
 
-PLANT: PlantParams = subject_preset("A").plant()
 PERIOD_S = 0.001
 
 # -- faults, injected for real -----------------------------------------------------------
