@@ -51,8 +51,8 @@ def free_port() -> int:
 
 
 def start_server(db: Path, port: int, *, viewer: bool = True) -> subprocess.Popen[bytes]:
-    """``python -m server`` on ``port`` with ``db``; returns once it answers."""
-    cmd = [sys.executable, "-m", "server", "--port", str(port), "--db", str(db), "--viser-port", "0"]
+    """``orthosis serve`` on ``port`` with ``db``; returns once it answers."""
+    cmd = [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--db", str(db), "--viser-port", "0"]
     if not viewer:
         cmd.append("--no-viewer")
     proc = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -163,8 +163,7 @@ async def load(url: str, ws_url: str, seconds: float, n_http: int, n_ws: int, ra
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark and print the figures (last line: JSON)."""
+def _parse(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=30.0, help="load duration (default 30)")
     p.add_argument("--clients", type=int, default=20, help="concurrent HTTP clients polling /api/status (20)")
@@ -179,7 +178,56 @@ def main(argv: list[str] | None = None) -> int:
         help="niceness of the load generator once the server runs (default 10): real clients are on other machines",
     )
     p.add_argument("--no-viewer", action="store_true", help="run the server without the 3D view (diagnosis)")
-    args = p.parse_args(argv)
+    return p.parse_args(argv)
+
+
+def _loaded_session(
+    url: str, ws_url: str, args: argparse.Namespace
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """Run a session under the load; the client-side figures, the loop's timing before the load, the session."""
+    with httpx.Client(base_url=url, timeout=10) as c:
+        subject = c.post("/api/subjects", json={"code": "BENCH", "body_mass_kg": 70, "height_m": 1.75}).json()
+        body = {
+            "subject_id": subject["id"],
+            "trajectory": {"kind": "sine", "duration_s": args.seconds + 30},
+            # Keep the session alive through stalls so they are counted, not fatal.
+            "safety": {"max_missed_streak": 1000},
+        }
+        session = c.post("/api/sessions", json=body).json()
+        time.sleep(1.0)
+        before = c.get("/api/status").json()["timing"]
+        client_side = asyncio.run(load(url, ws_url, args.seconds, args.clients, args.ws_clients, args.rate))
+        c.post(f"/api/sessions/{session['id']}/stop")
+        deadline = time.monotonic() + 10
+        while c.get("/api/status").json()["state"] not in ("idle", "faulted"):
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        return client_side, before, c.get(f"/api/sessions/{session['id']}").json()
+
+
+def _report(result: dict[str, Any], args: argparse.Namespace) -> None:
+    offered = f"offered {args.rate:g}/s" if args.rate else "back to back"
+    print(
+        f"HTTP: {result['requests_per_s']} req/s ({offered}) from {args.clients} clients, "
+        f"p50 {result['latency_p50_ms']} ms, p99 {result['latency_p99_ms']} ms, max {result['latency_max_ms']} ms, "
+        f"{result['errors']} errors"
+    )
+    print(
+        f"telemetry: {args.ws_clients} clients, {result['telemetry_hz_min']}-{result['telemetry_hz_mean']} "
+        "messages/s per client (min-mean)"
+    )
+    print(
+        f"loop: {result['loop_rate_hz']} Hz, lateness p50 {result['loop_lateness_p50_us']} us, "
+        f"p99 {result['loop_lateness_p99_us']} us, max {result['loop_lateness_max_us']} us, "
+        f"missed {result['loop_missed_ticks']} ticks of {result['loop_ticks']} "
+        f"(worst streak {result['loop_worst_missed_streak']}), SCHED_FIFO {result['realtime_priority']}"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print the figures (last line: JSON)."""
+    args = _parse(argv)
     port = free_port()
     url, ws_url = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}/ws/telemetry"
     with tempfile.TemporaryDirectory() as tmp:
@@ -187,25 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.client_nice:
             os.nice(args.client_nice)  # the server started at normal priority
         try:
-            with httpx.Client(base_url=url, timeout=10) as c:
-                subject = c.post("/api/subjects", json={"code": "BENCH", "body_mass_kg": 70, "height_m": 1.75}).json()
-                body = {
-                    "subject_id": subject["id"],
-                    "trajectory": {"kind": "sine", "duration_s": args.seconds + 30},
-                    # Keep the session alive through stalls so they are counted, not fatal.
-                    "safety": {"max_missed_streak": 1000},
-                }
-                session = c.post("/api/sessions", json=body).json()
-                time.sleep(1.0)
-                before = c.get("/api/status").json()["timing"]
-                client_side = asyncio.run(load(url, ws_url, args.seconds, args.clients, args.ws_clients, args.rate))
-                c.post(f"/api/sessions/{session['id']}/stop")
-                deadline = time.monotonic() + 10
-                while c.get("/api/status").json()["state"] not in ("idle", "faulted"):
-                    if time.monotonic() > deadline:
-                        break
-                    time.sleep(0.05)
-                info = c.get(f"/api/sessions/{session['id']}").json()
+            client_side, before, info = _loaded_session(url, ws_url, args)
         finally:
             proc.terminate()
             proc.wait(20)
@@ -228,28 +258,12 @@ def main(argv: list[str] | None = None) -> int:
         "viewer": not args.no_viewer,
         "load_average_1min": round(os.getloadavg()[0], 2),
     }
-    offered = f"offered {args.rate:g}/s" if args.rate else "back to back"
-    print(
-        f"HTTP: {result['requests_per_s']} req/s ({offered}) from {args.clients} clients, "
-        f"p50 {result['latency_p50_ms']} ms, p99 {result['latency_p99_ms']} ms, max {result['latency_max_ms']} ms, "
-        f"{result['errors']} errors"
-    )
-    print(
-        f"telemetry: {args.ws_clients} clients, {result['telemetry_hz_min']}-{result['telemetry_hz_mean']} "
-        "messages/s per client (min-mean)"
-    )
-    print(
-        f"loop: {result['loop_rate_hz']} Hz, lateness p50 {result['loop_lateness_p50_us']} us, "
-        f"p99 {result['loop_lateness_p99_us']} us, max {result['loop_lateness_max_us']} us, "
-        f"missed {result['loop_missed_ticks']} ticks of {result['loop_ticks']} "
-        f"(worst streak {result['loop_worst_missed_streak']}), SCHED_FIFO {result['realtime_priority']}"
-    )
-    targets_met = (
+    _report(result, args)
+    result["targets_met"] = (
         result["requests_per_s"] >= 0.98 * 500
         and (result["latency_p99_ms"] or 1e9) < 20
         and result["loop_missed_ticks"] == 0
     )
-    result["targets_met"] = targets_met
     print(json.dumps(result))
     return 0
 
