@@ -177,7 +177,7 @@ def run_case(backend: str, seconds: float, loaded: bool, tmp: Path, *, child_pro
     if load is not None:
         load.join()
         stats["load_counts"] = dict(load.counts)
-    stats["status"] = runner.status.value
+    stats["outcome"] = str(runner.outcome)
     stats["reason"] = runner.reason
     return stats
 
