@@ -64,8 +64,23 @@ def _verdict_cell(claim: Claim, preset: str) -> str:
 
 def render_report(results: dict[str, Any], claims: list[Claim]) -> str:
     """The Markdown report (``report.md``)."""
+    lines = _setup_section(results)
+    lines += _claims_section(claims)
+    lines += _table_ii_section(results)
+    lines += _equivalence_notes(results)
+    lines += _safety_section(results)
+    lines += _disturbance_section(results)
+    lines += _gains_section(results)
+    lines += _invariants_section(results)
+    lines += ["", "## Figures", ""]
+    for key, name in FIGURE_FILES.items():
+        lines += [f"### {key}", "", f"![{key}]({name})", ""]
+    return "\n".join(lines) + "\n"
+
+
+def _setup_section(results: dict[str, Any]) -> list[str]:
+    """Title, what was simulated, and the subjects' plant parameters."""
     cfg = results["meta"]["config"]
-    held = {p: sum(c.verdicts[p].held for c in claims) for p in PRESETS}
     lines = [
         "# Reproduction in simulation: Ding et al., *Robust and Safe Control of a Knee Joint Orthosis*",
         "",
@@ -98,7 +113,13 @@ def render_report(results: dict[str, Any], claims: list[Claim]) -> str:
     lines += _md_table(
         ["subject", "J (kg m^2)", "tau_g (N m)", "A (N m)", "B (N m s/rad)", "K (N m/rad)", "q_r (rad)"], rows
     )
-    lines += [
+    return lines
+
+
+def _claims_section(claims: list[Claim]) -> list[str]:
+    """The paper's claims with their verdicts under both presets."""
+    held = {p: sum(c.verdicts[p].held for c in claims) for p in PRESETS}
+    lines = [
         "",
         "## The paper's claims",
         "",
@@ -120,44 +141,38 @@ def render_report(results: dict[str, Any], claims: list[Claim]) -> str:
             for c in claims
         ],
     )
-    lines += ["", "## Table II side by side", ""]
+    return lines
+
+
+def _table_ii_section(results: dict[str, Any]) -> list[str]:
+    """Simulated tracking next to the paper's Table II."""
     rows = []
     for s in SUBJECTS:
         for k in TABLE_ORDER:
+            run = results["tracking"][s][k]
             rows.append(
                 [
                     s,
                     NAMES[k],
-                    f"{results['tracking'][s][k]['rmse_rad']:.4f}",
+                    f"{run['rmse_rad']:.4f}",
                     f"{results['tracking_paper_preset'][s][k]['rmse_rad']:.4f}",
                     f"{PAPER_TABLE_II[s][k]:.4f}",
-                    f"{results['tracking'][s][k]['max_abs_torque_nm']:.1f}",
-                    f"{results['tracking'][s][k]['saturated_fraction']:.1%}",
-                    f"{results['tracking'][s][k]['torque_step_rms_nm']:.2f}",
+                    f"{run['max_abs_torque_nm']:.1f}",
+                    f"{run['saturated_fraction']:.1%}",
+                    f"{run['torque_step_rms_nm']:.2f}",
                 ]
             )
-    lines += _md_table(
-        [
-            "subject",
-            "law",
-            "RMSE sim default (rad)",
-            "RMSE sim paper preset (rad)",
-            "RMSE paper (rad)",
-            "max torque default (N m)",
-            "saturated / off the surface",
-            "RMS torque step (N m)",
-        ],
-        rows,
-    )
-    lines += _equivalence_notes(results)
-    lines += _safety_section(results)
-    lines += _disturbance_section(results)
-    lines += _gains_section(results)
-    lines += _invariants_section(results)
-    lines += ["", "## Figures", ""]
-    for key, name in FIGURE_FILES.items():
-        lines += [f"### {key}", "", f"![{key}]({name})", ""]
-    return "\n".join(lines) + "\n"
+    header = [
+        "subject",
+        "law",
+        "RMSE sim default (rad)",
+        "RMSE sim paper preset (rad)",
+        "RMSE paper (rad)",
+        "max torque default (N m)",
+        "saturated / off the surface",
+        "RMS torque step (N m)",
+    ]
+    return ["", "## Table II side by side", "", *_md_table(header, rows)]
 
 
 def _equivalence_notes(results: dict[str, Any]) -> list[str]:
