@@ -146,8 +146,9 @@ def run_load(kind: str, port: int, session_id: int, stop: Any, done: Any) -> Non
         t.start()
     stop.wait()
     local.set()
+    deadline = time.monotonic() + 10.0  # requests in flight are not waited for beyond it (daemon threads)
     for t in threads:
-        t.join(10)
+        t.join(max(0.0, deadline - time.monotonic()))
     done.put(counts[0])
 
 
@@ -168,7 +169,7 @@ class Load:
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
         try:
-            self.requests = int(self._done.get(timeout=20))
+            self.requests = int(self._done.get(timeout=60))
         finally:
             self._proc.join(5)
             if self._proc.is_alive():

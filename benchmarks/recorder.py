@@ -69,6 +69,24 @@ PERIOD_S = 1.0 / RATE_HZ
 BLOCK = 10_000
 
 
+def _produce(samples: queue.Queue[Any], events: queue.Queue[Any], n_samples: int, pace: float | None) -> float:
+    """Put a session's START, ``n_samples`` synthetic samples and END; returns the thread's CPU time (s)."""
+    rng = np.random.default_rng(1)
+    started = time.thread_time()
+    events.put(Event(EventKind.START, 0, 0.0, "benchmark"))
+    began = time.perf_counter()
+    for start in range(0, n_samples, BLOCK):
+        for sample in sample_block(start, min(BLOCK, n_samples - start), PERIOD_S, rng):
+            if pace is not None:
+                while (time.perf_counter() - began) * pace * RATE_HZ < sample[0]:
+                    time.sleep(0.0005)
+            samples.put(sample)
+    last = n_samples - 1
+    end = {"status": "completed", "reason": "benchmark", "timing": {}}
+    events.put(Event(EventKind.END, last, last * PERIOD_S, "benchmark", end))
+    return time.thread_time() - started
+
+
 def record(
     db: Path,
     n_samples: int,
@@ -98,20 +116,7 @@ def record(
     producer_cpu_s = [0.0]
 
     def produce() -> None:
-        rng = np.random.default_rng(1)
-        started = time.thread_time()
-        events.put(Event(EventKind.START, 0, 0.0, "benchmark"))
-        began = time.perf_counter()
-        for start in range(0, n_samples, BLOCK):
-            for sample in sample_block(start, min(BLOCK, n_samples - start), PERIOD_S, rng):
-                if pace is not None:
-                    while (time.perf_counter() - began) * pace * RATE_HZ < sample[0]:
-                        time.sleep(0.0005)
-                samples.put(sample)
-        last = n_samples - 1
-        end = {"status": "completed", "reason": "benchmark", "timing": {}}
-        events.put(Event(EventKind.END, last, last * PERIOD_S, "benchmark", end))
-        producer_cpu_s[0] = time.thread_time() - started
+        producer_cpu_s[0] = _produce(samples, events, n_samples, pace)
 
     cpu0, wall0 = time.process_time(), time.perf_counter()
     recorder.start()
