@@ -174,6 +174,8 @@ class EventKind(enum.StrEnum):
     WIND_DOWN = "wind_down"
     """The exercise is over (completed or stopped): the leg is being brought to rest."""
     QUEUE_OVERFLOW = "queue_overflow"
+    PROTOCOL_PHASE = "protocol_phase"
+    """A protocol with phases (the pendulum test) entered a phase; ``data``: ``trial`` (1-based), ``phase``."""
     END = "end"
     """Last event of a session; ``data`` holds the outcome, timing and counters."""
 

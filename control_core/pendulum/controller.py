@@ -70,6 +70,29 @@ class PendulumCommand(NamedTuple):
     done: bool
 
 
+def hold_torque_nm(
+    protocol: PendulumProtocol,
+    model: PlantParams,
+    q_des_rad: float,
+    qd_des_rad_s: float,
+    angle_rad: float,
+    velocity_rad_s: float,
+) -> float:
+    """The control law of the controlled phases at full authority.
+
+    PD on the target plus the model's static torque at the target
+    (``tau_g cos q_des + K (q_des - q_r)``).
+    """
+    pd = protocol.kp_nm_rad * (q_des_rad - angle_rad) + protocol.kd_nm_s_rad * (qd_des_rad_s - velocity_rad_s)
+    return pd + static_torque_nm(model, q_des_rad)
+
+
+def state_target(protocol: PendulumProtocol, state: PendulumState, t_s: float, angle_rad: float) -> tuple[float, float]:
+    """Target angle and velocity of the phase ``state`` is in, at time ``t_s``."""
+    t_in = t_s - state.phase_start_s
+    return phase_target(protocol, state.phase, t_in, state.from_angle_rad, state.rest_angle_rad, angle_rad)
+
+
 def pendulum_init(t_s: float, angle_rad: float) -> PendulumState:
     """Start of the protocol: the first lift begins now from the measured rest angle."""
     return PendulumState(PendulumPhase.LIFT, 0, t_s, angle_rad, angle_rad, settle_init(angle_rad))
@@ -115,7 +138,6 @@ def pendulum_step(
     authority = phase_authority(protocol, state.phase, t_in)
     torque = 0.0
     if authority > 0.0:
-        pd = protocol.kp_nm_rad * (q_des - angle_rad) + protocol.kd_nm_s_rad * (qd_des - velocity_rad_s)
-        torque = authority * (pd + static_torque_nm(model, q_des))
+        torque = authority * hold_torque_nm(protocol, model, q_des, qd_des, angle_rad, velocity_rad_s)
     done = state.phase is PendulumPhase.DONE
     return state, PendulumCommand(q_des, qd_des, torque, authority, state.phase, state.trial, changed, done)
