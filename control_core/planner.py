@@ -37,7 +37,7 @@ from control_core.trajectories import (
     trajectory_dict,
 )
 from control_core.validation import ParameterError, prefixed
-from control_core.wearer import WEARER_PRESETS
+from control_core.wearer import WEARER_PRESETS, wearer_reflex
 from control_core.wind_down import WindDownParams
 
 PERIOD_S = 0.001
@@ -210,6 +210,21 @@ def check_trajectory_fits(traj: BaseTrajectory, rom: tuple[float, float], veloci
         raise TrajectoryLimitError(field, exc.reason, exc.limit, exc.t_s, exc.value) from None
 
 
+def check_backend_and_wearer(backend: str, wearer: str) -> None:
+    """Refuse an unknown backend or wearer preset (fields ``backend``, ``wearer``)."""
+    if backend not in backend_names():
+        raise ParameterError("backend", f"unknown backend {backend!r}; known: {', '.join(backend_names())}")
+    if wearer not in WEARER_PRESETS:
+        raise ParameterError("wearer", f"unknown wearer {wearer!r}; known: {', '.join(WEARER_PRESETS)}")
+
+
+def session_torque_limit_nm(subject: SubjectParams, actuator_torque_limit_nm: float | None) -> float:
+    """The smaller of the subject's and the actuator's torque limits."""
+    if actuator_torque_limit_nm is None:
+        return subject.torque_limit_nm
+    return min(subject.torque_limit_nm, actuator_torque_limit_nm)
+
+
 def plan_run(
     subject: SubjectParams,
     controller: ControllerParams,
@@ -234,13 +249,8 @@ def plan_run(
     Raises:
         ParameterError: Naming the value to change (see the module docstring).
     """
-    if backend not in backend_names():
-        raise ParameterError("backend", f"unknown backend {backend!r}; known: {', '.join(backend_names())}")
-    if wearer not in WEARER_PRESETS:
-        raise ParameterError("wearer", f"unknown wearer {wearer!r}; known: {', '.join(WEARER_PRESETS)}")
-    torque_limit = subject.torque_limit_nm
-    if actuator_torque_limit_nm is not None:
-        torque_limit = min(torque_limit, actuator_torque_limit_nm)
+    check_backend_and_wearer(backend, wearer)
+    torque_limit = session_torque_limit_nm(subject, actuator_torque_limit_nm)
     with under("controller"):
         controller = replace(controller, torque_limit_nm=torque_limit)
     limits = merge_safety(default_safety(subject), safety, subject)
@@ -266,6 +276,7 @@ def plan_run(
         authority_fade_s=authority_fade_s,
         wind_down=WindDownParams(rest_angle_rad=rest),
         wearer=WEARER_PRESETS[wearer] if simulated else None,
+        reflex=wearer_reflex(wearer) if simulated else None,
     )
     config_json = {
         "subject": subject.to_dict(),
@@ -274,6 +285,7 @@ def plan_run(
         "safety": asdict(limits),
         "backend": backend,
         "wearer": wearer,
+        "reflex": None if run_config.reflex is None else asdict(run_config.reflex),
         "fade_in_s": fade_in_s,
         "authority_fade_s": authority_fade_s,
         "torque_limit_nm": torque_limit,

@@ -17,6 +17,7 @@ import numpy.typing as npt
 from control_core.contract import GAIN_LIMIT_FLAGS, SAMPLE_FIELDS, SampleFlag, error_rad, gain_limit_names
 from control_core.controllers import ControllerParams, initial_state, step_function
 from control_core.plant import EncoderParams, PlantParams, PlantState, measure_init, measure_step, plant_step
+from control_core.reflex import ReflexParams, reflex_init, reflex_step
 from control_core.trajectories import Trajectory
 from control_core.wearer import RELAXED, WearerParams, WearerState, wearer_step
 
@@ -77,6 +78,7 @@ def simulate(
     initial_angle_rad: float | None = None,
     initial_velocity_rad_s: float = 0.0,
     substeps: int = 4,
+    reflex: ReflexParams | None = None,
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` tracking ``trajectory``.
 
@@ -91,6 +93,8 @@ def simulate(
         initial_angle_rad: Starting angle; the trajectory's start when None.
         initial_velocity_rad_s: Starting velocity (0: the leg starts at rest).
         substeps: Plant integration sub-steps per period.
+        reflex: The wearer's stretch reflex (driven by the true velocity), added to
+            the wearer torque; None: no reflex.
 
     Returns:
         The time series (:data:`SERIES_COLUMNS`); the measurement of step k is taken
@@ -105,6 +109,7 @@ def simulate(
     mstate = measure_init(enc, q0)
     cstate = initial_state(controller)
     wstate = WearerState(0.0)
+    rstate = reflex_init(reflex, dt_s) if reflex is not None else None
     step = step_function(controller.kind)
     rows = np.empty((n, len(SERIES_COLUMNS)), dtype=np.float64)
     hits = {"kp": 0, "ki": 0, "kd": 0}
@@ -116,6 +121,10 @@ def simulate(
         q_des = position(t)
         cstate, out = step(controller, cstate, q_des, meas.angle_rad, dt_s)
         wstate, wout = wearer_step(wearer, wstate, t, dt_s)
+        tau_h = wout.torque_nm
+        if reflex is not None and rstate is not None:
+            rstate, tau_r = reflex_step(reflex, rstate, pstate.angle_rad, pstate.velocity_rad_s, dt_s)
+            tau_h += tau_r
         flags = out.limit_bits | (saturated if out.saturated else 0)
         rows[k] = (
             k,
@@ -128,7 +137,7 @@ def simulate(
             out.kp,
             out.ki,
             out.kd,
-            wout.torque_nm,
+            tau_h,
             flags,
             pstate.angle_rad,
             pstate.velocity_rad_s,
@@ -137,7 +146,7 @@ def simulate(
         if out.limit_bits:
             for name in gain_limit_names(out.limit_bits):
                 hits[name] += 1
-        pstate = plant_step(plant, pstate, out.torque_nm, wout.torque_nm, dt_s, substeps)
+        pstate = plant_step(plant, pstate, out.torque_nm, tau_h, dt_s, substeps)
         if not (math.isfinite(pstate.angle_rad) and math.isfinite(pstate.velocity_rad_s)):
             raise FloatingPointError(f"simulation diverged at t = {t:.3f} s")
     series = {name: rows[:, i].copy() for i, name in enumerate(SERIES_COLUMNS)}

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from control_core.reflex import SPASTIC_REFLEX, ReflexParams
 from control_core.validation import ParameterError, require_finite, require_non_negative, require_positive
 
 
@@ -135,12 +136,24 @@ class WearerPreset(enum.StrEnum):
 
     RELAXED = "relaxed"
     PAPER_DISTURBANCE = "paper_disturbance"
+    SPASTIC = "spastic"
 
 
 WEARER_PRESETS: dict[str, WearerParams] = {
     WearerPreset.RELAXED: RELAXED,
     WearerPreset.PAPER_DISTURBANCE: PAPER_DISTURBANCE,
+    WearerPreset.SPASTIC: RELAXED,
 }
+"""The EMG-driven torque of each simulated wearer preset (``spastic``: none; its
+resistance is the stretch reflex of :data:`WEARER_REFLEXES`)."""
+
+WEARER_REFLEXES: dict[str, ReflexParams] = {WearerPreset.SPASTIC: SPASTIC_REFLEX}
+"""The stretch reflex of the presets that have one (:mod:`control_core.reflex`)."""
+
+
+def wearer_reflex(name: str) -> ReflexParams | None:
+    """The stretch reflex of wearer preset ``name`` (None when it has none)."""
+    return WEARER_REFLEXES.get(name)
 
 
 @dataclass(frozen=True, slots=True)

@@ -293,7 +293,6 @@ class LoopCore:
             flags |= SampleFlag.LATE_TICK
         if loop.ending is not None:
             flags |= SampleFlag.WIND_DOWN
-            flags &= ~SampleFlag.FADE_IN
         if x.authority < 1.0:
             flags |= SampleFlag.TORQUE_RAMP
         return int(flags)
