@@ -80,6 +80,19 @@ class ReadOnlyStore:
     def update_config(self, *args: Any, **kwargs: Any) -> Any:
         raise ReadOnlyStoreError
 
+    def start_identification(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def finish_identification(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def accept_identification(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def fail_unfinished_identifications(self, *args: Any, **kwargs: Any) -> int:
+        """Nothing: unfinished identifications belong to the owner."""
+        return 0
+
     def close(self) -> None:
         """Close the reader."""
         self._reader.close()

@@ -23,10 +23,12 @@ from control_core.contract import error_rad
 from sessions.errors import InvalidValueError, NotFoundError, SchemaError
 from sessions.export import write_csv
 from sessions.models import EventRecord, SampleColumns, SessionInfo, Subject
+from sessions.plant_models import IdentificationRecord, SubjectModel
 from sessions.status import SessionStatus
 from sessions.storage.connection import connect_reader
 from sessions.storage.layout import ChunkColumns, ChunkHeader, find_gaps, unpack_chunk
 from sessions.storage.migrations import LATEST_VERSION, check_not_newer
+from sessions.storage.model_sql import IDENTIFICATION_COLUMNS, MODEL_COLUMNS, identification_from_row, model_from_row
 from sessions.storage.overview import (
     OVERVIEW_FIELDS,
     OVERVIEW_STEP_TICKS,
@@ -128,6 +130,45 @@ class SessionReader:
             (page_limit(limit), max(0, int(offset))),
         )
         return [subject_from_row(r) for r in rows]
+
+    # -- subject models and identifications ------------------------------------------
+
+    def subject_models(self, subject_id: int) -> list[SubjectModel]:
+        """Every version of a subject's model, oldest first (the last is current)."""
+        self.get_subject(subject_id)
+        rows = self._all(
+            f"SELECT {MODEL_COLUMNS} FROM subject_models WHERE subject_id = ? ORDER BY version", (subject_id,)
+        )
+        return [model_from_row(r) for r in rows]
+
+    def current_model(self, subject_id: int) -> SubjectModel:
+        """The current version of a subject's model. Raises :class:`NotFoundError`."""
+        row = self._one(
+            f"SELECT {MODEL_COLUMNS} FROM subject_models WHERE subject_id = ? ORDER BY version DESC LIMIT 1",
+            (subject_id,),
+        )
+        if row is None:
+            raise NotFoundError("model of subject", subject_id)
+        return model_from_row(row)
+
+    def get_identification(self, identification_id: int) -> IdentificationRecord:
+        """One identification. Raises :class:`NotFoundError`."""
+        row = self._one(
+            f"SELECT {IDENTIFICATION_COLUMNS} FROM identifications AS i WHERE i.id = ?", (identification_id,)
+        )
+        if row is None:
+            raise NotFoundError("identification", identification_id)
+        return identification_from_row(row)
+
+    def list_identifications(
+        self, *, session_id: int | None = None, subject_id: int | None = None
+    ) -> list[IdentificationRecord]:
+        """Identifications of a session or a subject, oldest first."""
+        column, value = ("i.session_id", session_id) if session_id is not None else ("i.subject_id", subject_id)
+        rows = self._all(
+            f"SELECT {IDENTIFICATION_COLUMNS} FROM identifications AS i WHERE {column} = ? ORDER BY i.id", (value,)
+        )
+        return [identification_from_row(r) for r in rows]
 
     # -- the device ------------------------------------------------------------------
 

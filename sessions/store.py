@@ -29,10 +29,13 @@ from sessions.errors import (
     SubjectHasSessionsError,
 )
 from sessions.models import SessionInfo, SessionSummary, Subject
+from sessions.plant_models import ANTHROPOMETRIC, entered_provenance
 from sessions.read_only import ReadOnlyStore
 from sessions.status import SessionStatus
 from sessions.storage.appending import SampleAppender
 from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
+from sessions.storage.model_sql import insert_model
+from sessions.storage.model_writes import ModelWriter
 from sessions.storage.sql import (
     NumberedChunk,
     require,
@@ -51,7 +54,7 @@ class _Unset:
 _UNSET: Any = _Unset()
 
 
-class SessionStore(SampleAppender):
+class SessionStore(ModelWriter, SampleAppender):
     """Subjects, sessions, samples and events in one SQLite file.
 
     Args:
@@ -103,9 +106,11 @@ class SessionStore(SampleAppender):
                     " created_at) VALUES (?, ?, ?, ?, ?, ?)",
                     values,
                 )
+                subject_id = int(cursor.lastrowid or 0)
+                insert_model(conn, subject_id, values[3], ANTHROPOMETRIC)
         except sqlite3.IntegrityError:
             raise DuplicateSubjectError(values[0]) from None
-        return self.queries.get_subject(int(cursor.lastrowid or 0))
+        return self.queries.get_subject(subject_id)
 
     def update_subject(
         self,
@@ -118,6 +123,9 @@ class SessionStore(SampleAppender):
         notes: str = _UNSET,
     ) -> Subject:
         """Change some fields of a subject (the others stay); returns the new record.
+
+        New ``plant_overrides`` that differ from the current ones become a new version
+        of the subject's model, ``entered by hand`` (the previous versions stay).
 
         Raises:
             NotFoundError: No such subject.
@@ -138,6 +146,10 @@ class SessionStore(SampleAppender):
         try:
             with self._transaction() as conn:
                 require(conn, "subjects", "subject", subject_id)
+                if "plant_overrides" in changes:
+                    row = conn.execute("SELECT plant_overrides FROM subjects WHERE id = ?", (subject_id,)).fetchone()
+                    if row[0] != changes["plant_overrides"]:
+                        insert_model(conn, subject_id, changes["plant_overrides"], entered_provenance(utc_now()))
                 if changes:
                     # Column names come from the fixed keys above, values are parameters.
                     assignments = ", ".join(f"{column} = ?" for column in changes)

@@ -85,9 +85,12 @@ def test_older_file_is_migrated_and_keeps_its_data(tmp_path: Path) -> None:
         SessionReader(path)
 
     with SessionStore(path) as store:
-        assert store.migrations_applied == [2, 3]
+        assert store.migrations_applied == list(range(2, LATEST_VERSION + 1))
         assert count(path, "SELECT COUNT(*) FROM sample_overview") == 40
         assert store.queries.get_subject_by_code("s01").height_m == 1.7
+        # The subject's model history starts with the model it had: anthropometric.
+        (model,) = store.queries.subject_models(1)
+        assert (model.version, model.provenance, model.plant_overrides) == (1, "anthropometric", {})
         assert store.queries.get_session(1).controller == "PID"
         plot = store.queries.get_samples_decimated(1, points=400)
         assert plot.decimated and len(plot) <= 400
