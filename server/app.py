@@ -50,8 +50,9 @@ from server.auth import require_token
 from server.errors import install_error_handlers
 from server.hardening import harden, start_estop_listener
 from server.hardware import HardwareService
+from server.identification import IdentificationService
 from server.responses import OPEN, PROTECTED
-from server.routes import access, control, device, sessions, subjects, telemetry, viser_relay
+from server.routes import access, control, device, pendulum, sessions, subjects, telemetry, viser_relay
 from server.service import ControlService
 from server.settings import Settings
 from server.supervision import RecorderWatch
@@ -130,6 +131,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     )
     hub = TelemetryHub(service)
     app.state.hardware = HardwareService(service)
+    app.state.identification = await asyncio.to_thread(IdentificationService, store)
     watch = RecorderWatch(service)
     viewer: LegViewer | None = None
     if settings.viewer:
@@ -152,6 +154,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         await watch.stop()
         await hub.stop()
         await asyncio.to_thread(service.shutdown, settings.shutdown_timeout_s)
+        app.state.identification.shutdown()
         if viewer is not None:
             await asyncio.to_thread(viewer.stop)
         await app.state.viser_http.aclose()
@@ -191,7 +194,7 @@ def create_app(settings: Settings) -> FastAPI:
         )
     protected = [Depends(require_token)]
     app.include_router(access.router, responses=OPEN)
-    for module in (control, subjects, sessions, device, telemetry, viser_relay):
+    for module in (control, subjects, sessions, pendulum, device, telemetry, viser_relay):
         app.include_router(module.router, dependencies=protected, responses=PROTECTED)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=protected)

@@ -14,12 +14,14 @@ from contextlib import contextmanager
 from dataclasses import fields
 from typing import Any
 
+from control_core.pendulum.plan import pendulum_protocol, plan_pendulum
 from control_core.planner import RunPlan, build_controller, build_trajectory, plan_run
 from control_core.subject import SubjectParams
 from control_core.trajectories import BaseTrajectory
 from control_core.validation import ParameterError
 from server.errors import field_error
 from server.schemas.common import set_fields
+from server.schemas.pendulum import PROTOCOL_FIELDS, PendulumStart
 from server.schemas.sessions import SessionStart, TrajectoryBody
 
 
@@ -95,5 +97,26 @@ def plan_session(
             backend=backend,
             wearer=str(body.wearer),
             fade_in_s=body.fade_in_s,
+            actuator_torque_limit_nm=actuator_torque_limit_nm,
+        )
+
+
+def plan_test(
+    body: PendulumStart, subject: SubjectParams, backend: str, actuator_torque_limit_nm: float | None = None
+) -> RunPlan:
+    """Check a pendulum-test request against the subject and plan it on ``backend``.
+
+    Raises:
+        RequestValidationError: A field is refused (loc names it, e.g. ``start_angle_rad``).
+    """
+    values = {k: v for k, v in set_fields(body).items() if k in PROTOCOL_FIELDS}
+    with request_errors("body"):
+        protocol = pendulum_protocol(values)
+        return plan_pendulum(
+            subject,
+            protocol,
+            safety=set_fields(body.safety),
+            backend=backend,
+            wearer=str(body.wearer),
             actuator_torque_limit_nm=actuator_torque_limit_nm,
         )

@@ -12,6 +12,7 @@ from typing import Annotated
 from fastapi import Depends
 from starlette.requests import HTTPConnection
 
+from server.identification import IdentificationService
 from server.service import ControlService
 from server.settings import Settings
 from server.telemetry import TelemetryHub
@@ -38,7 +39,13 @@ async def get_hub(conn: HTTPConnection) -> TelemetryHub:
     return conn.app.state.hub  # type: ignore[no-any-return]
 
 
+async def get_identification(conn: HTTPConnection) -> IdentificationService:
+    """The background identification of pendulum tests."""
+    return conn.app.state.identification  # type: ignore[no-any-return]
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
 ServiceDep = Annotated[ControlService, Depends(get_service)]
 HubDep = Annotated[TelemetryHub, Depends(get_hub)]
+IdentificationDep = Annotated[IdentificationService, Depends(get_identification)]

@@ -29,7 +29,7 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,9 +53,10 @@ from control_core.runtime.timing import freeze_heap
 from control_core.safety import SafetyLimits
 from control_core.subject import SubjectParams
 from control_core.trajectories import BaseTrajectory, TrajectoryLimitError, check_trajectory
-from server.build import plan_session, request_errors, subject_params
+from server.build import plan_session, plan_test, request_errors, subject_params
 from server.errors import ConflictError, UnavailableError, field_error
 from server.schemas.common import set_fields
+from server.schemas.pendulum import PendulumStart
 from server.schemas.sessions import LimitsPatch, SessionStart
 from sessions.models import SessionInfo
 from sessions.recorder import Recorder
@@ -81,13 +82,14 @@ class ActiveSession:
     recorder: Recorder
     subject: SubjectParams
     plan: RunPlan
-    gain_limits: GainLimits
-    trajectory: BaseTrajectory
+    gain_limits: GainLimits | None
+    trajectory: BaseTrajectory | None
 
 
 def _check_running_trajectory(active: ActiveSession, safety: SafetyLimits) -> None:
     """Refuse new limits that the running trajectory would break (422 naming the limit)."""
     velocity = min(active.subject.velocity_limit_rad_s, safety.velocity_limit_rad_s)
+    assert active.trajectory is not None
     try:
         check_trajectory(active.trajectory, safety.rom_min_rad, safety.rom_max_rad, velocity)
     except TrajectoryLimitError as exc:
@@ -151,6 +153,24 @@ class ControlService:
             NotFoundError: No such subject.
             RequestValidationError: The request does not fit the subject.
         """
+        return self._start(
+            body.subject_id,
+            body.backend,
+            lambda subject, backend, capacity: plan_session(body, subject, backend, capacity),
+        )
+
+    def start_pendulum(self, body: PendulumStart) -> SessionInfo:
+        """Start a pendulum test; returns its row (raises as :meth:`start`)."""
+        return self._start(
+            body.subject_id,
+            body.backend,
+            lambda subject, backend, capacity: plan_test(body, subject, backend, capacity),
+        )
+
+    def _start(
+        self, subject_id: int, backend_name: str | None, plan_for: Callable[[SubjectParams, str, float], RunPlan]
+    ) -> SessionInfo:
+        """Plan (``plan_for(subject, backend, actuator capacity)``), open the row, start the loop."""
         if self.read_only:
             raise UnavailableError("this server shows the history read-only: sessions run on the server that owns it")
         if not self._start_lock.acquire(timeout=self._lock_timeout_s):
@@ -160,12 +180,12 @@ class ControlService:
                 raise ConflictError("the server is shutting down")
             estops_before = self._estops
             presses_before = self.estop_line.presses if self.estop_line is not None else 0
-            record = self.store.queries.get_subject(body.subject_id)
+            record = self.store.queries.get_subject(subject_id)
             subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
-            backend = body.backend or self.default_backend
+            backend = backend_name or self.default_backend
             options = self._backend_options(backend, subject)
             capacity = self._capacity(backend, options)
-            plan = plan_session(body, subject, backend, actuator_torque_limit_nm=capacity)
+            plan = plan_for(subject, backend, capacity)
             if self.busy:
                 raise ConflictError(f"session {self._active.id if self._active else '?'} is running; stop it first")
             with self.exclusive("a session"):
@@ -219,6 +239,7 @@ class ControlService:
             raise UnavailableError("this server shows the history read-only")
         cfg = plan.run_config
         config = dict(plan.config_json)
+        config["model"] = self._model_record(subject_id, subject)
         if plan.backend in HARDWARE_BACKENDS:
             config["device"] = self.device_profile().to_dict()  # the calibration it ran with
             if plan.backend == "can":
@@ -226,8 +247,8 @@ class ControlService:
         session_id = store.create_session(
             subject_id,
             config,
-            controller=cfg.controller.kind,
-            trajectory_kind=cfg.trajectory.kind,
+            controller=cfg.controller.kind if cfg.controller is not None else None,
+            trajectory_kind=cfg.kind,
             backend=plan.backend,
             period_s=cfg.period_s,
         )
@@ -235,7 +256,7 @@ class ControlService:
             **options,
             "period_s": cfg.period_s,
             "initial_angle_rad": plan.initial_angle_rad if plan.initial_angle_rad is not None else -1.5,
-            "torque_limit_nm": cfg.controller.torque_limit_nm,
+            "torque_limit_nm": cfg.torque_limit_nm,
         }
         if self.can_trace_dir is not None and plan.backend in HARDWARE_BACKENDS:
             trace = self.can_trace_dir / f"session-{session_id}.asc"
@@ -253,12 +274,23 @@ class ControlService:
             recorder.join(5.0)
             store.delete_session(session_id)
             raise ConflictError(f"start refused: {exc}") from None
-        active = ActiveSession(session_id, runner, recorder, subject, plan, cfg.controller.gain_limits, cfg.trajectory)
+        gain_limits = cfg.controller.gain_limits if cfg.controller is not None else None
+        active = ActiveSession(session_id, runner, recorder, subject, plan, gain_limits, cfg.trajectory)
         self._active = active
         if self.estop_line is not None:
             self.estop_line.session_id = session_id
-        log.info("session %d started (%s, %s)", session_id, cfg.controller.kind, plan.backend)
+        log.info("session %d started (%s, %s)", session_id, cfg.kind, plan.backend)
         return active
+
+    def _model_record(self, subject_id: int, subject: SubjectParams) -> dict[str, Any]:
+        """The model a session runs with, for its record: version, provenance, plant."""
+        model = self.store.queries.current_model(subject_id)
+        return {
+            "version": model.version,
+            "provenance": model.provenance,
+            "since": model.created_at.isoformat(),
+            "plant": subject.plant().paper_symbols(),
+        }
 
     def _prepare_runner(
         self, session_id: int, plan: RunPlan, backend_options: dict[str, Any], presses_before: int
@@ -348,6 +380,8 @@ class ControlService:
         if active is None or active.id != session_id or active.runner.state != LoopState.RUNNING:
             self.store.queries.get_session(session_id)
             raise ConflictError(f"session {session_id} is not running")
+        if active.trajectory is None or active.gain_limits is None:
+            raise ConflictError(f"session {session_id} is a pendulum test: its limits are set by its protocol")
         with self._limits_lock:  # each change merges onto the one before it
             return self._update_limits(active, body)
 
@@ -357,7 +391,7 @@ class ControlService:
         # Both parts are checked before either is applied: a refused request changes nothing.
         limits = safety = None
         with request_errors("body"):
-            if body.gain_limits is not None:
+            if body.gain_limits is not None and active.gain_limits is not None:
                 limits = merge_gain_limits(active.gain_limits, set_fields(body.gain_limits))
             if body.safety is not None:
                 safety = merge_safety(runner.safety_limits, set_fields(body.safety), active.subject)

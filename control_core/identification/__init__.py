@@ -6,7 +6,7 @@ Needs scipy (the ``identify`` extra). Entry points: :func:`identify_pendulum`,
 """
 
 from control_core.identification.errors import IdentificationError
-from control_core.identification.fit import identify_pendulum, identify_segments
+from control_core.identification.fit import check_pendulum, identify_pendulum, identify_segments
 from control_core.identification.model import PARAM_NAMES, REFLEX_NAMES, simulate_angles
 from control_core.identification.options import IdentificationOptions
 from control_core.identification.result import SCALE_SOURCES, IdentificationResult
@@ -19,6 +19,7 @@ __all__ = [
     "IdentificationError",
     "IdentificationOptions",
     "IdentificationResult",
+    "check_pendulum",
     "identify_pendulum",
     "identify_segments",
     "identify_tracking",

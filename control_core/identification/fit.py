@@ -50,20 +50,8 @@ def identify_segments(
             no scale, an ill-posed regression, or a VAF below ``min_vaf_percent``.
     """
     began = time.perf_counter()
-    if scale_source not in SCALE_SOURCES:
-        raise IdentificationError(f"unknown scale source {scale_source!r} (known: {', '.join(SCALE_SOURCES)})")
     fixed_j = scale_source == "anthropometric J"
-    if fixed_j and (inertia_kgm2 is None or not inertia_kgm2 > 0.0):
-        raise IdentificationError("the anthropometric J is missing or not positive")
-    scale = [] if fixed_j else list(scale_segments)
-    if not releases and not scale:
-        raise IdentificationError("no data: neither a free swing nor a segment with known torque")
-    if not fixed_j and not scale:
-        raise IdentificationError(f"the scale source is the {scale_source}, but no such segment was given")
-    periods = [check_release(s, options) for s in releases]
-    releases = [trim_release(s, options) for s in releases]
-    periods += [check_torque_segment(s, options) for s in scale]
-    dt = _common_period(periods, options)
+    releases, scale, dt = check_segments(releases, scale_segments, scale_source, inertia_kgm2, options)
     segments = [*releases, *scale]
     regression = regress(segments, dt, options, inertia_kgm2=inertia_kgm2 if fixed_j else None)
     start = _start_values(regression, segments)
@@ -76,6 +64,34 @@ def identify_segments(
     _check_vaf(fit.vaf_percent, options)
     _check_physical(fit.params)
     return _refined_result(fit, regression, scale_source, len(releases), len(segments), began)
+
+
+def check_segments(
+    releases: Sequence[Segment],
+    scale_segments: Sequence[Segment],
+    scale_source: str,
+    inertia_kgm2: float | None,
+    options: IdentificationOptions,
+) -> tuple[list[Segment], list[Segment], float]:
+    """The checks before any fit (fast): the trimmed free swings, the scale segments, the period.
+
+    Raises:
+        IdentificationError: As :func:`identify_segments` for bad data or no scale.
+    """
+    if scale_source not in SCALE_SOURCES:
+        raise IdentificationError(f"unknown scale source {scale_source!r} (known: {', '.join(SCALE_SOURCES)})")
+    fixed_j = scale_source == "anthropometric J"
+    if fixed_j and (inertia_kgm2 is None or not inertia_kgm2 > 0.0):
+        raise IdentificationError("the anthropometric J is missing or not positive")
+    scale = [] if fixed_j else list(scale_segments)
+    if not releases and not scale:
+        raise IdentificationError("no data: neither a free swing nor a segment with known torque")
+    if not fixed_j and not scale:
+        raise IdentificationError(f"the scale source is the {scale_source}, but no such segment was given")
+    periods = [check_release(s, options) for s in releases]
+    trimmed = [trim_release(s, options) for s in releases]
+    periods += [check_torque_segment(s, options) for s in scale]
+    return trimmed, scale, _common_period(periods, options)
 
 
 def _refined_result(
@@ -208,6 +224,17 @@ def identify_pendulum(
     Raises:
         IdentificationError: See :func:`identify_segments`; also no trial.
     """
+    releases, scale_segments, source = pendulum_segments(trials, scale, inertia_kgm2, tracking)
+    return identify_segments(releases, scale_segments, source, inertia_kgm2=inertia_kgm2, options=options)
+
+
+def pendulum_segments(
+    trials: Sequence[PendulumTrialData],
+    scale: str | None,
+    inertia_kgm2: float | None,
+    tracking: Segment | None,
+) -> tuple[list[Segment], list[Segment], str]:
+    """The free swings, the scale segments and the scale source of :func:`identify_pendulum`."""
     if not trials:
         raise IdentificationError("no pendulum trial in the data")
     if scale is None:
@@ -221,9 +248,23 @@ def identify_pendulum(
         missing = [t.trial + 1 for t in trials if t.known_torque is None]
         if missing:
             raise IdentificationError(f"trial(s) {missing} have no recorded hold to fix the scale")
-        scale_segments = [t.known_torque for t in trials if t.known_torque is not None]
-    elif scale == "tracking session":
-        scale_segments = [] if tracking is None else [tracking]
-    else:
-        scale_segments = []
-    return identify_segments(releases, scale_segments, scale, inertia_kgm2=inertia_kgm2, options=options)
+        return releases, [t.known_torque for t in trials if t.known_torque is not None], scale
+    if scale == "tracking session":
+        return releases, [] if tracking is None else [tracking], scale
+    return releases, [], scale
+
+
+def check_pendulum(
+    trials: Sequence[PendulumTrialData],
+    *,
+    scale: str | None = None,
+    inertia_kgm2: float | None = None,
+    options: IdentificationOptions = DEFAULT_OPTIONS,
+) -> None:
+    """The checks :func:`identify_pendulum` makes before fitting (fast: no fit).
+
+    Raises:
+        IdentificationError: The data cannot be identified (the reason says why).
+    """
+    releases, scale_segments, source = pendulum_segments(trials, scale, inertia_kgm2, None)
+    check_segments(releases, scale_segments, source, inertia_kgm2, options)

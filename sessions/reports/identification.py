@@ -11,6 +11,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+import numpy.typing as npt
+
 from control_core.pendulum.indices import PendulumIndices
 from control_core.plant import PlantParams
 
@@ -58,20 +61,13 @@ def plot_fit(
     from matplotlib.figure import Figure
 
     from control_core.identification import IdentificationOptions
-    from control_core.identification.refine import make_windows, simulate_windows
 
     opts = options or IdentificationOptions(fit_reflex=result.has_reflex)
     fig = Figure(figsize=(12.0, 6.5), layout="constrained")
     FigureCanvasAgg(fig)
     grid = fig.add_gridspec(2, 2, width_ratios=(1.7, 1.0), height_ratios=(3.0, 1.0))
     ax, ax_res, ax_tab = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[:, 1])
-    starts = result.release_start_velocities_rad_s
-    for k, seg in enumerate(releases):
-        dt = seg.duration_s / max(1, len(seg) - 1)
-        window = make_windows([seg], dt, opts)[0]
-        if len(starts) == len(releases):
-            window = replace(window, v0_rad_s=starts[k])
-        sim = simulate_windows(result.params, [window], dt, opts)[0]
+    for k, (seg, sim) in enumerate(zip(releases, model_swings(result, releases, opts), strict=True)):
         t = seg.t_s - seg.t_s[0]
         label = f"trial {seg.trial + 1}" if seg.trial >= 0 else f"swing {k + 1}"
         line = ax.plot(t, seg.angle_rad, lw=1.2, label=f"{label} measured")[0]
@@ -90,6 +86,26 @@ def plot_fit(
     if out_path is not None:
         fig.savefig(out_path, dpi=120)
     return fig
+
+
+def model_swings(
+    result: IdentificationResult, releases: Sequence[Segment], options: IdentificationOptions
+) -> list[npt.NDArray[np.float64]]:
+    """The fitted model's angle at every sample of each free swing (from its measured start).
+
+    Each swing starts at its fitted release velocity when the fit gives one per swing.
+    """
+    from control_core.identification.refine import make_windows, simulate_windows
+
+    starts = result.release_start_velocities_rad_s
+    out = []
+    for k, seg in enumerate(releases):
+        dt = seg.duration_s / max(1, len(seg) - 1)
+        window = make_windows([seg], dt, options)[0]
+        if len(starts) == len(releases):
+            window = replace(window, v0_rad_s=starts[k])
+        out.append(np.asarray(simulate_windows(result.params, [window], dt, options)[0], dtype=np.float64))
+    return out
 
 
 def _draw_table(

@@ -1,0 +1,164 @@
+"""Identification of recorded pendulum tests, in a background thread of the server.
+
+Never in the control process: a fit takes up to a few seconds of CPU, and the control
+loop must not share it. :class:`IdentificationService` checks a request at once
+(answering what is wrong with the test while the caller waits: a session still
+running, aborted by an e-stop or a fault, not a pendulum test, a trace cut by the
+range of motion, flat or saturated: ``cannot identify: ...``), records the
+identification as ``running`` and runs the fit on its one worker thread, which records
+``done`` with the result, ``refused`` with the reason, or ``failed``.
+
+Accepting a ``done`` identification changes the subject's overrides and adds a model
+version ``identified from session N on <date>``, after checking that the values are
+within what a subject may have.
+
+Concurrency: every public method may be called from any thread (the routes' thread
+pool); fits run one at a time.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import math
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+from control_core.identification.errors import IdentificationError
+from control_core.runtime.config import PENDULUM_KIND
+from server.build import subject_params
+from server.errors import ConflictError, UnavailableError, field_error
+from server.schemas.pendulum import IdentifyBody
+from sessions.errors import StoreError
+from sessions.models import SessionInfo
+from sessions.plant_models import IdentificationRecord, IdentificationStatus, SubjectModel, identified_provenance
+from sessions.reports.pendulum import PendulumRecord, analyse, out_of_range, precheck
+from sessions.status import SessionStatus
+from sessions.store import SessionStore, Store
+
+log = logging.getLogger("orthosis.server")
+
+_REFUSED_STATUSES = {
+    SessionStatus.ESTOPPED: "the test was e-stopped",
+    SessionStatus.FAULTED: "the test ended in a fault",
+    SessionStatus.ABORTED: "the test was aborted (its process ended)",
+}
+
+
+def scipy_available() -> bool:
+    """Whether the identification can run here (scipy, the ``identify`` extra)."""
+    return importlib.util.find_spec("scipy") is not None
+
+
+def pendulum_session(store: Store, session_id: int) -> SessionInfo:
+    """The session, which must be a pendulum test (404 when missing, 409 otherwise)."""
+    info = store.queries.get_session(session_id)
+    if info.config.get("kind") != PENDULUM_KIND:
+        raise ConflictError(f"session {session_id} is not a pendulum test")
+    return info
+
+
+def load_record(store: Store, info: SessionInfo) -> PendulumRecord:
+    """The session's configuration and all its samples."""
+    samples = store.queries.get_samples_window(info.id, -math.inf, math.inf)
+    return PendulumRecord(info.config, dict(samples.columns))
+
+
+class IdentificationService:
+    """Starts identifications, runs them on a worker thread, accepts their results.
+
+    Args:
+        store: The session store.
+    """
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="identify")
+        failed = store.fail_unfinished_identifications()
+        if failed:
+            log.warning("%d identification(s) left running by a previous process marked failed", failed)
+
+    def start(self, session_id: int, body: IdentifyBody) -> IdentificationRecord:
+        """Check the test and start its identification (it runs in the background).
+
+        Raises:
+            NotFoundError: No such session.
+            ConflictError: Not a pendulum test, still running, e-stopped, faulted or aborted.
+            RequestValidationError: The data cannot be identified (``cannot identify: ...``).
+            UnavailableError: scipy is missing, or the store is read-only.
+        """
+        info = pendulum_session(self.store, session_id)
+        if info.status == SessionStatus.RUNNING:
+            raise ConflictError(f"cannot identify: session {session_id} is still running")
+        why = _REFUSED_STATUSES.get(SessionStatus(info.status))
+        if why is not None:
+            raise ConflictError(f"cannot identify: {why} ({info.reason}); repeat the test")
+        if not scipy_available():
+            raise UnavailableError("identification needs scipy: install the 'identify' extra")
+        if not isinstance(self.store, SessionStore):
+            raise UnavailableError("this server shows the history read-only")
+        record = load_record(self.store, info)
+        try:
+            precheck(record, scale=body.scale, trials=body.trials)
+        except IdentificationError as exc:
+            raise field_error(("body",), str(exc)) from None
+        options = body.model_dump()
+        run = self.store.start_identification(session_id, options)
+        base = self._base_overrides(info)
+        self._pool.submit(self._run, run.id, record, body, base)
+        return run
+
+    def _base_overrides(self, info: SessionInfo) -> dict[str, Any]:
+        if info.subject_id is None:
+            return {}
+        return dict(self.store.queries.get_subject(info.subject_id).plant_overrides)
+
+    def _run(self, run_id: int, record: PendulumRecord, body: IdentifyBody, base: dict[str, Any]) -> None:
+        assert isinstance(self.store, SessionStore)
+        try:
+            result = analyse(record, scale=body.scale, reflex=body.reflex, trials=body.trials, base_overrides=base)
+        except IdentificationError as exc:
+            self.store.finish_identification(run_id, IdentificationStatus.REFUSED, str(exc))
+            return
+        except Exception as exc:
+            log.exception("identification %d failed", run_id)
+            self.store.finish_identification(run_id, IdentificationStatus.FAILED, f"{type(exc).__name__}: {exc}")
+            return
+        self.store.finish_identification(run_id, IdentificationStatus.DONE, result=result)
+
+    def accept(self, identification_id: int) -> SubjectModel:
+        """Make a done identification the subject's model.
+
+        Raises:
+            NotFoundError: No such identification.
+            ConflictError: Not done, accepted already, no subject, or values a subject cannot have.
+        """
+        run = self.store.queries.get_identification(identification_id)
+        if run.status != IdentificationStatus.DONE:
+            detail = f" ({run.reason})" if run.reason else ""
+            raise ConflictError(f"identification {identification_id} is {run.status}: nothing to accept{detail}")
+        if run.subject_id is None:
+            raise ConflictError(f"session {run.session_id} has no subject whose model could change")
+        overrides = dict(run.result.get("proposed_overrides") or {})
+        bad = out_of_range(overrides)
+        if bad:
+            raise ConflictError(f"cannot accept: {'; '.join(bad)}")
+        subject = self.store.queries.get_subject(run.subject_id)
+        try:
+            subject_params(subject.code, subject.body_mass_kg, subject.height_m, overrides)
+        except Exception as exc:
+            raise ConflictError(f"cannot accept: the identified values do not make a valid subject: {exc}") from None
+        session = self.store.queries.get_session(run.session_id)
+        provenance = identified_provenance(run.session_id, session.started_at or run.created_at)
+        try:
+            return self.store.accept_identification(identification_id, overrides, provenance)
+        except StoreError as exc:
+            raise ConflictError(str(exc)) from None
+
+    def wait_idle(self, timeout_s: float = 30.0) -> None:
+        """Wait until the fits queued so far have run (for tests and shutdown)."""
+        self._pool.submit(lambda: None).result(timeout=timeout_s)
+
+    def shutdown(self) -> None:
+        """Stop taking fits; a running one is left to finish (its thread is not waited on)."""
+        self._pool.shutdown(wait=False, cancel_futures=True)

@@ -1,0 +1,94 @@
+"""A subject's passive dynamics over time, and the versions of its model, as the API returns them.
+
+The series has one entry per pendulum test of the subject that ran to its end or was
+stopped (oldest first): the mean relaxation index R2 of its trials (and each trial's),
+and, from the test's identification (the accepted one, else the latest done), K, B,
+the other parameters and the reflex threshold when a reflex was fitted.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi.exceptions import RequestValidationError
+
+from control_core.runtime.config import PENDULUM_KIND
+from server.build import subject_params
+from server.identification import load_record
+from sessions.plant_models import IdentificationRecord, IdentificationStatus
+from sessions.reports.pendulum import trial_summaries
+from sessions.status import SessionStatus
+from sessions.store import Store
+
+MAX_TESTS = 1000
+"""Most tests a series holds (the newest)."""
+
+
+def model_versions(store: Store, subject_id: int) -> list[dict[str, Any]]:
+    """Every model version with its derived plant (None when its values do not form a subject)."""
+    subject = store.queries.get_subject(subject_id)
+    versions = store.queries.subject_models(subject_id)
+    out = []
+    for i, model in enumerate(versions):
+        entry = model.to_dict()
+        try:
+            params = subject_params(subject.code, subject.body_mass_kg, subject.height_m, model.plant_overrides)
+            entry["plant"] = params.plant().paper_symbols()
+        except RequestValidationError:
+            entry["plant"] = None
+        entry["current"] = i == len(versions) - 1
+        out.append(entry)
+    return out
+
+
+def _chosen(runs: list[IdentificationRecord]) -> IdentificationRecord | None:
+    done = [r for r in runs if r.status == IdentificationStatus.DONE]
+    accepted = [r for r in done if r.accepted_model_id is not None]
+    pool = accepted or done
+    return pool[-1] if pool else None
+
+
+def passive_dynamics(store: Store, subject_id: int) -> dict[str, Any]:
+    """The series of the module docstring."""
+    store.queries.get_subject(subject_id)
+    by_session: dict[int, list[IdentificationRecord]] = {}
+    for run in store.queries.list_identifications(subject_id=subject_id):
+        by_session.setdefault(run.session_id, []).append(run)
+    sessions = store.queries.list_sessions(subject_id=subject_id, limit=MAX_TESTS)
+    tests = [
+        s
+        for s in reversed(sessions)
+        if s.config.get("kind") == PENDULUM_KIND and s.status in (SessionStatus.COMPLETED, SessionStatus.STOPPED)
+    ]
+    series = []
+    for info in tests:
+        trials = trial_summaries(load_record(store, info), points=10)
+        r2 = [t["indices"]["r2"] for t in trials if t["indices"] is not None]
+        entry: dict[str, Any] = {
+            "session_id": info.id,
+            "started_at": info.started_at.isoformat() if info.started_at else None,
+            "r2": sum(r2) / len(r2) if r2 else None,
+            "r2_trials": r2,
+            "identification_id": None,
+            "accepted": False,
+            "params": None,
+            "reflex_threshold_rad_s": None,
+            "reflex_gain_nm_s_rad": None,
+            "vaf_percent": None,
+        }
+        chosen = _chosen(by_session.get(info.id, []))
+        if chosen is not None:
+            ident = chosen.result.get("identification") or {}
+            params = dict(ident.get("params") or {})
+            entry.update(
+                identification_id=chosen.id,
+                accepted=chosen.accepted_model_id is not None,
+                params={k: params.get(k) for k in ("J", "tau_g", "A", "B", "K", "q_r")},
+                reflex_threshold_rad_s=params.get("reflex_threshold"),
+                reflex_gain_nm_s_rad=params.get("reflex_gain"),
+                vaf_percent=ident.get("vaf_percent"),
+            )
+        entry["K"] = (entry["params"] or {}).get("K")
+        entry["B"] = (entry["params"] or {}).get("B")
+        series.append(entry)
+    return {"subject_id": subject_id, "series": series}
