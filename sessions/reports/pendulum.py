@@ -51,6 +51,43 @@ SCALES: dict[str, str] = {"hold": "known-torque segment", "anthropometric": "ant
 CURVE_POINTS = 800
 """Largest number of points of each trial's curves in the answer."""
 
+MAX_FILLED_GAP_PERIODS = 10
+"""Longest run of skipped deadlines filled in by interpolation before identification."""
+
+
+def fill_skipped_ticks(
+    columns: Mapping[str, npt.NDArray[Any]], period_s: float, max_gap_periods: int = MAX_FILLED_GAP_PERIODS
+) -> tuple[dict[str, npt.NDArray[Any]], int]:
+    """The samples on an even grid, short gaps of skipped deadlines filled in; how many were filled.
+
+    When the loop skips deadlines (a stall of the machine) the session time jumps by
+    the periods it missed, and a release is no longer evenly sampled. Gaps of at most
+    ``max_gap_periods`` are filled by linear interpolation of the angle, velocity and
+    torque (the flags of the sample before); a longer gap is left, and the
+    identification refuses it.
+    """
+    t = np.asarray(columns["t_s"], dtype=np.float64)
+    out = {k: np.asarray(v) for k, v in columns.items()}
+    if t.size < 2:
+        return out, 0
+    steps = np.rint(np.diff(t) / period_s).astype(np.int64)
+    if np.all(steps == 1) or np.any(steps < 1) or np.any(steps > max_gap_periods):
+        return out, 0
+    ticks = np.concatenate(([0], np.cumsum(steps)))
+    grid = np.arange(int(ticks[-1]) + 1)
+    t_grid = t[0] + grid * period_s
+    before = np.searchsorted(ticks, grid, side="right") - 1
+    for name, values in columns.items():
+        v = np.asarray(values)
+        if name in ("q_rad", "qd_rad_s", "tau_nm"):
+            out[name] = np.interp(grid, ticks, v.astype(np.float64))
+        else:
+            out[name] = v[before]
+    out["t_s"] = t_grid
+    if "tick" in out:
+        out["tick"] = np.asarray(columns["tick"])[0] + grid
+    return out, int(grid.size - t.size)
+
 
 @dataclass(frozen=True)
 class PendulumRecord:
@@ -64,6 +101,10 @@ class PendulumRecord:
         raw = self.config.get("pendulum")
         return PendulumProtocol(**raw) if isinstance(raw, dict) else None
 
+    def even_columns(self) -> tuple[dict[str, npt.NDArray[Any]], int]:
+        """The columns with short gaps of skipped deadlines filled in (:func:`fill_skipped_ticks`)."""
+        return fill_skipped_ticks(self.columns, float(self.config.get("period_s") or 0.001))
+
     @property
     def model(self) -> PlantParams | None:
         """The plant of the subject the session ran with."""
@@ -74,7 +115,7 @@ class PendulumRecord:
 def _trials(record: PendulumRecord, wanted: Sequence[int] | None) -> list[PendulumTrialData]:
     """The trials whose release ended by the protocol (a release cut by a stop is left out)."""
     try:
-        trials = pendulum_trials(record.columns)
+        trials = pendulum_trials(record.even_columns()[0])
     except ParameterError as exc:
         raise IdentificationError(exc.reason) from None
     phases = phases_from_flags(record.columns["flags"])
@@ -239,6 +280,7 @@ def analyse(
         "indices": indices,
         "r2_mean": float(np.mean(r2)) if r2 else None,
         "fit": curves,
+        "filled_samples": record.even_columns()[1],
         "current": None if model is None else model.paper_symbols(),
         "proposed_overrides": proposed,
         "out_of_range": out_of_range(proposed),
