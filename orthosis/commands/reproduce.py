@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     SubParsers = argparse._SubParsersAction[argparse.ArgumentParser]
@@ -22,20 +22,31 @@ def add_parser(subparsers: SubParsers) -> argparse.ArgumentParser:
         help="length of each tracking run in s (default 10)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--subject-db", type=Path, default=None, metavar="DB", help="session database holding --subject")
+    p.add_argument("--subject", default=None, metavar="CODE", help="a stored subject simulated in place of --as")
+    p.add_argument("--as", dest="as_preset", default="A", choices=("A", "B"), help="preset it replaces (default A)")
     p.set_defaults(func=cmd_reproduce)
     return p
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Run every experiment, write the files, print the tables and the claims' verdicts."""
+    from control_core.validation import ParameterError
     from orthosis.progress import ProgressBar
     from orthosis.reproduce import ReproductionConfig, run_reproduction
     from orthosis.reproduce.report import rmse_table_text, safety_table_text
+    from orthosis.stored_subject import load_stored_subject
 
-    if args.tracking_duration is None:
-        config = ReproductionConfig()
-    else:
-        config = ReproductionConfig(tracking_duration_s=args.tracking_duration)
+    changes: dict[str, Any] = {}
+    if args.tracking_duration is not None:
+        changes["tracking_duration_s"] = args.tracking_duration
+    if (args.subject is None) != (args.subject_db is None):
+        raise ParameterError("--subject", "--subject and --subject-db go together")
+    if args.subject is not None:
+        subject, provenance = load_stored_subject(args.subject_db, args.subject)
+        print(f"subject {subject.code} from {args.subject_db} as {args.as_preset}: model {provenance}")
+        changes["subjects"] = ((args.as_preset, subject),)
+    config = ReproductionConfig(**changes)
     results = run_reproduction(args.out, progress=None if args.quiet else ProgressBar(), config=config)
     print(rmse_table_text(results))
     print()

@@ -86,7 +86,16 @@ def add_parser(subparsers: SubParsers) -> argparse.ArgumentParser:
 
     p = subparsers.add_parser("simulate", help="simulate one closed-loop case and write its time series as CSV")
     g = p.add_argument_group("subject")
-    g.add_argument("--subject", default="A", choices=("A", "B"), help="subject preset (default A)")
+    g.add_argument(
+        "--subject", default="A", metavar="CODE", help="subject preset A or B (default A), or a code in --subject-db"
+    )
+    g.add_argument(
+        "--subject-db",
+        type=Path,
+        default=None,
+        metavar="DB",
+        help="session database holding --subject: its current model (an accepted identification's) is simulated",
+    )
     g.add_argument(
         "--subject-param",
         action="append",
@@ -176,19 +185,32 @@ def _controller(args: argparse.Namespace) -> Any:
     )
 
 
+def _subject(args: argparse.Namespace) -> Any:
+    """The preset, or the stored subject with its current model (printed with its provenance)."""
+    from control_core.subject import SUBJECT_PRESETS
+    from orthosis.stored_subject import load_stored_subject
+
+    if args.subject_db is None:
+        if args.subject not in SUBJECT_PRESETS:
+            raise UsageError("--subject", f"unknown preset {args.subject!r}; known: A, B (or give --subject-db)")
+        return SUBJECT_PRESETS[args.subject]
+    subject, provenance = load_stored_subject(args.subject_db, args.subject)
+    print(f"subject {subject.code} from {args.subject_db}: model {provenance}")
+    return subject
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Plan the case, simulate it, print its figures and write the CSV."""
     from control_core.planner import build_trajectory, check_trajectory_fits
     from control_core.plant import EncoderParams
     from control_core.simulate import simulate
-    from control_core.subject import subject_preset
     from control_core.trajectories import FadeIn, check_trajectory
     from control_core.validation import require_positive
-    from control_core.wearer import WEARER_PRESETS
+    from control_core.wearer import WEARER_PRESETS, wearer_reflex
     from orthosis.reproduce.experiments import write_csv
 
     require_positive("--dt", args.dt)
-    subject = subject_preset(args.subject)
+    subject = _subject(args)
     overrides = dict(_parse_override(t) for t in args.subject_param)
     if overrides:
         try:
@@ -219,6 +241,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         traj,
         dt_s=args.dt,
         wearer=WEARER_PRESETS[args.wearer],
+        reflex=wearer_reflex(args.wearer),
         encoder=encoder,
         initial_angle_rad=start,
         initial_velocity_rad_s=velocity,

@@ -35,7 +35,7 @@ from control_core.batch import BatchCase, numba_available, simulate_batch
 from control_core.controllers import CONTROLLER_KINDS, ControllerParams, controller_preset
 from control_core.plant import EncoderParams
 from control_core.simulate import SERIES_COLUMNS, SimulationResult, simulate
-from control_core.subject import subject_preset
+from control_core.subject import SubjectParams, subject_preset
 from control_core.trajectories import BaseTrajectory, SafetyStep, Sine, check_trajectory
 from control_core.validation import ParameterError, require_positive
 from control_core.wearer import PAPER_DISTURBANCE, RELAXED, WearerParams
@@ -80,6 +80,8 @@ class ReproductionConfig:
         h_values_s: Other values of H for the H-sensitivity runs.
         safety_subject: Subject of the safety test (paper: A).
         disturbance_subject: Subject of the disturbance test (paper: A).
+        subjects: Subjects that replace the presets of the same name (``(name,
+            subject)`` pairs): e.g. a stored subject with its identified model as "A".
     """
 
     tracking_duration_s: float = 10.0
@@ -92,6 +94,11 @@ class ReproductionConfig:
     safety_subject: str = "A"
     disturbance_subject: str = "A"
     safety_trajectory: SafetyStep = field(default_factory=SafetyStep)
+    subjects: tuple[tuple[str, SubjectParams], ...] = ()
+
+    def subject(self, name: str) -> SubjectParams:
+        """Subject ``name``: the one given in :attr:`subjects`, else the preset."""
+        return dict(self.subjects).get(name) or subject_preset(name)
 
     def __post_init__(self) -> None:
         require_positive("tracking_duration_s", self.tracking_duration_s)
@@ -192,8 +199,8 @@ def run_one(spec: RunSpec, dt_s: float = 0.001, encoder: EncoderParams | None = 
     return run_batch([spec], dt_s, encoder)[0]
 
 
-def _batch_case(spec: RunSpec, encoder: EncoderParams | None) -> BatchCase:
-    subject = subject_preset(spec.subject)
+def _batch_case(spec: RunSpec, encoder: EncoderParams | None, subjects: ReproductionConfig) -> BatchCase:
+    subject = subjects.subject(spec.subject)
     check_trajectory(spec.trajectory, subject.rom_min_rad, subject.rom_max_rad, subject.velocity_limit_rad_s)
     return BatchCase(
         subject.plant(),
@@ -206,7 +213,10 @@ def _batch_case(spec: RunSpec, encoder: EncoderParams | None) -> BatchCase:
 
 
 def run_batch(
-    specs: list[RunSpec], dt_s: float = 0.001, encoder: EncoderParams | None = None
+    specs: list[RunSpec],
+    dt_s: float = 0.001,
+    encoder: EncoderParams | None = None,
+    config: ReproductionConfig | None = None,
 ) -> list[SimulationResult]:
     """Simulate runs of one duration together (same series as :func:`simulate`).
 
@@ -214,7 +224,8 @@ def run_batch(
     scalar :func:`simulate` runs them one by one (the batch simulator's numpy back end is
     slower than the scalar loop for a handful of cases).
     """
-    cases = [_batch_case(spec, encoder) for spec in specs]
+    subjects = config or ReproductionConfig()
+    cases = [_batch_case(spec, encoder, subjects) for spec in specs]
     duration = specs[0].trajectory.duration_s
     if any(spec.trajectory.duration_s != duration for spec in specs):
         raise ValueError("runs of one batch must share their duration")
@@ -251,7 +262,7 @@ def run_all(config: ReproductionConfig, progress: ProgressCallback | None = None
         experiments.setdefault(spec.experiment, []).append(i)
     results: dict[int, SimulationResult] = {}
     for indices in experiments.values():
-        for i, result in zip(indices, run_batch([specs[i] for i in indices], config.dt_s), strict=True):
+        for i, result in zip(indices, run_batch([specs[i] for i in indices], config.dt_s, config=config), strict=True):
             results[i] = result
             if progress is not None:
                 progress(len(results), total, specs[i].stem)
@@ -281,11 +292,12 @@ def summarise(config: ReproductionConfig, runs: list[Run]) -> dict[str, Any]:
         "controllers": {p: {k: dataclasses.asdict(controller_preset(k, p)) for k in CONTROLLER_KINDS} for p in PRESETS},
     }
     for s in SUBJECTS:
-        subj = subject_preset(s)
+        subj = config.subject(s)
         results["subjects"][s] = {
             "params": subj.to_dict(),
             "plant": subj.plant().paper_symbols(),
             "plant_units": PLANT_UNITS,
+            "source": "given" if s in dict(config.subjects) else "preset",
         }
     traj = config.safety_trajectory
     for preset in PRESETS:

@@ -133,7 +133,9 @@ def test_simulate_fade_in_and_min_jerk(tmp_path: Path) -> None:
     [
         (["simulate", "--kp", "-5"], "error: --kp: must be zero or positive"),
         (["simulate", "--kp", "abc"], "error: --kp: invalid float value: 'abc'"),
-        (["simulate", "--subject", "Z"], "error: --subject: invalid choice"),
+        (["simulate", "--subject", "Z"], "error: --subject: unknown preset 'Z'"),
+        (["simulate", "--subject-db", "/nonexistent.sqlite3", "--subject", "P1"], "error: --subject-db: no database"),
+        (["reproduce", "--out", "x", "--subject", "P1"], "error: --subject: --subject and --subject-db go together"),
         (["simulate", "--centre", "-0.3"], "error: --amplitude: leaves the range of motion"),
         (["simulate", "--trajectory", "hold", "--amplitude", "0.3"], "error: --amplitude: does not apply"),
         (
@@ -177,3 +179,34 @@ def test_python_m_orthosis_lists_every_command() -> None:
     for command in ("serve", "demo", "sessions", "hardware", "reproduce", "simulate", "sweep", "identify"):
         assert command in proc.stdout
     assert cli.main(["--help"]) == 0
+
+
+def test_simulate_and_the_reproduction_take_a_stored_subjects_model(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from orthosis.reproduce import ReproductionConfig
+    from sessions.store import SessionStore
+
+    db = tmp_path / "clinic.sqlite3"
+    with SessionStore(db) as store:
+        subject = store.create_subject("P1", body_mass_kg=58, height_m=1.72)
+        store.update_subject(subject.id, plant_overrides={"stiffness_nm_rad": 9.0, "viscous_nm_s_rad": 2.5})
+    runs = {}
+    for name, extra in (("stored", ["--subject-db", str(db), "--subject", "p1"]), ("preset", [])):
+        out = tmp_path / f"{name}.csv"
+        argv = ["simulate", *extra, "--controller", "pid", "--duration", "1", "--out", str(out)]
+        assert cli.main(argv) == 0
+        runs[name] = _read_csv(out)
+    printed = capsys.readouterr().out
+    assert "subject P1 from" in printed and "model entered by hand on" in printed
+    header, stored = runs["stored"]
+    tau = header.index("tau_nm")
+    assert not np.allclose(stored[:, tau], runs["preset"][1][:, tau])
+    assert cli.main(["simulate", "--subject-db", str(db), "--subject", "nobody"]) == 2
+    assert "no subject 'nobody'" in capsys.readouterr().err
+    from orthosis.stored_subject import load_stored_subject
+
+    loaded, provenance = load_stored_subject(db, "P1")
+    config = ReproductionConfig(subjects=(("A", loaded),))
+    assert config.subject("A").stiffness_nm_rad == 9.0 and config.subject("B").code == "B"
+    assert provenance.startswith("entered by hand")
