@@ -8,6 +8,7 @@ import { DeviceView } from "./device.js";
 import { HistoryView, SessionView } from "./history.js";
 import { LiveLimitsView } from "./limits.js";
 import { StatusView, Telemetry } from "./live.js";
+import { PendulumView } from "./pendulum.js";
 import { RunView } from "./run.js";
 import { $, $$ } from "./util.js";
 
@@ -31,6 +32,7 @@ const liveLimits = new LiveLimitsView({ notify, safetyNames: () => Object.keys(r
 const historyView = new HistoryView();
 const sessionView = new SessionView({ notify });
 const deviceView = new DeviceView({ notify });
+const pendulumView = new PendulumView({ notify });
 
 // ------------------------------------------------------------------ E-STOP
 let estopAttempts = 0;
@@ -198,6 +200,7 @@ function currentRoute() {
   if (view === "session" && id) return { view: "session", id };
   if (view === "history") return { view: "history" };
   if (view === "device") return { view: "device" };
+  if (view === "pendulum") return { view: "pendulum", id };
   return { view: "run" };
 }
 
@@ -213,6 +216,7 @@ async function route() {
     if (r.view === "history") await historyView.load();
     if (r.view === "session") await sessionView.show(r.id);
     if (r.view === "device") await deviceView.show();
+    if (r.view === "pendulum") await pendulumView.show(r.id);
   } catch (err) {
     notify(`Could not load: ${err.message}`, { kind: "fault", sticky: true });
   }

@@ -1,0 +1,53 @@
+"""The pendulum-test page on the demo (simulated leg): start, swings and indices, fit, accept."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from playwright.sync_api import Page, expect
+
+from tests.browser.conftest import App
+from tests.support.runtime import STALL_TOLERANT_SAFETY
+
+pytestmark = pytest.mark.browser
+
+
+def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Page, app: App, screenshots: Path) -> None:
+    subject = app.create_subject("PEND1", mass=58.0, height=1.72)
+    app.wait_idle()
+    page.goto("/#/pendulum")
+    expect(page.get_by_test_id("pd-explanation")).to_contain_text("relaxation index R2")
+    page.get_by_test_id("pd-subject").select_option(str(subject["id"]))
+    page.get_by_test_id("pd-trials").fill("1")
+    page.get_by_test_id("pd-hold_s").fill("0.3")
+    page.get_by_test_id("pd-max_release_s").fill("6")
+    # The machine-stall tolerance of the other page tests (the checks themselves are tested elsewhere).
+    page.locator("#view-pendulum summary").click()
+    for name, value in STALL_TOLERANT_SAFETY.items():
+        page.get_by_test_id(f"pd-{name}").fill(str(value))
+    page.get_by_test_id("pd-start").click()
+    status = page.get_by_test_id("pd-status")
+    expect(status).to_contain_text("running", timeout=10_000)
+    expect(status).not_to_contain_text("running", timeout=40_000)
+    text = status.inner_text()
+    if "deadlines missed" in text or "feedback stale" in text:
+        pytest.skip(f"the machine stalled the loop: {text}")
+    expect(status).to_contain_text("completed")
+    r2 = float(page.get_by_test_id("pd-r2-1").inner_text())
+    assert 1.3 < r2 < 1.5
+    expect(page.get_by_test_id("pd-plot")).to_have_attribute("data-traces", "1")
+    page.get_by_test_id("pd-identify").click()
+    fit = page.get_by_test_id("pd-fit-status")
+    expect(fit).to_contain_text("VAF", timeout=60_000)
+    expect(page.get_by_test_id("pd-plot")).to_have_attribute("data-traces", "2")
+    k = float(page.get_by_test_id("pd-id-K").inner_text())
+    assert k == pytest.approx(2.0, rel=0.05)
+    page.screenshot(path=str(screenshots / "pendulum.png"), full_page=True)
+    page.get_by_test_id("pd-accept").click()
+    expect(fit).to_contain_text("Accepted", timeout=10_000)
+    expect(fit).to_contain_text("identified from session")
+    models = app.http.get(f"/api/subjects/{subject['id']}/models").json()
+    assert [m["version"] for m in models] == [1, 2]
+    assert models[-1]["provenance"].startswith("identified from session")
+    expect(page.get_by_test_id("pd-accept")).to_be_disabled()
