@@ -175,5 +175,5 @@ def pendulum_trials(columns: Mapping[str, npt.ArrayLike], *, actuator_delay_tick
         rel = segment_from_columns(columns, "release", release, actuator_delay_ticks=actuator_delay_ticks, trial=k)
         out.append(PendulumTrialData(k, rel, known))
     if not out:
-        raise ParameterError("samples", "no sample is marked as a pendulum release (flags bits 8-10 = 3)")
+        raise ParameterError("samples", "no sample is marked as a pendulum release (flags bits 11-13 = 3)")
     return out
