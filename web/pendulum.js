@@ -7,6 +7,7 @@
 
 import { ApiError, get, post } from "./api.js";
 import { plotlyReady } from "./plots.js";
+import { progressCard, showProgress } from "./progress.js";
 import { $, el, fmt } from "./util.js";
 
 const PHASES = ["—", "lift", "hold", "release", "return", "done"];
@@ -53,7 +54,7 @@ export class PendulumView {
 
   build() {
     const root = $("#view-pendulum");
-    const subject = el("select", { id: "pd-subject_id", "data-testid": "pd-subject" });
+    const subject = el("select", { id: "pd-subject_id", "data-testid": "pd-subject", onchange: () => this.refreshProgress() });
     const wearer = el("select", { id: "pd-wearer", "data-testid": "pd-wearer" }, el("option", { value: "relaxed", text: "relaxed" }), el("option", { value: "spastic", text: "spastic (stretch reflex)" }));
     const scale = el("select", { id: "pd-scale", "data-testid": "pd-scale" }, el("option", { value: "hold", text: "known torque of the hold" }), el("option", { value: "anthropometric", text: "anthropometric J" }));
     const reflex = el("select", { id: "pd-reflex", "data-testid": "pd-reflex" }, el("option", { value: "auto", text: "auto (when needed)" }), el("option", { value: "yes", text: "yes" }), el("option", { value: "no", text: "no" }));
@@ -111,6 +112,7 @@ export class PendulumView {
         el("p", { id: "pd-fit-status", class: "hint", "data-testid": "pd-fit-status", "aria-live": "polite" }),
         el("table", { id: "pd-params", class: "table", "data-testid": "pd-params" }),
       ),
+      progressCard(),
     );
     this.built = true;
   }
@@ -129,6 +131,15 @@ export class PendulumView {
     sel.replaceChildren(...subjects.map((s) => el("option", { value: s.id, text: s.code })));
     if (keep) sel.value = keep;
     if (id) await this.load(Number(id));
+    else await this.refreshProgress();
+  }
+
+  async refreshProgress() {
+    try {
+      await showProgress(Number($("#pd-subject_id").value) || null);
+    } catch (err) {
+      $("#pd-status").textContent = err.message;
+    }
   }
 
   clearErrors() {
@@ -192,6 +203,8 @@ export class PendulumView {
       return;
     }
     $("#pd-status").textContent = `Session ${id} ${session.status}${session.reason ? ` — ${session.reason}` : ""}.`;
+    if (session.subject_id) $("#pd-subject_id").value = String(session.subject_id);
+    await this.refreshProgress();
     const res = await get(`/api/pendulum-tests/${id}/trials`);
     this.trials = res.trials;
     this.draw();
@@ -284,6 +297,7 @@ export class PendulumView {
       $("#pd-fit-status").textContent = `Accepted: the model of ${res.subject.code} is now version ${res.model.version}, ${res.model.provenance}.`;
       this.notify(`Model of ${res.subject.code}: ${res.model.provenance}.`);
       this.identification = { ...run, accepted_model_id: res.model.id };
+      await this.refreshProgress();
     } catch (err) {
       $("#pd-fit-status").textContent = err.message;
       $("#pd-accept").disabled = false;

@@ -1,0 +1,83 @@
+// The subject's passive dynamics over time, on the pendulum-test page: R2, K, B and the
+// reflex threshold of each test (GET /api/subjects/{id}/passive-dynamics) and the
+// versions of the subject's model with their provenance (GET /api/subjects/{id}/models).
+
+import { get } from "./api.js";
+import { plotlyReady } from "./plots.js";
+import { el, fmt, fmtDate } from "./util.js";
+
+const SERIES = [
+  ["r2", "R2", "", (e) => e.r2],
+  ["K", "K", "N m/rad", (e) => e.K],
+  ["B", "B", "N m s/rad", (e) => e.B],
+  ["reflex", "reflex threshold", "rad/s", (e) => e.reflex_threshold_rad_s],
+];
+
+/** The card's content: the plot node and the model-versions table. */
+export function progressCard() {
+  return el(
+    "section",
+    { class: "card" },
+    el("h2", { text: "Over time" }),
+    el("p", { class: "hint", text: "One point per pendulum test of the subject (completed or stopped); K, B and the reflex threshold come from the test's accepted identification, else its latest one." }),
+    el("div", { id: "pd-progress-plot", class: "plot", style: "height: 420px", "data-testid": "pd-progress-plot" }),
+    el("h3", { text: "Model versions" }),
+    el("table", { id: "pd-models", class: "table", "data-testid": "pd-models" }),
+  );
+}
+
+function drawSeries(node, series) {
+  if (!plotlyReady()) {
+    node.textContent = "Plot library not available.";
+    return;
+  }
+  const x = series.map((e) => e.started_at);
+  const text = series.map((e) => `session ${e.session_id}`);
+  const n = SERIES.length;
+  const data = SERIES.map(([, label, , pick], i) => ({
+    x,
+    y: series.map((e) => pick(e) ?? null),
+    text,
+    type: "scatter",
+    mode: "lines+markers",
+    name: label,
+    xaxis: "x",
+    yaxis: i === 0 ? "y" : `y${i + 1}`,
+  }));
+  const layout = { margin: { l: 70, r: 15, t: 10, b: 40 }, showlegend: false, grid: { rows: n, columns: 1, pattern: "coupled" } };
+  SERIES.forEach(([, label, unit], i) => {
+    layout[i === 0 ? "yaxis" : `yaxis${i + 1}`] = { title: { text: unit ? `${label} (${unit})` : label } };
+  });
+  window.Plotly.react(node, data, layout, { responsive: true, displaylogo: false });
+  node.dataset.points = String(series.filter((e) => e.r2 !== null).length);
+}
+
+function drawModels(table, models) {
+  const head = el("tr", {}, ...["version", "provenance", "since", "J", "K", "B", "q_r", ""].map((h) => el("th", { text: h })));
+  const rows = models.map((m) =>
+    el(
+      "tr",
+      { "data-testid": `pd-model-${m.version}` },
+      el("td", { text: m.version }),
+      el("td", { text: m.provenance }),
+      el("td", { text: fmtDate(m.created_at) }),
+      ...["J", "K", "B", "q_r"].map((s) => el("td", { text: m.plant ? fmt(m.plant[s], 4) : "—" })),
+      el("td", { text: m.current ? "current" : "" }),
+    ),
+  );
+  table.replaceChildren(el("thead", {}, head), el("tbody", {}, ...rows));
+}
+
+/** Fetch and draw the subject's series and model versions into the card. */
+export async function showProgress(subjectId) {
+  const plot = document.getElementById("pd-progress-plot");
+  const table = document.getElementById("pd-models");
+  if (!subjectId) {
+    plot.replaceChildren();
+    table.replaceChildren();
+    return;
+  }
+  const [dynamics, models] = await Promise.all([get(`/api/subjects/${subjectId}/passive-dynamics`), get(`/api/subjects/${subjectId}/models`)]);
+  drawSeries(plot, dynamics.series);
+  drawModels(table, models);
+}
