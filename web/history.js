@@ -7,6 +7,12 @@ import { $, el, fmt, fmtDate, fmtDuration, fmtRad, isNum } from "./util.js";
 const PAGE = 50;
 const MAX_FULL_WINDOW_S = 120; // 120 000 samples at 1 kHz
 
+/** The subject model a session ran with: "version 2, identified from session 7 on 2026-12-16". */
+function modelLine(model) {
+  if (!model) return "—";
+  return `version ${model.version ?? "?"}, ${model.provenance ?? "provenance not recorded"}`;
+}
+
 export class HistoryView {
   constructor() {
     this.offset = 0;
@@ -133,6 +139,7 @@ export class SessionView {
       ["Controller", (s.controller || "").toUpperCase()],
       ["Trajectory", s.trajectory_kind],
       ["Backend", s.backend],
+      ["Model", modelLine(s.config?.model)],
       ["Started", fmtDate(s.started_at)],
       ["Ended", fmtDate(s.ended_at)],
       ["Duration", fmtDuration(s.duration_s)],

@@ -1,4 +1,4 @@
-"""The pendulum-test page on the demo (simulated leg): start, swings and indices, fit, accept."""
+"""The pendulum-test page on the demo (simulated leg): start, swings and indices, fit, accept, over time."""
 
 from __future__ import annotations
 
@@ -51,3 +51,14 @@ def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Pag
     assert [m["version"] for m in models] == [1, 2]
     assert models[-1]["provenance"].startswith("identified from session")
     expect(page.get_by_test_id("pd-accept")).to_be_disabled()
+    # Over time: the test's point, and the model versions with their provenance.
+    expect(page.get_by_test_id("pd-progress-plot")).to_have_attribute("data-points", "1")
+    expect(page.get_by_test_id("pd-model-1")).to_contain_text("anthropometric")
+    expect(page.get_by_test_id("pd-model-2")).to_contain_text("identified from session")
+    expect(page.get_by_test_id("pd-model-2")).to_contain_text("current")
+    series = app.http.get(f"/api/subjects/{subject['id']}/passive-dynamics").json()["series"]
+    assert len(series) == 1 and series[0]["accepted"]
+    assert series[0]["K"] == pytest.approx(k, rel=1e-3)
+    # The session's record names the model it ran with.
+    page.goto(f"/#/session/{series[0]['session_id']}")
+    expect(page.get_by_test_id("sum-model")).to_contain_text("version 1, anthropometric", timeout=10_000)
