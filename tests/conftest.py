@@ -6,8 +6,14 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from sessions import SessionStore
+
+settings.register_profile("suite", deadline=None)
+settings.load_profile("suite")
+"""Property tests check behaviour, not time: on a busy machine one example may take longer than
+hypothesis's 200 ms default deadline without anything being wrong."""
 
 
 @pytest.fixture
