@@ -21,7 +21,7 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
     try:
         with httpx.Client(base_url=url, timeout=10) as c:
             subject = c.post("/api/subjects", json=SUBJECT).json()
-            body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 4}}
+            body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 600}}
             body["safety"] = STALL_TOLERANT_SAFETY
             session = c.post("/api/sessions", json=body).json()
             assert session["status"] == "running"
@@ -44,6 +44,9 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
             finally:
                 stop(second)
 
+            # The session ran through both checks (600 s is longer than any machine takes for them).
+            assert c.get("/api/status").json()["state"] == "running"
+            assert c.post(f"/api/sessions/{session['id']}/stop").status_code == 202
             deadline = time.monotonic() + 30
             while c.get("/api/status").json()["state"] not in ("idle", "faulted", "estopped"):
                 assert time.monotonic() < deadline
@@ -52,7 +55,7 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
         stop(first)
     with SessionStore(db) as store:
         info = store.queries.get_session(session["id"])
-        assert str(info.status) == "completed", (info.status, info.reason)
+        assert str(info.status) == "stopped", (info.status, info.reason)
         kinds = [str(e.kind) for e in store.queries.list_events(session["id"])]
         assert "recorder_error" not in kinds
 
