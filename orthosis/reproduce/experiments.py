@@ -40,6 +40,7 @@ from control_core.trajectories import BaseTrajectory, SafetyStep, Sine, check_tr
 from control_core.validation import ParameterError, require_positive
 from control_core.wearer import PAPER_DISTURBANCE, RELAXED, WearerParams
 from orthosis.reproduce import metrics
+from orthosis.reproduce.csv_text import format_rows
 
 ProgressCallback = Callable[[int, int, str], None]
 """``progress(done, total, label)``: called after each unit of work."""
@@ -389,4 +390,6 @@ def _h_sensitivity(
 def write_csv(path: Path, result: SimulationResult) -> None:
     """Write a run's series as CSV (columns :data:`CSV_COLUMNS`, header line first)."""
     data = np.column_stack([result.series[c] for c in CSV_COLUMNS])
-    np.savetxt(path, data, delimiter=",", fmt="%.10g", header=",".join(CSV_COLUMNS), comments="")
+    with path.open("wb") as f:
+        f.write((",".join(CSV_COLUMNS) + "\n").encode("ascii"))
+        f.write(format_rows(data))

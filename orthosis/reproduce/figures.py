@@ -1,20 +1,24 @@
 """PNG figures corresponding to the paper's Figs. 4-8.
 
 Matplotlib's object-oriented API on the Agg canvas (no pyplot, no global backend
-state), so figures can be drawn from any thread and without a display.
+state), so figures can be drawn from any thread and without a display. Matplotlib is
+imported when the first figure is drawn, not with this module: the reproduction forks
+its drawing processes before it loads the simulator, and only they pay for it
+(:mod:`orthosis.reproduce.drawing`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
-
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+from typing import TYPE_CHECKING, Any
 
 from control_core.controllers import CONTROLLER_KINDS
 from orthosis.reproduce.experiments import Run
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 COLOURS = {"pid": "tab:blue", "apid": "tab:orange", "psmc": "tab:green", "apsmc": "tab:red"}
 LABELS = {"pid": "PID", "apid": "APID", "psmc": "PSMC", "apsmc": "APSMC"}
@@ -29,7 +33,15 @@ FIGURE_FILES: dict[str, str] = {
 """File name of each figure, keyed by the paper's figure number."""
 
 
+def _figure(figsize: tuple[float, float]) -> Figure:
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
+
+
 def _save(fig: Figure, path: Path) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     FigureCanvasAgg(fig)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -43,7 +55,7 @@ def _index(runs: list[Run], experiment: str) -> dict[tuple[str, str], Run]:
 def tracking_figure(runs: list[Run], subject: str, path: Path) -> Path:
     """Figs. 4/5: tracking angle (a) and error (b) of the four laws on one subject."""
     by = _index(runs, "tracking")
-    fig = Figure(figsize=(9, 6))
+    fig = _figure((9, 6))
     ax_q, ax_e = fig.subplots(2, 1, sharex=True)
     first = by[(subject, "pid")].result
     ax_q.plot(first["t_s"], first["q_des_rad"], "k--", lw=1.2, label="desired")
@@ -69,7 +81,7 @@ def gains_figure(runs: list[Run], path: Path) -> Path:
     """Fig. 6: Kp, Ki, Kd of APID and APSMC, both subjects, both presets."""
     default = _index(runs, "tracking")
     paper = _index(runs, "tracking-paper")
-    fig = Figure(figsize=(10, 8))
+    fig = _figure((10, 8))
     fig.suptitle("Gain variation during tracking: (a) proportional, (b) integral, (c) derivative")
     axes = fig.subplots(3, 2, sharex=True)
     for col, subject in enumerate(("A", "B")):
@@ -97,7 +109,7 @@ def disturbance_figure(runs: list[Run], results: dict[str, Any], path: Path) -> 
     res = by[(subject, "apsmc")].result
     against = _index(runs, "disturbance-against")[(subject, "apsmc")].result
     t0, t1 = results["disturbance"]["burst_window_s"]
-    fig = Figure(figsize=(9, 7.5))
+    fig = _figure((9, 7.5))
     ax_emg, ax_q, ax_e = fig.subplots(3, 1, sharex=True)
     ax_emg.plot(res["t_s"], res["emg_mv"], color="tab:purple", lw=1.0)
     ax_emg.set_ylabel("EMG envelope (mV)")
@@ -135,7 +147,7 @@ def safety_figure(runs: list[Run], results: dict[str, Any], path: Path) -> Path:
     switch = cfg["safety_trajectory"]["switch_time_s"]
     final = cfg["safety_trajectory"]["final_rad"]
     tol = cfg["safety_tolerance_rad"]
-    fig = Figure(figsize=(9, 6.5))
+    fig = _figure((9, 6.5))
     ax_q, ax_t = fig.subplots(2, 1, sharex=True)
     first = by[(subject, "pid")].result
     ax_q.plot(first["t_s"], first["q_des_rad"], "k--", lw=1.2, label="desired")
@@ -160,11 +172,40 @@ def safety_figure(runs: list[Run], results: dict[str, Any], path: Path) -> Path:
     return _save(fig, path)
 
 
+FigureJob = tuple[str, Callable[..., Path], tuple[Any, ...]]
+"""``(figure key, drawing function, its arguments)``."""
+
+
+def _only(runs: list[Run], experiments: tuple[str, ...], subject: str | None = None) -> list[Run]:
+    return [r for r in runs if r.spec.experiment in experiments and subject in (None, r.spec.subject)]
+
+
+def figure_jobs(runs: list[Run], results: dict[str, Any], out_dir: Path) -> list[FigureJob]:
+    """The figures to draw, each with only the runs it shows, the longest to draw first."""
+    path = {key: out_dir / name for key, name in FIGURE_FILES.items()}
+    return [
+        ("fig6", gains_figure, (_only(runs, ("tracking", "tracking-paper")), path["fig6"])),
+        ("fig7", disturbance_figure, (_only(runs, ("disturbance", "disturbance-against")), results, path["fig7"])),
+        ("fig8", safety_figure, (_only(runs, ("safety",)), results, path["fig8"])),
+        ("fig4", tracking_figure, (_only(runs, ("tracking",), "A"), "A", path["fig4"])),
+        ("fig5", tracking_figure, (_only(runs, ("tracking",), "B"), "B", path["fig5"])),
+    ]
+
+
 def make_figures(runs: list[Run], results: dict[str, Any], out_dir: Path) -> dict[str, str]:
-    """Draw Figs. 4-8 into ``out_dir``; returns figure key -> file name."""
-    tracking_figure(runs, "A", out_dir / FIGURE_FILES["fig4"])
-    tracking_figure(runs, "B", out_dir / FIGURE_FILES["fig5"])
-    gains_figure(runs, out_dir / FIGURE_FILES["fig6"])
-    disturbance_figure(runs, results, out_dir / FIGURE_FILES["fig7"])
-    safety_figure(runs, results, out_dir / FIGURE_FILES["fig8"])
+    """Draw Figs. 4-8 into ``out_dir`` in this process; returns figure key -> file name."""
+    for _key, draw, args in figure_jobs(runs, results, out_dir):
+        draw(*args)
     return dict(FIGURE_FILES)
+
+
+def warm_up() -> None:
+    """Import matplotlib and draw a small figure (fonts, the Agg canvas) ahead of the real ones."""
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = _figure((1.0, 1.0))
+    FigureCanvasAgg(fig)
+    fig.subplots().set_title("λ (rad)")
+    fig.savefig(io.BytesIO(), format="png")

@@ -3,48 +3,23 @@
 from __future__ import annotations
 
 import json
-import multiprocessing
-import threading
 from pathlib import Path
 from typing import Any
 
 from control_core.contract import finite_or_none
 from orthosis.reproduce.claims import evaluate_claims
+from orthosis.reproduce.drawing import draw_figures, figure_workers, finish_figures
 from orthosis.reproduce.experiments import (
     ProgressCallback,
     ReproductionConfig,
-    Run,
     run_all,
     summarise,
     write_csv,
 )
-from orthosis.reproduce.figures import make_figures
 from orthosis.reproduce.report import render_report
 
 REPORT_FILE = "report.md"
 RESULTS_FILE = "results.json"
-
-
-def _write_csvs(out: Path, runs: list[Run]) -> None:
-    for run in runs:
-        write_csv(out / f"{run.spec.stem}.csv", run.result)
-
-
-def _start_csv_writer(out: Path, runs: list[Run]) -> multiprocessing.process.BaseProcess | None:
-    """A forked process writing the CSVs, or None (then they are written at the join)."""
-    if "fork" not in multiprocessing.get_all_start_methods() or threading.active_count() > 1:
-        return None
-    child = multiprocessing.get_context("fork").Process(target=_write_csvs, args=(out, runs), daemon=True)
-    child.start()
-    return child
-
-
-def _finish_csv_writer(child: multiprocessing.process.BaseProcess | None, out: Path, runs: list[Run]) -> None:
-    if child is not None:
-        child.join()
-        if child.exitcode == 0:
-            return
-    _write_csvs(out, runs)
 
 
 def run_reproduction(
@@ -71,17 +46,18 @@ def run_reproduction(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     extra = 3
-    runs = run_all(cfg, progress, extra_steps=extra)
-    total = len(runs) + extra
-    results = summarise(cfg, runs)
-    csv_files = [f"{run.spec.stem}.csv" for run in runs]
-    # Formatting the CSVs and drawing the figures each take about as long as the runs
-    # themselves; in a single-threaded process a forked child writes the CSVs meanwhile.
-    writer = _start_csv_writer(out, runs)
-    figures = make_figures(runs, results, out)
-    _finish_csv_writer(writer, out, runs)
-    if progress is not None:
-        progress(len(runs) + 1, total, "csv files")
+    with figure_workers() as pool:
+        runs = run_all(cfg, progress, extra_steps=extra)
+        total = len(runs) + extra
+        results = summarise(cfg, runs)
+        pending = draw_figures(runs, results, out, pool)
+        csv_files = []
+        for run in runs:
+            csv_files.append(f"{run.spec.stem}.csv")
+            write_csv(out / csv_files[-1], run.result)
+        if progress is not None:
+            progress(len(runs) + 1, total, "csv files")
+        figures = finish_figures(pending, runs, results, out)
     if progress is not None:
         progress(len(runs) + 2, total, "figures")
     claims = evaluate_claims(results)
