@@ -51,10 +51,11 @@ from server.errors import install_error_handlers
 from server.hardening import harden, start_estop_listener
 from server.hardware import HardwareService
 from server.responses import OPEN, PROTECTED
-from server.routes import access, control, device, sessions, subjects, telemetry, viser_relay
+from server.routes import access, control, device, sessions, subjects, sweeps, telemetry, viser_relay
 from server.service import ControlService
 from server.settings import Settings
 from server.supervision import RecorderWatch
+from server.sweeps import SweepService, sweeps_root
 from server.telemetry import TelemetryHub
 from server.viewer import LegViewer
 from sessions.errors import NotFoundError
@@ -130,6 +131,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     )
     hub = TelemetryHub(service)
     app.state.hardware = HardwareService(service)
+    app.state.sweeps = SweepService(sweeps_root(settings.db_path))  # workers of their own; see server/sweeps.py
     watch = RecorderWatch(service)
     viewer: LegViewer | None = None
     if settings.viewer:
@@ -152,6 +154,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         await watch.stop()
         await hub.stop()
         await asyncio.to_thread(service.shutdown, settings.shutdown_timeout_s)
+        await asyncio.to_thread(app.state.sweeps.shutdown)
         if viewer is not None:
             await asyncio.to_thread(viewer.stop)
         await app.state.viser_http.aclose()
@@ -191,7 +194,7 @@ def create_app(settings: Settings) -> FastAPI:
         )
     protected = [Depends(require_token)]
     app.include_router(access.router, responses=OPEN)
-    for module in (control, subjects, sessions, device, telemetry, viser_relay):
+    for module in (control, subjects, sessions, device, sweeps, telemetry, viser_relay):
         app.include_router(module.router, dependencies=protected, responses=PROTECTED)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=protected)

@@ -7,6 +7,7 @@ Every mistake is reported before anything runs, as a
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -38,6 +39,10 @@ SWEEP_KEYS: dict[str, object] = {
     "disturbance_duration_s": 5.0,
 }
 """Keys of the ``[sweep]`` table and their defaults."""
+POPULATION_KEYS: tuple[str, ...] = ("around", "plant", "spread", "limits", "parameters")
+"""Keys of a ``[subjects.<name>]`` table."""
+SUBJECT_LIMITS: tuple[str, ...] = ("rom_min_rad", "rom_max_rad", "velocity_limit_rad_s", "torque_limit_nm")
+"""Keys of a population's ``limits`` (the patient's, instead of the subject preset's)."""
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,7 @@ class Population:
     name: str
     subject: SubjectParams
     distributions: dict[str, Distribution]
+    limits: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,7 @@ class SweepConfig:
             "flags": [self.sensitivity, self.supervisor, sorted(self.durations_s.items()), sorted(self.limits.items())],
             "populations": [
                 [p.name, p.subject.code, sorted((k, d.kind, d.a, d.b) for k, d in p.distributions.items())]
+                + ([sorted(p.limits.items())] if p.limits else [])
                 for p in self.populations
             ],
         }
@@ -167,15 +174,17 @@ def _population(
     where = f"subjects.{name}"
     if not isinstance(table, dict):
         raise ParameterError(where, "must be a table with 'around' or 'plant'")
-    unknown = sorted(set(table) - {"around", "plant", "spread", "parameters"})
+    unknown = sorted(set(table) - set(POPULATION_KEYS))
     if unknown:
-        raise ParameterError(f"{where}.{unknown[0]}", "unknown key; known: around, plant, spread, parameters")
+        raise ParameterError(f"{where}.{unknown[0]}", f"unknown key; known: {', '.join(POPULATION_KEYS)}")
     around = table.get("around")
     if around is not None and around not in SUBJECT_PRESETS:
         raise ParameterError(f"{where}.around", f"unknown subject {around!r}; known: {', '.join(SUBJECT_PRESETS)}")
     subject = (
         SUBJECT_PRESETS[around] if around is not None else SubjectParams(code=name, body_mass_kg=60.0, height_m=1.75)
     )
+    limits = table.get("limits", {})
+    subject = _subject_limits(f"{where}.limits", subject, limits)
     base = subject.plant().paper_symbols()
     plant = table.get("plant", {})
     if not isinstance(plant, dict) or sorted(set(plant) - set(PLANT_FIELDS)):
@@ -196,7 +205,22 @@ def _population(
     dists.update(_parameters(f"{where}.parameters", table.get("parameters", {}), known, preset))
     for param, value in defaults(preset).items():
         dists.setdefault(param, Distribution("constant", value))
-    return Population(name, subject, dists)
+    return Population(name, subject, dists, {k: float(v) for k, v in limits.items()})
+
+
+def _subject_limits(where: str, subject: SubjectParams, table: Any) -> SubjectParams:
+    """The subject with the range of motion, speed and torque limits of ``table``."""
+    if not isinstance(table, dict) or sorted(set(table) - set(SUBJECT_LIMITS)):
+        raise ParameterError(where, f"must be a table of {', '.join(SUBJECT_LIMITS)}")
+    for key, value in table.items():
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ParameterError(f"{where}.{key}", f"must be a finite number, got {value!r}")
+    values: dict[str, Any] = {k: float(v) for k, v in table.items()}
+    try:
+        return dataclasses.replace(subject, **values)
+    except ParameterError as exc:
+        key = "rom_min_rad" if exc.field == "rom" else exc.field
+        raise ParameterError(f"{where}.{key}", exc.reason) from None
 
 
 def _limits(table: Any) -> dict[str, float]:

@@ -3,17 +3,20 @@
 Each distribution maps a point u of the unit interval to a value (its inverse CDF), so
 Monte Carlo draws and a Saltelli design are both turned into parameter values the same
 way. A normal distribution is truncated to its parameter's domain.
+
+Checking a distribution needs only the standard library (the server checks a sweep in
+its own process); drawing from one imports scipy.
 """
 
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy.special import ndtr, ndtri
 
 from control_core.validation import ParameterError
 
@@ -64,6 +67,8 @@ class Distribution:
 
     def ppf(self, u: FloatArray, domain: Domain) -> FloatArray:
         """Values at unit-interval points ``u`` (inverse CDF)."""
+        from scipy.special import ndtr, ndtri
+
         u = np.clip(u, 1e-12, 1.0 - 1e-12)
         if self.kind == "constant":
             return np.full(u.shape, self.a)
@@ -143,7 +148,10 @@ def check_domain(field: str, dist: Distribution, domain: Domain) -> None:
     if dist.kind == "normal":
         if not domain.contains(dist.a):
             raise ParameterError(field, f"mean {dist.a:g} is {where}")
-        outside = ndtr((domain.lo - dist.a) / dist.b) + 1.0 - ndtr((domain.hi - dist.a) / dist.b)
+        normal = statistics.NormalDist(dist.a, dist.b)
+        lo = normal.cdf(domain.lo) if math.isfinite(domain.lo) else 0.0
+        hi = normal.cdf(domain.hi) if math.isfinite(domain.hi) else 1.0
+        outside = lo + 1.0 - hi
         if outside > MAX_MASS_OUTSIDE:
             raise ParameterError(
                 field,
