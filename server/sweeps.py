@@ -16,6 +16,7 @@ indices); without it the service says which modules are missing and the routes a
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import os
@@ -112,11 +113,20 @@ class SweepService:
 
     def _running(self) -> _Worker | None:
         worker = self._worker
-        if worker is not None and worker.process.poll() is not None:
-            self._finish(worker)
-            self._worker = None
+        if worker is None:
             return None
-        return worker
+        if worker.process.poll() is None:
+            status = read_status(self.root / str(worker.sweep_id)) or {}
+            if status.get("state") in ACTIVE_STATES or status.get("state") is None:
+                return worker
+            # It has written its outcome and is exiting: wait for that.
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                worker.process.wait(CANCEL_GRACE_S)
+            if worker.process.poll() is None:
+                return worker
+        self._finish(worker)
+        self._worker = None
+        return None
 
     def _finish(self, worker: _Worker) -> None:
         """Record how a worker ended when it could not say so itself (killed, crashed)."""
