@@ -198,6 +198,7 @@ function currentRoute() {
   if (view === "session" && id) return { view: "session", id };
   if (view === "history") return { view: "history" };
   if (view === "device") return { view: "device" };
+  if (view === "population") return { view: "population" }; // web/population.js fills and loads it
   return { view: "run" };
 }
 
