@@ -10,20 +10,20 @@ for them.
 from __future__ import annotations
 
 import argparse
+import importlib
 import re
 import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn
 
 from control_core.validation import ParameterError
-from orthosis.commands import demo, hardware, identify, reproduce, serve, sessions, simulate, sweep
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
 
-COMMANDS = (serve, demo, sessions, hardware, reproduce, simulate, sweep, identify)
-"""The command modules, in the order ``--help`` lists them."""
+COMMANDS = ("serve", "demo", "sessions", "hardware", "reproduce", "simulate", "sweep", "identify")
+"""The commands (each a module of :mod:`orthosis.commands`), in the order ``--help`` lists them."""
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -44,20 +44,26 @@ def _print_error(field: str, reason: str) -> None:
     print(f"error: {field}: {reason}", file=sys.stderr)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The parser with every command; each sets ``func`` (args -> exit code)."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser with every command, or with command ``only``; each sets ``func`` (args -> exit code).
+
+    With ``only``, the other commands' modules are not imported: running ``reproduce``
+    does not pay for the server's and the database's imports (about 0.2 s).
+    """
     parser = _Parser(prog="orthosis", description="Powered knee orthosis: controller, simulation and dashboard.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for module in COMMANDS:
-        module.add_parser(sub)
+    for name in COMMANDS:
+        if only is None or name == only:
+            importlib.import_module(f"orthosis.commands.{name}").add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default ``sys.argv[1:]``), run the command, return its exit code."""
-    parser = build_parser()
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(args_list[0] if args_list and args_list[0] in COMMANDS else None)
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(args_list)
     except SystemExit as exc:  # --help, or a usage error already printed by the parser
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     func: Handler | None = getattr(args, "func", None)

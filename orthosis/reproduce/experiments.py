@@ -241,17 +241,19 @@ def run_batch(
 
 
 def run_all(config: ReproductionConfig, progress: ProgressCallback | None = None, extra_steps: int = 0) -> list[Run]:
-    """Run every planned run, the runs of each experiment as one batch; progress per run.
+    """Run every planned run, the runs of each duration as one batch; progress per run.
 
-    The total passed to ``progress`` is the number of runs plus ``extra_steps``.
+    The runs are noise-free and independent, so batching changes no result (a batch is
+    one call of the compiled kernel, its cases spread over the cores). The total passed
+    to ``progress`` is the number of runs plus ``extra_steps``.
     """
     specs = plan_runs(config)
     total = len(specs) + extra_steps
-    experiments: dict[str, list[int]] = {}
+    batches: dict[float, list[int]] = {}
     for i, spec in enumerate(specs):
-        experiments.setdefault(spec.experiment, []).append(i)
+        batches.setdefault(spec.trajectory.duration_s, []).append(i)
     results: dict[int, SimulationResult] = {}
-    for indices in experiments.values():
+    for indices in batches.values():
         for i, result in zip(indices, run_batch([specs[i] for i in indices], config.dt_s), strict=True):
             results[i] = result
             if progress is not None:

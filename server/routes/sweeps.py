@@ -70,13 +70,18 @@ def get_sweep(sweep_id: SweepId, request: Request) -> dict[str, Any]:
 
 
 @router.post("/{sweep_id}/cancel", status_code=status.HTTP_202_ACCEPTED, response_model=SweepOut,
-             responses=answers(*WRITE, 404, 409))  # fmt: skip
+             responses=answers(*WRITE, 404, 409, 503), dependencies=[Depends(require_writable)])  # fmt: skip
 def cancel_sweep(sweep_id: SweepId, request: Request) -> dict[str, Any]:
     """Stop a running sweep after its chunk in progress (the finished chunks stay)."""
     return _sweeps(request).cancel(sweep_id)
 
 
-@router.delete("/{sweep_id}", status_code=status.HTTP_204_NO_CONTENT, responses=answers(*WRITE, 404, 409))
+@router.delete(
+    "/{sweep_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses=answers(*WRITE, 404, 409, 503),
+    dependencies=[Depends(require_writable)],
+)
 def delete_sweep(sweep_id: SweepId, request: Request) -> None:
     """Delete a sweep's folder (409 while it runs)."""
     _sweeps(request).delete(sweep_id)

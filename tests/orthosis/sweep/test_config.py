@@ -186,3 +186,29 @@ def test_digest_follows_what_changes_results() -> None:
     assert a.digest() != b.digest()
     assert a.digest() == parse_config(HEAD + "\n# a comment\n").digest()
     assert a.n_chunks == 2
+
+
+def test_a_population_takes_its_patients_limits() -> None:
+    text = '[sweep]\ncases = 4\n[subjects.P]\naround = "B"\nlimits = { rom_min_rad = -1.6, torque_limit_nm = 12.0 }\n'
+    (pop,) = parse_config(text).populations
+    assert (pop.subject.rom_min_rad, pop.subject.torque_limit_nm) == (-1.6, 12.0)
+    assert pop.subject.rom_max_rad == subject_preset("B").rom_max_rad
+    assert parse_config(text).digest() != parse_config(text.replace("12.0", "13.0")).digest()
+    bad = _refusal(text.replace("rom_min_rad = -1.6", "rom_min_rad = 0.5"))
+    assert bad.field == "subjects.P.limits.rom_min_rad"
+
+
+def test_a_document_written_as_toml_reads_back_the_same() -> None:
+    import tomllib
+
+    from orthosis.sweep.toml_text import dumps
+
+    doc = {
+        "sweep": {"cases": 5, "laws": ["pid", "apsmc"], "supervisor": True, "tracking_duration_s": 1e-05},
+        "subjects": {"S 1": {"plant": {"J": 0.4, "q_r": -1.4}, "limits": {}}},
+        "parameters": {"plant.J": {"dist": "uniform", "min": 0.3, "max": 0.5}},
+    }
+    assert tomllib.loads(dumps(doc)) == doc
+    with pytest.raises(ParameterError) as err:
+        dumps({"sweep": {"cases": None}})
+    assert err.value.field == "sweep.cases"
