@@ -163,12 +163,16 @@ class SweepService:
                                   "label": "starting", "started_at": time.time(), "error": None})  # fmt: skip
             (folder / CONFIG_FILE).write_text(config_text, encoding="utf-8")
             env = {**os.environ, "NUMBA_NUM_THREADS": str(self.threads), "OMP_NUM_THREADS": "1"}
-            with (folder / "worker.log").open("wb") as log:
-                process = subprocess.Popen(
-                    [sys.executable, "-m", "orthosis.sweep.worker", str(folder)],
-                    stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
-                    start_new_session=True,  # a Ctrl+C meant for the server reaches it through the server
-                )  # fmt: skip
+            try:
+                with (folder / "worker.log").open("wb") as log:
+                    process = subprocess.Popen(
+                        [sys.executable, "-m", "orthosis.sweep.worker", str(folder)],
+                        stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
+                        start_new_session=True,  # a Ctrl+C meant for the server reaches it through the server
+                    )  # fmt: skip
+            except OSError as exc:
+                shutil.rmtree(folder, ignore_errors=True)  # a sweep that never started leaves nothing behind
+                raise UnavailableError(f"could not start the sweep's worker process: {exc}") from None
             self._worker = _Worker(sweep_id, process)
             return self._describe(sweep_id)
 

@@ -63,13 +63,13 @@ def list_sweeps(request: Request) -> list[dict[str, Any]]:
     return _sweeps(request).list()
 
 
-@router.get("/{sweep_id}", response_model=SweepOut, responses=answers(404, 422))
+@router.get("/{sweep_id:int}", response_model=SweepOut, responses=answers(404, 422))
 def get_sweep(sweep_id: SweepId, request: Request) -> dict[str, Any]:
     """A sweep's state and progress."""
     return _sweeps(request).status(sweep_id)
 
 
-@router.post("/{sweep_id}/cancel", status_code=status.HTTP_202_ACCEPTED, response_model=SweepOut,
+@router.post("/{sweep_id:int}/cancel", status_code=status.HTTP_202_ACCEPTED, response_model=SweepOut,
              responses=answers(*WRITE, 404, 409, 503), dependencies=[Depends(require_writable)])  # fmt: skip
 def cancel_sweep(sweep_id: SweepId, request: Request) -> dict[str, Any]:
     """Stop a running sweep after its chunk in progress (the finished chunks stay)."""
@@ -77,7 +77,7 @@ def cancel_sweep(sweep_id: SweepId, request: Request) -> dict[str, Any]:
 
 
 @router.delete(
-    "/{sweep_id}",
+    "/{sweep_id:int}",
     status_code=status.HTTP_204_NO_CONTENT,
     responses=answers(*WRITE, 404, 409, 503),
     dependencies=[Depends(require_writable)],
@@ -87,13 +87,13 @@ def delete_sweep(sweep_id: SweepId, request: Request) -> None:
     _sweeps(request).delete(sweep_id)
 
 
-@router.get("/{sweep_id}/results", responses=answers(404, 409, 422))
+@router.get("/{sweep_id:int}/results", responses=answers(404, 409, 422))
 def sweep_results(sweep_id: SweepId, request: Request) -> dict[str, Any]:
     """A finished sweep's summary (the report's numbers), per-case values and files (409 before)."""
     return _sweeps(request).results(sweep_id)
 
 
-@router.get("/{sweep_id}/files/{name}", responses=answers(404, 422))
+@router.get("/{sweep_id:int}/files/{name}", responses=answers(404, 422))
 def sweep_file(sweep_id: SweepId, name: str, request: Request) -> FileResponse:
     """Download ``report.md``, ``cases.parquet``, ``sweep.toml``, ``summary.json`` or a figure."""
     path = _sweeps(request).file(sweep_id, name)
