@@ -34,6 +34,8 @@ from typing import Any
 
 import httpx
 
+from server.testing import clean_env, free_port, wait_until_healthy
+
 ROOT = Path(__file__).resolve().parent.parent
 
 SWEEP: dict[str, Any] = {
@@ -50,33 +52,12 @@ SWEEP: dict[str, Any] = {
 """A sweep much longer than a session (it is cancelled once the session has ended)."""
 
 
-def free_port() -> int:
-    """A free loopback TCP port."""
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def start_server(db: Path, port: int) -> subprocess.Popen[bytes]:
     """``python -m orthosis serve`` on ``port``; returns once it answers."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ORTHOSIS_")}
     cmd = [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--db", str(db), "--no-viewer"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 60
-    while True:
-        if proc.poll() is not None:
-            raise RuntimeError("the server exited during start-up")
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
-                return proc
-        except httpx.TransportError:
-            pass
-        if time.monotonic() > deadline:
-            proc.kill()
-            raise RuntimeError("the server did not start")
-        time.sleep(0.1)
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_until_healthy(proc, f"http://127.0.0.1:{port}", timeout_s=60.0)
+    return proc
 
 
 def run_session(c: httpx.Client, subject_id: int, seconds: float) -> dict[str, Any]:
