@@ -52,10 +52,11 @@ from server.hardening import harden, start_estop_listener
 from server.hardware import HardwareService, adopt_profile_options
 from server.identification import IdentificationService
 from server.responses import OPEN, PROTECTED
-from server.routes import access, control, device, pendulum, sessions, subjects, telemetry, viser_relay
+from server.routes import access, control, device, pendulum, sessions, subjects, sweeps, telemetry, viser_relay
 from server.service import ControlService
 from server.settings import Settings
 from server.supervision import RecorderWatch
+from server.sweeps import SweepService, sweeps_root
 from server.telemetry import TelemetryHub
 from server.viewer import LegViewer
 from sessions.errors import NotFoundError
@@ -134,6 +135,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     hub = TelemetryHub(service)
     app.state.hardware = HardwareService(service)
     app.state.identification = await asyncio.to_thread(IdentificationService, store)
+    app.state.sweeps = SweepService(sweeps_root(settings.db_path))  # workers of their own; see server/sweeps.py
     watch = RecorderWatch(service)
     viewer: LegViewer | None = None
     if settings.viewer:
@@ -157,6 +159,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         await hub.stop()
         await asyncio.to_thread(service.shutdown, settings.shutdown_timeout_s)
         app.state.identification.shutdown()
+        await asyncio.to_thread(app.state.sweeps.shutdown)
         if viewer is not None:
             await asyncio.to_thread(viewer.stop)
         await app.state.viser_http.aclose()
@@ -196,7 +199,7 @@ def create_app(settings: Settings) -> FastAPI:
         )
     protected = [Depends(require_token)]
     app.include_router(access.router, responses=OPEN)
-    for module in (control, subjects, sessions, pendulum, device, telemetry, viser_relay):
+    for module in (control, subjects, sessions, pendulum, device, sweeps, telemetry, viser_relay):
         app.include_router(module.router, dependencies=protected, responses=PROTECTED)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=protected)

@@ -201,6 +201,7 @@ function currentRoute() {
   if (view === "history") return { view: "history" };
   if (view === "device") return { view: "device" };
   if (view === "pendulum") return { view: "pendulum", id };
+  if (view === "population") return { view: "population" }; // web/population.js fills and loads it
   return { view: "run" };
 }
 

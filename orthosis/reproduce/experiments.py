@@ -40,6 +40,7 @@ from control_core.trajectories import BaseTrajectory, SafetyStep, Sine, check_tr
 from control_core.validation import ParameterError, require_positive
 from control_core.wearer import PAPER_DISTURBANCE, RELAXED, WearerParams
 from orthosis.reproduce import metrics
+from orthosis.reproduce.csv_text import format_rows
 
 ProgressCallback = Callable[[int, int, str], None]
 """``progress(done, total, label)``: called after each unit of work."""
@@ -251,17 +252,19 @@ def run_batch(
 
 
 def run_all(config: ReproductionConfig, progress: ProgressCallback | None = None, extra_steps: int = 0) -> list[Run]:
-    """Run every planned run, the runs of each experiment as one batch; progress per run.
+    """Run every planned run, the runs of each duration as one batch; progress per run.
 
-    The total passed to ``progress`` is the number of runs plus ``extra_steps``.
+    The runs are noise-free and independent, so batching changes no result (a batch is
+    one call of the compiled kernel, its cases spread over the cores). The total passed
+    to ``progress`` is the number of runs plus ``extra_steps``.
     """
     specs = plan_runs(config)
     total = len(specs) + extra_steps
-    experiments: dict[str, list[int]] = {}
+    batches: dict[float, list[int]] = {}
     for i, spec in enumerate(specs):
-        experiments.setdefault(spec.experiment, []).append(i)
+        batches.setdefault(spec.trajectory.duration_s, []).append(i)
     results: dict[int, SimulationResult] = {}
-    for indices in experiments.values():
+    for indices in batches.values():
         for i, result in zip(indices, run_batch([specs[i] for i in indices], config.dt_s, config=config), strict=True):
             results[i] = result
             if progress is not None:
@@ -401,4 +404,6 @@ def _h_sensitivity(
 def write_csv(path: Path, result: SimulationResult) -> None:
     """Write a run's series as CSV (columns :data:`CSV_COLUMNS`, header line first)."""
     data = np.column_stack([result.series[c] for c in CSV_COLUMNS])
-    np.savetxt(path, data, delimiter=",", fmt="%.10g", header=",".join(CSV_COLUMNS), comments="")
+    with path.open("wb") as f:
+        f.write((",".join(CSV_COLUMNS) + "\n").encode("ascii"))
+        f.write(format_rows(data))
