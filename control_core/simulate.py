@@ -15,9 +15,17 @@ import numpy as np
 import numpy.typing as npt
 
 from control_core.contract import GAIN_LIMIT_FLAGS, SAMPLE_FIELDS, SampleFlag, error_rad, gain_limit_names
-from control_core.controllers import ControllerParams, initial_state, step_function
-from control_core.plant import EncoderParams, PlantParams, PlantState, measure_init, measure_step, plant_step
-from control_core.reflex import ReflexParams, reflex_init, reflex_step
+from control_core.controllers import ControllerOutput, ControllerParams, initial_state, step_function
+from control_core.plant import (
+    EncoderParams,
+    Measurement,
+    PlantParams,
+    PlantState,
+    measure_init,
+    measure_step,
+    plant_step,
+)
+from control_core.reflex import ReflexParams, ReflexState, reflex_init, reflex_step
 from control_core.trajectories import Trajectory
 from control_core.wearer import RELAXED, WearerParams, WearerState, wearer_step
 
@@ -64,6 +72,55 @@ class SimulationResult:
     def max_abs_torque_nm(self) -> float:
         """Largest commanded torque magnitude."""
         return float(np.max(np.abs(self.series["tau_nm"])))
+
+
+def _wearer_torque(
+    wearer: WearerParams,
+    wstate: WearerState,
+    reflex: ReflexParams | None,
+    rstate: ReflexState | None,
+    pstate: PlantState,
+    t_s: float,
+    dt_s: float,
+) -> tuple[WearerState, ReflexState | None, float, float]:
+    """The wearer's torque of one step (model plus stretch reflex); returns the states, torque (N m) and EMG (mV)."""
+    wstate, wout = wearer_step(wearer, wstate, t_s, dt_s)
+    tau_h = wout.torque_nm
+    if reflex is not None and rstate is not None:
+        rstate, tau_r = reflex_step(reflex, rstate, pstate.angle_rad, pstate.velocity_rad_s, dt_s)
+        tau_h += tau_r
+    return wstate, rstate, tau_h, wout.emg_mv
+
+
+def _row(
+    k: int,
+    t_s: float,
+    q_des_rad: float,
+    meas: Measurement,
+    out: ControllerOutput,
+    tau_h_nm: float,
+    flags: int,
+    true_state: PlantState,
+    emg_mv: float,
+) -> tuple[float, ...]:
+    """One row of :data:`SERIES_COLUMNS`."""
+    return (
+        k,
+        t_s,
+        q_des_rad,
+        meas.angle_rad,
+        meas.velocity_rad_s,
+        out.torque_nm,
+        out.proxy_rad,
+        out.kp,
+        out.ki,
+        out.kd,
+        tau_h_nm,
+        flags,
+        true_state.angle_rad,
+        true_state.velocity_rad_s,
+        emg_mv,
+    )
 
 
 def simulate(
@@ -120,32 +177,11 @@ def simulate(
         mstate, meas = measure_step(enc, mstate, pstate.angle_rad, dt_s)
         q_des = position(t)
         cstate, out = step(controller, cstate, q_des, meas.angle_rad, dt_s)
-        wstate, wout = wearer_step(wearer, wstate, t, dt_s)
-        tau_h = wout.torque_nm
-        if reflex is not None and rstate is not None:
-            rstate, tau_r = reflex_step(reflex, rstate, pstate.angle_rad, pstate.velocity_rad_s, dt_s)
-            tau_h += tau_r
+        wstate, rstate, tau_h, emg_mv = _wearer_torque(wearer, wstate, reflex, rstate, pstate, t, dt_s)
         flags = out.limit_bits | (saturated if out.saturated else 0)
-        rows[k] = (
-            k,
-            t,
-            q_des,
-            meas.angle_rad,
-            meas.velocity_rad_s,
-            out.torque_nm,
-            out.proxy_rad,
-            out.kp,
-            out.ki,
-            out.kd,
-            tau_h,
-            flags,
-            pstate.angle_rad,
-            pstate.velocity_rad_s,
-            wout.emg_mv,
-        )
-        if out.limit_bits:
-            for name in gain_limit_names(out.limit_bits):
-                hits[name] += 1
+        rows[k] = _row(k, t, q_des, meas, out, tau_h, flags, pstate, emg_mv)
+        for name in gain_limit_names(out.limit_bits) if out.limit_bits else ():
+            hits[name] += 1
         pstate = plant_step(plant, pstate, out.torque_nm, tau_h, dt_s, substeps)
         if not (math.isfinite(pstate.angle_rad) and math.isfinite(pstate.velocity_rad_s)):
             raise FloatingPointError(f"simulation diverged at t = {t:.3f} s")
