@@ -225,6 +225,23 @@ def session_torque_limit_nm(subject: SubjectParams, actuator_torque_limit_nm: fl
     return min(subject.torque_limit_nm, actuator_torque_limit_nm)
 
 
+def _check_fade_in(
+    trajectory: BaseTrajectory,
+    initial_angle_rad: float | None,
+    fade_in_s: float,
+    rom: tuple[float, float],
+    velocity_limit_rad_s: float,
+) -> None:
+    """Check the fade-in from a simulated leg's starting angle (a real leg's is measured at start)."""
+    with under("fade_in_s"):
+        faded = FadeIn(trajectory, initial_angle_rad if initial_angle_rad is not None else 0.0, fade_in_s)
+    if initial_angle_rad is not None and rom[0] <= initial_angle_rad <= rom[1]:
+        try:
+            check_trajectory(faded, rom[0], rom[1], velocity_limit_rad_s)
+        except TrajectoryLimitError as exc:
+            raise ParameterError("fade_in_s", f"the fade-in from the leg's angle {exc.reason}") from None
+
+
 def plan_run(
     subject: SubjectParams,
     controller: ControllerParams,
@@ -259,13 +276,7 @@ def plan_run(
     check_trajectory_fits(trajectory, rom, velocity_limit)
     simulated = backend in SIMULATED_BACKENDS
     initial = resting_angle_rad(subject.plant()) if simulated else None
-    with under("fade_in_s"):
-        faded = FadeIn(trajectory, initial if initial is not None else 0.0, fade_in_s)
-    if initial is not None and rom[0] <= initial <= rom[1]:
-        try:
-            check_trajectory(faded, rom[0], rom[1], velocity_limit)
-        except TrajectoryLimitError as exc:
-            raise ParameterError("fade_in_s", f"the fade-in from the leg's angle {exc.reason}") from None
+    _check_fade_in(trajectory, initial, fade_in_s, rom, velocity_limit)
     rest = min(max(subject.resting_posture_rad(), rom[0]), rom[1])
     run_config = RunConfig(
         controller=controller,
