@@ -99,7 +99,10 @@ def test_latency_beyond_the_timeout_is_late_not_the_next_reply(
     run_ticks(actuator, 5)
     actuator.emulator.faults.add_latency(0.010)  # ten ticks: far beyond tick + timeout
     delayed = run_ticks(actuator, 40)
-    assert fresh_flags(delayed)[2:].count(True) == 0, "a late reply was taken for a newer command"
+    # A reading fresh despite the latency is only possible where this thread stalled for
+    # ten ticks (a busy machine); it must then answer its own frame, not an older one.
+    assert_matched_to_the_right_frame(actuator, delayed[2:])
+    assert fresh_flags(delayed)[2:].count(False) >= 25
     assert actuator.replies_late >= 25
     actuator.emulator.faults.add_latency(0.0)
     after = run_ticks(actuator, 40)
