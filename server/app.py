@@ -40,23 +40,36 @@ import httpx
 from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.docs import get_swagger_ui_html
-from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
-from fastapi.staticfiles import StaticFiles
+from fastapi.responses import HTMLResponse, JSONResponse, Response
+from starlette.requests import Request
 
 from control_core.runtime.commands import EstopLine
 from control_core.subject import SUBJECT_PRESETS, SubjectParams
 from server import __version__
 from server.auth import require_token
 from server.errors import install_error_handlers
-from server.hardening import harden, start_estop_listener
+from server.hardening import harden, policy_of, start_estop_listener
 from server.hardware import HardwareService
 from server.responses import OPEN, PROTECTED
-from server.routes import access, control, device, sessions, subjects, telemetry, viser_relay
+from server.routes import (
+    access,
+    control,
+    device,
+    progress,
+    protocols,
+    session_records,
+    sessions,
+    subjects,
+    telemetry,
+    viser_relay,
+)
 from server.service import ControlService
 from server.settings import Settings
+from server.static import PrecompressedFile, page_files
 from server.supervision import RecorderWatch
 from server.telemetry import TelemetryHub
 from server.viewer import LegViewer
+from server.viewer.view_port import ViewPortServer
 from sessions.errors import NotFoundError
 from sessions.owner import DatabaseOwner
 from sessions.read_only import ReadOnlyStore
@@ -143,11 +156,19 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     hub.start()
     watch.start()
     listener = await start_estop_listener(app, estop_line)
+    view_port: ViewPortServer | None = None
+    if viewer is not None:
+        view_port = ViewPortServer(app, settings, policy_of(settings))
+        view_port.share(viewer=viewer, viser_http=app.state.viser_http)
+        await view_port.start()
+    app.state.view_port = view_port
     log.info("orthosis server ready (db %s, backend %s)", settings.db_path, settings.backend)
     try:
         yield
     finally:
         log.info("shutting down")
+        if view_port is not None:
+            await view_port.stop()
         await asyncio.to_thread(listener.stop)
         await watch.stop()
         await hub.stop()
@@ -180,6 +201,8 @@ def create_app(settings: Settings) -> FastAPI:
     )
     app.state.settings = settings
     app.state.viewer = None
+    app.state.view_port = None
+    app.state.progress_sources = []  # sessions.progress.ExtraSeriesSource: measures added to a patient's progress
     install_error_handlers(app)
     if settings.cors_origins:
         app.add_middleware(
@@ -191,7 +214,7 @@ def create_app(settings: Settings) -> FastAPI:
         )
     protected = [Depends(require_token)]
     app.include_router(access.router, responses=OPEN)
-    for module in (control, subjects, sessions, device, telemetry, viser_relay):
+    for module in (control, subjects, progress, protocols, sessions, session_records, device, telemetry, viser_relay):
         app.include_router(module.router, dependencies=protected, responses=PROTECTED)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=protected)
@@ -202,18 +225,19 @@ def create_app(settings: Settings) -> FastAPI:
     async def docs() -> HTMLResponse:
         return get_swagger_ui_html(openapi_url="/openapi.json", title="Knee orthosis API")
 
-    plotly = _plotly_js()
+    plotly_path = _plotly_js()
+    plotly = PrecompressedFile(plotly_path, "application/javascript") if plotly_path is not None else None
 
     @app.get("/vendor/plotly.min.js", include_in_schema=False)
-    async def plotly_js() -> Response:
+    async def plotly_js(request: Request) -> Response:
         if plotly is None:
             return Response("plotly is not installed", status_code=404, media_type="text/plain")
-        return FileResponse(plotly, media_type="application/javascript")
+        return await plotly.response(request)
 
     harden(app, settings)
     web = settings.resolved_web_dir()
     if web.is_dir():
-        app.mount("/", StaticFiles(directory=web, html=True), name="web")
+        app.mount("/", page_files(web), name="web")
     else:
         log.warning("no web page folder at %s; only the API is served", web)
     return app

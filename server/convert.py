@@ -8,11 +8,14 @@ from fastapi.exceptions import RequestValidationError
 
 from server.build import subject_params
 from sessions.models import EventRecord, SessionInfo, Subject
+from sessions.storage.clinical_reads import LastSession
+from sessions.wording import ending, event_text
 
 
-def subject_out(record: Subject) -> dict[str, Any]:
-    """A subject with its derived plant and limits (None when its values are incomplete)."""
+def subject_out(record: Subject, last: LastSession | None = None) -> dict[str, Any]:
+    """A subject with its derived plant and limits (None when its values are incomplete) and last session."""
     out = record.to_dict()
+    out["last_session"] = last.to_dict() if last is not None else None
     try:
         params = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
     except RequestValidationError:
@@ -53,11 +56,12 @@ def session_out(info: SessionInfo) -> dict[str, Any]:
             "gain_limit_time_s": {"kp": s.kp_limit_s, "ki": s.ki_limit_s, "kd": s.kd_limit_s},
             "timing": info.timing,
         },
+        "ending": ending(str(info.status), info.reason),
     }
 
 
 def event_out(event: EventRecord) -> dict[str, Any]:
-    """An event (``wall_time`` in Unix seconds)."""
+    """An event (``wall_time`` in Unix seconds; ``text``: the event in words)."""
     return {
         "tick": event.tick,
         "t_s": event.t_s,
@@ -65,4 +69,5 @@ def event_out(event: EventRecord) -> dict[str, Any]:
         "reason": event.reason,
         "data": event.data,
         "wall_time": event.wall_time_s,
+        "text": event_text(str(event.kind), event.reason, event.data),
     }

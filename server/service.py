@@ -143,8 +143,12 @@ class ControlService:
 
     # ----- start / stop ----------------------------------------------------------------
 
-    def start(self, body: SessionStart) -> SessionInfo:
+    def start(self, body: SessionStart, *, protocol: dict[str, Any] | None = None) -> SessionInfo:
         """Start a session; returns its row.
+
+        The session's configuration keeps the request as given (``request``, without the
+        patient: what "repeat" starts again) and, when it came from a protocol, that
+        protocol's id and name (``protocol``).
 
         Raises:
             ConflictError: A session runs already, or the start was refused.
@@ -166,6 +170,9 @@ class ControlService:
             options = self._backend_options(backend, subject)
             capacity = self._capacity(backend, options)
             plan = plan_session(body, subject, backend, actuator_torque_limit_nm=capacity)
+            plan.config_json["request"] = body.model_dump(mode="json", exclude={"subject_id"}, exclude_unset=True)
+            if protocol is not None:
+                plan.config_json["protocol"] = protocol
             if self.busy:
                 raise ConflictError(f"session {self._active.id if self._active else '?'} is running; stop it first")
             with self.exclusive("a session"):

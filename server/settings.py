@@ -3,7 +3,7 @@
 Every option has an environment variable (``ORTHOSIS_HOST``, ``ORTHOSIS_PORT``,
 ``ORTHOSIS_DB``, ``ORTHOSIS_TOKEN``, ``ORTHOSIS_BACKEND``, ``ORTHOSIS_VISER_PORT``,
 ``ORTHOSIS_CORS_ORIGIN``, ``ORTHOSIS_LOOP`` = ``process`` or ``thread``,
-``ORTHOSIS_ALLOWED_HOSTS`` (comma-separated), ``ORTHOSIS_ESTOP_PORT``,
+``ORTHOSIS_ALLOWED_HOSTS`` (comma-separated), ``ORTHOSIS_ESTOP_PORT``, ``ORTHOSIS_VIEW_PORT``,
 ``ORTHOSIS_MAX_BODY_BYTES``). The defaults
 are the safe ones: loopback only, the simulated leg, the database in the user's data folder, no CORS.
 
@@ -74,6 +74,8 @@ class Settings:
             addresses and the bound host (``--allowed-host``; see ``server.security``).
         estop_port: Port of the e-stop listener (``server.estop_listener``); None: the
             HTTP port + 1 (+ 2 when that is viser's); 0: any free port.
+        view_port: Port the page embeds the 3D view from (``server.viewer.view_port``;
+            0: any free port, told by ``/api/health``).
         max_body_bytes: Largest request body (413 above; ``server.limits``).
         request_timeout_s: Longest time a client may take to send a request's headers,
             and then its body (``server.connections``, ``server.limits``).
@@ -106,6 +108,7 @@ class Settings:
     can_options: tuple[tuple[str, str | int], ...] = ()
     allowed_hosts: tuple[str, ...] = ()
     estop_port: int | None = None
+    view_port: int = 0
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     request_timeout_s: float = DEFAULT_BODY_TIMEOUT_S
 
@@ -160,6 +163,10 @@ class Settings:
             raise SettingsError(f"--estop-port {estop} is not a TCP port (the default is --port + 1)")
         if estop and estop in (self.port, self.viser_port):
             raise SettingsError("--estop-port must differ from --port and --viser-port")
+        if not 0 <= self.view_port <= 65535:
+            raise SettingsError(f"--view-port {self.view_port} is not a TCP port")
+        if self.view_port and self.view_port in (self.port, self.viser_port, estop):
+            raise SettingsError("--view-port must differ from --port, --viser-port and --estop-port")
         if not 1024 <= self.max_body_bytes <= 64 * 1024 * 1024:
             raise SettingsError("--max-body-bytes must be within [1024, 67108864]")
         if not 0.1 <= self.request_timeout_s <= 600:
@@ -217,6 +224,7 @@ def settings_from_env(env: Mapping[str, str] | None = None) -> Settings:
         can_options=_can_options(get),
         allowed_hosts=tuple(h.strip() for h in (get("ALLOWED_HOSTS") or "").split(",") if h.strip()),
         estop_port=get_int("ESTOP_PORT", -1) if get("ESTOP_PORT") else None,
+        view_port=get_int("VIEW_PORT", 0),
         max_body_bytes=get_int("MAX_BODY_BYTES", DEFAULT_MAX_BODY_BYTES),
     )
 

@@ -108,6 +108,9 @@ class Subject:
     plant_overrides: dict[str, Any]
     notes: str
     created_at: datetime
+    affected_side: str = ""
+    """``left``, ``right``, ``both`` or empty (not given)."""
+    diagnosis: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
@@ -119,6 +122,8 @@ class Subject:
             "plant_overrides": dict(self.plant_overrides),
             "notes": self.notes,
             "created_at": _iso(self.created_at),
+            "affected_side": self.affected_side,
+            "diagnosis": self.diagnosis,
         }
 
 
@@ -227,3 +232,106 @@ class SampleColumns:
     def to_lists(self) -> dict[str, list[Any]]:
         """Plain-JSON form: lists, NaN as None."""
         return {name: finite_or_none(values) for name, values in self.columns.items()}
+
+
+@dataclass(frozen=True, slots=True)
+class Protocol:
+    """A saved exercise: the settings of a session start, one patient's or shared.
+
+    Attributes:
+        settings: The body of ``POST /api/sessions`` without ``subject_id`` (controller,
+            trajectory, safety, backend, wearer, fade-in), as given.
+        subject_id: The patient it belongs to; None when shared by every patient.
+    """
+
+    id: int
+    name: str
+    subject_id: int | None
+    description: str
+    settings: dict[str, Any]
+    created_at: datetime
+    updated_at: datetime
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "id": self.id,
+            "name": self.name,
+            "subject_id": self.subject_id,
+            "description": self.description,
+            "settings": self.settings,
+            "created_at": _iso(self.created_at),
+            "updated_at": _iso(self.updated_at),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class SessionNotes:
+    """What the therapist writes about a session: a note, the patient's ratings, initials.
+
+    Attributes:
+        borg_cr10: Perceived effort on Borg's CR10 scale (0-10), None when not asked.
+        pain_nrs: Pain on the 0-10 numeric rating scale, None when not asked.
+        updated_at: Last change (None: nothing written yet).
+    """
+
+    session_id: int
+    note: str = ""
+    borg_cr10: float | None = None
+    pain_nrs: int | None = None
+    therapist_initials: str = ""
+    updated_at: datetime | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "session_id": self.session_id,
+            "note": self.note,
+            "borg_cr10": self.borg_cr10,
+            "pain_nrs": self.pain_nrs,
+            "therapist_initials": self.therapist_initials,
+            "updated_at": _iso(self.updated_at),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class SessionMetrics:
+    """Progress measures of one session over its exercise samples (None without any).
+
+    Attributes:
+        exercise_samples: Samples of the exercise (fade-in, wind-down, safe stop left out).
+        q_min_rad, q_max_rad: The knee angle's range reached.
+        peak_abs_torque_nm, mean_abs_torque_nm: Assistance torque, largest and mean |tau|.
+        final_kp, final_ki, final_kd: The gains at the last exercise sample (for the
+            adaptive laws: the adapted gains at the end).
+    """
+
+    exercise_samples: int = 0
+    q_min_rad: float | None = None
+    q_max_rad: float | None = None
+    peak_abs_torque_nm: float | None = None
+    mean_abs_torque_nm: float | None = None
+    final_kp: float | None = None
+    final_ki: float | None = None
+    final_kd: float | None = None
+
+    @property
+    def rom_rad(self) -> float | None:
+        """The range of motion reached (``q_max_rad - q_min_rad``)."""
+        if self.q_min_rad is None or self.q_max_rad is None:
+            return None
+        return self.q_max_rad - self.q_min_rad
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form (with ``rom_rad``)."""
+        return {
+            "exercise_samples": self.exercise_samples,
+            "q_min_rad": self.q_min_rad,
+            "q_max_rad": self.q_max_rad,
+            "rom_rad": self.rom_rad,
+            "peak_abs_torque_nm": self.peak_abs_torque_nm,
+            "mean_abs_torque_nm": self.mean_abs_torque_nm,
+            "final_kp": self.final_kp,
+            "final_ki": self.final_ki,
+            "final_kd": self.final_kd,
+        }

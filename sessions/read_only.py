@@ -80,6 +80,18 @@ class ReadOnlyStore:
     def update_config(self, *args: Any, **kwargs: Any) -> Any:
         raise ReadOnlyStoreError
 
+    def create_protocol(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def update_protocol(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def delete_protocol(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def save_notes(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
     def close(self) -> None:
         """Close the reader."""
         self._reader.close()

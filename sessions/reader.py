@@ -24,6 +24,7 @@ from sessions.errors import InvalidValueError, NotFoundError, SchemaError
 from sessions.export import write_csv
 from sessions.models import EventRecord, SampleColumns, SessionInfo, Subject
 from sessions.status import SessionStatus
+from sessions.storage.clinical_reads import ClinicalReads
 from sessions.storage.connection import connect_reader
 from sessions.storage.layout import ChunkColumns, ChunkHeader, find_gaps, unpack_chunk
 from sessions.storage.migrations import LATEST_VERSION, check_not_newer
@@ -56,7 +57,7 @@ RAW_DECIMATION_MAX_SAMPLES = 25_000
 """Longer sessions are decimated from the overview, shorter ones from their samples."""
 
 
-class SessionReader:
+class SessionReader(ClinicalReads):
     """Read-only access to a session database.
 
     Args:
@@ -121,11 +122,16 @@ class SessionReader:
             raise NotFoundError("subject", code)
         return subject_from_row(row)
 
-    def list_subjects(self, *, limit: int = 100, offset: int = 0) -> list[Subject]:
-        """Subjects ordered by code."""
+    def list_subjects(self, *, limit: int = 100, offset: int = 0, search: str | None = None) -> list[Subject]:
+        """Subjects ordered by code; ``search``: only those whose code, diagnosis or notes contain it (any case)."""
+        where, params = "", tuple[str, ...]()
+        if search:
+            pattern = "%" + search.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+            where = " WHERE code LIKE ? ESCAPE '\\' OR diagnosis LIKE ? ESCAPE '\\' OR notes LIKE ? ESCAPE '\\'"
+            params = (pattern, pattern, pattern)
         rows = self._all(
-            f"SELECT {SUBJECT_COLUMNS} FROM subjects ORDER BY code LIMIT ? OFFSET ?",
-            (page_limit(limit), max(0, int(offset))),
+            f"SELECT {SUBJECT_COLUMNS} FROM subjects{where} ORDER BY code LIMIT ? OFFSET ?",
+            (*params, page_limit(limit), max(0, int(offset))),
         )
         return [subject_from_row(r) for r in rows]
 

@@ -16,6 +16,7 @@ live session).
 from __future__ import annotations
 
 import sqlite3
+from collections.abc import Iterator
 from datetime import datetime
 from typing import Any
 
@@ -31,8 +32,10 @@ from sessions.errors import (
 from sessions.models import SessionInfo, SessionSummary, Subject
 from sessions.read_only import ReadOnlyStore
 from sessions.status import SessionStatus
-from sessions.storage.appending import SampleAppender
 from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
+from sessions.storage.clinical_writes import ClinicalStore
+from sessions.storage.layout import ChunkColumns, unpack_chunk
+from sessions.storage.metrics import metrics_of, write_metrics
 from sessions.storage.sql import (
     NumberedChunk,
     require,
@@ -43,6 +46,17 @@ from sessions.storage.values import dumps_json, loads_json, to_db_time, utc_now
 
 ABORTED_REASON = "process ended before the session finished (found running at startup)"
 
+AFFECTED_SIDES = ("", "left", "right", "both")
+"""The affected side of a patient ('' when not given)."""
+
+_CHUNK_PAGE = 64
+
+
+def _check_side(side: str) -> str:
+    if side not in AFFECTED_SIDES:
+        raise InvalidValueError("affected_side is one of left, right, both (or empty)")
+    return side
+
 
 class _Unset:
     pass
@@ -51,7 +65,7 @@ class _Unset:
 _UNSET: Any = _Unset()
 
 
-class SessionStore(SampleAppender):
+class SessionStore(ClinicalStore):
     """Subjects, sessions, samples and events in one SQLite file.
 
     Args:
@@ -74,6 +88,8 @@ class SessionStore(SampleAppender):
         height_m: float | None = None,
         plant_overrides: dict[str, Any] | None = None,
         notes: str = "",
+        affected_side: str = "",
+        diagnosis: str = "",
     ) -> Subject:
         """Add a subject.
 
@@ -83,6 +99,8 @@ class SessionStore(SampleAppender):
             height_m: Body height, 0.8-2.5 m, optional.
             plant_overrides: Plant parameter overrides (JSON-serialisable mapping).
             notes: Free text (keep identifying details out of it).
+            affected_side: ``left``, ``right``, ``both`` or empty.
+            diagnosis: Free text (keep identifying details out of it).
 
         Raises:
             DuplicateSubjectError: The code is taken.
@@ -95,12 +113,14 @@ class SessionStore(SampleAppender):
             check_overrides(plant_overrides),
             str(notes),
             to_db_time(utc_now()),
+            _check_side(affected_side),
+            str(diagnosis),
         )
         try:
             with self._transaction() as conn:
                 cursor = conn.execute(
                     "INSERT INTO subjects (code, body_mass_kg, height_m, plant_overrides, notes,"
-                    " created_at) VALUES (?, ?, ?, ?, ?, ?)",
+                    " created_at, affected_side, diagnosis) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
                     values,
                 )
         except sqlite3.IntegrityError:
@@ -116,6 +136,8 @@ class SessionStore(SampleAppender):
         height_m: float | None = _UNSET,
         plant_overrides: dict[str, Any] | None = _UNSET,
         notes: str = _UNSET,
+        affected_side: str = _UNSET,
+        diagnosis: str = _UNSET,
     ) -> Subject:
         """Change some fields of a subject (the others stay); returns the new record.
 
@@ -135,6 +157,10 @@ class SessionStore(SampleAppender):
             changes["plant_overrides"] = check_overrides(plant_overrides)
         if notes is not _UNSET:
             changes["notes"] = str(notes)
+        if affected_side is not _UNSET:
+            changes["affected_side"] = _check_side(affected_side)
+        if diagnosis is not _UNSET:
+            changes["diagnosis"] = str(diagnosis)
         try:
             with self._transaction() as conn:
                 require(conn, "subjects", "subject", subject_id)
@@ -294,6 +320,7 @@ class SessionStore(SampleAppender):
         if span_s is None:
             span_s = datetime.fromisoformat(ended_at).timestamp() - datetime.fromisoformat(started_at).timestamp()
         write_summary(conn, session_id, summary)
+        write_metrics(conn, session_id, metrics_of(_chunks(conn, session_id, period_s)))
         conn.execute(
             "UPDATE sessions SET status = ?, reason = ?, ended_at = ?, duration_s = ?, timing = ? WHERE id = ?",
             (str(status), str(reason), ended_at, span_s, dumps_json(timing or {}), session_id),
@@ -372,6 +399,22 @@ class SessionStore(SampleAppender):
                 raise StoreError(f"session {session_id} is being recorded")
             conn.execute("DELETE FROM sessions WHERE id = ?", (session_id,))
         self._reclaim_space()
+
+
+def _chunks(conn: sqlite3.Connection, session_id: int, period_s: float) -> Iterator[ChunkColumns]:
+    """A session's decoded chunks in order, a page at a time (the writer's connection)."""
+    after = -1
+    while True:
+        rows = conn.execute(
+            "SELECT chunk_index, first_tick, n, data FROM samples WHERE session_id = ? AND chunk_index > ?"
+            " ORDER BY chunk_index LIMIT ?",
+            (session_id, after, _CHUNK_PAGE),
+        ).fetchall()
+        for chunk_index, first_tick, n, data in rows:
+            after = chunk_index
+            yield unpack_chunk(data, first_tick, n, period_s)
+        if len(rows) < _CHUNK_PAGE:
+            return
 
 
 Store = SessionStore | ReadOnlyStore

@@ -41,6 +41,9 @@ def add_server_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--estop-port", type=int, help="port of the e-stop listener (ORTHOSIS_ESTOP_PORT; default --port + 1)"
     )
+    p.add_argument(
+        "--view-port", type=int, help="port the page embeds the 3D view from (ORTHOSIS_VIEW_PORT; default: any free)"
+    )
     p.add_argument("--max-body-bytes", type=int, help="largest request body (ORTHOSIS_MAX_BODY_BYTES; 65536)")
     p.add_argument("--no-viewer", action="store_true", help="do not start the viser 3D view")
     p.add_argument(
@@ -104,7 +107,7 @@ def settings_from_args(args: argparse.Namespace, base: Settings | None = None) -
         value = getattr(args, name, None)
         if value is not None:
             changes[attr] = value
-    for name in ("backend", "viser_port", "estop_port", "max_body_bytes"):
+    for name in ("backend", "viser_port", "estop_port", "view_port", "max_body_bytes"):
         value = getattr(args, name, None)
         if value is not None:
             changes[name] = value

@@ -33,15 +33,18 @@ async def health(request: Request, settings: SettingsDep) -> dict[str, object]:
     """Liveness (never needs the token). ``token_required`` tells a page whether to ask, ``read_only``
     whether this server only shows the history.
 
-    ``estop_port``: the port of the e-stop listener (``POST /api/estop`` there too).
+    ``estop_port``: the port of the e-stop listener (``POST /api/estop`` there too);
+    ``view_port``: the port the page embeds the 3D view from (null without the view).
     """
     listener = getattr(request.app.state, "estop_listener", None)
+    view = getattr(request.app.state, "view_port", None)
     return {
         "ok": True,
         "version": __version__,
         "token_required": bool(settings.token),
         "read_only": settings.read_only,
         "estop_port": None if listener is None else listener.port,
+        "view_port": None if view is None else view.port,
     }
 
 

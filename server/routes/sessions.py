@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import pathlib
 import time
 from collections.abc import Iterator
@@ -11,7 +10,6 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Path, Query, status
 from fastapi.responses import FileResponse, StreamingResponse
 
-from control_core.contract import SAMPLE_FIELDS
 from server.convert import event_out, session_out
 from server.deps import ServiceDep, SettingsDep, StoreDep
 from server.errors import field_error
@@ -21,7 +19,7 @@ from server.safe_errors import require_room_to_record, require_writable
 from server.schemas.common import MAX_ID
 from server.schemas.sessions import LimitsPatch, SessionList, SessionOut, SessionStart, StopAnswer
 from sessions.errors import NotFoundError
-from sessions.export import write_csv
+from sessions.export import csv_header, csv_metadata, csv_rows
 from sessions.reader import SessionReader
 from sessions.status import SessionStatus
 from sessions.storage.values import to_db_time
@@ -60,15 +58,16 @@ def list_sessions(
 ) -> dict[str, Any]:
     """Sessions, newest first, filtered (``since``/``until``: ISO 8601 or Unix seconds) and paged."""
     filters: dict[str, Any] = {"subject_id": subject_id, "status": status_, "controller": controller}
-    filters["since"] = _time(since, "since")
-    filters["until"] = _time(until, "until")
+    filters["since"] = parse_time(since, "since")
+    filters["until"] = parse_time(until, "until")
     items = store.queries.list_sessions(**filters, limit=limit, offset=offset)
     with store.reader() as reader:
         total = reader.count_sessions(**filters)
     return {"items": [session_out(s) for s in items], "total": total}
 
 
-def _time(value: str | None, name: str) -> str | float | None:
+def parse_time(value: str | None, name: str) -> str | float | None:
+    """A history filter's time: Unix seconds or ISO 8601 text (422 naming the query parameter otherwise)."""
     if value is None:
         return None
     try:
@@ -142,14 +141,11 @@ def get_samples(
     return columns_response(cols.columns, extra)
 
 
-def _csv_chunks(reader: SessionReader, session_id: int) -> Iterator[str]:
+def _csv_chunks(reader: SessionReader, session_id: int, metadata: list[str]) -> Iterator[str]:
     try:
-        yield ",".join(SAMPLE_FIELDS) + "\n"
+        yield "".join(metadata) + csv_header(with_error=True)
         for cols in reader.iter_chunks(session_id):
-            buf = io.StringIO()
-            write_csv([cols], buf)
-            text = buf.getvalue()
-            yield text[text.index("\n") + 1 :]
+            yield csv_rows(cols, with_error=True)
     finally:
         reader.close()
 
@@ -167,11 +163,16 @@ def get_trace(session_id: SessionId, store: StoreDep, settings: SettingsDep) -> 
 
 @router.get("/{session_id}/export.csv", response_class=StreamingResponse, responses=answers(404, 422, 503))
 def export_csv(session_id: SessionId, store: StoreDep) -> StreamingResponse:
-    """All samples as CSV, streamed one chunk at a time (header: the sample field names)."""
-    store.queries.get_session(session_id)
+    """All samples as CSV, streamed one chunk at a time.
+
+    Commented metadata lines first (``# key: value``: patient, outcome, law, limits...),
+    then the header: the sample field names and ``error_rad``.
+    """
+    info = store.queries.get_session(session_id)
+    metadata = csv_metadata(info, store.queries.get_notes(session_id))
     reader = store.reader()
     return StreamingResponse(
-        _csv_chunks(reader, session_id),
+        _csv_chunks(reader, session_id, metadata),
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="session-{session_id}.csv"'},
     )

@@ -34,7 +34,13 @@ def create_subject(body: SubjectCreate, store: StoreDep) -> dict[str, Any]:
     overrides = set_fields(body.plant_overrides)
     subject_params(body.code, body.body_mass_kg, body.height_m, overrides)
     record = store.create_subject(
-        body.code, body_mass_kg=body.body_mass_kg, height_m=body.height_m, plant_overrides=overrides, notes=body.notes
+        body.code,
+        body_mass_kg=body.body_mass_kg,
+        height_m=body.height_m,
+        plant_overrides=overrides,
+        notes=body.notes,
+        affected_side=body.affected_side,
+        diagnosis=body.diagnosis,
     )
     return subject_out(record)
 
@@ -44,15 +50,18 @@ def list_subjects(
     store: StoreDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
+    search: Annotated[str | None, Query(max_length=100)] = None,
 ) -> list[dict[str, Any]]:
-    """Subjects, by code."""
-    return [subject_out(s) for s in store.queries.list_subjects(limit=limit, offset=offset)]
+    """Subjects (patients), by code, with their last session; ``search`` looks in code, diagnosis and notes."""
+    records = store.queries.list_subjects(limit=limit, offset=offset, search=search)
+    last = store.queries.last_sessions([s.id for s in records])
+    return [subject_out(s, last.get(s.id)) for s in records]
 
 
 @router.get("/{subject_id}", response_model=SubjectOut, responses=answers(404, 422, 503))
 def get_subject(subject_id: SubjectId, store: StoreDep) -> dict[str, Any]:
     """One subject (404 when missing)."""
-    return subject_out(store.queries.get_subject(subject_id))
+    return subject_out(store.queries.get_subject(subject_id), store.queries.last_sessions([subject_id]).get(subject_id))
 
 
 @router.patch(
@@ -70,7 +79,8 @@ def patch_subject(subject_id: SubjectId, body: SubjectPatch, store: StoreDep) ->
         changes.get("height_m", current.height_m),
         changes.get("plant_overrides", current.plant_overrides),
     )
-    return subject_out(store.update_subject(subject_id, **changes))
+    record = store.update_subject(subject_id, **changes)
+    return subject_out(record, store.queries.last_sessions([subject_id]).get(subject_id))
 
 
 @router.delete(

@@ -15,6 +15,9 @@ accepted), so it needs one address, one port and one token.
 The view is view-only: the scene holds no GUI control that can change a session, and
 the relay only carries viser's own protocol. It adds the viewer's key to every request
 upstream: viser's port refuses any client without it (:mod:`server.viewer.gate`).
+
+The same routes serve the view port (:mod:`server.viewer.view_port`), whose app sets
+``state.embed_script``: viser's page then loads that script first.
 """
 
 from __future__ import annotations
@@ -70,7 +73,20 @@ async def viser_http(path: str, request: Request) -> Response:
         log.warning("viser relay: %s", exc)
         return Response("the 3D view is not reachable", status_code=502, media_type="text/plain")
     headers = {k: v for k, v in upstream.headers.items() if k.lower() not in _HOP_HEADERS}
-    return Response(upstream.content, status_code=upstream.status_code, headers=headers)
+    content = upstream.content
+    script = getattr(request.app.state, "embed_script", None)
+    if script and path in ("", "index.html") and upstream.status_code == 200:
+        content = _with_script(content, script)
+    return Response(content, status_code=upstream.status_code, headers=headers)
+
+
+def _with_script(html: bytes, src: str) -> bytes:
+    """viser's page with a script of ours first in its head (it runs before viser's own)."""
+    tag = f'<script src="{src}"></script>'.encode()
+    head = html.find(b"<head>")
+    if head < 0:
+        return tag + html
+    return html[: head + 6] + tag + html[head + 6 :]
 
 
 async def _downstream(upstream: ClientConnection, ws: WebSocket) -> None:

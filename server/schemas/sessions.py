@@ -93,16 +93,21 @@ class SafetyBody(Body):
     estop_ramp_s: Finite | None = Field(None, ge=0.001, le=0.05)
 
 
-class SessionStart(Body):
-    """``POST /api/sessions``: everything but ``subject_id`` has defaults."""
+class SessionSettings(Body):
+    """What a session runs: everything of a start but the patient (a protocol's settings)."""
 
-    subject_id: Id
     controller: ControllerBody = Field(default_factory=lambda: ControllerBody())
     trajectory: TrajectoryBody = Field(default_factory=lambda: TrajectoryBody())
     safety: SafetyBody = Field(default_factory=lambda: SafetyBody())
     backend: str | None = Field(None, description="Actuator backend; the server's default when unset")
     wearer: WearerPreset = WearerPreset.RELAXED
     fade_in_s: Finite = Field(1.0, ge=0, le=10)
+
+
+class SessionStart(SessionSettings):
+    """``POST /api/sessions``: everything but ``subject_id`` has defaults."""
+
+    subject_id: Id
 
 
 class LimitsPatch(Body):
@@ -157,6 +162,7 @@ class SessionOut(BaseModel):
     duration_s: float | None
     config: dict[str, Any]
     summary: SummaryOut
+    ending: dict[str, str] = Field(description="How it ended, in words: kind (the status), title, detail")
 
 
 class SessionList(BaseModel):

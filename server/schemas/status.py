@@ -17,6 +17,7 @@ class HealthOut(BaseModel):
     estop_port: int | None = Field(None, description="Port of the e-stop listener (POST /api/estop there too)")
     token_required: bool = False
     read_only: bool = False
+    view_port: int | None = Field(None, description="Port the page embeds the 3D view from (its own origin)")
 
 
 class TimingOut(BaseModel):
@@ -42,6 +43,7 @@ class ViewerOut(BaseModel):
     port: int | None = None
     port_moved: bool = False
     warning: str | None = None
+    clients: int = Field(0, description="viser clients connected (the page's embedded view is one)")
 
 
 class StatusOut(BaseModel):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
@@ -18,6 +18,9 @@ def _bounded(name: str) -> Any:
 
 CODE_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,31}$"
 """A pseudonymous code: letters, digits, ``_ . -``, up to 32 characters (no names)."""
+
+Side = Literal["", "left", "right", "both"]
+"""The affected side ('' when not given)."""
 
 
 class PlantOverrides(Body):
@@ -46,6 +49,8 @@ class SubjectCreate(Body):
     body_mass_kg: Finite = Field(ge=BODY_MASS_RANGE_KG[0], le=BODY_MASS_RANGE_KG[1])
     height_m: Finite = Field(ge=HEIGHT_RANGE_M[0], le=HEIGHT_RANGE_M[1])
     notes: str = Field("", max_length=2000)
+    affected_side: Side = ""
+    diagnosis: str = Field("", max_length=500, description="Free text, no names")
     plant_overrides: PlantOverrides = Field(default_factory=lambda: PlantOverrides())
 
 
@@ -56,6 +61,8 @@ class SubjectPatch(Body):
     body_mass_kg: Finite | None = Field(None, ge=BODY_MASS_RANGE_KG[0], le=BODY_MASS_RANGE_KG[1])
     height_m: Finite | None = Field(None, ge=HEIGHT_RANGE_M[0], le=HEIGHT_RANGE_M[1])
     notes: str | None = Field(None, max_length=2000)
+    affected_side: Side | None = None
+    diagnosis: str | None = Field(None, max_length=500)
     plant_overrides: PlantOverrides | None = None
 
 
@@ -79,14 +86,25 @@ class LimitsOut(BaseModel):
     torque_limit_nm: float
 
 
+class LastSessionOut(BaseModel):
+    """A patient's latest session."""
+
+    id: int
+    started_at: str
+    status: str
+
+
 class SubjectOut(BaseModel):
-    """A subject as the API returns it."""
+    """A subject (a patient) as the API returns it."""
 
     id: int
     code: str
     body_mass_kg: float | None
     height_m: float | None
     notes: str
+    affected_side: str
+    diagnosis: str
+    last_session: LastSessionOut | None = None
     plant_overrides: dict[str, Any]
     created_at: str | None
     plant: PlantOut | None

@@ -34,6 +34,11 @@ log = logging.getLogger("orthosis.viewer")
 
 LiveState = Mapping[str, Any]
 
+CAMERA_POSITION_M = (1.55, -1.75, 0.95)
+"""Where the view looks from: in front of the knee, to the side, above the seat."""
+CAMERA_LOOK_AT_M = (0.3, 0.0, 0.3)
+"""The point it looks at: between the thigh and the foot, so the whole leg is in view."""
+
 
 class LegViewer:
     """The viser server, its scene and the thread that animates it.
@@ -101,10 +106,13 @@ class LegViewer:
                 self.port,
             )
         server.scene.set_up_direction("+z")
-        server.initial_camera.position = (1.3, -1.5, 1.1)
-        server.initial_camera.look_at = (0.35, 0.0, 0.35)
+        server.initial_camera.position = CAMERA_POSITION_M
+        server.initial_camera.look_at = CAMERA_LOOK_AT_M
         self.handles = build_leg(server.scene, LegDimensions(), self.rest_angle_rad)
         self.plots = LivePlots(server.gui)
+        # The scene first: the panel (plots, status) starts folded; the dashboard shows the state.
+        server.gui.configure_theme(show_logo=False, show_share_button=False)
+        server.gui.main_panel.minimize()
         self._thread = threading.Thread(target=self._run, name="viser-scene", daemon=True)
         self._thread.start()
 
@@ -130,7 +138,13 @@ class LegViewer:
             "port": self.port,
             "port_moved": moved,
             "warning": f"viser port {self.requested_port} was taken; using {self.port}" if moved else None,
+            "clients": self.client_count(),
         }
+
+    def client_count(self) -> int:
+        """viser clients connected now."""
+        server = self.server
+        return 0 if server is None else len(server.get_clients())
 
     def shown_knee_angle_rad(self) -> float | None:
         """The knee angle the scene shows now, read back from the viser node's ``wxyz``."""

@@ -190,6 +190,63 @@ def _v3(conn: sqlite3.Connection) -> None:
         raise SchemaError(f"migration 3 would break {len(broken)} foreign key reference(s)")
 
 
+_WORKFLOW = """
+ALTER TABLE subjects ADD COLUMN affected_side TEXT NOT NULL DEFAULT ''
+    CHECK (affected_side IN ('', 'left', 'right', 'both'));
+ALTER TABLE subjects ADD COLUMN diagnosis TEXT NOT NULL DEFAULT '';
+
+CREATE TABLE protocols (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL CHECK (length(trim(name)) > 0),
+    subject_id INTEGER REFERENCES subjects(id) ON DELETE CASCADE,
+    description TEXT NOT NULL DEFAULT '',
+    settings TEXT NOT NULL DEFAULT '{}',
+    created_at TEXT NOT NULL,
+    updated_at TEXT NOT NULL
+);
+CREATE INDEX protocols_by_subject ON protocols (subject_id, name);
+
+CREATE TABLE session_notes (
+    session_id INTEGER PRIMARY KEY REFERENCES sessions(id) ON DELETE CASCADE,
+    note TEXT NOT NULL DEFAULT '',
+    borg_cr10 REAL CHECK (borg_cr10 IS NULL OR borg_cr10 BETWEEN 0 AND 10),
+    pain_nrs INTEGER CHECK (pain_nrs IS NULL OR pain_nrs BETWEEN 0 AND 10),
+    therapist_initials TEXT NOT NULL DEFAULT '',
+    updated_at TEXT NOT NULL
+);
+
+CREATE TABLE session_metrics (
+    session_id INTEGER PRIMARY KEY REFERENCES sessions(id) ON DELETE CASCADE,
+    exercise_samples INTEGER NOT NULL,
+    q_min_rad REAL,
+    q_max_rad REAL,
+    peak_abs_torque_nm REAL,
+    mean_abs_torque_nm REAL,
+    final_kp REAL,
+    final_ki REAL,
+    final_kd REAL
+);
+"""
+
+
+def _workflow(conn: sqlite3.Connection) -> None:
+    """The therapist's records: a patient's affected side and diagnosis, protocols, notes, metrics.
+
+    - ``subjects.affected_side`` ('', 'left', 'right', 'both') and ``subjects.diagnosis``
+      (free text; no names).
+    - ``protocols``: saved exercise settings (``settings``: the JSON body of a session
+      start without ``subject_id``), one patient's (``subject_id``) or shared (NULL).
+      A session started from one keeps its own copy in its configuration.
+    - ``session_notes``: one row per session, editable after it: the therapist's note,
+      the patient's effort (Borg CR10, 0-10) and pain (0-10) ratings, the initials.
+    - ``session_metrics``: per session, over its exercise samples (fade-in, wind-down
+      and safe stop left out): the knee angle's range, peak and mean absolute torque,
+      the gains at the end. Written when a session is closed; sessions closed before
+      this table existed are computed when read.
+    """
+    _execute_script(conn, _WORKFLOW)
+
+
 @dataclass(frozen=True, slots=True)
 class Migration:
     """One schema step: ``apply`` runs inside the migration's transaction.
@@ -208,6 +265,7 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "core tables: subjects, sessions, events, samples", _v1),
     Migration(2, "sample_overview for plot decimation, backfilled", _v2),
     Migration(3, "outcome 'estopped'; device_profile", _v3, rebuilds_tables=True),
+    Migration(4, "patients' side and diagnosis; protocols; session notes and metrics", _workflow),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -29,7 +29,7 @@ SESSION_COLUMNS = (
     " s.ki_limit_s, s.kd_limit_s, s.timing, s.config"
 )
 SESSION_FROM = " FROM sessions AS s LEFT JOIN subjects AS subj ON subj.id = s.subject_id"
-SUBJECT_COLUMNS = "id, code, body_mass_kg, height_m, plant_overrides, notes, created_at"
+SUBJECT_COLUMNS = "id, code, body_mass_kg, height_m, plant_overrides, notes, created_at, affected_side, diagnosis"
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,6 +164,8 @@ def subject_from_row(row: tuple[Any, ...]) -> Subject:
         plant_overrides=loads_json(row[4], {}),
         notes=row[5],
         created_at=created,
+        affected_side=row[7],
+        diagnosis=row[8],
     )
 
 

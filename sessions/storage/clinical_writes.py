@@ -1,0 +1,164 @@
+"""Writes of the therapist's records: protocols and each session's notes and ratings.
+
+A layer of the store (:class:`~sessions.store.SessionStore` builds on it), over the one
+writer connection of :class:`~sessions.storage.database.Database`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Any
+
+from sessions.errors import InvalidValueError, NotFoundError
+from sessions.models import Protocol, SessionNotes
+from sessions.storage.appending import SampleAppender
+from sessions.storage.sql import require
+from sessions.storage.values import dumps_json, to_db_time, utc_now
+
+INITIALS = re.compile(r"^[A-Za-z][A-Za-z.\- ]{0,7}$")
+"""A therapist's initials: a letter, then up to 7 letters, dots, hyphens or spaces."""
+
+
+class _Unset:
+    pass
+
+
+UNSET: Any = _Unset()
+"""Marks an argument that was not given (None is a value: "shared", "not rated")."""
+
+
+def check_name(name: str) -> str:
+    text = str(name).strip()
+    if not 1 <= len(text) <= 80:
+        raise InvalidValueError("a protocol name has 1 to 80 characters")
+    return text
+
+
+def check_rating(name: str, value: float | None, *, integer: bool) -> float | int | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not math.isfinite(float(value)) or not 0 <= float(value) <= 10:
+        raise InvalidValueError(f"{name} is a number from 0 to 10")
+    if integer:
+        if float(value) != int(value):
+            raise InvalidValueError(f"{name} is a whole number from 0 to 10")
+        return int(value)
+    return float(value)
+
+
+def check_initials(text: str) -> str:
+    text = str(text).strip()
+    if text and not INITIALS.match(text):
+        raise InvalidValueError("initials: a letter, then up to 7 letters, dots, hyphens or spaces")
+    return text
+
+
+class ClinicalStore(SampleAppender):
+    """Protocols and session notes, on top of the recording store."""
+
+    # -- protocols -------------------------------------------------------------------
+
+    def create_protocol(
+        self, name: str, settings: dict[str, Any], *, subject_id: int | None = None, description: str = ""
+    ) -> Protocol:
+        """Save an exercise protocol (``subject_id`` None: shared by every patient).
+
+        Raises:
+            NotFoundError: ``subject_id`` does not exist.
+            InvalidValueError: An empty name or settings that are not a mapping.
+        """
+        if not isinstance(settings, dict):
+            raise InvalidValueError("protocol settings must be a mapping")
+        now = to_db_time(utc_now())
+        with self._transaction() as conn:
+            if subject_id is not None:
+                require(conn, "subjects", "subject", subject_id)
+            cursor = conn.execute(
+                "INSERT INTO protocols (name, subject_id, description, settings, created_at, updated_at)"
+                " VALUES (?, ?, ?, ?, ?, ?)",
+                (check_name(name), subject_id, str(description), dumps_json(settings), now, now),
+            )
+        return self.queries.get_protocol(int(cursor.lastrowid or 0))
+
+    def update_protocol(
+        self,
+        protocol_id: int,
+        *,
+        name: str = UNSET,
+        settings: dict[str, Any] = UNSET,
+        subject_id: int | None = UNSET,
+        description: str = UNSET,
+    ) -> Protocol:
+        """Change some fields of a protocol. Sessions started from it keep the settings they ran with.
+
+        Raises:
+            NotFoundError: No such protocol, or no such ``subject_id``.
+            InvalidValueError: An empty name or settings that are not a mapping.
+        """
+        changes: dict[str, Any] = {}
+        if name is not UNSET:
+            changes["name"] = check_name(name)
+        if settings is not UNSET:
+            if not isinstance(settings, dict):
+                raise InvalidValueError("protocol settings must be a mapping")
+            changes["settings"] = dumps_json(settings)
+        if description is not UNSET:
+            changes["description"] = str(description)
+        if subject_id is not UNSET:
+            changes["subject_id"] = subject_id
+        changes["updated_at"] = to_db_time(utc_now())
+        with self._transaction() as conn:
+            require(conn, "protocols", "protocol", protocol_id)
+            if changes.get("subject_id") is not None:
+                require(conn, "subjects", "subject", changes["subject_id"])
+            # Column names come from the fixed keys above, values are parameters.
+            assignments = ", ".join(f"{column} = ?" for column in changes)
+            conn.execute(f"UPDATE protocols SET {assignments} WHERE id = ?", (*changes.values(), protocol_id))
+        return self.queries.get_protocol(protocol_id)
+
+    def delete_protocol(self, protocol_id: int) -> None:
+        """Delete a protocol (sessions started from it keep their own copy of its settings).
+
+        Raises:
+            NotFoundError: No such protocol.
+        """
+        with self._transaction() as conn:
+            require(conn, "protocols", "protocol", protocol_id)
+            conn.execute("DELETE FROM protocols WHERE id = ?", (protocol_id,))
+
+    # -- notes -------------------------------------------------------------------------
+
+    def save_notes(
+        self,
+        session_id: int,
+        *,
+        note: str = "",
+        borg_cr10: float | None = None,
+        pain_nrs: int | None = None,
+        therapist_initials: str = "",
+    ) -> SessionNotes:
+        """Write (or rewrite) a session's note, ratings and the therapist's initials.
+
+        Raises:
+            NotFoundError: No such session.
+            InvalidValueError: A rating outside 0-10 (pain: a whole number), bad initials.
+        """
+        values = (
+            str(note),
+            check_rating("borg_cr10", borg_cr10, integer=False),
+            check_rating("pain_nrs", pain_nrs, integer=True),
+            check_initials(therapist_initials),
+            to_db_time(utc_now()),
+        )
+        with self._transaction() as conn:
+            if conn.execute("SELECT 1 FROM sessions WHERE id = ?", (session_id,)).fetchone() is None:
+                raise NotFoundError("session", session_id)
+            conn.execute(
+                "INSERT INTO session_notes (session_id, note, borg_cr10, pain_nrs, therapist_initials, updated_at)"
+                " VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (session_id) DO UPDATE SET note = excluded.note,"
+                " borg_cr10 = excluded.borg_cr10, pain_nrs = excluded.pain_nrs,"
+                " therapist_initials = excluded.therapist_initials, updated_at = excluded.updated_at",
+                (session_id, *values),
+            )
+        return self.queries.get_notes(session_id)
