@@ -29,6 +29,19 @@ from typing import Any
 from control_core.validation import ParameterError, require_non_negative, require_positive
 
 
+def exceeding(value: float, limit: float, digits: int) -> str:
+    """``value`` with ``digits`` decimals, or more (up to 6) until its magnitude reads above ``limit``.
+
+    A tripped limit is never reported as equal to it: 0.80004 against 0.8 reads
+    "0.80004", not "0.800".
+    """
+    for decimals in range(digits, 7):
+        text = f"{value:.{decimals}f}"
+        if abs(float(text)) > limit:
+            return text
+    return repr(value)
+
+
 @dataclass(frozen=True, slots=True)
 class SafetyLimits:
     """Limits the supervisor enforces.
@@ -159,10 +172,12 @@ class SafetySupervisor:
                 f"[{lim.rom_min_rad:.3f}, {lim.rom_max_rad:.3f}] rad (margin {lim.rom_margin_rad} rad)"
             )
         if abs(velocity_rad_s) > lim.velocity_limit_rad_s:
-            return f"velocity {velocity_rad_s:.2f} rad/s above the limit {lim.velocity_limit_rad_s} rad/s"
+            shown = exceeding(velocity_rad_s, lim.velocity_limit_rad_s, 2)
+            return f"velocity {shown} rad/s above the limit {lim.velocity_limit_rad_s} rad/s"
         error = q_des_rad - angle_rad
         if abs(error) > lim.tracking_error_limit_rad:
-            return f"tracking error {error:.3f} rad above the limit {lim.tracking_error_limit_rad} rad"
+            shown = exceeding(error, lim.tracking_error_limit_rad, 3)
+            return f"tracking error {shown} rad above the limit {lim.tracking_error_limit_rad} rad"
         if missed_streak >= lim.max_missed_streak:
             return f"{missed_streak} deadlines missed in a row (limit {lim.max_missed_streak})"
         return None

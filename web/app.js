@@ -1,29 +1,49 @@
-// Entry point: routing, the safety bar (Start / Stop / E-STOP), token prompt, telemetry.
+// Entry point: the page modules and their routes, the safety bar (Start / Stop / E-STOP),
+// notices, the token prompt, telemetry and the 3D view.
 //
 // E-STOP: the red button, or the Escape key from anywhere on the page (also while typing
 // in a field, and while the embedded 3D view has the focus).
+//
+// A page module is a view object with `show(id)` (and `bind()`); to add one, add its nav
+// link and its <section data-view="name"> to index.html and a line to ROUTES.
 
-import { get, getToken, learnEstopUrl, setTokenPrompt, urgentEstop, urgentPost } from "./api.js";
+import { get, learnEstopUrl, post, setTokenPrompt, urgentEstop, urgentPost } from "./api.js";
 import { DeviceView } from "./device.js";
-import { HistoryView, SessionView } from "./history.js";
+import { HistoryView } from "./history.js";
 import { LiveLimitsView } from "./limits.js";
 import { StatusView, Telemetry } from "./live.js";
+import { PatientsView } from "./patients.js";
+import { loadPlotly } from "./plots.js";
+import { ProgressView } from "./progress.js";
 import { RunView } from "./run.js";
+import { SessionView } from "./session.js";
 import { $, $$ } from "./util.js";
+import { Viewer } from "./viewer.js";
 
 export const ESTOP_KEY = "Escape";
 
 const status = new StatusView();
 let lastState = null;
 let noticeTimer = null;
+let noticeSession = null; // the session a notice speaks of (cleared when another one starts)
+let estopUnreachable = false;
 
-function notify(message, { sticky = false, kind = "info" } = {}) {
+/**
+ * The notice under the bar. `session`: the session it speaks of; a notice of another
+ * session is cleared when a new session starts.
+ */
+function notify(message, { sticky = false, kind = "info", session = null } = {}) {
   const box = $("#notice");
   box.textContent = message;
   box.className = `banner banner-${kind}`;
   box.hidden = !message;
+  noticeSession = session;
   clearTimeout(noticeTimer);
   if (!sticky && message) noticeTimer = setTimeout(() => (box.hidden = true), 8000);
+}
+
+function clearNoticeOfOtherSessions(id) {
+  if (!$("#notice").hidden && noticeSession !== null && noticeSession !== id) notify("");
 }
 
 const run = new RunView({ notify });
@@ -31,34 +51,53 @@ const liveLimits = new LiveLimitsView({ notify, safetyNames: () => Object.keys(r
 const historyView = new HistoryView();
 const sessionView = new SessionView({ notify });
 const deviceView = new DeviceView({ notify });
+const patientsView = new PatientsView({ notify });
+const progressView = new ProgressView({ notify });
+const viewer = new Viewer({ onEstop: (source) => estop(source) });
+
+// One line per page module: the view, and the nav link it lights (its own by default).
+const ROUTES = {
+  run: { view: run },
+  patients: { view: patientsView },
+  progress: { view: progressView, nav: "patients" },
+  history: { view: historyView },
+  session: { view: sessionView, nav: "history" },
+  device: { view: deviceView },
+};
 
 // ------------------------------------------------------------------ E-STOP
 let estopAttempts = 0;
 
-function estop(source) {
+function estop(source, event = null) {
   const btn = $("#btn-estop");
   btn.classList.add("fired");
   setTimeout(() => btn.classList.remove("fired"), 600);
-  notify(`E-STOP sent (${source}).`, { kind: "fault" });
+  const session = status.state?.session_id ?? null;
+  notify(`E-STOP sent (${source}).`, { kind: "fault", sticky: true, session });
   estopAttempts = 0;
-  sendEstop(source);
+  sendEstop(source, event ? event.timeStamp : performance.now(), session);
 }
 
 // Fire-and-forget, outside the request queue; retried if the request did not get through.
-function sendEstop(source) {
+function sendEstop(source, pressedAt, session) {
   estopAttempts += 1;
   urgentEstop()
     .then((res) => {
-      if (res.ok) notify(`E-STOP sent (${source}) — accepted by the server.`, { kind: "fault" });
-      else if (res.status >= 500 && estopAttempts < 10) setTimeout(() => sendEstop(source), 100);
-      else notify(`E-STOP answered HTTP ${res.status}: use the hardware stop.`, { kind: "fault", sticky: true });
+      // Measured by benchmarks/page_responsiveness.py: press -> the server's answer.
+      performance.measure("estop", { start: pressedAt, end: performance.now() });
+      if (res.ok) {
+        estopUnreachable = false;
+        notify(`E-STOP sent (${source}) — accepted by the server.`, { kind: "fault", session });
+      } else if (res.status >= 500 && estopAttempts < 10) setTimeout(() => sendEstop(source, pressedAt, session), 100);
+      else notify(`E-STOP answered HTTP ${res.status}: use the hardware stop.`, { kind: "fault", sticky: true, session });
     })
     .catch(() => {
       if (estopAttempts < 10) {
-        notify("E-STOP request failed — retrying…", { kind: "fault", sticky: true });
-        setTimeout(() => sendEstop(source), 100);
+        notify("E-STOP request failed — retrying…", { kind: "fault", sticky: true, session });
+        setTimeout(() => sendEstop(source, pressedAt, session), 100);
       } else {
-        notify("E-STOP could not reach the server: use the hardware stop.", { kind: "fault", sticky: true });
+        estopUnreachable = true;
+        notify("E-STOP could not reach the server: use the hardware stop.", { kind: "fault", sticky: true, session });
       }
     });
 }
@@ -66,27 +105,28 @@ function sendEstop(source) {
 function estopKeyHandler(ev) {
   if (ev.key === ESTOP_KEY && !ev.repeat) {
     ev.preventDefault();
-    estop("Esc key");
+    estop("Esc key", ev);
   }
 }
 
 function bindEstop() {
-  $("#btn-estop").addEventListener("click", () => estop("button"));
+  $("#btn-estop").addEventListener("click", (ev) => estop("button", ev));
   // Capture phase on window: no other handler can swallow the key first.
   window.addEventListener("keydown", estopKeyHandler, { capture: true });
-  // The viser iframe is same-origin: listen there too, so the key works while it has focus.
+  // A 3D view served from this page's own origin (a server without a view port): listen inside it.
   const frame = $("#viser-frame");
   frame.addEventListener("load", () => {
-    if (frame.getAttribute("src") === "/viser/") frame.dataset.loaded = "true";
     try {
       frame.contentWindow.addEventListener("keydown", estopKeyHandler, { capture: true });
     } catch {
-      /* cross-origin: the key works once the focus is back on the page */
+      /* another origin: its own script passes the key on (viser-embed.js) */
     }
   });
 }
 
 // ------------------------------------------------------------- Start / Stop
+const RUNNING = new Set(["running", "stopping"]);
+
 async function start() {
   if (currentRoute().view !== "run") {
     // Never start from a page where the settings are not in view.
@@ -94,52 +134,79 @@ async function start() {
     notify("Check the session settings, then press Start again.");
     return;
   }
+  if (status.connected && RUNNING.has(status.state?.state)) {
+    notify(`Not started: session ${status.state.session_id} is running; stop it first.`, { kind: "warn", sticky: true });
+    return;
+  }
+  await guardedStart(() => run.start());
+}
+
+async function guardedStart(starter) {
   const btn = $("#btn-start");
   btn.disabled = true;
   try {
-    const session = await run.start();
-    if (session) {
-      $("#last-session").hidden = true;
-      status.update({ state: "running", session_id: session.id, reason: "" });
-    }
+    const session = await starter();
+    if (session) began(session);
   } finally {
     btn.disabled = false;
   }
 }
 
+/** A session this page started: it is the current one; what spoke of the last one goes. */
+function began(session) {
+  $("#last-session").hidden = true;
+  clearNoticeOfOtherSessions(session.id);
+  status.setSession(session);
+  status.update({ state: "running", session_id: session.id, reason: "" });
+}
+
 async function stop() {
-  let id = status.state?.session_id;
-  if (!id) {
-    try {
-      id = (await (await fetch("/api/status", { credentials: "same-origin", headers: token() })).json()).session_id;
-    } catch {
-      id = null;
-    }
+  const s = status.state;
+  const id = s?.session_id;
+  if (status.connected && !RUNNING.has(s?.state)) {
+    notify(id ? `No session is running (session #${id} has already ended).` : "No session is running.");
+    return;
   }
   if (!id) {
-    notify("No session is running.");
+    notify("No session is known to this page.");
     return;
   }
   urgentPost(`/api/sessions/${id}/stop`)
-    .then((res) => notify(res.ok ? `Stop requested for session ${id}.` : `Stop answered HTTP ${res.status}.`))
+    .then((res) => {
+      if (res.ok) notify(`Stop requested for session #${id}: the leg is brought to rest.`, { session: id });
+      else if (res.status === 409) notify(`No session is running (session #${id} has already ended).`);
+      else notify(`Stop was refused (HTTP ${res.status}): press E-STOP.`, { kind: "fault", sticky: true });
+    })
     .catch(() => notify("Stop request failed: press E-STOP.", { kind: "fault", sticky: true }));
 }
 
-function token() {
-  const t = getToken();
-  return t ? { Authorization: `Bearer ${t}` } : {};
-}
-
 // ---------------------------------------------------------------- telemetry
+let sessionSeq = 0;
+let sessionLoading = null; // the id whose record is being fetched
+
 function onState(msg) {
   const prev = lastState;
   lastState = msg;
+  if (msg.session_id && msg.session_id !== status.session?.id && msg.session_id !== sessionLoading) {
+    loadSession(msg.session_id);
+  }
+  if (prev && msg.session_id !== prev.session_id && RUNNING.has(msg.state)) clearNoticeOfOtherSessions(msg.session_id);
   status.update(msg);
   liveLimits.track(msg);
-  const was = prev && (prev.state === "running" || prev.state === "stopping");
-  const now = msg.state;
-  if (was && now !== "running" && now !== "stopping" && prev.session_id) {
-    sessionEnded(prev.session_id);
+  const was = prev && RUNNING.has(prev.state);
+  if (was && !RUNNING.has(msg.state) && prev.session_id) sessionEnded(prev.session_id);
+}
+
+async function loadSession(id) {
+  const seq = ++sessionSeq;
+  sessionLoading = id;
+  try {
+    const session = await get(`/api/sessions/${id}`);
+    if (seq === sessionSeq) status.setSession(session);
+  } catch {
+    /* shown without patient and exercise; tried again with the next message */
+  } finally {
+    if (seq === sessionSeq) sessionLoading = null;
   }
 }
 
@@ -151,25 +218,58 @@ async function sessionEnded(id) {
       await new Promise((r) => setTimeout(r, 200));
       s = await get(`/api/sessions/${id}`);
     }
-    const p = $("#last-session");
-    p.replaceChildren();
-    p.className = `last-session status-${s.status}`;
-    const link = document.createElement("a");
-    link.href = `#/session/${id}`;
-    link.textContent = `Session #${id}`;
-    p.append(link, ` ended: ${s.status}${s.reason ? ` — ${s.reason}` : ""}.`);
-    p.hidden = false;
+    showEnding(s);
+    run.loadSubjects().catch(() => {}); // the patient's last session (and "Repeat last session")
     if (currentRoute().view === "history") historyView.load().catch(() => {});
   } catch {
     /* the next status refresh shows the state anyway */
   }
 }
 
-function onConnection(connected, everConnected) {
+/** How the last session ended, with its reason in words (one look per ending kind). */
+function showEnding(s) {
+  const p = $("#last-session");
+  const e = s.ending || { kind: s.status, title: s.status, detail: s.reason };
+  p.replaceChildren();
+  p.className = "last-session";
+  p.dataset.ending = e.kind;
+  const link = document.createElement("a");
+  link.href = `#/session/${s.id}`;
+  link.textContent = `Session #${s.id}`;
+  p.append(link, ` — ${e.title}${e.detail ? `: ${e.detail}` : ""}. `);
+  const notes = document.createElement("a");
+  notes.href = `#/session/${s.id}`;
+  notes.textContent = "Write the note";
+  p.append(notes);
+  p.hidden = false;
+}
+
+let wasLost = false;
+
+async function onConnection(connected, everConnected) {
   const conn = $("#conn");
   conn.className = `conn ${connected ? "conn-ok" : "conn-lost"}`;
   conn.textContent = connected ? "live" : everConnected ? "connection lost — reconnecting" : "no connection — retrying";
   $("#conn-banner").hidden = connected;
+  status.setConnected(connected);
+  if (!connected) {
+    wasLost = everConnected;
+    return;
+  }
+  if (!wasLost) return;
+  wasLost = false;
+  // Back after a loss (perhaps a server restart): relearn the ports, reload the 3D view.
+  if (estopUnreachable || /could not reach|request failed/.test($("#notice").textContent)) {
+    estopUnreachable = false;
+    notify(`Connection back at ${new Date().toLocaleTimeString()}: the state shown is the server's again.`, { kind: "warn" });
+  }
+  await learnEstopUrl();
+  try {
+    const [health, st] = await Promise.all([get("/api/health"), get("/api/status")]);
+    viewer.update(health, st, { reload: true });
+  } catch {
+    /* the next reconnection tries again */
+  }
 }
 
 // ------------------------------------------------------------------- token
@@ -179,11 +279,7 @@ function tokenPrompt(message) {
   $("#token-error").textContent = message || "";
   input.value = "";
   return new Promise((resolve) => {
-    dialog.addEventListener(
-      "close",
-      () => resolve(dialog.returnValue === "ok" && input.value ? input.value : null),
-      { once: true },
-    );
+    dialog.addEventListener("close", () => resolve(dialog.returnValue === "ok" && input.value ? input.value : null), { once: true });
     dialog.returnValue = "";
     // Not modal: the E-STOP button stays usable while the prompt is open.
     dialog.show();
@@ -193,79 +289,32 @@ function tokenPrompt(message) {
 
 // ------------------------------------------------------------------ routing
 function currentRoute() {
-  const h = location.hash.replace(/^#\/?/, "");
-  const [view, id] = h.split("/");
-  if (view === "session" && id) return { view: "session", id };
-  if (view === "history") return { view: "history" };
-  if (view === "device") return { view: "device" };
+  const [view, id] = location.hash.replace(/^#\/?/, "").split("/");
+  if (ROUTES[view] && (id || !["session", "progress"].includes(view))) return { view, id };
   return { view: "run" };
 }
 
 async function route() {
   const r = currentRoute();
+  const nav = ROUTES[r.view].nav || r.view;
   for (const v of $$(".view")) v.hidden = v.dataset.view !== r.view;
   for (const a of $$("[data-nav]")) {
-    const on = a.dataset.nav === r.view || (r.view === "session" && a.dataset.nav === "history");
-    if (on) a.setAttribute("aria-current", "page");
+    if (a.dataset.nav === nav) a.setAttribute("aria-current", "page");
     else a.removeAttribute("aria-current");
   }
+  status.setScope(r);
+  if (r.view !== "run" && document.body.classList.contains("patient-view")) togglePatientView();
   try {
-    if (r.view === "history") await historyView.load();
-    if (r.view === "session") await sessionView.show(r.id);
-    if (r.view === "device") await deviceView.show();
+    await ROUTES[r.view].view.show?.(r.id);
   } catch (err) {
     notify(`Could not load: ${err.message}`, { kind: "fault", sticky: true });
   }
 }
 
-// The embedded viser view, unless the server runs without it (`--no-viewer`) or the
-// user switched it off.
-//
-// The viser client renders WebGL on the main thread of its document. As a same-origin
-// iframe (needed: it must send the login cookie, and viser's WebSocket worker does not
-// run in a sandboxed frame) it shares the page's main thread: on a machine without GPU
-// (software WebGL) loading it can stall the page for seconds, E-STOP included. The
-// "3D view" switch turns it off; the setting is kept in localStorage.
-const VIEW_KEY = "orthosis_3d_view";
-let viewerInfo = null;
-
-async function showViewer() {
-  try {
-    viewerInfo = (await get("/api/status")).viewer || null;
-  } catch {
-    /* unknown: try to show it anyway */
-  }
-  const toggle = $("#viser-toggle");
-  toggle.checked = localStorage.getItem(VIEW_KEY) !== "off";
-  toggle.addEventListener("change", () => {
-    localStorage.setItem(VIEW_KEY, toggle.checked ? "on" : "off");
-    applyViewer();
-  });
-  applyViewer();
-}
-
-function applyViewer() {
-  const frame = $("#viser-frame");
-  const note = $("#viser-note");
-  const on = $("#viser-toggle").checked;
-  note.hidden = true;
-  if (viewerInfo && viewerInfo.enabled === false) {
-    frame.hidden = true;
-    $("#viser-toggle").disabled = true;
-    note.textContent = "The 3D view is switched off on this server (orthosis serve --no-viewer).";
-    note.hidden = false;
-    return;
-  }
-  if (viewerInfo && viewerInfo.warning) {
-    note.textContent = viewerInfo.warning;
-    note.hidden = false;
-  }
-  frame.hidden = !on;
-  const want = on ? "/viser/" : "about:blank";
-  if (frame.getAttribute("src") !== want) {
-    delete frame.dataset.loaded;
-    frame.src = want;
-  }
+function togglePatientView() {
+  const on = document.body.classList.toggle("patient-view");
+  $("#btn-patient-view").setAttribute("aria-pressed", String(on));
+  $("#btn-patient-view").textContent = on ? "Back to the dashboard" : "Patient view";
 }
 
 // --------------------------------------------------------------------- init
@@ -275,25 +324,45 @@ async function init() {
   learnEstopUrl();
   $("#btn-start").addEventListener("click", start);
   $("#btn-stop").addEventListener("click", stop);
+  $("#btn-patient-view").addEventListener("click", togglePatientView);
   $("#run-form").addEventListener("submit", (ev) => {
     ev.preventDefault();
     start();
   });
-  historyView.bind();
-  sessionView.bind();
-  deviceView.bind();
+  for (const { view } of Object.values(ROUTES)) view.bind?.();
   liveLimits.bind();
+  run.protocols.onRepeat = (id) => guardedStart(() => repeatSession(id));
   run.onSubjectsChanged = (subjects) => historyView.setSubjects(subjects);
+  patientsView.onChanged = () => run.loadSubjects().catch(() => {});
   window.addEventListener("hashchange", route);
-  route();
   try {
-    await run.init();
+    await run.init(); // first API calls: a server with a token asks for it here
   } catch (err) {
     notify(`Could not load the configuration: ${err.message}`, { kind: "fault", sticky: true });
   }
   new Telemetry({ onState, onTiming: (t) => status.updateTiming(t), onConnection }).start();
-  await showViewer();
+  await route();
   document.documentElement.dataset.ready = "true";
+  performance.mark("orthosis-ready");
+  // After the page is ready: the plot library, then the 3D view (each loads on its own).
+  loadPlotly();
+  try {
+    const [health, st] = await Promise.all([get("/api/health"), get("/api/status")]);
+    viewer.init(health, st);
+  } catch {
+    viewer.init(null, null);
+  }
+}
+
+async function repeatSession(id) {
+  try {
+    const session = await post(`/api/sessions/${id}/repeat`);
+    notify(`Session ${session.id} started: the settings of session #${id} again.`, { session: session.id });
+    return session;
+  } catch (err) {
+    run.refused(err);
+    return null;
+  }
 }
 
 init();

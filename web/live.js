@@ -1,7 +1,8 @@
 // Live telemetry: WS /ws/telemetry with automatic reconnect, and the status displays.
 
 import { get } from "./api.js";
-import { $, fmt, fmtRad, isNum } from "./util.js";
+import { EXERCISE_NAMES } from "./run.js";
+import { $, flexionDeg, fmt, fmtAngle, fmtClock, fmtDeg, isNum } from "./util.js";
 
 const BACKOFF_MIN_MS = 250;
 const BACKOFF_MAX_MS = 5000;
@@ -109,12 +110,24 @@ export class Telemetry {
   }
 }
 
-/** Renders the header bar, the live status strip and the banners. */
+const RUNNING = new Set(["running", "stopping"]);
+const ENDED_BADLY = new Set(["faulted", "estopped"]);
+const STATE_WORDS = { idle: "idle", running: "running", stopping: "stopping", faulted: "stopped by a safety check", estopped: "E-STOPPED" };
+
+/**
+ * Renders the header bar, the live card (patient, exercise, time left, repetitions, the
+ * angle display) and the fault banner. The state is never shown as running while the page
+ * does not know it (connection lost); the fault banner belongs to its session and shows on
+ * the Run page and on that session's own page only.
+ */
 export class StatusView {
   constructor() {
     this.state = null;
     this.timing = null;
     this.pending = false;
+    this.connected = false;
+    this.session = null; // the session record of state.session_id (patient, exercise)
+    this.scope = { view: "run" };
   }
 
   update(state) {
@@ -125,6 +138,21 @@ export class StatusView {
 
   updateTiming(timing) {
     this.timing = timing;
+    this.schedule();
+  }
+
+  setConnected(connected) {
+    this.connected = connected;
+    this.schedule();
+  }
+
+  setSession(session) {
+    this.session = session;
+    this.schedule();
+  }
+
+  setScope(scope) {
+    this.scope = scope;
     this.schedule();
   }
 
@@ -141,26 +169,73 @@ export class StatusView {
     setTimeout(run, 250);
   }
 
+  /** The state to show: "unknown" while the page has no connection. */
+  shownState() {
+    if (!this.connected) return "unknown";
+    return this.state?.state || "—";
+  }
+
   render() {
     const s = this.state || {};
-    const state = s.state || "—";
-    const running = state === "running" || state === "stopping";
+    const state = this.shownState();
+    const running = RUNNING.has(state);
     const barState = $("#bar-state");
-    barState.textContent = `state: ${state}`;
+    barState.textContent = state === "unknown" ? "state: unknown (no connection)" : `state: ${STATE_WORDS[state] || state}`;
     barState.className = `pill state-${state}`;
-    $("#bar-elapsed").textContent = running && isNum(s.t_s) ? `t = ${s.t_s.toFixed(1)} s` : "t = —";
+    $("#bar-elapsed").textContent = running && isNum(s.t_s) ? fmtClock(s.t_s) : "—";
 
-    // Values of a session that has ended stay visible, dimmed.
+    // Values of a session that has ended (or that the page cannot see) stay visible, dimmed.
     $("#status-strip").classList.toggle("stale", !running);
-    $("#st-state").textContent = state;
-    $("#st-state").className = `state-${state}`;
-    $("#st-session").textContent = s.session_id ?? "—";
-    $("#st-elapsed").textContent = isNum(s.t_s) ? `${s.t_s.toFixed(2)} s` : "—";
-    $("#st-angle").textContent = isNum(s.q_rad) ? `${fmt(s.q_rad)} / ${fmt(s.q_des_rad)} rad` : "—";
-    $("#st-error").textContent = fmtRad(s.error_rad);
-    $("#st-rmse").textContent = fmtRad(s.rmse_rad);
-    $("#st-torque").textContent = isNum(s.tau_nm) ? `${s.tau_nm.toFixed(2)} N·m` : "—";
+    const st = $("#st-state");
+    st.textContent = state === "unknown" ? "unknown (no connection)" : STATE_WORDS[state] || state;
+    st.className = `state-${state}`;
+    $("#st-session").textContent = s.session_id ? `#${s.session_id}` : "—";
+    $("#st-elapsed").textContent = isNum(s.t_s) ? fmtClock(s.t_s) : "—";
+    $("#st-angle").textContent = isNum(s.q_rad) ? `${fmtAngle(s.q_rad)} / ${fmtAngle(s.q_des_rad)}` : "—";
+    $("#st-error").textContent = fmtDeg(s.error_rad);
+    $("#st-rmse").textContent = fmtDeg(s.rmse_rad);
+    $("#st-torque").textContent = isNum(s.tau_nm) ? `${s.tau_nm.toFixed(1)} N·m` : "—";
+    this.renderLiveHead(s, running);
+    this.renderBio(s);
+    this.renderGains(s);
+    this.renderTiming(s);
+    this.renderFault(s, state);
+  }
 
+  renderLiveHead(s, running) {
+    const session = this.session && this.session.id === s.session_id ? this.session : null;
+    const traj = session?.config?.trajectory || {};
+    const protocol = session?.config?.protocol?.name;
+    $("#live-patient").textContent = session?.subject_code || "—";
+    const name = EXERCISE_NAMES[traj.kind] || traj.kind || "—";
+    $("#live-exercise").textContent = protocol ? `${name} (${protocol})` : name;
+    const t = isNum(s.t_s) ? s.t_s : null;
+    const duration = traj.duration_s;
+    $("#live-remaining").textContent = running && t !== null && isNum(duration) ? fmtClock(Math.max(0, duration - t)) : "—";
+    let reps = "—";
+    if (traj.kind === "sine" && isNum(traj.period_s) && isNum(duration) && t !== null) {
+      const total = Math.floor(duration / traj.period_s + 1e-9);
+      reps = `${Math.min(total, Math.floor(Math.max(0, t) / traj.period_s))} of ${total}`;
+    } else if (traj.kind === "min_jerk" && t !== null) {
+      reps = `${t >= (traj.start_time_s || 0) + (traj.move_time_s || 0) ? 1 : 0} of 1`;
+    }
+    $("#live-reps").textContent = session ? reps : "—";
+  }
+
+  renderBio(s) {
+    $("#bio-angle").textContent = isNum(s.q_rad) ? `${flexionDeg(s.q_rad).toFixed(0)}°` : "—";
+    $("#bio-target").textContent = isNum(s.q_des_rad) ? `${flexionDeg(s.q_des_rad).toFixed(0)}°` : "—";
+    const safety = this.session?.config?.safety || {};
+    const lo = isNum(safety.rom_max_rad) ? flexionDeg(safety.rom_max_rad) : 0;
+    const hi = isNum(safety.rom_min_rad) ? flexionDeg(safety.rom_min_rad) : 120;
+    $("#bio-scale-min").textContent = `${lo.toFixed(0)}°`;
+    $("#bio-scale-max").textContent = `${hi.toFixed(0)}°`;
+    const at = (q) => `${Math.min(100, Math.max(0, ((flexionDeg(q) - lo) / (hi - lo || 1)) * 100)).toFixed(1)}%`;
+    $("#bio-knee-mark").style.left = isNum(s.q_rad) ? at(s.q_rad) : "0%";
+    $("#bio-target-mark").style.left = isNum(s.q_des_rad) ? at(s.q_des_rad) : "0%";
+  }
+
+  renderGains(s) {
     const held = new Set(s.gain_limits_active || []);
     const gains = $("#st-gains");
     gains.replaceChildren();
@@ -173,9 +248,12 @@ export class StatusView {
     }
     if (held.size) gains.title = `A gain limit currently holds: ${[...held].join(", ")}`;
     else gains.removeAttribute("title");
+  }
 
+  renderTiming(s) {
     const t = this.timing;
-    $("#st-timing").textContent = t
+    const box = $("#st-timing");
+    box.textContent = t
       ? `${t.missed_ticks ?? 0} missed ticks (worst streak ${t.worst_missed_streak ?? 0}), ` +
         `p99 lateness ${fmt(t.lateness_p99_us, 0)} µs, ${fmt(t.achieved_rate_hz, 0)} Hz` +
         `${t.realtime_priority === false ? ", no real-time priority" : ""}`
@@ -183,15 +261,19 @@ export class StatusView {
     const extra = [];
     if (s.dropped_samples > 0) extra.push(`${s.dropped_samples} samples not recorded`);
     if (s.recorder_ok === false) extra.push("RECORDER FAILED");
-    if (extra.length) $("#st-timing").textContent += ` — ${extra.join(", ")}`;
-    const bad = (t && (t.missed_ticks > 0 || t.worst_missed_streak > 1)) || extra.length;
-    $("#st-timing").classList.toggle("warn", Boolean(bad));
+    if (extra.length) box.textContent += ` — ${extra.join(", ")}`;
+    box.classList.toggle("warn", Boolean((t && (t.missed_ticks > 0 || t.worst_missed_streak > 1)) || extra.length));
+  }
 
+  /** The banner of a session that ended badly: on the Run page, and on that session's page. */
+  renderFault(s, state) {
     const fault = $("#fault-banner");
-    if (state === "faulted" || state === "estopped") {
+    const here = this.scope.view === "run" || (this.scope.view === "session" && Number(this.scope.id) === s.session_id);
+    if (ENDED_BADLY.has(state) && here) {
+      const what = state === "faulted" ? "stopped by a safety check" : "ended by E-STOP";
+      fault.textContent = `Session #${s.session_id ?? ""} ${what} — ${s.reason || "no reason given"}`;
+      fault.dataset.session = String(s.session_id ?? "");
       fault.hidden = false;
-      const what = state === "faulted" ? "FAULTED" : "E-STOPPED";
-      fault.textContent = `Session ${s.session_id ?? ""} ${what} — ${s.reason || "no reason given"}`;
     } else {
       fault.hidden = true;
     }

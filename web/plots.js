@@ -1,28 +1,59 @@
-// Plotly figures: trajectory preview and the session plots (with zoom-to-full-resolution).
-// plotly.js is loaded by index.html from /vendor/plotly.min.js (the installed plotly package).
+// Plotly figures: exercise preview, the session plots (with zoom-to-full-resolution) and
+// the progress plots. Angles are shown as knee flexion in degrees.
+//
+// plotly.js (4.8 MB, from the installed plotly package at /vendor/plotly.min.js) is loaded
+// after the page is ready (`loadPlotly`), never before: parsing it would hold up the page.
+
+import { RAD2DEG } from "./util.js";
 
 const CONFIG = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["select2d", "lasso2d"] };
 const FONT = { family: "system-ui, sans-serif", size: 12 };
+let loading = null;
 
 export function plotlyReady() {
   return typeof window.Plotly !== "undefined";
 }
+
+/** Load plotly.js once (a classic script tag); resolves true when it is there. */
+export function loadPlotly() {
+  if (plotlyReady()) return Promise.resolve(true);
+  if (!loading) {
+    loading = new Promise((resolve) => {
+      const tag = document.createElement("script");
+      tag.src = "/vendor/plotly.min.js";
+      tag.async = true;
+      tag.onload = () => resolve(plotlyReady());
+      tag.onerror = () => {
+        loading = null;
+        resolve(false);
+      };
+      document.head.append(tag);
+    });
+  }
+  return loading;
+}
+
+const flex = (values) => (values || []).map((v) => (v === null || v === undefined ? null : -v * RAD2DEG));
+const deg = (values) => (values || []).map((v) => (v === null || v === undefined ? null : v * RAD2DEG));
 
 function missing(node) {
   node.textContent = "Plot library not available (the server should serve /vendor/plotly.min.js).";
   node.classList.add("plot-missing");
 }
 
-/** The planned angle against the subject's range of motion. */
-export function drawPreview(node, res, romMin, romMax) {
-  if (!plotlyReady()) return missing(node);
+/** The planned knee flexion against the patient's range of motion. */
+export async function drawPreview(node, res, romMinRad, romMaxRad) {
+  if (!(await loadPlotly())) return missing(node);
   const t = res.t_s || [];
-  const q = res.q_des_rad || [];
+  const q = flex(res.q_des_rad);
+  // Flexion: the range of motion's minimum angle is its largest flexion.
+  const romMin = -romMaxRad * RAD2DEG;
+  const romMax = -romMinRad * RAD2DEG;
   const t1 = t.length ? t[t.length - 1] : 1;
   const band = (y0, y1) => ({ type: "rect", xref: "paper", x0: 0, x1: 1, y0, y1, fillcolor: "rgba(200,30,30,0.10)", line: { width: 0 }, layer: "below" });
   const line = (y) => ({ type: "line", xref: "paper", x0: 0, x1: 1, y0: y, y1: y, line: { color: "#b3261e", width: 1.5, dash: "dash" } });
-  const lo = Math.min(romMin, ...q) - 0.2;
-  const hi = Math.max(romMax, ...q) + 0.2;
+  const lo = Math.min(romMin, ...q) - 10;
+  const hi = Math.max(romMax, ...q) + 10;
   const shapes = [];
   if (Number.isFinite(romMin) && Number.isFinite(romMax)) {
     shapes.push(band(lo, romMin), band(romMax, hi), line(romMin), line(romMax));
@@ -34,21 +65,21 @@ export function drawPreview(node, res, romMin, romMax) {
     font: FONT,
     margin: { l: 55, r: 15, t: 10, b: 40 },
     xaxis: { title: { text: "time (s)" }, range: [0, t1] },
-    yaxis: { title: { text: "knee angle (rad)" }, range: [lo, hi], zeroline: false },
+    yaxis: { title: { text: "knee flexion (°)" }, range: [lo, hi], zeroline: false },
     shapes,
     showlegend: false,
     annotations: Number.isFinite(romMin) ? [
-      { xref: "paper", x: 1, y: romMax, yanchor: "bottom", xanchor: "right", text: `ROM max ${romMax.toFixed(2)}`, showarrow: false, font: { color: "#b3261e", size: 11 } },
-      { xref: "paper", x: 1, y: romMin, yanchor: "top", xanchor: "right", text: `ROM min ${romMin.toFixed(2)}`, showarrow: false, font: { color: "#b3261e", size: 11 } },
+      { xref: "paper", x: 1, y: romMax, yanchor: "bottom", xanchor: "right", text: `largest flexion ${romMax.toFixed(0)}°`, showarrow: false, font: { color: "#b3261e", size: 11 } },
+      { xref: "paper", x: 1, y: romMin, yanchor: "top", xanchor: "right", text: `extension limit ${romMin.toFixed(0)}°`, showarrow: false, font: { color: "#b3261e", size: 11 } },
     ] : [],
   };
   window.Plotly.react(node, data, layout, CONFIG);
 }
 
 const ROWS = [
-  { key: "angle", title: "angle (rad)" },
-  { key: "error", title: "error (rad)" },
-  { key: "torque", title: "torque (N·m)" },
+  { key: "angle", title: "flexion (°)" },
+  { key: "error", title: "error (°)" },
+  { key: "torque", title: "assistance (N·m)" },
   { key: "gains", title: "Kp" },
 ];
 
@@ -66,9 +97,9 @@ function traces(s, { label, dash, colors }) {
     line: { color, width: 1.4, dash }, legendgroup: label, ...extra,
   });
   return [
-    mk(s.q_des_rad || [], "desired", "y", colors.des),
-    mk(s.q_rad || [], "angle", "y", colors.q),
-    mk(errorOf(s), "error", "y2", colors.err),
+    mk(flex(s.q_des_rad), "target", "y", colors.des),
+    mk(flex(s.q_rad), "knee", "y", colors.q),
+    mk(deg(errorOf(s)), "error", "y2", colors.err),
     mk(s.tau_nm || [], "torque", "y3", colors.tau),
     mk(s.kp || [], "Kp", "y4", colors.kp),
     mk(s.ki || [], "Ki", "y5", colors.ki),
@@ -80,8 +111,8 @@ const MAIN = { des: "#7a7a7a", q: "#1f5fa8", err: "#b3261e", tau: "#2e7d32", kp:
 const OTHER = { des: "#9e9e9e", q: "#ff6f00", err: "#6d4c41", tau: "#c2185b", kp: "#283593", ki: "#9e9d24", kd: "#4e342e" };
 
 /** The session figure: 4 stacked panels sharing the time axis. */
-export function drawSession(node, main, compare, { mainId, compareId, range } = {}) {
-  if (!plotlyReady()) return missing(node);
+export async function drawSession(node, main, compare, { mainId, compareId, range } = {}) {
+  if (!(await loadPlotly())) return missing(node);
   const data = traces(main, { label: compare ? `#${mainId} ` : "", colors: MAIN });
   if (compare) data.push(...traces(compare, { label: `#${compareId} `, dash: "dash", colors: OTHER }));
   const gap = 0.04;
@@ -108,6 +139,21 @@ export function drawSession(node, main, compare, { mainId, compareId, range } = 
   return Promise.resolve(window.Plotly.react(node, data, layout, CONFIG)).finally(() => {
     node._drawing = false;
   });
+}
+
+/** Small plot of values over dates (progress): `series` = [{name, x (ISO dates), y}]. */
+export async function drawSeries(node, series, title) {
+  if (!(await loadPlotly())) return missing(node);
+  const data = series.map((s) => ({ x: s.x, y: s.y, name: s.name, type: "scatter", mode: "lines+markers", connectgaps: true }));
+  const layout = {
+    font: FONT,
+    title: { text: title, font: { size: 13 }, x: 0, xanchor: "left" },
+    margin: { l: 50, r: 10, t: 34, b: 40 },
+    xaxis: { type: "date" },
+    showlegend: series.length > 1,
+    legend: { orientation: "h", y: -0.25 },
+  };
+  return window.Plotly.react(node, data, layout, { ...CONFIG, displayModeBar: false });
 }
 
 /**

@@ -36,6 +36,31 @@ export function fmtRad(x, digits = 3) {
   return isNum(x) ? `${x.toFixed(digits)} rad (${(x * RAD2DEG).toFixed(1)}°)` : "—";
 }
 
+/** Knee flexion in degrees of the plant's angle (0 = full extension, -pi/2 rad = 90° flexion). */
+export function flexionDeg(qRad) {
+  return -qRad * RAD2DEG;
+}
+
+/** "46° flexion", "3° hyperextension", "0° (full extension)". */
+export function fmtAngle(qRad) {
+  if (!isNum(qRad)) return "—";
+  const deg = flexionDeg(qRad);
+  if (Math.abs(deg) < 0.5) return "0° (full extension)";
+  return deg > 0 ? `${deg.toFixed(0)}° flexion` : `${(-deg).toFixed(0)}° hyperextension`;
+}
+
+/** An angle difference (error, range) in degrees. */
+export function fmtDeg(rad, digits = 1) {
+  return isNum(rad) ? `${(rad * RAD2DEG).toFixed(digits)}°` : "—";
+}
+
+/** "1:05" (minutes:seconds). */
+export function fmtClock(s) {
+  if (!isNum(s)) return "—";
+  const total = Math.max(0, Math.round(s));
+  return `${Math.floor(total / 60)}:${String(total % 60).padStart(2, "0")}`;
+}
+
 export function fmtDuration(s) {
   if (!isNum(s)) return "—";
   if (s < 60) return `${s.toFixed(1)} s`;
@@ -125,14 +150,15 @@ let idCounter = 0;
  * `path` is the dotted request path (e.g. "trajectory.amplitude_rad") used to map
  * the server's 422 `loc` back to this input.
  */
-export function field(path, label, value, { type, step = "any", hint, testid } = {}) {
+export function field(path, label, value, { type, step = "any", hint, testid, unit } = {}) {
   const id = `f-${path.replace(/[^a-z0-9]+/gi, "-")}-${++idCounter}`;
   const kind = type || (typeof value === "boolean" ? "checkbox" : typeof value === "number" || value === null ? "number" : "text");
   const input = el("input", { id, type: kind, "data-path": path, "data-testid": testid || `in-${path}` });
+  if (unit) input.dataset.unit = unit;
   if (kind === "number") {
     input.step = step;
     input.inputMode = "decimal";
-    if (isNum(value)) input.value = String(value);
+    if (isNum(value)) setInput(input, value);
   } else if (kind === "checkbox") {
     input.checked = Boolean(value);
   } else if (value !== undefined && value !== null) {
@@ -150,18 +176,34 @@ export function field(path, label, value, { type, step = "any", hint, testid } =
   return wrap;
 }
 
-/** Read an input created by `field`: number, boolean, string, or undefined when empty. */
+// Inputs shown in clinical units (data-unit) hold SI values in the requests:
+// "flexion": a knee angle typed as degrees of flexion; "deg": an angle difference in degrees.
+const TO_SI = { flexion: (v) => -v / RAD2DEG, deg: (v) => v / RAD2DEG };
+const FROM_SI = { flexion: (v) => flexionDeg(v), deg: (v) => v * RAD2DEG };
+
+/** Read an input created by `field`: number (SI), boolean, string, or undefined when empty. */
 export function readInput(input) {
   if (input.type === "checkbox") return input.checked;
   if (input.type === "number") {
-    if (input.value.trim() === "") return undefined;
+    if (input.value.trim() === "" && !input.validity.badInput) return undefined;
     const v = Number(input.value);
-    return Number.isFinite(v) ? v : NaN;
+    if (!Number.isFinite(v) || input.validity.badInput) return NaN;
+    const convert = TO_SI[input.dataset.unit];
+    return convert ? convert(v) : v;
   }
   return input.value;
 }
 
+/** Show an SI value in an input (converted to its clinical unit, if it has one). */
 export function setInput(input, value) {
-  if (input.type === "checkbox") input.checked = Boolean(value);
-  else input.value = value === null || value === undefined ? "" : String(value);
+  if (input.type === "checkbox") {
+    input.checked = Boolean(value);
+    return;
+  }
+  const convert = FROM_SI[input.dataset.unit];
+  if (convert && isNum(value)) {
+    input.value = String(Number(convert(value).toFixed(1)));
+    return;
+  }
+  input.value = value === null || value === undefined ? "" : String(value);
 }

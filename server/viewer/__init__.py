@@ -34,9 +34,9 @@ log = logging.getLogger("orthosis.viewer")
 
 LiveState = Mapping[str, Any]
 
-CAMERA_POSITION_M = (1.55, -1.75, 0.95)
+CAMERA_POSITION_M = (1.0, -1.15, 0.72)
 """Where the view looks from: in front of the knee, to the side, above the seat."""
-CAMERA_LOOK_AT_M = (0.3, 0.0, 0.3)
+CAMERA_LOOK_AT_M = (0.3, 0.0, 0.28)
 """The point it looks at: between the thigh and the foot, so the whole leg is in view."""
 
 

@@ -113,51 +113,86 @@ class App:
         return r.json()
 
 
-@contextlib.contextmanager
-def run_app(tmp: Path, *extra: str) -> Iterator[App]:
-    """``orthosis serve`` on free loopback ports with a fresh database in ``tmp``."""
-    port, viser_port = _free_port(), _free_port()
-    log_path = tmp / "server.log"
-    log = log_path.open("wb")
-    cmd = [
-        _orthosis(),
-        "serve",
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(port),
-        "--db",
-        str(tmp / "o.sqlite3"),
-        "--viser-port",
-        str(viser_port),
-        *extra,
-    ]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    base = f"http://127.0.0.1:{port}"
-    http = httpx.Client(base_url=base, timeout=10.0)
-    try:
+class ServerProcess:
+    """``orthosis serve`` on fixed loopback ports and database, which a test may kill and start again.
+
+    Args:
+        tmp: Folder of the database and the server's log.
+        extra: More ``orthosis serve`` options.
+    """
+
+    def __init__(self, tmp: Path, *extra: str) -> None:
+        self.tmp = tmp
+        self.extra = extra
+        self.port, self.viser_port, self.estop_port = _free_port(), _free_port(), _free_port()
+        self.log_path = tmp / "server.log"
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.http = httpx.Client(base_url=f"http://127.0.0.1:{self.port}", timeout=10.0)
+
+    def start(self) -> App:
+        """Start the server and wait until it answers ``/api/health``."""
+        cmd = [
+            _orthosis(),
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(self.port),
+            "--db",
+            str(self.tmp / "o.sqlite3"),
+            "--viser-port",
+            str(self.viser_port),
+            "--estop-port",
+            str(self.estop_port),
+            *self.extra,
+        ]
+        with self.log_path.open("ab") as log:
+            proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.proc = proc
         deadline = time.monotonic() + 60.0
         while True:
             if proc.poll() is not None:
-                raise RuntimeError(f"orthosis serve exited with {proc.returncode}:\n{log_path.read_text()}")
+                raise RuntimeError(f"orthosis serve exited with {proc.returncode}:\n{self.log_path.read_text()}")
             with contextlib.suppress(httpx.HTTPError):
-                if http.get("/api/health").status_code == 200:
+                if self.http.get("/api/health").status_code == 200:
                     break
             if time.monotonic() > deadline:
-                raise RuntimeError(f"orthosis serve did not answer /api/health:\n{log_path.read_text()}")
+                raise RuntimeError(f"orthosis serve did not answer /api/health:\n{self.log_path.read_text()}")
             time.sleep(0.1)
-        token = extra[extra.index("--token") + 1] if "--token" in extra else None
-        yield App(base_url=base, http=http, log_path=log_path, token=token)
-    finally:
-        http.close()
-        if proc.poll() is None:
+        token = self.extra[self.extra.index("--token") + 1] if "--token" in self.extra else None
+        return App(base_url=str(self.http.base_url).rstrip("/"), http=self.http, log_path=self.log_path, token=token)
+
+    def kill(self) -> None:
+        """End the server at once (SIGKILL to its process group: no clean shutdown)."""
+        if self.proc is not None and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(timeout=10)
+
+    def stop(self) -> None:
+        """End the server cleanly (SIGTERM), or kill it when it does not end in 10 s."""
+        proc = self.proc
+        if proc is not None and proc.poll() is None:
             os.killpg(proc.pid, signal.SIGTERM)
             try:
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(timeout=5)
-        log.close()
+
+    def close(self) -> None:
+        """Stop the server and close the client."""
+        self.stop()
+        self.http.close()
+
+
+@contextlib.contextmanager
+def run_app(tmp: Path, *extra: str) -> Iterator[App]:
+    """``orthosis serve`` on free loopback ports with a fresh database in ``tmp``."""
+    server = ServerProcess(tmp, *extra)
+    try:
+        yield server.start()
+    finally:
+        server.close()
 
 
 @pytest.fixture(scope="session")
@@ -172,6 +207,20 @@ def token_app(tmp_path: Path) -> Iterator[App]:
     """A second app that requires a token (and runs without the 3D view)."""
     with run_app(tmp_path, "--token", "bedside-" + os.urandom(6).hex(), "--no-viewer") as running:
         yield running
+
+
+@pytest.fixture(autouse=True)
+def no_session_left_running(request: pytest.FixtureRequest) -> Iterator[None]:
+    """After a test on the shared app, stop a session it left running (a failed test must not fail the next)."""
+    yield
+    if "app" not in request.fixturenames:
+        return
+    shared: App = request.getfixturevalue("app")
+    with contextlib.suppress(httpx.HTTPError):
+        status = shared.http.get("/api/status").json()
+        if status["state"] == "running" and status["session_id"]:
+            shared.http.post(f"/api/sessions/{status['session_id']}/stop")
+        shared.wait_idle(30.0)
 
 
 @pytest.fixture(scope="session")

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from control_core.safety import SafetyLimits, SafetySupervisor
+from control_core.safety import SafetyLimits, SafetySupervisor, exceeding
 from control_core.validation import ParameterError
 
 LIMITS = SafetyLimits(rom_min_rad=-1.5, rom_max_rad=0.0, rom_margin_rad=0.05)
@@ -27,6 +27,13 @@ def check(sup: SafetySupervisor, **changes: float | bool | int) -> str | None:
     }
     values.update(changes)
     return sup.check(**values)  # type: ignore[arg-type]
+
+
+def test_a_value_just_above_its_limit_never_reads_as_equal() -> None:
+    assert exceeding(0.80004, 0.8, 3) == "0.80004"
+    assert exceeding(-0.80004, 0.8, 3) == "-0.80004"
+    assert exceeding(0.85, 0.8, 3) == "0.850"
+    assert exceeding(8.001, 8.0, 2) == "8.001"
 
 
 def test_a_quiet_tick_passes() -> None:

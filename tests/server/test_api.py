@@ -122,8 +122,8 @@ def test_full_flow(srv: ServerThread, client: httpx.Client, subject_id: int, tmp
     assert len(window["t_s"]) == 101 and window["decimated"] is False
     csv = client.get(f"/api/sessions/{sid}/export.csv")
     assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
-    lines = csv.text.strip().splitlines()
-    assert lines[0].startswith("tick,t_s,q_des_rad,q_rad")
+    lines = [line for line in csv.text.strip().splitlines() if not line.startswith("#")]  # metadata first
+    assert lines[0].startswith("tick,t_s,q_des_rad,q_rad") and lines[0].endswith(",error_rad")
     assert len(lines) - 1 == info["summary"]["n_samples"]
 
 

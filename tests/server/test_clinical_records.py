@@ -71,7 +71,8 @@ def test_a_protocol_runs_and_editing_it_never_changes_the_session(
     assert shared.status_code == 201 and shared.json()["subject_id"] is None
     names = [p["name"] for p in client.get("/api/protocols", params={"subject_id": patient["id"]}).json()]
     assert names == ["Shared hold", "Swing 2 s"]
-    bad = client.post("/api/protocols", json={"name": "x", "settings": {"trajectory": {"kind": "sine", "period_s": -1}}})
+    too_fast = {"trajectory": {"kind": "sine", "period_s": -1}}
+    bad = client.post("/api/protocols", json={"name": "x", "settings": too_fast})
     assert bad.status_code == 422 and bad.json()["detail"][0]["loc"][-1] == "period_s"
     assert client.post("/api/protocols", json={"name": "x", "subject_id": 99999}).status_code == 404
 
@@ -152,8 +153,16 @@ def test_the_session_report_reads_back(client: httpx.Client, patient: dict[str, 
     assert r.status_code == 200 and r.headers["content-type"] == "application/pdf"
     assert len(pypdf.PdfReader(io.BytesIO(r.content)).pages) == 1
     text, image = pdf_text_and_png(r.content)
-    for expected in ("P-R01", "Swing 2 s", "Completed", "Range of motion reached", "Tolerated well.", "Borg CR10",
-                     "Session started", "Signature"):
+    for expected in (
+        "P-R01",
+        "Swing 2 s",
+        "Completed",
+        "Range of motion reached",
+        "Tolerated well.",
+        "Borg CR10",
+        "Session started",
+        "Signature",
+    ):
         assert expected in text, (expected, text)
     assert image.shape[0] > 800 and image.shape[1] > 500
     assert (image[..., :3] < 128).mean() > 0.005  # something is drawn (text, plots)

@@ -1,0 +1,84 @@
+"""Helpers shared by the browser tests: opening the Run page, its fields, waiting on states."""
+
+from __future__ import annotations
+
+import uuid
+
+from playwright.sync_api import Locator, Page, expect
+
+from tests.support.runtime import MACHINE_STALL_STREAK
+
+
+def code() -> str:
+    """A fresh pseudonymous patient code."""
+    return f"T{uuid.uuid4().hex[:6]}"
+
+
+def without_3d_view(page: Page) -> None:
+    """Open the page with its "show 3D view" switch off (kept in localStorage).
+
+    For tests that do not look at the live view: on a 2-CPU runner viser's
+    software-rendered WebGL costs seconds per screenshot and competes with the control
+    loop. The tests of the 3D view keep the real viser client.
+    """
+    page.add_init_script("localStorage.setItem('orthosis_3d_view', 'off')")
+
+
+def with_3d_view(page: Page) -> None:
+    """Open the page with its "show 3D view" switch on, whatever the default."""
+    page.add_init_script("localStorage.setItem('orthosis_3d_view', 'on')")
+
+
+def open_run(page: Page, subject: dict | None = None) -> None:
+    """The Run page, ready and live; ``subject`` chosen when given."""
+    page.goto("/#/run")
+    page.wait_for_selector("html[data-ready]")
+    expect(page.get_by_test_id("conn")).to_have_text("live")
+    if subject is not None:
+        page.select_option("#subject-select", str(subject["id"]))
+
+
+def open_advanced(page: Page) -> None:
+    """Open the "Advanced" part of the Run form (laws, gains, limits), if closed."""
+    details = page.locator("#advanced")
+    if details.count() and details.get_attribute("open") is None:
+        details.locator("summary").first.click()
+
+
+def traj_input(page: Page, name: str) -> Locator:
+    """The input of a trajectory parameter (``name`` as in the API, e.g. ``duration_s``)."""
+    return page.locator(f'#traj-fields input[data-path="trajectory.{name}"]')
+
+
+def tolerate_machine_stalls(page: Page) -> None:
+    """Enter the missed-deadline tolerance in the page's own safety-limit field."""
+    # Opened from a script: a precondition of the test, not what it looks at.
+    page.locator("#advanced").evaluate("d => { d.open = true; }")
+    page.locator("#safety-details").evaluate("d => { d.open = true; }")
+    page.locator('[data-path="safety.max_missed_streak"]').fill(str(MACHINE_STALL_STREAK))
+
+
+def wait_running(page: Page) -> int:
+    """Wait until the live card shows a running session; its id."""
+    expect(page.get_by_test_id("st-state")).to_have_text("running", timeout=10_000)
+    return int(page.get_by_test_id("st-session").inner_text().lstrip("#"))
+
+
+def estop_not_covered(page: Page) -> list[str]:
+    """Points of the E-STOP button where another element is on top (empty: never covered)."""
+    return page.evaluate(
+        """() => {
+          const b = document.getElementById('btn-estop').getBoundingClientRect();
+          const pts = [];
+          for (const fx of [0.05, 0.5, 0.95]) for (const fy of [0.05, 0.5, 0.95]) {
+            pts.push([b.left + fx * b.width, b.top + fy * b.height]);
+          }
+          const bad = [];
+          for (const [x, y] of pts) {
+            const top = document.elementFromPoint(x, y);
+            const what = top ? top.outerHTML.slice(0, 80) : 'nothing';
+            if (!top || !top.closest('#btn-estop')) bad.push(`${x.toFixed(0)},${y.toFixed(0)}: ${what}`);
+          }
+          return bad;
+        }"""
+    )

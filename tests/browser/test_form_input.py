@@ -1,0 +1,109 @@
+"""The Run form: nothing typed is lost or silently replaced, and what does not apply is not shown."""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import pytest
+from playwright.sync_api import Page, expect
+
+from tests.browser.helpers import code, open_advanced, open_run, traj_input, without_3d_view
+
+if TYPE_CHECKING:
+    from tests.browser.conftest import App, ConsoleLog
+
+pytestmark = pytest.mark.browser
+
+
+def test_an_emptied_number_is_refused_not_replaced_by_the_preset(page: Page, app: App) -> None:
+    without_3d_view(page)
+    subject = app.create_subject(code())
+    app.wait_idle()
+    open_run(page, subject)
+    open_advanced(page)
+    before = app.session_total()
+    kp = page.locator('[data-path="controller.kp"]')
+    kp.fill("")
+    page.get_by_test_id("start-form").click()
+    expect(page.locator('[data-error-for="controller.kp"]')).to_contain_text("enter a value")
+    expect(kp).to_have_attribute("aria-invalid", "true")
+    time.sleep(0.3)
+    assert app.session_total() == before
+    # The same for an exercise parameter.
+    kp.fill("300")
+    traj_input(page, "duration_s").fill("")
+    page.get_by_test_id("start-form").click()
+    expect(page.locator('[data-error-for="trajectory.duration_s"]')).to_contain_text("enter a value")
+    assert app.session_total() == before
+
+
+def test_fields_of_another_law_are_hidden_and_not_sent(page: Page, app: App) -> None:
+    without_3d_view(page)
+    open_run(page)
+    open_advanced(page)
+    page.select_option("#ctl-kind", "pid")
+    for path in (
+        "controller.h_s",
+        "controller.force_limit_nm",
+        "controller.adaptation.kp",
+        "controller.gain_limits.kp_max",
+    ):
+        expect(page.locator(f'[data-path="{path}"]')).to_be_hidden()
+    page.select_option("#ctl-kind", "psmc")
+    expect(page.locator('[data-path="controller.h_s"]')).to_be_visible()
+    expect(page.locator('[data-path="controller.adaptation.kp"]')).to_be_hidden()
+    page.select_option("#ctl-kind", "apsmc")
+    expect(page.locator('[data-path="controller.gain_limits.kp_max"]')).to_be_visible()
+
+
+def test_a_gain_limit_beyond_its_range_is_refused_at_its_field(page: Page, app: App, console: ConsoleLog) -> None:
+    console.allow(r"status of 422")
+    without_3d_view(page)
+    subject = app.create_subject(code())
+    app.wait_idle()
+    open_run(page, subject)
+    open_advanced(page)
+    before = app.session_total()
+    kp_max = page.locator('[data-path="controller.gain_limits.kp_max"]')
+    kp_max.fill("1e12")
+    page.get_by_test_id("start-form").click()
+    expect(page.locator('[data-error-for="controller.gain_limits.kp_max"]')).to_contain_text("100000")
+    expect(kp_max).to_have_attribute("aria-invalid", "true")
+    time.sleep(0.3)
+    assert app.session_total() == before
+
+
+def test_selects_show_their_whole_text(page: Page, app: App) -> None:
+    without_3d_view(page)
+    open_run(page)
+    open_advanced(page)
+    for width, height in ((1440, 900), (1024, 768)):
+        page.set_viewport_size({"width": width, "height": height})
+        cut = page.evaluate(
+            """() => {
+              const canvas = document.createElement('canvas').getContext('2d');
+              const out = [];
+              for (const sel of document.querySelectorAll('#run-form select')) {
+                if (!sel.offsetParent) continue;
+                const style = getComputedStyle(sel);
+                canvas.font = `${style.fontWeight} ${style.fontSize} ${style.fontFamily}`;
+                const text = sel.options[sel.selectedIndex]?.text || '';
+                const room = sel.clientWidth - parseFloat(style.paddingLeft) - parseFloat(style.paddingRight) - 16;
+                if (canvas.measureText(text).width > room) out.push(`${sel.id}: ${text}`);
+              }
+              return out;
+            }"""
+        )
+        assert cut == [], f"{width}x{height}: {cut}"
+
+
+def test_the_patient_select_starts_on_a_patient(page: Page, app: App) -> None:
+    without_3d_view(page)
+    app.create_subject(code())
+    app.create_subject(code())
+    open_run(page)
+    chooser = page.get_by_test_id("subject-select")
+    expect(chooser).not_to_have_value("")
+    chosen = chooser.input_value()
+    assert any(str(s["id"]) == chosen for s in app.http.get("/api/subjects").json())

@@ -1,0 +1,119 @@
+"""The embedded 3D view: it cannot stall the page or E-STOP, it is framed on the leg, its panel folded away.
+
+The view's own timing under load is measured by ``benchmarks/page_responsiveness.py``;
+these tests check the behaviour: the page's main thread runs while the view's is busy.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pytest
+from matplotlib import image as mpimg
+from playwright.sync_api import Frame, Page, expect
+
+from tests.browser.helpers import code, open_run, wait_running, with_3d_view
+from tests.support.runtime import STALL_TOLERANT_SAFETY
+
+if TYPE_CHECKING:
+    from tests.browser.conftest import App
+
+pytestmark = pytest.mark.browser
+
+BUSY_MS = 4000
+
+
+def viser_frame(page: Page) -> Frame:
+    page.wait_for_selector("#viser-frame[data-loaded]", state="attached", timeout=30_000)
+    deadline = time.monotonic() + 20
+    while True:
+        frames = [f for f in page.frames if re.search(r"/viser/", f.url)]
+        if frames:
+            frame = frames[0]
+            frame.wait_for_selector("canvas", timeout=20_000)
+            return frame
+        assert time.monotonic() < deadline, [f.url for f in page.frames]
+        time.sleep(0.1)
+
+
+def test_a_busy_3d_view_does_not_hold_up_the_page_or_estop(page: Page, app: App) -> None:
+    with_3d_view(page)
+    subject = app.create_subject(code())
+    open_run(page, subject)
+    frame = viser_frame(page)
+    app.wait_idle()
+    body = {
+        "subject_id": subject["id"],
+        "trajectory": {"kind": "hold", "duration_s": 30},
+        "safety": STALL_TOLERANT_SAFETY,
+    }
+    r = app.http.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    wait_running(page)
+    # The view's script runs a long task (as loading or rendering in software does).
+    frame.evaluate(
+        f"""() => {{ setTimeout(() => {{
+              const t = Date.now(); while (Date.now() - t < {BUSY_MS}) {{}}
+              window.__busyEnd = Date.now();
+            }}, 50); }}"""
+    )
+    page.wait_for_timeout(300)
+    # The page answers and E-STOP goes out while the view is still busy.
+    page_now = page.evaluate("() => Date.now()")
+    page.get_by_test_id("estop").click()
+    app_state = app.wait_idle(5.0)
+    answered_at = page.evaluate("() => Date.now()")
+    busy_end = frame.evaluate("() => window.__busyEnd")
+    assert page_now < busy_end - 1000, (page_now, busy_end)
+    assert answered_at < busy_end, (answered_at, busy_end)
+    assert app_state["state"] == "estopped"
+    assert app.session(sid)["status"] == "estopped"
+
+
+def test_escape_in_the_3d_view_is_estop(page: Page, app: App) -> None:
+    with_3d_view(page)
+    subject = app.create_subject(code())
+    open_run(page, subject)
+    viser_frame(page)
+    app.wait_idle()
+    body = {
+        "subject_id": subject["id"],
+        "trajectory": {"kind": "hold", "duration_s": 30},
+        "safety": STALL_TOLERANT_SAFETY,
+    }
+    r = app.http.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    wait_running(page)
+    page.locator("#viser-frame").click(position={"x": 60, "y": 200})
+    page.keyboard.press("Escape")
+    expect(page.get_by_test_id("fault-banner")).to_contain_text(re.compile("e-stop", re.I))
+    assert app.wait_idle(5.0)["state"] == "estopped"
+    assert app.session(sid)["reason"] == "e-stop (operator, e-stop port)"
+
+
+def test_the_view_is_framed_on_the_leg_with_its_panel_folded(page: Page, app: App, screenshots: Path) -> None:
+    with_3d_view(page)
+    open_run(page)
+    frame = viser_frame(page)
+    page.wait_for_timeout(1500)
+    # viser's own panel (its status line) and its software-rendering notice are not over the scene.
+    expect(frame.get_by_text("view only: sessions are run from the dashboard")).to_be_hidden()
+    expect(frame.get_by_text("Software WebGL rendering detected")).to_be_hidden()
+    shot = page.locator("#viser-frame").screenshot(path=str(screenshots / "23-3d-view.png"))
+    pixels = mpimg.imread(io.BytesIO(shot))[:, :, :3]
+    # Skin, shaded: warm and light (red above green above blue), unlike the grid, the seat and the cuffs.
+    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
+    skin = (r > 0.55) & (r - g > 0.08) & (g - b > 0.05) & (r - b > 0.18)
+    rows, cols = np.nonzero(skin)
+    assert len(rows) > 300, "the leg is not in view"
+    height, width = skin.shape
+    # The whole leg (thigh, shank, foot) inside the frame, not cut at an edge.
+    assert rows.min() > 2 and rows.max() < height - 3, (rows.min(), rows.max(), height)
+    assert cols.min() > 2 and cols.max() < width - 3, (cols.min(), cols.max(), width)

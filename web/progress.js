@@ -1,0 +1,103 @@
+// A patient's progress across sessions (#/progress/ID): range of motion reached, tracking
+// error, assistance torque and the gains at the end of each session, plotted over dates,
+// and the measures other parts add (`extra_series`: the pendulum test's passive dynamics),
+// each in its own plot under "Passive dynamics". The progress report (PDF) covers the
+// chosen date range.
+
+import { get, query } from "./api.js";
+import { drawSeries } from "./plots.js";
+import { EXERCISE_NAMES } from "./run.js";
+import { $, el, fmtDate, isNum } from "./util.js";
+
+const PANELS = [
+  { title: "Range of motion reached (°)", keys: ["rom_deg"] },
+  { title: "Tracking error, RMSE (°)", keys: ["rmse_deg"] },
+  { title: "Assistance torque (N·m)", keys: ["peak_torque_nm", "mean_torque_nm"] },
+  { title: "Gains at the end of each session", keys: ["final_kp", "final_ki", "final_kd"] },
+];
+const ENDINGS = { completed: "Completed", stopped: "Stopped", estopped: "E-STOP", faulted: "Safety stop", aborted: "Aborted" };
+
+export class ProgressView {
+  constructor({ notify }) {
+    this.notify = notify;
+    this.id = null;
+  }
+
+  bind() {
+    $("#progress-range").addEventListener("submit", (ev) => {
+      ev.preventDefault();
+      if (this.id !== null) this.show(this.id);
+    });
+  }
+
+  range() {
+    const since = $("#progress-since").value;
+    const until = $("#progress-until").value;
+    // `until` is exclusive on the server: include the whole last day.
+    const next = until ? new Date(new Date(`${until}T00:00:00`).getTime() + 86_400_000) : null;
+    return { since: since ? `${since}T00:00:00` : "", until: next ? `${next.toISOString().slice(0, 10)}T00:00:00` : "" };
+  }
+
+  async show(id) {
+    if (Number(id) !== this.id) {
+      $("#progress-since").value = "";
+      $("#progress-until").value = "";
+    }
+    this.id = Number(id);
+    const range = this.range();
+    const data = await get(`/api/subjects/${this.id}/progress${query(range)}`);
+    if (Number(id) !== this.id) return;
+    const s = data.subject;
+    $("#progress-h").textContent = `Progress of ${s.code}`;
+    $("#progress-patient").textContent = [s.affected_side && `${s.affected_side} side`, s.diagnosis].filter(Boolean).join(" · ");
+    $("#progress-pdf").href = `/api/subjects/${this.id}/progress.pdf${query(range)}`;
+    $("#progress-pdf").setAttribute("download", `progress-${s.code}.pdf`);
+    const labels = Object.fromEntries(data.series.map((x) => [x.key, `${x.label} (${x.unit})`]));
+    const points = data.points;
+    $("#progress-empty").hidden = points.length > 0;
+    const plots = $("#progress-plots");
+    plots.replaceChildren();
+    for (const panel of PANELS) {
+      const node = el("div", { class: "plot", "data-testid": `progress-${panel.keys[0]}` });
+      plots.append(node);
+      const series = panel.keys.map((key) => ({ name: labels[key] || key, x: points.map((p) => p.started_at), y: points.map((p) => p[key]) }));
+      drawSeries(node, series, panel.title);
+    }
+    this.renderExtra(data.extra_series || []);
+    this.renderTable(points);
+  }
+
+  /** Measures added by other parts (the pendulum test): one plot each. */
+  renderExtra(extra) {
+    const box = $("#progress-extra-plots");
+    box.replaceChildren();
+    $("#progress-extra-empty").hidden = extra.length > 0;
+    for (const s of extra) {
+      const node = el("div", { class: "plot", "data-testid": `progress-extra-${s.key}` });
+      box.append(node);
+      drawSeries(node, [{ name: s.label, x: s.points.map((p) => p.started_at), y: s.points.map((p) => p.value) }], `${s.label} (${s.unit})`);
+    }
+  }
+
+  renderTable(points) {
+    const body = $("#progress-table tbody");
+    body.replaceChildren();
+    if (!points.length) body.append(el("tr", {}, el("td", { colspan: 8, class: "empty", text: "No session in this range." })));
+    for (const p of [...points].reverse()) {
+      body.append(
+        el(
+          "tr",
+          { "data-session": p.session_id },
+          el("td", {}, el("a", { href: `#/session/${p.session_id}`, text: `#${p.session_id}` })),
+          el("td", { text: fmtDate(p.started_at).slice(0, 16) }),
+          el("td", { text: p.protocol || EXERCISE_NAMES[p.trajectory_kind] || p.trajectory_kind || "—" }),
+          el("td", { text: ENDINGS[p.status] || p.status }),
+          el("td", { text: isNum(p.rom_deg) ? `${p.rom_deg.toFixed(0)}°` : "—" }),
+          el("td", { text: isNum(p.rmse_deg) ? `${p.rmse_deg.toFixed(1)}°` : "—" }),
+          el("td", { text: p.borg_cr10 ?? "—" }),
+          el("td", { text: p.pain_nrs ?? "—" }),
+        ),
+      );
+    }
+  }
+}
