@@ -9,12 +9,14 @@ from pydantic import ValidationError
 
 from server.convert import session_out
 from server.deps import ServiceDep, StoreDep
-from server.errors import ConflictError
+from server.errors import ConflictError, field_error
 from server.responses import WRITE, answers
 from server.safe_errors import require_room_to_record, require_writable
 from server.schemas.common import MAX_ID
 from server.schemas.records import ProtocolCreate, ProtocolOut, ProtocolPatch, ProtocolStart
 from server.schemas.sessions import SessionOut, SessionStart
+from sessions.errors import NotFoundError
+from sessions.store import Store
 
 router = APIRouter(prefix="/api/protocols", tags=["protocols"])
 
@@ -28,15 +30,26 @@ def _settings(body: ProtocolCreate | ProtocolPatch) -> dict[str, Any]:
     return body.settings.model_dump(mode="json", exclude_unset=True)
 
 
+def _require_subject(store: Store, subject_id: int | None) -> None:
+    """A 422 at ``subject_id`` when it names no patient (the protocol itself is there)."""
+    if subject_id is None:
+        return
+    try:
+        store.queries.get_subject(subject_id)
+    except NotFoundError:
+        raise field_error(("body", "subject_id"), f"no patient with id {subject_id}", subject_id) from None
+
+
 @router.post(
     "",
     status_code=status.HTTP_201_CREATED,
     response_model=ProtocolOut,
-    responses=answers(*WRITE, 404, 503, 507),
+    responses=answers(*WRITE, 503, 507),
     dependencies=WRITES,
 )
 def create_protocol(body: ProtocolCreate, store: StoreDep) -> dict[str, Any]:
-    """Save a protocol (404 when ``subject_id`` does not exist)."""
+    """Save a protocol (422 at ``subject_id`` when it names no patient)."""
+    _require_subject(store, body.subject_id)
     record = store.create_protocol(body.name, _settings(body), subject_id=body.subject_id, description=body.description)
     return record.to_dict()
 
@@ -63,6 +76,7 @@ def get_protocol(protocol_id: ProtocolId, store: StoreDep) -> dict[str, Any]:
 def patch_protocol(protocol_id: ProtocolId, body: ProtocolPatch, store: StoreDep) -> dict[str, Any]:
     """Change some fields (``subject_id: null`` makes it shared). Recorded sessions keep what they ran."""
     given = body.model_fields_set
+    _require_subject(store, body.subject_id if "subject_id" in given else None)
     changes: dict[str, Any] = {name: getattr(body, name) for name in ("name", "description") if name in given}
     if "subject_id" in given:
         changes["subject_id"] = body.subject_id

@@ -74,7 +74,8 @@ def test_a_protocol_runs_and_editing_it_never_changes_the_session(
     too_fast = {"trajectory": {"kind": "sine", "period_s": -1}}
     bad = client.post("/api/protocols", json={"name": "x", "settings": too_fast})
     assert bad.status_code == 422 and bad.json()["detail"][0]["loc"][-1] == "period_s"
-    assert client.post("/api/protocols", json={"name": "x", "subject_id": 99999}).status_code == 404
+    unknown = client.post("/api/protocols", json={"name": "x", "subject_id": 99999})
+    assert unknown.status_code == 422 and unknown.json()["detail"][0]["loc"] == ["body", "subject_id"]
 
     wait_idle(client)
     r = client.post(f"/api/protocols/{protocol['id']}/start", json={"subject_id": patient["id"]})
@@ -90,6 +91,9 @@ def test_a_protocol_runs_and_editing_it_never_changes_the_session(
     again = client.get(f"/api/sessions/{session['id']}").json()
     assert again["config"]["trajectory"]["amplitude_rad"] == 0.5
     assert again["config"]["protocol"]["name"] == "Swing 2 s"
+    moved = client.patch(f"/api/protocols/{protocol['id']}", json={"name": "Lost", "subject_id": 99999})
+    assert moved.status_code == 422 and moved.json()["detail"][0]["loc"] == ["body", "subject_id"]
+    assert client.get(f"/api/protocols/{protocol['id']}").json()["name"] == "Swing small"
     # Repeat: the same request again, for the same patient.
     r = client.post(f"/api/sessions/{session['id']}/repeat")
     assert r.status_code == 201, r.text
