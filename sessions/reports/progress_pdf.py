@@ -64,7 +64,7 @@ def progress_figure(answer: dict[str, Any], *, since: str | None = None, until: 
         ax.set_title(title, fontsize=8.5, loc="left")
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
-        if len(keys) > 1 or not keys:
+        if (len(keys) > 1 or not keys) and ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=6.5, loc="best")
     fig.autofmt_xdate(rotation=20)
     _table(fig, points, y=0.32)
