@@ -3,7 +3,7 @@
 
 import { ApiError, del, get, patch, post, query } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
-import { deleteRefusal } from "./run.js";
+import { deleteRefusal } from "./patient-choice.js";
 import { $, $$, debounce, el, fmtDate, readInput } from "./util.js";
 
 const SIDES = { left: "left", right: "right", both: "both", "": "—" };

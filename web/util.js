@@ -181,6 +181,11 @@ export function field(path, label, value, { type, step = "any", hint, testid, un
 const TO_SI = { flexion: (v) => -v / RAD2DEG, deg: (v) => v / RAD2DEG };
 const FROM_SI = { flexion: (v) => flexionDeg(v), deg: (v) => v * RAD2DEG };
 
+/** A number rounded to 5 significant digits (other values as they are), for a field's value. */
+export function round5(v) {
+  return typeof v === "number" && Number.isFinite(v) ? Number(v.toPrecision(5)) : v;
+}
+
 /** Read an input created by `field`: number (SI), boolean, string, or undefined when empty. */
 export function readInput(input) {
   if (input.type === "checkbox") return input.checked;
