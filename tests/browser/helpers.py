@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import re
+import time
 import uuid
 
-from playwright.sync_api import Locator, Page, expect
+from playwright.sync_api import Frame, Locator, Page, expect
 
 from tests.support.runtime import MACHINE_STALL_STREAK
 
@@ -27,6 +29,24 @@ def without_3d_view(page: Page) -> None:
 def with_3d_view(page: Page) -> None:
     """Open the page with its "show 3D view" switch on, whatever the default."""
     page.add_init_script("localStorage.setItem('orthosis_3d_view', 'on')")
+
+
+def viser_frame(page: Page) -> Frame:
+    """The embedded viser client's frame, once loaded and drawing (its canvas is there).
+
+    Input sent to the frame before its script has run waits for the frame's renderer, so
+    the tests that click into the view wait for this first.
+    """
+    page.wait_for_selector("#viser-frame[data-loaded]", state="attached", timeout=30_000)
+    deadline = time.monotonic() + 20
+    while True:
+        frames = [f for f in page.frames if re.search(r"/viser/", f.url)]
+        if frames:
+            frame = frames[0]
+            frame.wait_for_selector("canvas", timeout=20_000)
+            return frame
+        assert time.monotonic() < deadline, [f.url for f in page.frames]
+        time.sleep(0.1)
 
 
 def open_run(page: Page, subject: dict | None = None) -> None:

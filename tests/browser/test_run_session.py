@@ -15,6 +15,7 @@ from tests.browser.helpers import (
     open_run,
     tolerate_machine_stalls,
     traj_input,
+    viser_frame,
     wait_running,
     with_3d_view,
     without_3d_view,
@@ -37,7 +38,7 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     subject_code = code()
     page.get_by_label("Code (pseudonym)").fill(subject_code)
     page.get_by_label("Body mass (kg)").fill("64")
-    page.get_by_label("Height (m)").fill("1.76")
+    page.get_by_label("Height (m)", exact=True).fill("1.76")
     page.get_by_test_id("create-subject").click()
     expect(page.get_by_test_id("notice")).to_contain_text(f"Patient {subject_code} created")
     expect(page.locator("#subject-select option:checked")).to_contain_text(subject_code)
@@ -108,7 +109,7 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     subject = app.create_subject(code())
     app.wait_idle()
     open_run(page, subject)
-    page.wait_for_selector("#viser-frame[data-loaded]", state="attached", timeout=30_000)
+    viser_frame(page)
     traj_input(page, "duration_s").fill("20")
     tolerate_machine_stalls(page)
     page.get_by_test_id("start-form").click()
@@ -122,7 +123,7 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     page.wait_for_timeout(100)
     assert len(hung) >= 3, "the preview requests should be pending"
     # The key works while the embedded 3D view (the viser client) has the focus.
-    page.locator("#viser-frame").click(position={"x": 80, "y": 380})
+    page.locator("#viser-frame").click(position={"x": 80, "y": 200})
     assert page.evaluate("() => document.activeElement.id") == "viser-frame"
     page.keyboard.press("Escape")
     banner = page.get_by_test_id("fault-banner")

@@ -8,16 +8,15 @@ from __future__ import annotations
 
 import io
 import re
-import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 from matplotlib import image as mpimg
-from playwright.sync_api import Frame, Page, expect
+from playwright.sync_api import Page, expect
 
-from tests.browser.helpers import code, open_run, wait_running, with_3d_view
+from tests.browser.helpers import code, open_run, viser_frame, wait_running, with_3d_view
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 if TYPE_CHECKING:
@@ -26,19 +25,6 @@ if TYPE_CHECKING:
 pytestmark = pytest.mark.browser
 
 BUSY_MS = 4000
-
-
-def viser_frame(page: Page) -> Frame:
-    page.wait_for_selector("#viser-frame[data-loaded]", state="attached", timeout=30_000)
-    deadline = time.monotonic() + 20
-    while True:
-        frames = [f for f in page.frames if re.search(r"/viser/", f.url)]
-        if frames:
-            frame = frames[0]
-            frame.wait_for_selector("canvas", timeout=20_000)
-            return frame
-        assert time.monotonic() < deadline, [f.url for f in page.frames]
-        time.sleep(0.1)
 
 
 def test_a_busy_3d_view_does_not_hold_up_the_page_or_estop(page: Page, app: App) -> None:
