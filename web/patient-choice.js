@@ -210,7 +210,7 @@ export function deleteRefusal(s, err) {
   return `${s.code} was not deleted: ${err.message}`;
 }
 
-const SIDE_WORDS = { left: "left side", right: "right side", both: "both sides" };
+export const SIDE_WORDS = { left: "left side", right: "right side", both: "both sides" };
 
 /** "left side · ACL repair · last session 2026-12-16 (completed)" */
 export function patientLine(s) {

@@ -5,6 +5,7 @@
 // chosen date range.
 
 import { get, query } from "./api.js";
+import { SIDE_WORDS } from "./patient-choice.js";
 import { drawSeries } from "./plots.js";
 import { EXERCISE_NAMES } from "./run.js";
 import { $, el, fmtDate, isNum } from "./util.js";
@@ -49,7 +50,7 @@ export class ProgressView {
     if (Number(id) !== this.id) return;
     const s = data.subject;
     $("#progress-h").textContent = `Progress of ${s.code}`;
-    $("#progress-patient").textContent = [s.affected_side && `${s.affected_side} side`, s.diagnosis].filter(Boolean).join(" · ");
+    $("#progress-patient").textContent = [s.affected_side && (SIDE_WORDS[s.affected_side] || s.affected_side), s.diagnosis].filter(Boolean).join(" · ");
     $("#progress-pdf").href = `/api/subjects/${this.id}/progress.pdf${query(range)}`;
     $("#progress-pdf").setAttribute("download", `progress-${s.code}.pdf`);
     const labels = Object.fromEntries(data.series.map((x) => [x.key, `${x.label} (${x.unit})`]));
