@@ -145,19 +145,27 @@ class ControlService:
 
     # ----- start / stop ----------------------------------------------------------------
 
-    def start(self, body: SessionStart) -> SessionInfo:
+    def start(self, body: SessionStart, *, protocol: dict[str, Any] | None = None) -> SessionInfo:
         """Start a session; returns its row.
+
+        The session's configuration keeps the request as given (``request``, without the
+        patient: what "repeat" starts again) and, when it came from a protocol, that
+        protocol's id and name (``protocol``).
 
         Raises:
             ConflictError: A session runs already, or the start was refused.
             NotFoundError: No such subject.
             RequestValidationError: The request does not fit the subject.
         """
-        return self._start(
-            body.subject_id,
-            body.backend,
-            lambda subject, backend, capacity: plan_session(body, subject, backend, capacity),
-        )
+
+        def plan_for(subject: SubjectParams, backend: str, capacity: float) -> RunPlan:
+            plan = plan_session(body, subject, backend, capacity)
+            plan.config_json["request"] = body.model_dump(mode="json", exclude={"subject_id"}, exclude_unset=True)
+            if protocol is not None:
+                plan.config_json["protocol"] = protocol
+            return plan
+
+        return self._start(body.subject_id, body.backend, plan_for)
 
     def start_pendulum(self, body: PendulumStart) -> SessionInfo:
         """Start a pendulum test; returns its row (raises as :meth:`start`)."""

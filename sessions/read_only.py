@@ -93,6 +93,18 @@ class ReadOnlyStore:
         """Nothing: unfinished identifications belong to the owner."""
         return 0
 
+    def create_protocol(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def update_protocol(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def delete_protocol(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
+    def save_notes(self, *args: Any, **kwargs: Any) -> Any:
+        raise ReadOnlyStoreError
+
     def close(self) -> None:
         """Close the reader."""
         self._reader.close()

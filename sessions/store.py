@@ -16,6 +16,7 @@ live session).
 from __future__ import annotations
 
 import sqlite3
+from collections.abc import Iterator
 from datetime import datetime
 from typing import Any
 
@@ -32,8 +33,10 @@ from sessions.models import SessionInfo, SessionSummary, Subject
 from sessions.plant_models import ANTHROPOMETRIC, entered_provenance
 from sessions.read_only import ReadOnlyStore
 from sessions.status import SessionStatus
-from sessions.storage.appending import SampleAppender
 from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
+from sessions.storage.clinical_writes import ClinicalStore
+from sessions.storage.layout import ChunkColumns, unpack_chunk
+from sessions.storage.metrics import metrics_of, write_metrics
 from sessions.storage.model_sql import insert_model
 from sessions.storage.model_writes import ModelWriter
 from sessions.storage.sql import (
@@ -46,6 +49,17 @@ from sessions.storage.values import dumps_json, loads_json, to_db_time, utc_now
 
 ABORTED_REASON = "process ended before the session finished (found running at startup)"
 
+AFFECTED_SIDES = ("", "left", "right", "both")
+"""The affected side of a patient ('' when not given)."""
+
+_CHUNK_PAGE = 64
+
+
+def _check_side(side: str) -> str:
+    if side not in AFFECTED_SIDES:
+        raise InvalidValueError("affected_side is one of left, right, both (or empty)")
+    return side
+
 
 class _Unset:
     pass
@@ -54,7 +68,7 @@ class _Unset:
 _UNSET: Any = _Unset()
 
 
-class SessionStore(ModelWriter, SampleAppender):
+class SessionStore(ModelWriter, ClinicalStore):
     """Subjects, sessions, samples and events in one SQLite file.
 
     Args:
@@ -77,6 +91,8 @@ class SessionStore(ModelWriter, SampleAppender):
         height_m: float | None = None,
         plant_overrides: dict[str, Any] | None = None,
         notes: str = "",
+        affected_side: str = "",
+        diagnosis: str = "",
     ) -> Subject:
         """Add a subject.
 
@@ -86,6 +102,8 @@ class SessionStore(ModelWriter, SampleAppender):
             height_m: Body height, 0.8-2.5 m, optional.
             plant_overrides: Plant parameter overrides (JSON-serialisable mapping).
             notes: Free text (keep identifying details out of it).
+            affected_side: ``left``, ``right``, ``both`` or empty.
+            diagnosis: Free text (keep identifying details out of it).
 
         Raises:
             DuplicateSubjectError: The code is taken.
@@ -98,12 +116,14 @@ class SessionStore(ModelWriter, SampleAppender):
             check_overrides(plant_overrides),
             str(notes),
             to_db_time(utc_now()),
+            _check_side(affected_side),
+            str(diagnosis),
         )
         try:
             with self._transaction() as conn:
                 cursor = conn.execute(
                     "INSERT INTO subjects (code, body_mass_kg, height_m, plant_overrides, notes,"
-                    " created_at) VALUES (?, ?, ?, ?, ?, ?)",
+                    " created_at, affected_side, diagnosis) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
                     values,
                 )
                 subject_id = int(cursor.lastrowid or 0)
@@ -121,6 +141,8 @@ class SessionStore(ModelWriter, SampleAppender):
         height_m: float | None = _UNSET,
         plant_overrides: dict[str, Any] | None = _UNSET,
         notes: str = _UNSET,
+        affected_side: str = _UNSET,
+        diagnosis: str = _UNSET,
     ) -> Subject:
         """Change some fields of a subject (the others stay); returns the new record.
 
@@ -143,6 +165,10 @@ class SessionStore(ModelWriter, SampleAppender):
             changes["plant_overrides"] = check_overrides(plant_overrides)
         if notes is not _UNSET:
             changes["notes"] = str(notes)
+        if affected_side is not _UNSET:
+            changes["affected_side"] = _check_side(affected_side)
+        if diagnosis is not _UNSET:
+            changes["diagnosis"] = str(diagnosis)
         try:
             with self._transaction() as conn:
                 require(conn, "subjects", "subject", subject_id)
@@ -306,6 +332,7 @@ class SessionStore(ModelWriter, SampleAppender):
         if span_s is None:
             span_s = datetime.fromisoformat(ended_at).timestamp() - datetime.fromisoformat(started_at).timestamp()
         write_summary(conn, session_id, summary)
+        write_metrics(conn, session_id, metrics_of(_chunks(conn, session_id, period_s)))
         conn.execute(
             "UPDATE sessions SET status = ?, reason = ?, ended_at = ?, duration_s = ?, timing = ? WHERE id = ?",
             (str(status), str(reason), ended_at, span_s, dumps_json(timing or {}), session_id),
@@ -384,6 +411,22 @@ class SessionStore(ModelWriter, SampleAppender):
                 raise StoreError(f"session {session_id} is being recorded")
             conn.execute("DELETE FROM sessions WHERE id = ?", (session_id,))
         self._reclaim_space()
+
+
+def _chunks(conn: sqlite3.Connection, session_id: int, period_s: float) -> Iterator[ChunkColumns]:
+    """A session's decoded chunks in order, a page at a time (the writer's connection)."""
+    after = -1
+    while True:
+        rows = conn.execute(
+            "SELECT chunk_index, first_tick, n, data FROM samples WHERE session_id = ? AND chunk_index > ?"
+            " ORDER BY chunk_index LIMIT ?",
+            (session_id, after, _CHUNK_PAGE),
+        ).fetchall()
+        for chunk_index, first_tick, n, data in rows:
+            after = chunk_index
+            yield unpack_chunk(data, first_tick, n, period_s)
+        if len(rows) < _CHUNK_PAGE:
+            return
 
 
 Store = SessionStore | ReadOnlyStore

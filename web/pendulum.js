@@ -7,7 +7,7 @@
 
 import { ApiError, get, post } from "./api.js";
 import { plotlyReady } from "./plots.js";
-import { progressCard, showProgress } from "./progress.js";
+import { progressCard, showProgress } from "./passive-dynamics.js";
 import { $, el, fmt } from "./util.js";
 
 const PHASES = ["—", "lift", "hold", "release", "return", "done"];

@@ -1,83 +1,104 @@
-// The subject's passive dynamics over time, on the pendulum-test page: R2, K, B and the
-// reflex threshold of each test (GET /api/subjects/{id}/passive-dynamics) and the
-// versions of the subject's model with their provenance (GET /api/subjects/{id}/models).
+// A patient's progress across sessions (#/progress/ID): range of motion reached, tracking
+// error, assistance torque and the gains at the end of each session, plotted over dates,
+// and the measures other parts add (`extra_series`: the pendulum test's passive dynamics),
+// each in its own plot under "Passive dynamics". The progress report (PDF) covers the
+// chosen date range.
 
-import { get } from "./api.js";
-import { plotlyReady } from "./plots.js";
-import { el, fmt, fmtDate } from "./util.js";
+import { get, query } from "./api.js";
+import { SIDE_WORDS } from "./patient-choice.js";
+import { drawSeries } from "./plots.js";
+import { EXERCISE_NAMES } from "./run.js";
+import { $, el, fmtDate, isNum } from "./util.js";
 
-const SERIES = [
-  ["r2", "R2", "", (e) => e.r2],
-  ["K", "K", "N m/rad", (e) => e.K],
-  ["B", "B", "N m s/rad", (e) => e.B],
-  ["reflex", "reflex threshold", "rad/s", (e) => e.reflex_threshold_rad_s],
+const PANELS = [
+  { title: "Range of motion reached (°)", keys: ["rom_deg"] },
+  { title: "Tracking error, RMSE (°)", keys: ["rmse_deg"] },
+  { title: "Assistance torque (N·m)", keys: ["peak_torque_nm", "mean_torque_nm"] },
+  { title: "Gains at the end of each session", keys: ["final_kp", "final_ki", "final_kd"] },
 ];
+const ENDINGS = { completed: "Completed", stopped: "Stopped", estopped: "E-STOP", faulted: "Safety stop", aborted: "Aborted" };
 
-/** The card's content: the plot node and the model-versions table. */
-export function progressCard() {
-  return el(
-    "section",
-    { class: "card" },
-    el("h2", { text: "Over time" }),
-    el("p", { class: "hint", text: "One point per pendulum test of the subject (completed or stopped); K, B and the reflex threshold come from the test's accepted identification, else its latest one." }),
-    el("div", { id: "pd-progress-plot", class: "plot", style: "height: 420px", "data-testid": "pd-progress-plot" }),
-    el("h3", { text: "Model versions" }),
-    el("table", { id: "pd-models", class: "table", "data-testid": "pd-models" }),
-  );
-}
-
-function drawSeries(node, series) {
-  if (!plotlyReady()) {
-    node.textContent = "Plot library not available.";
-    return;
+export class ProgressView {
+  constructor({ notify }) {
+    this.notify = notify;
+    this.id = null;
   }
-  const x = series.map((e) => e.started_at);
-  const text = series.map((e) => `session ${e.session_id}`);
-  const n = SERIES.length;
-  const data = SERIES.map(([, label, , pick], i) => ({
-    x,
-    y: series.map((e) => pick(e) ?? null),
-    text,
-    type: "scatter",
-    mode: "lines+markers",
-    name: label,
-    xaxis: "x",
-    yaxis: i === 0 ? "y" : `y${i + 1}`,
-  }));
-  const layout = { margin: { l: 70, r: 15, t: 10, b: 40 }, showlegend: false, grid: { rows: n, columns: 1, pattern: "coupled" } };
-  SERIES.forEach(([, label, unit], i) => {
-    layout[i === 0 ? "yaxis" : `yaxis${i + 1}`] = { title: { text: unit ? `${label} (${unit})` : label } };
-  });
-  window.Plotly.react(node, data, layout, { responsive: true, displaylogo: false });
-  node.dataset.points = String(series.filter((e) => e.r2 !== null).length);
-}
 
-function drawModels(table, models) {
-  const head = el("tr", {}, ...["version", "provenance", "since", "J", "K", "B", "q_r", ""].map((h) => el("th", { text: h })));
-  const rows = models.map((m) =>
-    el(
-      "tr",
-      { "data-testid": `pd-model-${m.version}` },
-      el("td", { text: m.version }),
-      el("td", { text: m.provenance }),
-      el("td", { text: fmtDate(m.created_at) }),
-      ...["J", "K", "B", "q_r"].map((s) => el("td", { text: m.plant ? fmt(m.plant[s], 4) : "—" })),
-      el("td", { text: m.current ? "current" : "" }),
-    ),
-  );
-  table.replaceChildren(el("thead", {}, head), el("tbody", {}, ...rows));
-}
-
-/** Fetch and draw the subject's series and model versions into the card. */
-export async function showProgress(subjectId) {
-  const plot = document.getElementById("pd-progress-plot");
-  const table = document.getElementById("pd-models");
-  if (!subjectId) {
-    plot.replaceChildren();
-    table.replaceChildren();
-    return;
+  bind() {
+    $("#progress-range").addEventListener("submit", (ev) => {
+      ev.preventDefault();
+      if (this.id !== null) this.show(this.id);
+    });
   }
-  const [dynamics, models] = await Promise.all([get(`/api/subjects/${subjectId}/passive-dynamics`), get(`/api/subjects/${subjectId}/models`)]);
-  drawSeries(plot, dynamics.series);
-  drawModels(table, models);
+
+  range() {
+    const since = $("#progress-since").value;
+    const until = $("#progress-until").value;
+    // `until` is exclusive on the server: include the whole last day.
+    const next = until ? new Date(new Date(`${until}T00:00:00`).getTime() + 86_400_000) : null;
+    return { since: since ? `${since}T00:00:00` : "", until: next ? `${next.toISOString().slice(0, 10)}T00:00:00` : "" };
+  }
+
+  async show(id) {
+    if (Number(id) !== this.id) {
+      $("#progress-since").value = "";
+      $("#progress-until").value = "";
+    }
+    this.id = Number(id);
+    const range = this.range();
+    const data = await get(`/api/subjects/${this.id}/progress${query(range)}`);
+    if (Number(id) !== this.id) return;
+    const s = data.subject;
+    $("#progress-h").textContent = `Progress of ${s.code}`;
+    $("#progress-patient").textContent = [s.affected_side && (SIDE_WORDS[s.affected_side] || s.affected_side), s.diagnosis].filter(Boolean).join(" · ");
+    $("#progress-pdf").href = `/api/subjects/${this.id}/progress.pdf${query(range)}`;
+    $("#progress-pdf").setAttribute("download", `progress-${s.code}.pdf`);
+    const labels = Object.fromEntries(data.series.map((x) => [x.key, `${x.label} (${x.unit})`]));
+    const points = data.points;
+    $("#progress-empty").hidden = points.length > 0;
+    const plots = $("#progress-plots");
+    plots.replaceChildren();
+    for (const panel of PANELS) {
+      const node = el("div", { class: "plot", "data-testid": `progress-${panel.keys[0]}` });
+      plots.append(node);
+      const series = panel.keys.map((key) => ({ name: labels[key] || key, x: points.map((p) => p.started_at), y: points.map((p) => p[key]) }));
+      drawSeries(node, series, panel.title);
+    }
+    this.renderExtra(data.extra_series || []);
+    this.renderTable(points);
+  }
+
+  /** Measures added by other parts (the pendulum test): one plot each. */
+  renderExtra(extra) {
+    const box = $("#progress-extra-plots");
+    box.replaceChildren();
+    $("#progress-extra-empty").hidden = extra.length > 0;
+    for (const s of extra) {
+      const node = el("div", { class: "plot", "data-testid": `progress-extra-${s.key}` });
+      box.append(node);
+      drawSeries(node, [{ name: s.label, x: s.points.map((p) => p.started_at), y: s.points.map((p) => p.value) }], `${s.label} (${s.unit})`);
+    }
+  }
+
+  renderTable(points) {
+    const body = $("#progress-table tbody");
+    body.replaceChildren();
+    if (!points.length) body.append(el("tr", {}, el("td", { colspan: 8, class: "empty", text: "No session in this range." })));
+    for (const p of [...points].reverse()) {
+      body.append(
+        el(
+          "tr",
+          { "data-session": p.session_id },
+          el("td", {}, el("a", { href: `#/session/${p.session_id}`, text: `#${p.session_id}` })),
+          el("td", { text: fmtDate(p.started_at).slice(0, 16) }),
+          el("td", { text: p.protocol || EXERCISE_NAMES[p.trajectory_kind] || p.trajectory_kind || "—" }),
+          el("td", { text: ENDINGS[p.status] || p.status }),
+          el("td", { text: isNum(p.rom_deg) ? `${p.rom_deg.toFixed(0)}°` : "—" }),
+          el("td", { text: isNum(p.rmse_deg) ? `${p.rmse_deg.toFixed(1)}°` : "—" }),
+          el("td", { text: p.borg_cr10 ?? "—" }),
+          el("td", { text: p.pain_nrs ?? "—" }),
+        ),
+      );
+    }
+  }
 }

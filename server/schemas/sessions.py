@@ -93,10 +93,9 @@ class SafetyBody(Body):
     estop_ramp_s: Finite | None = Field(None, ge=0.001, le=0.05)
 
 
-class SessionStart(Body):
-    """``POST /api/sessions``: everything but ``subject_id`` has defaults."""
+class SessionSettings(Body):
+    """What a session runs: everything of a start but the patient (a protocol's settings)."""
 
-    subject_id: Id
     controller: ControllerBody = Field(default_factory=lambda: ControllerBody())
     trajectory: TrajectoryBody = Field(default_factory=lambda: TrajectoryBody())
     safety: SafetyBody = Field(default_factory=lambda: SafetyBody())
@@ -106,6 +105,12 @@ class SessionStart(Body):
     authority_fade_s: Finite = Field(
         0.25, ge=0.01, le=5, description="Blend of the law's torque from 0 to full at the start (s)"
     )
+
+
+class SessionStart(SessionSettings):
+    """``POST /api/sessions``: everything but ``subject_id`` has defaults."""
+
+    subject_id: Id
 
 
 class LimitsPatch(Body):
@@ -160,6 +165,7 @@ class SessionOut(BaseModel):
     duration_s: float | None
     config: dict[str, Any]
     summary: SummaryOut
+    ending: dict[str, str] = Field(description="How it ended, in words: kind (the status), title, detail")
 
 
 class SessionList(BaseModel):
