@@ -108,11 +108,14 @@ class Subject:
     plant_overrides: dict[str, Any]
     notes: str
     created_at: datetime
+    uuid: str | None = None
+    """Global id (the same on every device and in the clinic database)."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
         return {
             "id": self.id,
+            "uuid": self.uuid,
             "code": self.code,
             "body_mass_kg": self.body_mass_kg,
             "height_m": self.height_m,
@@ -147,11 +150,17 @@ class SessionInfo:
     summary: SessionSummary
     timing: dict[str, Any]
     config: dict[str, Any] = field(repr=False)
+    uuid: str | None = None
+    """Global id (the same on the device and in the clinic database)."""
+    device_id: str | None = None
+    """The device that recorded it."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
         return {
             "id": self.id,
+            "uuid": self.uuid,
+            "device_id": self.device_id,
             "subject_id": self.subject_id,
             "subject_code": self.subject_code,
             "status": str(self.status),
@@ -167,6 +176,41 @@ class SessionInfo:
             "summary": self.summary.to_dict(),
             "timing": self.timing,
             "config": self.config,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class ProgressPoint:
+    """One finished session of a subject, as the progress view plots it."""
+
+    session_id: int
+    uuid: str | None
+    device_id: str | None
+    started_at: datetime
+    status: SessionStatus
+    controller: str | None
+    trajectory_kind: str | None
+    duration_s: float | None
+    n_samples: int
+    rmse_rad: float | None
+    max_abs_error_rad: float | None
+    max_abs_torque_nm: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {
+            "session_id": self.session_id,
+            "uuid": self.uuid,
+            "device_id": self.device_id,
+            "started_at": _iso(self.started_at),
+            "status": str(self.status),
+            "controller": self.controller,
+            "trajectory_kind": self.trajectory_kind,
+            "duration_s": self.duration_s,
+            "n_samples": self.n_samples,
+            "rmse_rad": self.rmse_rad,
+            "max_abs_error_rad": self.max_abs_error_rad,
+            "max_abs_torque_nm": self.max_abs_torque_nm,
         }
 
 

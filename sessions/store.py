@@ -16,6 +16,7 @@ live session).
 from __future__ import annotations
 
 import sqlite3
+import uuid
 from datetime import datetime
 from typing import Any
 
@@ -32,6 +33,7 @@ from sessions.models import SessionInfo, SessionSummary, Subject
 from sessions.read_only import ReadOnlyStore
 from sessions.status import SessionStatus
 from sessions.storage.appending import SampleAppender
+from sessions.storage.clinic_schema import queue_item, record_edits
 from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
 from sessions.storage.sql import (
     NumberedChunk,
@@ -88,21 +90,23 @@ class SessionStore(SampleAppender):
             DuplicateSubjectError: The code is taken.
             InvalidValueError: A value is out of its domain.
         """
-        values = (
-            check_code(code),
-            check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
-            check_number("height_m", height_m, *HEIGHT_RANGE_M),
-            check_overrides(plant_overrides),
-            str(notes),
-            to_db_time(utc_now()),
-        )
+        fields: dict[str, Any] = {
+            "code": check_code(code),
+            "body_mass_kg": check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
+            "height_m": check_number("height_m", height_m, *HEIGHT_RANGE_M),
+            "plant_overrides": check_overrides(plant_overrides),
+            "notes": str(notes),
+        }
+        values = (*fields.values(), to_db_time(utc_now()), str(uuid.uuid4()))
         try:
             with self._transaction() as conn:
                 cursor = conn.execute(
                     "INSERT INTO subjects (code, body_mass_kg, height_m, plant_overrides, notes,"
-                    " created_at) VALUES (?, ?, ?, ?, ?, ?)",
+                    " created_at, uuid) VALUES (?, ?, ?, ?, ?, ?, ?)",
                     values,
                 )
+                fields["plant_overrides"] = plant_overrides or {}
+                record_edits(conn, values[-1], fields, self.device_id, values[-2])
         except sqlite3.IntegrityError:
             raise DuplicateSubjectError(values[0]) from None
         return self.queries.get_subject(int(cursor.lastrowid or 0))
@@ -145,6 +149,9 @@ class SessionStore(SampleAppender):
                         f"UPDATE subjects SET {assignments} WHERE id = ?",
                         (*changes.values(), subject_id),
                     )
+                    edited = {k: (plant_overrides or {}) if k == "plant_overrides" else v for k, v in changes.items()}
+                    row = conn.execute("SELECT uuid FROM subjects WHERE id = ?", (subject_id,)).fetchone()
+                    record_edits(conn, row[0], edited, self.device_id, to_db_time(utc_now()))
         except sqlite3.IntegrityError:
             raise DuplicateSubjectError(str(changes.get("code"))) from None
         return self.queries.get_subject(subject_id)
@@ -223,13 +230,14 @@ class SessionStore(SampleAppender):
             period,
             str(SessionStatus.RUNNING),
             to_db_time(started_at or utc_now()),
+            str(uuid.uuid4()),
         )
         with self._transaction() as conn:
             if subject_id is not None:
                 require(conn, "subjects", "subject", subject_id)
             cursor = conn.execute(
                 "INSERT INTO sessions (subject_id, config, controller, trajectory_kind, backend,"
-                " software_version, period_s, status, started_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                " software_version, period_s, status, started_at, uuid) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 row,
             )
         return int(cursor.lastrowid or 0)
@@ -280,10 +288,12 @@ class SessionStore(SampleAppender):
         timing: dict[str, Any] | None,
         ended_at: str | None,
     ) -> None:
-        row = conn.execute("SELECT status, period_s, started_at FROM sessions WHERE id = ?", (session_id,)).fetchone()
+        row = conn.execute(
+            "SELECT status, period_s, started_at, uuid FROM sessions WHERE id = ?", (session_id,)
+        ).fetchone()
         if row is None:
             raise NotFoundError("session", session_id)
-        current, period_s, started_at = row
+        current, period_s, started_at, session_uuid = row
         if current != SessionStatus.RUNNING:
             raise StoreError(f"session {session_id} is already {current}")
         computed, span_s = summary_from_chunks(conn, session_id, period_s)
@@ -298,6 +308,7 @@ class SessionStore(SampleAppender):
             "UPDATE sessions SET status = ?, reason = ?, ended_at = ?, duration_s = ?, timing = ? WHERE id = ?",
             (str(status), str(reason), ended_at, span_s, dumps_json(timing or {}), session_id),
         )
+        queue_item(conn, "session", session_uuid)  # a finished session is sent to the clinic
 
     def mark_unfinished_aborted(self, reason: str = ABORTED_REASON) -> list[int]:
         """Mark every session still ``running`` as ``aborted`` (call once at startup).
@@ -357,6 +368,7 @@ class SessionStore(SampleAppender):
                     to_db_time(utc_now()),
                 ),
             )
+            queue_item(conn, "device_profile", "profile")
         return profile
 
     def delete_session(self, session_id: int) -> None:

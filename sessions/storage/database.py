@@ -22,6 +22,7 @@ from typing import Any, Self, TypeVar
 
 from sessions.errors import InvalidValueError, StoreError
 from sessions.reader import SessionReader
+from sessions.storage.clinic_schema import device_id_of
 from sessions.storage.connection import connect_writer
 from sessions.storage.migrations import migrate
 from sessions.storage.reserve import SpaceReserve
@@ -58,6 +59,8 @@ class Database:
         self._conn = connect_writer(self.path, create=create)
         try:
             self.migrations_applied = migrate(self._conn)
+            self.device_id = device_id_of(self._conn)
+            """This database's device id (made once, kept for its lifetime)."""
         except BaseException:
             self._conn.close()
             raise

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from sessions.errors import SchemaError
+from sessions.storage.clinic_schema import apply_identity_outbox
 from sessions.storage.layout import LAYOUT_VERSION, unpack_chunk
 from sessions.storage.overview import OVERVIEW_STEP_TICKS, compute_entries, pack_entries
 from sessions.storage.values import to_db_time, utc_now
@@ -208,6 +209,7 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "core tables: subjects, sessions, events, samples", _v1),
     Migration(2, "sample_overview for plot decimation, backfilled", _v2),
     Migration(3, "outcome 'estopped'; device_profile", _v3, rebuilds_tables=True),
+    Migration(4, "clinic: device id, UUIDs of subjects and sessions, patient edits, outbox", apply_identity_outbox),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -16,7 +16,7 @@ import numpy as np
 
 from control_core.contract import ANALOG_FIELDS, SAMPLE_FIELDS, Event, EventKind
 from sessions.errors import InvalidValueError, NotFoundError
-from sessions.models import SessionInfo, SessionSummary, Subject
+from sessions.models import ProgressPoint, SessionInfo, SessionSummary, Subject
 from sessions.status import SessionStatus
 from sessions.storage.layout import LAYOUT_VERSION, ChunkColumns, PackedChunk, rmse
 from sessions.storage.overview import OVERVIEW_STEP_TICKS, Entries
@@ -26,10 +26,15 @@ SESSION_COLUMNS = (
     "s.id, s.subject_id, subj.code, s.status, s.reason, s.controller, s.trajectory_kind,"
     " s.backend, s.software_version, s.period_s, s.started_at, s.ended_at, s.duration_s,"
     " s.n_samples, s.rmse_rad, s.max_abs_error_rad, s.max_abs_torque_nm, s.kp_limit_s,"
-    " s.ki_limit_s, s.kd_limit_s, s.timing, s.config"
+    " s.ki_limit_s, s.kd_limit_s, s.timing, s.config, s.uuid"
 )
-SESSION_FROM = " FROM sessions AS s LEFT JOIN subjects AS subj ON subj.id = s.subject_id"
-SUBJECT_COLUMNS = "id, code, body_mass_kg, height_m, plant_overrides, notes, created_at"
+"""The columns of :func:`session_from_row`; the device id's expression follows them."""
+SUBJECT_COLUMNS = "id, code, body_mass_kg, height_m, plant_overrides, notes, created_at, uuid"
+PROGRESS_COLUMNS = (
+    "s.id, s.uuid, s.started_at, s.status, s.controller, s.trajectory_kind, s.duration_s,"
+    " s.n_samples, s.rmse_rad, s.max_abs_error_rad, s.max_abs_torque_nm"
+)
+"""The columns of :func:`progress_from_row`; the device id's expression follows them."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,7 +169,12 @@ def subject_from_row(row: tuple[Any, ...]) -> Subject:
         plant_overrides=loads_json(row[4], {}),
         notes=row[5],
         created_at=created,
+        uuid=_text(row[7]),
     )
+
+
+def _text(value: Any) -> str | None:
+    return None if value is None else str(value)
 
 
 def session_from_row(row: tuple[Any, ...]) -> SessionInfo:
@@ -187,6 +197,27 @@ def session_from_row(row: tuple[Any, ...]) -> SessionInfo:
         summary=SessionSummary(row[13], row[14], row[15], row[16], row[17] or 0.0, row[18] or 0.0, row[19] or 0.0),
         timing=loads_json(row[20], {}),
         config=loads_json(row[21], {}),
+        uuid=_text(row[22]),
+        device_id=_text(row[23]),
+    )
+
+
+def progress_from_row(row: tuple[Any, ...]) -> ProgressPoint:
+    started = from_db_time(row[2])
+    assert started is not None
+    return ProgressPoint(
+        session_id=row[0],
+        uuid=_text(row[1]),
+        started_at=started,
+        status=SessionStatus(row[3]),
+        controller=row[4],
+        trajectory_kind=row[5],
+        duration_s=row[6],
+        n_samples=row[7],
+        rmse_rad=row[8],
+        max_abs_error_rad=row[9],
+        max_abs_torque_nm=row[10],
+        device_id=_text(row[11]),
     )
 
 
@@ -207,9 +238,14 @@ def session_filter(
     controller: str | None,
     since: datetime | str | float | None,
     until: datetime | str | float | None,
+    device: tuple[str, str] | None = None,
 ) -> tuple[str, tuple[Any, ...]]:
+    """The WHERE clause of a session history filter; ``device``: (its SQL expression, the id)."""
     clauses: list[str] = []
     params: list[Any] = []
+    if device is not None:
+        clauses.append(f"{device[0]} = ?")
+        params.append(device[1])
     if subject_id is not None:
         clauses.append("s.subject_id = ?")
         params.append(int(subject_id))

@@ -50,9 +50,11 @@ def to_db_time(value: datetime | str | float) -> str:
     return moment.astimezone(UTC).isoformat(timespec="microseconds")
 
 
-def from_db_time(text: str | None) -> datetime | None:
-    """Read a stored time back (None stays None)."""
-    return None if text is None else datetime.fromisoformat(text)
+def from_db_time(value: str | datetime | None) -> datetime | None:
+    """Read a stored time back: ISO text (SQLite) or a datetime (PostgreSQL); None stays None."""
+    if value is None or isinstance(value, datetime):
+        return value
+    return datetime.fromisoformat(value)
 
 
 def dumps_json(value: Any) -> str:
@@ -63,8 +65,10 @@ def dumps_json(value: Any) -> str:
     return json.dumps(finite_or_none(value), default=str, allow_nan=False, sort_keys=True)
 
 
-def loads_json(text: str | None, default: Any = None) -> Any:
-    """Parse stored JSON text (None or empty gives ``default``)."""
+def loads_json(text: str | dict[str, Any] | list[Any] | None, default: Any = None) -> Any:
+    """Parse stored JSON text (None or empty gives ``default``); PostgreSQL's jsonb comes parsed."""
+    if isinstance(text, (dict, list)):
+        return text
     if not text:
         return default
     return json.loads(text)

@@ -85,7 +85,7 @@ def test_older_file_is_migrated_and_keeps_its_data(tmp_path: Path) -> None:
         SessionReader(path)
 
     with SessionStore(path) as store:
-        assert store.migrations_applied == [2, 3]
+        assert store.migrations_applied == [m.version for m in MIGRATIONS if m.version > 1]
         assert count(path, "SELECT COUNT(*) FROM sample_overview") == 40
         assert store.queries.get_subject_by_code("s01").height_m == 1.7
         assert store.queries.get_session(1).controller == "PID"
