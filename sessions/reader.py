@@ -74,6 +74,18 @@ class SessionReader(HistoryQueries):
         assert row is not None
         return str(row[0])
 
+    def outbox_counts(self) -> dict[str, int]:
+        """Items still to be sent to the clinic database, by kind."""
+        return {str(kind): int(n) for kind, n in self._all("SELECT kind, COUNT(*) FROM outbox GROUP BY kind")}
+
+    def outbox_problems(self, limit: int = 5) -> list[dict[str, Any]]:
+        """Items whose sending failed, most tried first: kind, ref, attempts, the last reason."""
+        rows = self._all(
+            "SELECT kind, ref, attempts, last_error FROM outbox WHERE attempts > 0 ORDER BY attempts DESC, id LIMIT ?",
+            (limit,),
+        )
+        return [{"kind": r[0], "ref": r[1], "attempts": r[2], "error": r[3]} for r in rows]
+
     def device_profile(self) -> DeviceProfile:
         """The device's profile (the defaults until one is saved)."""
         row = self._one(

@@ -33,6 +33,7 @@ from sessions.models import SessionInfo, SessionSummary, Subject
 from sessions.read_only import ReadOnlyStore
 from sessions.status import SessionStatus
 from sessions.storage.appending import SampleAppender
+from sessions.storage.outbox import OutboxWriter
 from sessions.storage.clinic_schema import queue_item, record_edits
 from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
 from sessions.storage.sql import (
@@ -53,7 +54,7 @@ class _Unset:
 _UNSET: Any = _Unset()
 
 
-class SessionStore(SampleAppender):
+class SessionStore(SampleAppender, OutboxWriter):
     """Subjects, sessions, samples and events in one SQLite file.
 
     Args:

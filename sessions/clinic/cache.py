@@ -1,0 +1,115 @@
+"""The device's copy of the clinic's patients: pulled records merged into the local SQLite.
+
+A pulled record is merged field by field with the local one (the later edit of each
+field wins, by the times in ``field_times``), without queueing anything: it came from
+the clinic. A local record whose pending edits are newer keeps them (they go up next).
+
+A pulled record whose code another local record has (the same code created here and
+elsewhere while offline) is *deferred*: left as it is until the conflict is resolved in
+the clinic, and the pull cursor stays before it so it is fetched again. A record merged
+into another in the clinic takes its sessions to the other here too.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from typing import Any
+
+from sessions.storage.values import dumps_json
+
+SUBJECT_CURSOR = "subjects_revision"
+
+
+def read_cursor(conn: sqlite3.Connection, name: str) -> int:
+    """A named pull cursor (0 before the first pull)."""
+    row = conn.execute("SELECT value FROM sync_state WHERE name = ?", (name,)).fetchone()
+    return 0 if row is None else int(row[0])
+
+
+def write_cursor(conn: sqlite3.Connection, name: str, value: int) -> None:
+    """Store a pull cursor."""
+    conn.execute(
+        "INSERT INTO sync_state (name, value) VALUES (?, ?) ON CONFLICT (name) DO UPDATE SET value = excluded.value",
+        (name, str(value)),
+    )
+
+
+def apply_subjects(conn: sqlite3.Connection, records: list[dict[str, Any]]) -> tuple[int, int]:
+    """Merge pulled subject records (inside the caller's transaction).
+
+    Returns:
+        The revision up to which every record was applied (the new cursor, or -1 when
+        the first one was deferred), and the number deferred.
+    """
+    cursor = -1
+    deferred = 0
+    for record in records:
+        if record["merged_into"] is not None:
+            _apply_merge(conn, record["uuid"], record["merged_into"])
+            applied = True
+        else:
+            applied = _apply_fields(conn, record)
+        if not applied:
+            deferred += 1
+        if deferred == 0:
+            cursor = record["revision"]
+    return cursor, deferred
+
+
+def _apply_merge(conn: sqlite3.Connection, gone: str, into: str) -> None:
+    local = conn.execute("SELECT id FROM subjects WHERE uuid = ?", (gone,)).fetchone()
+    if local is None:
+        return
+    target = conn.execute("SELECT id FROM subjects WHERE uuid = ?", (into,)).fetchone()
+    if target is None:
+        conn.execute("UPDATE subjects SET uuid = ? WHERE id = ?", (into, local[0]))  # becomes the other's copy
+        return
+    conn.execute("UPDATE sessions SET subject_id = ? WHERE subject_id = ?", (target[0], local[0]))
+    conn.execute("DELETE FROM subjects WHERE id = ?", (local[0],))
+
+
+def _apply_fields(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
+    values, remote_times = record["values"], record["field_times"]
+    code = str(values["code"])
+    clash = conn.execute(
+        "SELECT 1 FROM subjects WHERE code = ? AND uuid != ?", (code, record["uuid"])
+    ).fetchone()
+    row = conn.execute("SELECT id, field_times FROM subjects WHERE uuid = ?", (record["uuid"],)).fetchone()
+    if row is None:
+        if clash is not None:
+            return False
+        conn.execute(
+            "INSERT INTO subjects (uuid, code, body_mass_kg, height_m, plant_overrides, notes, created_at,"
+            " field_times) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (
+                record["uuid"],
+                code,
+                values["body_mass_kg"],
+                values["height_m"],
+                dumps_json(values["plant_overrides"] or {}),
+                values["notes"] or "",
+                record["created_at"],
+                dumps_json(remote_times),
+            ),
+        )
+        return True
+    local_times = json.loads(row[1] or "{}")
+    newer = {f: v for f, v in values.items() if f in remote_times and _later(remote_times[f], local_times.get(f))}
+    if "code" in newer and clash is not None:
+        return False
+    if newer:
+        times = {**local_times, **{f: remote_times[f] for f in newer}}
+        stored = {f: dumps_json(v or {}) if f == "plant_overrides" else v for f, v in newer.items()}
+        assignments = "".join(f", {f} = ?" for f in stored)  # names from the fixed field list
+        conn.execute(
+            f"UPDATE subjects SET field_times = ?{assignments} WHERE id = ?",
+            (dumps_json(times), *stored.values(), row[0]),
+        )
+    return True
+
+
+def _later(remote: list[str] | None, local: list[str] | None) -> bool:
+    if remote is None:
+        return False
+    return local is None or tuple(remote) > tuple(local)

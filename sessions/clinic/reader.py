@@ -1,0 +1,106 @@
+"""The history queries on the clinic's PostgreSQL: :class:`ClinicReader`.
+
+The queries are :class:`sessions.history.HistoryQueries`, the same as on a device's
+SQLite; here they run on a read-only autocommit psycopg connection (``?`` parameters
+become ``%s``). A connection lost (server restarted) is opened again once and the query
+retried; a second failure raises :class:`ClinicUnavailableError`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from control_core.actuators.profile import DeviceProfile
+from sessions.clinic.connection import ClinicUnavailableError, connect, failure_text
+from sessions.clinic.schema import check_pg_version
+from sessions.history import HistoryQueries
+
+
+class ClinicReader(HistoryQueries):
+    """Read-only history of every device, from the clinic database.
+
+    Args:
+        conninfo: libpq connection string or URL.
+
+    Raises:
+        ClinicUnavailableError: The database cannot be reached.
+        SchemaError: Its schema is not this software's.
+    """
+
+    SESSION_FROM = " FROM sessions AS s LEFT JOIN subjects AS subj ON subj.id = s.subject_id"
+    DEVICE_ID = "s.device_id::text"
+    SUBJECTS_SHOWN = "merged_into IS NULL"
+
+    def __init__(self, conninfo: str) -> None:
+        super().__init__()
+        self._conninfo = conninfo
+        self._conn: Any = None
+        self._open()
+        try:
+            check_pg_version(self._conn)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self) -> None:
+        self._conn = connect(self._conninfo, read_only=True, autocommit=True)
+
+    def close(self) -> None:
+        """Close the connection (safe to call twice)."""
+        with self._lock:
+            if self._conn is not None:
+                self._conn.close()
+
+    def _run(self, sql: str, params: tuple[Any, ...], one: bool) -> Any:
+        import psycopg
+
+        text = sql.replace("?", "%s")
+        for attempt in (0, 1):
+            try:
+                if self._conn.closed:
+                    self._open()
+                cursor = self._conn.execute(text, params)
+                return cursor.fetchone() if one else cursor.fetchall()
+            except psycopg.OperationalError as exc:
+                self._conn.close()
+                if attempt:
+                    raise ClinicUnavailableError(
+                        f"clinic database: {failure_text(exc, self._conninfo)}"
+                    ) from None
+        raise AssertionError("unreachable")
+
+    def _execute_all(self, sql: str, params: tuple[Any, ...]) -> list[tuple[Any, ...]]:
+        return [tuple(r) for r in self._run(sql, params, one=False)]
+
+    def _execute_one(self, sql: str, params: tuple[Any, ...]) -> tuple[Any, ...] | None:
+        row = self._run(sql, params, one=True)
+        return None if row is None else tuple(row)
+
+    def device_profile(self, device_id: str | None = None) -> DeviceProfile:
+        """A device's profile as it last sent it (the defaults when none, or no device given)."""
+        if device_id is None:
+            return DeviceProfile()
+        row = self._one(
+            "SELECT motor_model, firmware, motor_id, angle_offset_rad, direction, torque_scale, zeroed_at"
+            " FROM device_profiles WHERE device_id::text = ?",
+            (device_id,),
+        )
+        return DeviceProfile() if row is None else DeviceProfile(*row)
+
+    def list_devices(self) -> list[dict[str, Any]]:
+        """The devices that sent something: id, first and last contact, sessions."""
+        rows = self._all(
+            "SELECT d.device_id::text, d.first_seen, d.last_seen, d.software_version,"
+            " (SELECT COUNT(*) FROM sessions AS s WHERE s.device_id = d.device_id)"
+            " FROM devices AS d ORDER BY d.first_seen, d.device_id"
+        )
+        return [
+            {
+                "device_id": r[0],
+                "first_seen": r[1].isoformat(),
+                "last_seen": r[2].isoformat(),
+                "software_version": r[3],
+                "sessions": int(r[4]),
+            }
+            for r in rows
+        ]

@@ -1,0 +1,124 @@
+"""What a device replicates to the clinic database, declared once, and by which merge rule.
+
+Each :class:`Replicated` entry names an outbox kind (what the device's outbox rows say),
+the table on both sides, the column of its global id, its merge rule and the function
+that sends a batch of items. The uploader walks :data:`REPLICATED` in order (patients
+first, so that a session's subject is there before the session).
+
+Merge rules:
+
+- ``ONCE``: written once when finished, never changed afterwards (a session with its
+  samples and events); a second copy is recognised by its uuid and ignored.
+- ``FIELD_LWW``: edited anywhere; merged per field, the last edit wins, every edit kept
+  in the clinic's history table, a taken unique value becomes a conflict
+  (:mod:`sessions.clinic.lww`). Pulled back to every device.
+- ``LATEST``: one record per device, the newest replaces the one before (the device's
+  profile).
+
+To replicate another table (protocols, session notes and ratings...): add its columns
+(``uuid`` at least) in a device migration and a clinic migration, queue its items in the
+same transaction as the write that makes them (``clinic_schema.queue_item`` or
+``record_edits``), and add an entry here: for a field-merged table an :class:`LwwTable`
+and ``send=send_lww(spec)``; for a write-once row a ``send`` that inserts it with
+``ON CONFLICT (uuid) DO NOTHING``, mapping its parent's uuid to the clinic's id as
+:func:`sessions.clinic.upload.clinic_subject_id` does.
+"""
+
+from __future__ import annotations
+
+import enum
+import sqlite3
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from sessions.clinic.lww import Edit, LwwTable, push_edits
+from sessions.clinic.upload import upload_device_profile, upload_session
+from sessions.storage.clinic_schema import SUBJECT_FIELDS
+from sessions.storage.values import loads_json
+
+
+class MergeRule(enum.StrEnum):
+    """How copies of a record from several places are combined."""
+
+    ONCE = "once"
+    FIELD_LWW = "field-lww"
+    LATEST = "latest"
+
+
+Send = Callable[[Any, sqlite3.Connection, str, list[str]], int]
+"""``send(pg, local, device_id, refs)``: send items; returns how many the clinic did not have."""
+
+
+@dataclass(frozen=True, slots=True)
+class Replicated:
+    """One replicated kind of record.
+
+    Attributes:
+        kind: The outbox kind of its items.
+        table: Its table (the same name on the device and in the clinic).
+        key: Its global id column.
+        rule: Its merge rule.
+        send: Sends a batch of items (the caller commits the outbox afterwards).
+        batch: Items per call of ``send`` (each call is one clinic transaction or more).
+    """
+
+    kind: str
+    table: str
+    key: str
+    rule: MergeRule
+    send: Send
+    batch: int = 1
+
+
+SUBJECTS = LwwTable(
+    table="subjects",
+    history="subject_history",
+    local_edits="subject_edits",
+    fields=SUBJECT_FIELDS,
+    json_fields=("plant_overrides",),
+    unique="code",
+)
+"""Patients: merged per field; the code is unique among live records."""
+
+
+def local_edits(local: sqlite3.Connection, spec: LwwTable, refs: list[str]) -> list[Edit]:
+    """The device's edits of these edit uuids, in the order they were made."""
+    marks = ",".join("?" * len(refs))
+    rows = local.execute(
+        f"SELECT edit_uuid, subject_uuid, field, value, edited_at, device_id FROM {spec.local_edits}"
+        f" WHERE edit_uuid IN ({marks}) ORDER BY id",
+        refs,
+    ).fetchall()
+    return [Edit(r[0], r[1], r[2], loads_json(r[3]), r[4], r[5]) for r in rows]
+
+
+def send_lww(spec: LwwTable) -> Send:
+    """The ``send`` of a field-merged table: its edits, merged in one clinic transaction."""
+
+    def send(pg: Any, local: sqlite3.Connection, device_id: str, refs: list[str]) -> int:
+        edits = local_edits(local, spec, refs)
+        with pg.transaction():
+            push_edits(pg, spec, edits)
+        return len(edits)
+
+    return send
+
+
+def _send_sessions(pg: Any, local: sqlite3.Connection, device_id: str, refs: list[str]) -> int:
+    return sum(upload_session(pg, local, device_id, ref) for ref in refs)
+
+
+def _send_profile(pg: Any, local: sqlite3.Connection, device_id: str, refs: list[str]) -> int:
+    return int(upload_device_profile(pg, local, device_id))
+
+
+REPLICATED: tuple[Replicated, ...] = (
+    Replicated("subject_edit", "subjects", "uuid", MergeRule.FIELD_LWW, send_lww(SUBJECTS), batch=500),
+    Replicated("device_profile", "device_profile", "device_id", MergeRule.LATEST, _send_profile),
+    Replicated("session", "sessions", "uuid", MergeRule.ONCE, _send_sessions),
+)
+"""Every replicated kind, in upload order."""
+
+PULLED: tuple[LwwTable, ...] = (SUBJECTS,)
+"""Field-merged tables every device pulls back (its offline copy)."""

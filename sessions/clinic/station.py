@@ -1,0 +1,203 @@
+"""The review station's store: the clinic database, read-only but for patient records.
+
+``orthosis serve --store postgresql://...`` serves the history of every device from the
+clinic database, with no control loop. Its queries run on read-only connections
+(``default_transaction_read_only``); the only writes it makes are patient records
+(created or edited here as edits of the station, merged like any device's) and the
+resolution of patient conflicts, on a connection of their own. Everything else a
+device's store writes (sessions, samples, the device profile) answers
+:class:`StationWriteError` (503).
+"""
+
+from __future__ import annotations
+
+import queue
+import uuid
+from typing import Any
+
+import psycopg
+
+from control_core.actuators.profile import DeviceProfile
+from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
+from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
+from sessions.clinic.lww import Edit, list_conflicts, push_edits, resolve_conflict
+from sessions.clinic.reader import ClinicReader
+from sessions.clinic.replication import SUBJECTS
+from sessions.clinic.schema import migrate_pg
+from sessions.models import Subject
+from sessions.read_only import ReadOnlyStoreError
+from sessions.storage.checks import check_code, check_number
+from sessions.storage.values import to_db_time, utc_now
+
+STATION_DEVICE = "station"
+"""The ``device_id`` of edits made at the station."""
+
+_POOL_SIZE = 4
+
+
+class StationWriteError(ReadOnlyStoreError):
+    """A write the station does not make (sessions are recorded on the devices)."""
+
+    def __init__(self, what: str = "this") -> None:
+        super(ReadOnlyStoreError, self).__init__(
+            f"the clinic station shows every device's history; {what} is changed on the device that owns it"
+        )
+
+
+class _PooledReader(ClinicReader):
+    """A reader that goes back to its station's pool when closed."""
+
+    pool: queue.LifoQueue[ClinicReader]
+
+    def close(self) -> None:
+        try:
+            self.pool.put_nowait(self)
+        except queue.Full:
+            super().close()
+
+    def dispose(self) -> None:
+        super().close()
+
+
+class StationStore:
+    """The clinic database as the server's store.
+
+    Args:
+        conninfo: libpq connection string or URL.
+
+    Raises:
+        ClinicUnavailableError: The database cannot be reached.
+        SchemaError: Its schema is newer than this software.
+    """
+
+    read_only = True
+    station = True
+
+    def __init__(self, conninfo: str) -> None:
+        self.conninfo = conninfo
+        self.target = describe(conninfo)
+        with connect(conninfo) as conn:
+            migrate_pg(conn)
+        self._pool: queue.LifoQueue[ClinicReader] = queue.LifoQueue(_POOL_SIZE)
+        self._queries = ClinicReader(conninfo)
+
+    @property
+    def queries(self) -> ClinicReader:
+        """The shared reader."""
+        return self._queries
+
+    def reader(self) -> ClinicReader:
+        """A reader of one's own (closing it returns it to a small pool)."""
+        try:
+            return self._pool.get_nowait()
+        except queue.Empty:
+            reader = _PooledReader(self.conninfo)
+            reader.pool = self._pool
+            return reader
+
+    # -- patients: the station's writes ------------------------------------------------
+
+    def _edit(self, subject_uuid: str, values: dict[str, Any], *, strict: bool = True) -> None:
+        now = to_db_time(utc_now())
+        edits = [Edit(str(uuid.uuid4()), subject_uuid, f, v, now, STATION_DEVICE) for f, v in values.items()]
+        try:
+            with connect(self.conninfo) as conn, conn.transaction():
+                push_edits(conn, SUBJECTS, edits, strict_unique=strict)
+        except psycopg.Error as exc:
+            raise ClinicUnavailableError(f"clinic database: {failure_text(exc, self.conninfo)}") from None
+
+    def create_subject(
+        self,
+        code: str,
+        *,
+        body_mass_kg: float | None = None,
+        height_m: float | None = None,
+        plant_overrides: dict[str, Any] | None = None,
+        notes: str = "",
+    ) -> Subject:
+        """Add a patient (its code must be free: 409 otherwise)."""
+        values = {
+            "code": check_code(code),
+            "body_mass_kg": check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
+            "height_m": check_number("height_m", height_m, *HEIGHT_RANGE_M),
+            "plant_overrides": dict(plant_overrides or {}),
+            "notes": str(notes),
+        }
+        subject_uuid = str(uuid.uuid4())
+        self._edit(subject_uuid, values)
+        return self._by_uuid(subject_uuid)
+
+    def update_subject(self, subject_id: int, **changes: Any) -> Subject:
+        """Change some fields of a patient (as an edit of the station, merged like any other)."""
+        current = self._queries.get_subject(subject_id)
+        values: dict[str, Any] = {}
+        for name, value in changes.items():
+            if name == "code":
+                values[name] = check_code(value)
+            elif name == "body_mass_kg":
+                values[name] = check_number(name, value, *BODY_MASS_RANGE_KG)
+            elif name == "height_m":
+                values[name] = check_number(name, value, *HEIGHT_RANGE_M)
+            elif name == "plant_overrides":
+                values[name] = dict(value or {})
+            else:
+                values[name] = str(value)
+        assert current.uuid is not None
+        if values:
+            self._edit(current.uuid, values)
+        return self._queries.get_subject(subject_id)
+
+    def _by_uuid(self, subject_uuid: str) -> Subject:
+        row = self._queries._one("SELECT id FROM subjects WHERE uuid::text = ?", (subject_uuid,))
+        assert row is not None
+        return self._queries.get_subject(int(row[0]))
+
+    def conflicts(self) -> list[dict[str, Any]]:
+        """Patients created with the same code on two devices, waiting for a person."""
+        with connect(self.conninfo, read_only=True, autocommit=True) as conn:
+            return list_conflicts(conn, SUBJECTS)
+
+    def resolve(self, subject_uuid: str, action: str, code: str | None = None) -> dict[str, Any]:
+        """Resolve a conflict (``merge`` into the other patient, or ``rename``)."""
+        with connect(self.conninfo) as conn, conn.transaction():
+            return resolve_conflict(conn, SUBJECTS, subject_uuid, action, new_value=code, by=STATION_DEVICE)
+
+    # -- what the station does not write -----------------------------------------------
+
+    def delete_subject(self, *args: Any, **kwargs: Any) -> Any:
+        raise StationWriteError("a patient record")
+
+    def create_session(self, *args: Any, **kwargs: Any) -> Any:
+        raise StationWriteError("a session")
+
+    def delete_session(self, *args: Any, **kwargs: Any) -> Any:
+        raise StationWriteError("a session")
+
+    def update_config(self, *args: Any, **kwargs: Any) -> Any:
+        raise StationWriteError("a session")
+
+    def save_device_profile(self, *args: Any, **kwargs: Any) -> Any:
+        raise StationWriteError("a device profile")
+
+    def device_profile(self) -> DeviceProfile:
+        """The station has no device: the defaults."""
+        return DeviceProfile()
+
+    def mark_unfinished_aborted(self, reason: str = "") -> list[int]:
+        """Nothing: running sessions belong to their devices."""
+        return []
+
+    def write_problem(self) -> str | None:
+        """Nothing is recorded here."""
+        return None
+
+    def close(self) -> None:
+        """Close the readers."""
+        self._queries.close()
+        while True:
+            try:
+                reader = self._pool.get_nowait()
+            except queue.Empty:
+                return
+            if isinstance(reader, _PooledReader):
+                reader.dispose()

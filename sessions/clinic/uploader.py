@@ -1,0 +1,222 @@
+"""The background uploader of a device's server: empties the outbox into the clinic database.
+
+It runs in a thread of the server process (never in the control loop's process) and
+never holds the store's writer lock for longer than one outbox update. Each round:
+
+1. connect (once; the clinic schema is migrated on connect) and record the device;
+2. send every replicated kind in :data:`~sessions.clinic.replication.REPLICATED` order
+   (patients' edits, the device profile, finished sessions), item by item; an item
+   leaves the outbox only after the clinic committed it;
+3. pull the patients changed in the clinic into the local copy.
+
+A lost connection ends the round: the state becomes ``offline`` with the reason, and
+the next round (after a back-off of 1 s doubling up to ``max_backoff_s``) reconnects
+and resumes where the outbox stands. An item refused by the clinic (permission, full
+disk...) stays in the outbox with its reason and attempt count: ``error``. Nothing is
+sent twice, because every item is de-duplicated by its uuid in the clinic, and nothing
+is dropped, because the outbox row outlives any crash until the commit is known.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
+from sessions.clinic.lww import pull_changes
+from sessions.clinic.replication import PULLED, REPLICATED, Replicated
+from sessions.clinic.schema import migrate_pg
+from sessions.clinic.upload import register_device
+from sessions.reader import SessionReader
+from sessions.storage.checks import installed_version
+from sessions.storage.connection import connect_reader
+from sessions.store import SessionStore
+
+log = logging.getLogger("orthosis.clinic")
+
+
+@dataclass
+class UploaderStatus:
+    """What the uploader did last (read by ``/api/clinic``)."""
+
+    state: str = "starting"
+    """``starting``, ``idle`` (nothing pending), ``uploading``, ``offline`` or ``error``."""
+    uploaded: dict[str, int] = field(default_factory=dict)
+    last_success_at: float | None = None
+    last_error: str | None = None
+    last_error_at: float | None = None
+    deferred_subjects: int = 0
+    """Pulled patients left aside because their code is taken here (a conflict to resolve)."""
+
+
+class ClinicUploader:
+    """Uploads the store's outbox to the clinic database in a thread of its own.
+
+    Args:
+        store: The device's store (its writer removes sent items).
+        conninfo: libpq connection string of the clinic database.
+        interval_s: Pause between rounds when everything was sent.
+        max_backoff_s: Longest pause after a failed round.
+    """
+
+    def __init__(
+        self, store: SessionStore, conninfo: str, *, interval_s: float = 1.0, max_backoff_s: float = 10.0
+    ) -> None:
+        self.store = store
+        self.conninfo = conninfo
+        self.target = describe(conninfo)
+        self.interval_s = interval_s
+        self.max_backoff_s = max_backoff_s
+        self.status = UploaderStatus()
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="clinic-uploader", daemon=True)
+        self._pg: Any = None
+        self._lock = threading.Lock()
+
+    # -- lifecycle -------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start the thread."""
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Ask the thread to end after the item in progress, and wait for it."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+        self._close()
+
+    def wake(self) -> None:
+        """Start the next round now (e.g. a session just finished)."""
+        self._wake.set()
+
+    def _close(self) -> None:
+        if self._pg is not None:
+            try:
+                self._pg.close()
+            except Exception:  # the connection is being dropped anyway
+                pass
+            self._pg = None
+
+    def _run(self) -> None:
+        backoff_s = 1.0
+        while not self._stop.is_set():
+            ok = self.run_round()
+            pause = self.interval_s if ok else backoff_s
+            backoff_s = 1.0 if ok else min(backoff_s * 2, self.max_backoff_s)
+            self._wake.wait(pause)
+            self._wake.clear()
+
+    # -- one round -------------------------------------------------------------------
+
+    def run_round(self) -> bool:
+        """Send what is pending and pull patients; True when nothing failed."""
+        import psycopg
+
+        with self._lock:
+            local = connect_reader(self.store.path)
+            try:
+                self._connect()
+                failures = sum(self._send_kind(local, kind) for kind in REPLICATED)
+                self._pull()
+            except (psycopg.OperationalError, ClinicUnavailableError) as exc:
+                self._close()
+                self._failed("offline", exc)
+                return False
+            except psycopg.Error as exc:
+                self._close()
+                self._failed("error", exc)
+                return False
+            finally:
+                local.close()
+        if failures:
+            return False
+        self.status.state = "idle"
+        self.status.last_success_at = time.time()
+        return True
+
+    def _connect(self) -> None:
+        if self._pg is not None and not self._pg.closed:
+            return
+        self._pg = connect(self.conninfo, autocommit=True)
+        applied = migrate_pg(self._pg)
+        if applied:
+            log.info("clinic database %s migrated to %s", self.target, applied[-1])
+        with self._pg.transaction():
+            register_device(self._pg, self.store.device_id, installed_version())
+        log.info("connected to the clinic database %s", self.target)
+
+    def _send_kind(self, local: Any, kind: Replicated) -> int:
+        """Send every pending item of one kind; the number that failed."""
+        import psycopg
+
+        refs = [r[0] for r in local.execute("SELECT ref FROM outbox WHERE kind = ? ORDER BY id", (kind.kind,))]
+        failed = 0
+        for start in range(0, len(refs), kind.batch):
+            if self._stop.is_set():
+                break
+            batch = refs[start : start + kind.batch]
+            self.status.state = "uploading"
+            try:
+                kind.send(self._pg, local, self.store.device_id, batch)
+            except psycopg.OperationalError:
+                raise
+            except (psycopg.Error, ClinicUnavailableError, LookupError) as exc:
+                self._pg.rollback()
+                text = failure_text(exc, self.conninfo)
+                for ref in batch:
+                    self.store.outbox_failed(kind.kind, ref, text)
+                self._failed("error", exc)
+                failed += len(batch)
+                continue
+            self.store.outbox_done(kind.kind, batch)
+            self.status.uploaded[kind.kind] = self.status.uploaded.get(kind.kind, 0) + len(batch)
+        return failed
+
+    def _pull(self) -> None:
+        for spec in PULLED:
+            while not self._stop.is_set():
+                after = self.store.subjects_cursor()
+                records = pull_changes(self._pg, spec, after)
+                self._pg.rollback()  # end the read transaction
+                if not records:
+                    self.status.deferred_subjects = 0
+                    return
+                self.status.deferred_subjects = self.store.apply_clinic_subjects(records)
+                if self.status.deferred_subjects or len(records) < 500:
+                    return
+
+    def _failed(self, state: str, exc: BaseException) -> None:
+        text = failure_text(exc, self.conninfo)
+        if self.status.last_error != text:
+            log.warning("clinic upload to %s: %s", self.target, text)
+        self.status.state = state
+        self.status.last_error = text
+        self.status.last_error_at = time.time()
+
+    # -- status ----------------------------------------------------------------------
+
+    def describe(self, reader: SessionReader) -> dict[str, Any]:
+        """The status for ``/api/clinic``: state, pending items, the last error (no credentials)."""
+        pending = reader.outbox_counts()
+        status = self.status
+        return {
+            "configured": True,
+            "mode": "device",
+            "target": self.target,
+            "device_id": self.store.device_id,
+            "state": status.state if status.state != "idle" or not pending else "uploading",
+            "pending": {kind.kind: pending.get(kind.kind, 0) for kind in REPLICATED},
+            "pending_total": sum(pending.values()),
+            "uploaded": dict(status.uploaded),
+            "last_success_at": status.last_success_at,
+            "last_error": status.last_error,
+            "last_error_at": status.last_error_at,
+            "deferred_subjects": status.deferred_subjects,
+            "problems": reader.outbox_problems(),
+        }
