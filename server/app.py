@@ -51,12 +51,13 @@ from server.errors import install_error_handlers
 from server.hardening import harden, start_estop_listener
 from server.hardware import HardwareService
 from server.responses import OPEN, PROTECTED
-from server.routes import access, control, device, sessions, subjects, telemetry, viser_relay
+from server.routes import access, clinic, control, device, sessions, subjects, telemetry, viser_relay
 from server.service import ControlService
 from server.settings import Settings
 from server.supervision import RecorderWatch
 from server.telemetry import TelemetryHub
 from server.viewer import LegViewer
+from sessions.clinic.connection import describe
 from sessions.errors import NotFoundError
 from sessions.owner import DatabaseOwner
 from sessions.read_only import ReadOnlyStore
@@ -95,6 +96,27 @@ def _seed_demo_subjects(store: SessionStore) -> None:
             )
 
 
+STATION_REFUSAL = (
+    "this is the clinic's review station: it runs no control loop; sessions are recorded on a device's server"
+)
+READ_ONLY_REFUSAL = "this server shows the history read-only: sessions run on the server that owns it"
+
+
+def _open_station(url: str) -> Store:
+    from sessions.clinic.station import StationStore
+
+    return StationStore(url)
+
+
+def _start_uploader(store: SessionStore, url: str) -> Any:
+    """The clinic uploader in a thread of this process (the control loop has its own process)."""
+    from sessions.clinic.uploader import ClinicUploader
+
+    uploader = ClinicUploader(store, url)
+    uploader.start()
+    return uploader
+
+
 @asynccontextmanager
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings: Settings = app.state.settings
@@ -105,7 +127,13 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         sys.setswitchinterval(switch_interval_s)
     owner: DatabaseOwner | None = None
     store: Store
-    if settings.read_only:
+    uploader: Any = None
+    read_only = settings.read_only or settings.station
+    refusal = STATION_REFUSAL if settings.station else READ_ONLY_REFUSAL
+    if settings.store_url is not None:
+        store = await asyncio.to_thread(_open_station, settings.store_url)
+        log.info("clinic station: every device's history from %s; no control loop", describe(settings.store_url))
+    elif settings.read_only:
         store = await asyncio.to_thread(ReadOnlyStore, settings.db_path)
         log.warning("read-only history mode: %s is shown, nothing is recorded or changed", settings.db_path)
     else:
@@ -118,15 +146,18 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
             log.warning("sessions left running by a previous process marked aborted: %s", aborted)
         if settings.demo_subjects:
             await asyncio.to_thread(_seed_demo_subjects, store)
+        if settings.clinic_url is not None:
+            uploader = _start_uploader(store, settings.clinic_url)
     estop_line = EstopLine()  # pressed by the e-stop listener's process, read by every loop
     service = ControlService(
         store,
         settings.backend,
         loop_in_process=settings.loop_in_process,
         can_options=settings.bus_options(),
-        read_only=settings.read_only,
+        read_only=read_only,
         can_trace_dir=settings.can_trace_dir,
         estop_line=estop_line,
+        refusal=refusal,
     )
     hub = TelemetryHub(service)
     app.state.hardware = HardwareService(service)
@@ -136,6 +167,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         viewer = LegViewer(lambda: {**service.live_state(), "timing": service.timing}, port=settings.viser_port)
         await asyncio.to_thread(viewer.start)
     app.state.store = store
+    app.state.uploader = uploader
     app.state.service = service
     app.state.hub = hub
     app.state.viewer = viewer
@@ -152,6 +184,8 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         await watch.stop()
         await hub.stop()
         await asyncio.to_thread(service.shutdown, settings.shutdown_timeout_s)
+        if uploader is not None:
+            await asyncio.to_thread(uploader.stop)
         if viewer is not None:
             await asyncio.to_thread(viewer.stop)
         await app.state.viser_http.aclose()
@@ -191,7 +225,7 @@ def create_app(settings: Settings) -> FastAPI:
         )
     protected = [Depends(require_token)]
     app.include_router(access.router, responses=OPEN)
-    for module in (control, subjects, sessions, device, telemetry, viser_relay):
+    for module in (control, subjects, sessions, device, clinic, telemetry, viser_relay):
         app.include_router(module.router, dependencies=protected, responses=PROTECTED)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=protected)
@@ -221,4 +255,5 @@ def create_app(settings: Settings) -> FastAPI:
 
 def app_state(app: FastAPI) -> dict[str, Any]:
     """The objects the lifespan created (for tests and benchmarks in the same process)."""
-    return {name: getattr(app.state, name, None) for name in ("store", "service", "hub", "viewer", "settings")}
+    names = ("store", "service", "hub", "viewer", "settings", "uploader")
+    return {name: getattr(app.state, name, None) for name in names}

@@ -34,6 +34,8 @@ def session_out(info: SessionInfo) -> dict[str, Any]:
     s = info.summary
     return {
         "id": info.id,
+        "uuid": info.uuid,
+        "device_id": info.device_id,
         "subject_id": info.subject_id,
         "subject_code": info.subject_code,
         "status": str(info.status),

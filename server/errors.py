@@ -24,6 +24,7 @@ from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from control_core.validation import ParameterError
+from sessions.clinic.connection import ClinicUnavailableError
 from sessions.errors import (
     DuplicateSubjectError,
     InvalidValueError,
@@ -140,5 +141,6 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ConflictError, _conflict)
     app.add_exception_handler(UnavailableError, _unavailable)
     app.add_exception_handler(ReadOnlyStoreError, _unavailable)
+    app.add_exception_handler(ClinicUnavailableError, _unavailable)
     app.add_exception_handler(InvalidValueError, _invalid_value)
     app.add_exception_handler(StoreError, _store_error)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import importlib.util
 import logging
 import socket
 import sqlite3
@@ -24,6 +25,8 @@ from server.connections import uvicorn_options
 from server.settings import Settings
 
 log = logging.getLogger("orthosis.server")
+
+_NO_PSYCOPG = "the clinic database needs psycopg: pip install 'knee-orthosis[clinic]'"
 
 
 class _Server(uvicorn.Server):
@@ -75,6 +78,10 @@ def check_database(settings: Settings) -> str | None:
     from sessions.read_only import ReadOnlyStore
     from sessions.store import SessionStore
 
+    if settings.store_url is not None:
+        return _check_station(settings.store_url)
+    if settings.clinic_url is not None and importlib.util.find_spec("psycopg") is None:
+        return _NO_PSYCOPG
     try:
         if settings.read_only:
             ReadOnlyStore(settings.db_path).close()
@@ -85,6 +92,21 @@ def check_database(settings: Settings) -> str | None:
         return f"{exc}; stop it first, or add --read-only to show its history without recording"
     except (StoreError, OSError, sqlite3.Error) as exc:
         return f"cannot open the database {settings.db_path}: {exc}"
+    return None
+
+
+def _check_station(url: str) -> str | None:
+    from sessions.errors import StoreError
+
+    try:
+        from sessions.clinic.station import StationStore
+    except ImportError:
+        return _NO_PSYCOPG
+
+    try:
+        StationStore(url).close()
+    except StoreError as exc:  # the message names no credentials
+        return f"cannot serve the clinic database: {exc}"
     return None
 
 

@@ -110,6 +110,7 @@ class ControlService:
         can_trace_dir: Write each CAN session's trace there (``session-<id>.asc``).
         estop_line: An e-stop button shared with other processes (the e-stop
             listener's): a press after a start request arrived stops that session.
+        refusal: Why a read-only service refuses to start sessions.
     """
 
     def __init__(
@@ -123,9 +124,12 @@ class ControlService:
         read_only: bool = False,
         can_trace_dir: Path | None = None,
         estop_line: EstopLine | None = None,
+        refusal: str = "this server shows the history read-only: sessions run on the server that owns it",
     ) -> None:
         self.store = store
         self.read_only = read_only
+        self.refusal = refusal
+        """Why a read-only service refuses sessions (the 503's text)."""
         self.can_trace_dir = can_trace_dir
         self._device_lock = threading.Lock()
         self._device_holder = ""
@@ -152,7 +156,7 @@ class ControlService:
             RequestValidationError: The request does not fit the subject.
         """
         if self.read_only:
-            raise UnavailableError("this server shows the history read-only: sessions run on the server that owns it")
+            raise UnavailableError(self.refusal)
         if not self._start_lock.acquire(timeout=self._lock_timeout_s):
             raise ConflictError("another start is in progress")
         try:

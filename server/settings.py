@@ -4,7 +4,8 @@ Every option has an environment variable (``ORTHOSIS_HOST``, ``ORTHOSIS_PORT``,
 ``ORTHOSIS_DB``, ``ORTHOSIS_TOKEN``, ``ORTHOSIS_BACKEND``, ``ORTHOSIS_VISER_PORT``,
 ``ORTHOSIS_CORS_ORIGIN``, ``ORTHOSIS_LOOP`` = ``process`` or ``thread``,
 ``ORTHOSIS_ALLOWED_HOSTS`` (comma-separated), ``ORTHOSIS_ESTOP_PORT``,
-``ORTHOSIS_MAX_BODY_BYTES``). The defaults
+``ORTHOSIS_MAX_BODY_BYTES``, ``ORTHOSIS_STORE`` (a path, or the clinic database's URL
+for the station), ``ORTHOSIS_CLINIC``). The defaults
 are the safe ones: loopback only, the simulated leg, the database in the user's data folder, no CORS.
 
 Binding an address other than loopback without a token is refused
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from control_core.actuators.registry import backend_names
 from server.limits import DEFAULT_BODY_TIMEOUT_S, DEFAULT_MAX_BODY_BYTES
+from sessions.clinic.connection import is_postgres_url
 from sessions.paths import default_db_path
 
 ENV_PREFIX = "ORTHOSIS_"
@@ -67,6 +69,11 @@ class Settings:
             linked from the session's record.
         can_bus_options: More ``can.Bus`` keywords, as python-can's tools take them
             (``KEY=VALUE``; numbers and true/false are converted).
+        store_url: The clinic database (libpq URL or connection string) this server
+            serves as the review station: every device's history, no control loop, no
+            SQLite file (``--store postgresql://...``). Never shown (it may hold a password).
+        clinic_url: The clinic database this device uploads its finished sessions to and
+            shares patients with (``--clinic``); None: the device stands alone.
         can_options: Options of the ``can`` backend, python-can style (``interface``,
             ``channel``, ``bitrate``) plus ``motor_id`` and ``model``; e.g.
             ``(("interface", "socketcan"), ("channel", "can0"))``.
@@ -108,6 +115,13 @@ class Settings:
     estop_port: int | None = None
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     request_timeout_s: float = DEFAULT_BODY_TIMEOUT_S
+    store_url: str | None = field(default=None, repr=False)
+    clinic_url: str | None = field(default=None, repr=False)
+
+    @property
+    def station(self) -> bool:
+        """True for the clinic's review station (``--store postgresql://...``): no control loop."""
+        return self.store_url is not None
 
     def effective_estop_port(self) -> int:
         """The e-stop listener's port (0: any free port; by default the HTTP port + 1, or + 2 if viser has + 1)."""
@@ -152,7 +166,17 @@ class Settings:
         if self.viser_port and self.viser_port == self.port:
             raise SettingsError("--viser-port must differ from --port")
         self._check_limits()
+        self._check_clinic()
         return self
+
+    def _check_clinic(self) -> None:
+        if self.store_url is not None and self.clinic_url is not None:
+            raise SettingsError("--store postgresql://... makes this server the clinic station; drop --clinic")
+        if self.clinic_url is not None and self.read_only:
+            raise SettingsError("--clinic needs a server that owns its database; drop --read-only")
+        for name, url in (("--store", self.store_url), ("--clinic", self.clinic_url)):
+            if url is not None and not url.strip():
+                raise SettingsError(f"{name} is empty; give a postgresql:// URL or libpq connection string")
 
     def _check_limits(self) -> None:
         estop = self.effective_estop_port()
@@ -204,10 +228,13 @@ def settings_from_env(env: Mapping[str, str] | None = None) -> Settings:
             raise SettingsError(f"{ENV_PREFIX}{name}={value!r} is not an integer") from None
 
     origins = get("CORS_ORIGIN")
+    store = get("STORE")
     return Settings(
+        store_url=store if store is not None and is_postgres_url(store) else None,
+        clinic_url=get("CLINIC"),
         host=get("HOST") or DEFAULT_HOST,
         port=get_int("PORT", DEFAULT_PORT),
-        db_path=default_db_path(env),
+        db_path=Path(store) if store is not None and not is_postgres_url(store) else default_db_path(env),
         token=get("TOKEN"),
         backend=get("BACKEND") or DEFAULT_BACKEND,
         viser_port=get_int("VISER_PORT", DEFAULT_VISER_PORT),

@@ -147,9 +147,17 @@ class HistoryQueries(ABC):
             raise NotFoundError("session", session_id)
         return session_from_row(row)
 
-    def _filter(self, device_id: str | None, *args: Any) -> tuple[str, tuple[Any, ...]]:
+    def _filter(
+        self,
+        device_id: str | None,
+        subject_id: int | None,
+        status: SessionStatus | str | None,
+        controller: str | None,
+        since: TimeBound,
+        until: TimeBound,
+    ) -> tuple[str, tuple[Any, ...]]:
         device = None if device_id is None else (self.DEVICE_ID, str(device_id))
-        return session_filter(*args, device=device)
+        return session_filter(subject_id, status, controller, since, until, device=device)
 
     def list_sessions(
         self,

@@ -18,7 +18,7 @@ from __future__ import annotations
 import sqlite3
 import uuid
 from datetime import datetime
-from typing import Any
+from typing import TYPE_CHECKING, Any, Union
 
 from control_core.actuators.profile import DeviceProfile
 from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
@@ -33,9 +33,9 @@ from sessions.models import SessionInfo, SessionSummary, Subject
 from sessions.read_only import ReadOnlyStore
 from sessions.status import SessionStatus
 from sessions.storage.appending import SampleAppender
-from sessions.storage.outbox import OutboxWriter
-from sessions.storage.clinic_schema import queue_item, record_edits
 from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
+from sessions.storage.clinic_schema import queue_item, record_edits
+from sessions.storage.outbox import OutboxWriter
 from sessions.storage.sql import (
     NumberedChunk,
     require,
@@ -387,7 +387,10 @@ class SessionStore(SampleAppender, OutboxWriter):
         self._reclaim_space()
 
 
-Store = SessionStore | ReadOnlyStore
-"""The store a server holds: the writer of a database it owns, or a read-only view."""
+if TYPE_CHECKING:
+    from sessions.clinic.station import StationStore
+
+Store = Union[SessionStore, ReadOnlyStore, "StationStore"]
+"""The store a server holds: the writer of a database it owns, a read-only view, or the clinic station's."""
 
 __all__ = ["ABORTED_REASON", "NumberedChunk", "SessionStore", "Store"]

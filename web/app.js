@@ -4,6 +4,7 @@
 // in a field, and while the embedded 3D view has the focus).
 
 import { get, getToken, learnEstopUrl, setTokenPrompt, urgentEstop, urgentPost } from "./api.js";
+import { startClinicIndicator } from "./clinic.js";
 import { DeviceView } from "./device.js";
 import { HistoryView, SessionView } from "./history.js";
 import { LiveLimitsView } from "./limits.js";
@@ -293,6 +294,7 @@ async function init() {
   }
   new Telemetry({ onState, onTiming: (t) => status.updateTiming(t), onConnection }).start();
   await showViewer();
+  startClinicIndicator();
   document.documentElement.dataset.ready = "true";
 }
 

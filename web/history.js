@@ -36,6 +36,7 @@ export class HistoryView {
       subject_id: $("#f-subject").value,
       status: $("#f-status").value,
       controller: $("#f-controller").value,
+      device_id: $("#f-device")?.value, // the clinic station's filter (clinic.js)
       limit: PAGE,
       offset: this.offset,
     };

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 from control_core.actuators.can.codec import MOTOR_MODELS
 from control_core.actuators.registry import backend_names
 from server.settings import Settings, SettingsError, settings_from_env
+from sessions.clinic.connection import is_postgres_url
 
 if TYPE_CHECKING:
     SubParsers = argparse._SubParsersAction[argparse.ArgumentParser]
@@ -25,6 +26,18 @@ def add_server_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", help="address to bind (ORTHOSIS_HOST; default 127.0.0.1; others need a token)")
     p.add_argument("--port", type=int, help="HTTP port (ORTHOSIS_PORT; default 8000)")
     p.add_argument("--db", type=Path, metavar="PATH", help="SQLite database (ORTHOSIS_DB; default: user data folder)")
+    p.add_argument(
+        "--store",
+        metavar="PATH_OR_URL",
+        help="the store: a SQLite file (as --db), or postgresql://... to serve the clinic database as the"
+        " review station, without a control loop (ORTHOSIS_STORE)",
+    )
+    p.add_argument(
+        "--clinic",
+        metavar="URL",
+        help="upload finished sessions to this clinic database and share its patients: a postgresql:// URL or"
+        " libpq string; PG* variables and ~/.pgpass fill in the rest (ORTHOSIS_CLINIC)",
+    )
     p.add_argument("--token", help="access token (ORTHOSIS_TOKEN); required to bind a non-loopback address")
     p.add_argument("--backend", choices=backend_names(), help="default actuator backend (ORTHOSIS_BACKEND; sim)")
     p.add_argument("--viser-port", type=int, help="viser's internal loopback port (ORTHOSIS_VISER_PORT; 8080)")
@@ -108,6 +121,14 @@ def settings_from_args(args: argparse.Namespace, base: Settings | None = None) -
         value = getattr(args, name, None)
         if value is not None:
             changes[name] = value
+    store = getattr(args, "store", None)
+    if store is not None:
+        if is_postgres_url(store):
+            changes["store_url"] = store
+        else:
+            changes["db_path"] = Path(store)
+    if getattr(args, "clinic", None) is not None:
+        changes["clinic_url"] = args.clinic
     if getattr(args, "cors_origin", None):
         changes["cors_origins"] = tuple(args.cors_origin)
     if getattr(args, "allowed_host", None):

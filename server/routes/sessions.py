@@ -18,11 +18,12 @@ from server.errors import field_error
 from server.json_stream import columns_response
 from server.responses import WRITE, answers
 from server.safe_errors import require_room_to_record, require_writable
+from server.schemas.clinic import UUID_PATTERN
 from server.schemas.common import MAX_ID
 from server.schemas.sessions import LimitsPatch, SessionList, SessionOut, SessionStart, StopAnswer
 from sessions.errors import NotFoundError
 from sessions.export import write_csv
-from sessions.reader import SessionReader
+from sessions.history import HistoryQueries
 from sessions.status import SessionStatus
 from sessions.storage.values import to_db_time
 
@@ -55,11 +56,14 @@ def list_sessions(
     controller: str | None = None,
     since: str | None = None,
     until: str | None = None,
+    device_id: Annotated[str | None, Query(pattern=UUID_PATTERN)] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> dict[str, Any]:
-    """Sessions, newest first, filtered (``since``/``until``: ISO 8601 or Unix seconds) and paged."""
+    """Sessions, newest first, filtered (``since``/``until``: ISO 8601 or Unix seconds; ``device_id``:
+    the recording device) and paged."""
     filters: dict[str, Any] = {"subject_id": subject_id, "status": status_, "controller": controller}
+    filters["device_id"] = device_id
     filters["since"] = _time(since, "since")
     filters["until"] = _time(until, "until")
     items = store.queries.list_sessions(**filters, limit=limit, offset=offset)
@@ -142,7 +146,7 @@ def get_samples(
     return columns_response(cols.columns, extra)
 
 
-def _csv_chunks(reader: SessionReader, session_id: int) -> Iterator[str]:
+def _csv_chunks(reader: HistoryQueries, session_id: int) -> Iterator[str]:
     try:
         yield ",".join(SAMPLE_FIELDS) + "\n"
         for cols in reader.iter_chunks(session_id):

@@ -12,6 +12,7 @@ from server.deps import StoreDep
 from server.errors import ConflictError
 from server.responses import WRITE, answers
 from server.safe_errors import require_writable
+from server.schemas.clinic import ProgressOut
 from server.schemas.common import MAX_ID, set_fields
 from server.schemas.subjects import SubjectCreate, SubjectOut, SubjectPatch
 from sessions.errors import NotFoundError, StoreError, SubjectHasSessionsError
@@ -53,6 +54,15 @@ def list_subjects(
 def get_subject(subject_id: SubjectId, store: StoreDep) -> dict[str, Any]:
     """One subject (404 when missing)."""
     return subject_out(store.queries.get_subject(subject_id))
+
+
+@router.get("/{subject_id}/progress", response_model=list[ProgressOut], responses=answers(404, 422, 503))
+def subject_progress(
+    subject_id: SubjectId, store: StoreDep, limit: Annotated[int, Query(ge=1, le=1000)] = 1000
+) -> list[dict[str, Any]]:
+    """The subject's finished sessions, oldest first, with RMSE, maximum error and torque (every
+    device's on the clinic station)."""
+    return [p.to_dict() for p in store.queries.subject_progress(subject_id, limit=limit)]
 
 
 @router.patch(

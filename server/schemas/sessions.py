@@ -157,6 +157,8 @@ class SessionOut(BaseModel):
     duration_s: float | None
     config: dict[str, Any]
     summary: SummaryOut
+    uuid: str | None = Field(None, description="Global id: the same on the device and in the clinic database")
+    device_id: str | None = Field(None, description="The device that recorded it")
 
 
 class SessionList(BaseModel):

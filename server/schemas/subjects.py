@@ -83,6 +83,7 @@ class SubjectOut(BaseModel):
     """A subject as the API returns it."""
 
     id: int
+    uuid: str | None = Field(None, description="Global id: the same on every device and in the clinic database")
     code: str
     body_mass_kg: float | None
     height_m: float | None

@@ -72,9 +72,7 @@ def _apply_merge(conn: sqlite3.Connection, gone: str, into: str) -> None:
 def _apply_fields(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
     values, remote_times = record["values"], record["field_times"]
     code = str(values["code"])
-    clash = conn.execute(
-        "SELECT 1 FROM subjects WHERE code = ? AND uuid != ?", (code, record["uuid"])
-    ).fetchone()
+    clash = conn.execute("SELECT 1 FROM subjects WHERE code = ? AND uuid != ?", (code, record["uuid"])).fetchone()
     row = conn.execute("SELECT id, field_times FROM subjects WHERE uuid = ?", (record["uuid"],)).fetchone()
     if row is None:
         if clash is not None:

@@ -30,9 +30,7 @@ def _psycopg() -> Any:
     try:
         import psycopg
     except ImportError:
-        raise ClinicUnavailableError(
-            "the clinic database needs psycopg: pip install 'knee-orthosis[clinic]'"
-        ) from None
+        raise ClinicUnavailableError("the clinic database needs psycopg: pip install 'knee-orthosis[clinic]'") from None
     return psycopg
 
 

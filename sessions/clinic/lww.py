@@ -73,7 +73,7 @@ def _live(conn: Any, spec: LwwTable, record_uuid: str) -> tuple[Any, ...] | None
             (record_uuid,),
         ).fetchone()
         if row is None or row[1] is None:
-            return row
+            return None if row is None else tuple(row)
         record_uuid = row[1]
     raise NotFoundError(spec.table, record_uuid)
 

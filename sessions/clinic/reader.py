@@ -64,9 +64,7 @@ class ClinicReader(HistoryQueries):
             except psycopg.OperationalError as exc:
                 self._conn.close()
                 if attempt:
-                    raise ClinicUnavailableError(
-                        f"clinic database: {failure_text(exc, self._conninfo)}"
-                    ) from None
+                    raise ClinicUnavailableError(f"clinic database: {failure_text(exc, self._conninfo)}") from None
         raise AssertionError("unreachable")
 
     def _execute_all(self, sql: str, params: tuple[Any, ...]) -> list[tuple[Any, ...]]:

@@ -35,6 +35,34 @@ STATION_DEVICE = "station"
 _POOL_SIZE = 4
 
 
+def clinic_conflicts(conninfo: str) -> list[dict[str, Any]]:
+    """Patients created with the same code on two devices, waiting for a person.
+
+    Raises:
+        ClinicUnavailableError: The clinic database cannot be reached (scrubbed message).
+    """
+    try:
+        with connect(conninfo, read_only=True, autocommit=True) as conn:
+            return list_conflicts(conn, SUBJECTS)
+    except psycopg.Error as exc:
+        raise ClinicUnavailableError(f"clinic database: {failure_text(exc, conninfo)}") from None
+
+
+def resolve_clinic_conflict(conninfo: str, subject_uuid: str, action: str, code: str | None) -> dict[str, Any]:
+    """Resolve a conflict in the clinic database (``merge`` into the other patient, or ``rename`` to ``code``).
+
+    Raises:
+        NotFoundError: No such patient in conflict.
+        DuplicateSubjectError: ``code`` is taken too.
+        ClinicUnavailableError: The clinic database cannot be reached (scrubbed message).
+    """
+    try:
+        with connect(conninfo) as conn, conn.transaction():
+            return resolve_conflict(conn, SUBJECTS, subject_uuid, action, new_value=code, by=STATION_DEVICE)
+    except psycopg.Error as exc:
+        raise ClinicUnavailableError(f"clinic database: {failure_text(exc, conninfo)}") from None
+
+
 class StationWriteError(ReadOnlyStoreError):
     """A write the station does not make (sessions are recorded on the devices)."""
 
@@ -151,16 +179,6 @@ class StationStore:
         row = self._queries._one("SELECT id FROM subjects WHERE uuid::text = ?", (subject_uuid,))
         assert row is not None
         return self._queries.get_subject(int(row[0]))
-
-    def conflicts(self) -> list[dict[str, Any]]:
-        """Patients created with the same code on two devices, waiting for a person."""
-        with connect(self.conninfo, read_only=True, autocommit=True) as conn:
-            return list_conflicts(conn, SUBJECTS)
-
-    def resolve(self, subject_uuid: str, action: str, code: str | None = None) -> dict[str, Any]:
-        """Resolve a conflict (``merge`` into the other patient, or ``rename``)."""
-        with connect(self.conninfo) as conn, conn.transaction():
-            return resolve_conflict(conn, SUBJECTS, subject_uuid, action, new_value=code, by=STATION_DEVICE)
 
     # -- what the station does not write -----------------------------------------------
 

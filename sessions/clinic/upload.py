@@ -100,7 +100,10 @@ def _pages(local: sqlite3.Connection, sql: str, session_id: int) -> Any:
 def _copy_children(pg: Any, local: sqlite3.Connection, local_id: int, clinic_id: int) -> None:
     cursor = pg.cursor()
     with cursor.copy(f"COPY samples (session_id, {_CHUNK_COLUMNS}) FROM STDIN") as copy:
-        sql = f"SELECT {_CHUNK_COLUMNS} FROM samples WHERE session_id = ? AND chunk_index > ? ORDER BY chunk_index LIMIT ?"
+        sql = (
+            f"SELECT {_CHUNK_COLUMNS} FROM samples WHERE session_id = ? AND chunk_index > ?"
+            " ORDER BY chunk_index LIMIT ?"
+        )
         for chunk in _pages(local, sql, local_id):
             copy.write_row((clinic_id, *chunk))
     with cursor.copy("COPY sample_overview (session_id, chunk_index, step_ticks, n_entries, data) FROM STDIN") as copy:

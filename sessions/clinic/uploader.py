@@ -19,6 +19,7 @@ is dropped, because the outbox row outlives any crash until the commit is known.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -97,10 +98,8 @@ class ClinicUploader:
 
     def _close(self) -> None:
         if self._pg is not None:
-            try:
+            with contextlib.suppress(Exception):  # the connection is being dropped anyway
                 self._pg.close()
-            except Exception:  # the connection is being dropped anyway
-                pass
             self._pg = None
 
     def _run(self) -> None:

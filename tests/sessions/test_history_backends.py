@@ -105,7 +105,10 @@ def test_detail_summary_and_events(history: HistoryQueries, recorded: Recorded) 
     assert session.summary == local.summary and session.summary.n_samples == SHORT_N
     assert session.started_at == local.started_at and session.ended_at == local.ended_at
     events = history.list_events(session.id)
-    assert [(e.kind, e.tick, e.reason) for e in events] == [(EventKind.START, 0, "go"), (EventKind.END, SHORT_N - 1, "short")]
+    assert [(e.kind, e.tick, e.reason) for e in events] == [
+        (EventKind.START, 0, "go"),
+        (EventKind.END, SHORT_N - 1, "short"),
+    ]
     with pytest.raises(NotFoundError):
         history.get_session(10**9)
 
