@@ -16,6 +16,7 @@ from server.schemas.clinic import ProgressOut
 from server.schemas.common import MAX_ID, set_fields
 from server.schemas.subjects import SubjectCreate, SubjectOut, SubjectPatch
 from sessions.errors import NotFoundError, StoreError, SubjectHasSessionsError
+from sessions.read_only import ReadOnlyStoreError
 
 router = APIRouter(prefix="/api/subjects", tags=["subjects"])
 
@@ -93,7 +94,7 @@ def delete_subject(subject_id: SubjectId, store: StoreDep, cascade: bool = False
     """Delete a subject (409 when it has sessions, unless ``cascade=true``, or one is recording)."""
     try:
         store.delete_subject(subject_id, cascade=cascade)
-    except (NotFoundError, SubjectHasSessionsError):
+    except (NotFoundError, SubjectHasSessionsError, ReadOnlyStoreError):
         raise
     except StoreError as exc:
         raise ConflictError(str(exc)) from None

@@ -51,7 +51,7 @@ CREATE TABLE subjects (
     plant_overrides jsonb NOT NULL DEFAULT '{}',
     notes text NOT NULL DEFAULT '',
     created_at timestamptz NOT NULL,
-    origin_device uuid,
+    origin_device text,
     field_times jsonb NOT NULL DEFAULT '{}',
     revision bigint NOT NULL DEFAULT nextval('subject_revision'),
     conflict_with uuid,

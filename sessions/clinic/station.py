@@ -66,10 +66,8 @@ def resolve_clinic_conflict(conninfo: str, subject_uuid: str, action: str, code:
 class StationWriteError(ReadOnlyStoreError):
     """A write the station does not make (sessions are recorded on the devices)."""
 
-    def __init__(self, what: str = "this") -> None:
-        super(ReadOnlyStoreError, self).__init__(
-            f"the clinic station shows every device's history; {what} is changed on the device that owns it"
-        )
+    def __init__(self, what: str) -> None:
+        super(ReadOnlyStoreError, self).__init__(f"the clinic station shows every device's history; {what}")
 
 
 class _PooledReader(ClinicReader):
@@ -183,19 +181,19 @@ class StationStore:
     # -- what the station does not write -----------------------------------------------
 
     def delete_subject(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a patient record")
+        raise StationWriteError("patients are not deleted here (their sessions stay in the clinic's record)")
 
     def create_session(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a session")
+        raise StationWriteError("sessions are recorded and changed on their device")
 
     def delete_session(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a session")
+        raise StationWriteError("sessions are recorded and changed on their device")
 
     def update_config(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a session")
+        raise StationWriteError("sessions are recorded and changed on their device")
 
     def save_device_profile(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a device profile")
+        raise StationWriteError("a device profile is changed on its device")
 
     def device_profile(self) -> DeviceProfile:
         """The station has no device: the defaults."""

@@ -1,0 +1,152 @@
+"""A device's server uploading to a real PostgreSQL, and the clinic station serving it.
+
+Real parts: two device servers (uvicorn on loopback, their own SQLite files), a station
+server on the same clinic database, a PostgreSQL server the tests started.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from server.settings import Settings
+from server.testing import ServerThread
+from sessions import SessionStore
+from tests.support.clinic import record_sessions, wait_for
+from tests.support.postgres import PASSWORD, PgCluster
+from tests.support.runtime import STALL_TOLERANT_SAFETY
+
+
+def device_settings(db: Path, clinic_url: str) -> Settings:
+    return Settings(db_path=db, viewer=False, clinic_url=clinic_url)
+
+
+def uploaded(client: httpx.Client) -> dict[str, Any] | None:
+    status = client.get("/api/clinic").json()
+    return status if status["pending_total"] == 0 and status["state"] == "idle" else None
+
+
+@pytest.fixture(scope="module")
+def clinic(pg_cluster: PgCluster) -> str:
+    return pg_cluster.url(pg_cluster.new_database())
+
+
+@pytest.fixture(scope="module")
+def device(tmp_path_factory: pytest.TempPathFactory, clinic: str) -> Iterator[httpx.Client]:
+    db = tmp_path_factory.mktemp("device-a") / "orthosis.sqlite3"
+    with SessionStore(db) as store:
+        subject = store.create_subject("P-100", body_mass_kg=72.0, height_m=1.8)
+        record_sessions(store, subject.id, 3, 5_000)
+    with ServerThread(device_settings(db, clinic)) as srv, httpx.Client(base_url=srv.url, timeout=10) as client:
+        wait_for(lambda: uploaded(client), what="the first upload")
+        yield client
+
+
+@pytest.fixture(scope="module")
+def station(device: httpx.Client, clinic: str) -> Iterator[httpx.Client]:
+    with ServerThread(Settings(store_url=clinic, viewer=False)) as srv, httpx.Client(base_url=srv.url, timeout=10) as c:
+        yield c
+
+
+def test_device_status_names_no_password(device: httpx.Client, clinic: str, caplog: pytest.LogCaptureFixture) -> None:
+    status = device.get("/api/clinic").json()
+    assert status["mode"] == "device" and status["configured"]
+    assert status["uploaded"]["session"] == 3 and status["uploaded"]["subject_edit"] >= 5
+    assert status["target"].startswith("orthosis@127.0.0.1:")
+    for text in (device.get("/api/clinic").text, device.get("/api/status").text, device.get("/api/health").text):
+        assert PASSWORD not in text and clinic not in text
+
+
+def test_a_session_run_on_the_device_reaches_the_station(device: httpx.Client, station: httpx.Client) -> None:
+    subject = device.get("/api/subjects").json()[0]
+    body = {
+        "subject_id": subject["id"],
+        "trajectory": {"kind": "hold", "angle_rad": -0.8, "duration_s": 1.5},
+        "safety": STALL_TOLERANT_SAFETY,
+    }
+    r = device.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    session_uuid = r.json()["uuid"]
+    wait_for(lambda: device.get("/api/status").json()["state"] in ("idle", "faulted"), what="the session's end")
+    wait_for(lambda: uploaded(device), what="its upload")
+    items = station.get("/api/sessions", params={"limit": 100}).json()["items"]
+    mine = [s for s in items if s["uuid"] == session_uuid]
+    assert len(mine) == 1
+    local = device.get(f"/api/sessions/{r.json()['id']}").json()
+    assert mine[0]["summary"]["n_samples"] == local["summary"]["n_samples"] > 0
+    assert mine[0]["subject_code"] == "P-100"
+
+
+def test_station_serves_history_with_device_filter(device: httpx.Client, station: httpx.Client) -> None:
+    device_id = device.get("/api/clinic").json()["device_id"]
+    assert station.get("/api/clinic").json() == {**station.get("/api/clinic").json(), "mode": "station", "devices": 1}
+    devices = station.get("/api/clinic/devices").json()
+    assert [d["device_id"] for d in devices] == [device_id]
+    listed = station.get("/api/sessions", params={"device_id": device_id}).json()
+    assert listed["total"] == devices[0]["sessions"] >= 3
+    other = "00000000-0000-4000-8000-000000000000"
+    assert station.get("/api/sessions", params={"device_id": other}).json()["total"] == 0
+    bad = station.get("/api/sessions", params={"device_id": "not-a-uuid"})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["query", "device_id"]
+    first = listed["items"][-1]
+    plot = station.get(f"/api/sessions/{first['id']}/samples", params={"points": 400}).json()
+    assert plot["source_samples"] == 5_000
+    csv = station.get(f"/api/sessions/{first['id']}/export.csv").text
+    assert csv.count("\n") == 5_001
+    progress = station.get(f"/api/subjects/{first['subject_id']}/progress").json()
+    assert len(progress) == listed["total"] and progress[0]["uuid"] == first["uuid"]
+
+
+def test_station_refuses_sessions_and_device_writes(station: httpx.Client) -> None:
+    subject = station.get("/api/subjects").json()[0]
+    r = station.post("/api/sessions", json={"subject_id": subject["id"]})
+    assert r.status_code == 503 and "review station" in r.json()["detail"]
+    session = station.get("/api/sessions").json()["items"][0]
+    for answer in (
+        station.delete(f"/api/subjects/{subject['id']}"),
+        station.put("/api/device", json={"motor_id": 3}),
+    ):
+        assert answer.status_code == 503, answer.text
+    assert station.get(f"/api/sessions/{session['id']}").status_code == 200
+
+
+def test_patient_edited_at_the_station_reaches_the_device(device: httpx.Client, station: httpx.Client) -> None:
+    subject = station.get("/api/subjects").json()[0]
+    r = station.patch(f"/api/subjects/{subject['id']}", json={"notes": "seen by the lead"})
+    assert r.status_code == 200, r.text
+    created = station.post("/api/subjects", json={"code": "P-200", "body_mass_kg": 65, "height_m": 1.6})
+    assert created.status_code == 201, created.text
+    assert station.post("/api/subjects", json={"code": "p-200", "body_mass_kg": 60, "height_m": 1.7}).status_code == 409
+
+    def synced() -> bool:
+        subjects = {s["code"]: s for s in device.get("/api/subjects").json()}
+        return "P-200" in subjects and subjects["P-100"]["notes"] == "seen by the lead"
+
+    wait_for(synced, what="the pull of the station's edits")
+
+
+def test_no_clinic_configured(tmp_path: Path) -> None:
+    with ServerThread(Settings(db_path=tmp_path / "db.sqlite3", viewer=False)) as srv:
+        assert httpx.get(srv.url + "/api/clinic").json()["mode"] == "local"
+        assert httpx.get(srv.url + "/api/clinic/conflicts").status_code == 404
+
+
+def test_unreachable_clinic_says_so_without_credentials(
+    tmp_path: Path, pg_cluster: PgCluster, caplog: pytest.LogCaptureFixture
+) -> None:
+    url = pg_cluster.url("no_such_database")
+    with SessionStore(tmp_path / "db.sqlite3") as store:
+        record_sessions(store, None, 1, 1_000)
+    caplog.set_level(logging.INFO)
+    with ServerThread(device_settings(tmp_path / "db.sqlite3", url)) as srv, httpx.Client(base_url=srv.url) as c:
+        status = wait_for(lambda: (s := c.get("/api/clinic").json())["state"] == "offline" and s, what="offline")
+        assert status["pending"]["session"] == 1 and "no_such_database" in status["last_error"]
+        assert PASSWORD not in c.get("/api/clinic").text
+        conflicts = c.get("/api/clinic/conflicts")
+        assert conflicts.status_code == 503 and PASSWORD not in conflicts.text
+    assert PASSWORD not in caplog.text and "no_such_database" in caplog.text
