@@ -38,23 +38,27 @@ def write_cursor(conn: sqlite3.Connection, name: str, value: int) -> None:
 def apply_subjects(conn: sqlite3.Connection, records: list[dict[str, Any]]) -> tuple[int, int]:
     """Merge pulled subject records (inside the caller's transaction).
 
+    A deferred record is tried once more after the others (a rename among them may have
+    freed its code).
+
     Returns:
-        The revision up to which every record was applied (the new cursor, or -1 when
-        the first one was deferred), and the number deferred.
+        The revision up to which every record was applied (the new cursor), and the
+        number deferred.
     """
-    cursor = -1
-    deferred = 0
-    for record in records:
-        if record["merged_into"] is not None:
-            _apply_merge(conn, record["uuid"], record["merged_into"])
-            applied = True
-        else:
-            applied = _apply_fields(conn, record)
-        if not applied:
-            deferred += 1
-        if deferred == 0:
-            cursor = record["revision"]
-    return cursor, deferred
+    pending = list(records)
+    for _ in range(2):
+        pending = [r for r in pending if not _apply(conn, r)]
+        if not pending:
+            break
+    cursor = min(r["revision"] for r in pending) - 1 if pending else max(r["revision"] for r in records)
+    return cursor, len(pending)
+
+
+def _apply(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
+    if record["merged_into"] is not None:
+        _apply_merge(conn, record["uuid"], record["merged_into"])
+        return True
+    return _apply_fields(conn, record)
 
 
 def _apply_merge(conn: sqlite3.Connection, gone: str, into: str) -> None:

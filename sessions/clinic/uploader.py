@@ -39,6 +39,12 @@ from sessions.store import SessionStore
 log = logging.getLogger("orthosis.clinic")
 
 
+def _connection_lost(exc: BaseException) -> bool:
+    """True for a failure of the link or of the server itself (SQLSTATE class 08, 57P), not of an item."""
+    sqlstate = getattr(exc, "sqlstate", None)
+    return sqlstate is None or sqlstate.startswith(("08", "57P"))
+
+
 @dataclass
 class UploaderStatus:
     """What the uploader did last (read by ``/api/clinic``)."""
@@ -105,7 +111,12 @@ class ClinicUploader:
     def _run(self) -> None:
         backoff_s = 1.0
         while not self._stop.is_set():
-            ok = self.run_round()
+            try:
+                ok = self.run_round()
+            except Exception as exc:  # a local failure (the device's disk...): keep the thread, say why
+                log.exception("clinic upload round failed")
+                self._failed("error", exc)
+                ok = False
             pause = self.interval_s if ok else backoff_s
             backoff_s = 1.0 if ok else min(backoff_s * 2, self.max_backoff_s)
             self._wake.wait(pause)
@@ -123,17 +134,15 @@ class ClinicUploader:
                 self._connect()
                 failures = sum(self._send_kind(local, kind) for kind in REPLICATED)
                 self._pull()
-            except (psycopg.OperationalError, ClinicUnavailableError) as exc:
+            except (psycopg.Error, ClinicUnavailableError) as exc:
+                lost = isinstance(exc, ClinicUnavailableError) or _connection_lost(exc)
                 self._close()
-                self._failed("offline", exc)
-                return False
-            except psycopg.Error as exc:
-                self._close()
-                self._failed("error", exc)
+                self._failed("offline" if lost else "error", exc)
                 return False
             finally:
                 local.close()
         if failures:
+            self.status.state = "error"
             return False
         self.status.state = "idle"
         self.status.last_success_at = time.time()
@@ -163,19 +172,26 @@ class ClinicUploader:
             self.status.state = "uploading"
             try:
                 kind.send(self._pg, local, self.store.device_id, batch)
-            except psycopg.OperationalError:
-                raise
-            except (psycopg.Error, ClinicUnavailableError, LookupError) as exc:
-                self._pg.rollback()
-                text = failure_text(exc, self.conninfo)
-                for ref in batch:
-                    self.store.outbox_failed(kind.kind, ref, text)
-                self._failed("error", exc)
+            except psycopg.Error as exc:
+                if self._pg.broken or _connection_lost(exc):
+                    raise
+                self._item_failed(kind, batch, exc)
+                failed += len(batch)
+                continue
+            except (ClinicUnavailableError, LookupError) as exc:
+                self._item_failed(kind, batch, exc)
                 failed += len(batch)
                 continue
             self.store.outbox_done(kind.kind, batch)
             self.status.uploaded[kind.kind] = self.status.uploaded.get(kind.kind, 0) + len(batch)
         return failed
+
+    def _item_failed(self, kind: Replicated, batch: list[str], exc: BaseException) -> None:
+        """The clinic refused items (permission, full disk...): they stay queued with the reason."""
+        text = failure_text(exc, self.conninfo)
+        for ref in batch:
+            self.store.outbox_failed(kind.kind, ref, text)
+        self._failed("error", exc)
 
     def _pull(self) -> None:
         for spec in PULLED:

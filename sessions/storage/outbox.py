@@ -35,6 +35,5 @@ class OutboxWriter(Database):
         """Merge pulled patient records into the local copy; the number deferred (code taken here)."""
         with self._transaction() as conn:
             cursor, deferred = apply_subjects(conn, records)
-            if cursor >= 0:
-                write_cursor(conn, SUBJECT_CURSOR, cursor)
+            write_cursor(conn, SUBJECT_CURSOR, cursor)
         return deferred

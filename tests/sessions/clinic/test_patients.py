@@ -1,0 +1,121 @@
+"""Patients shared by two devices through a real PostgreSQL: per-field merge, history, conflicts."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from sessions import SessionStore
+from sessions.clinic.connection import connect
+from sessions.clinic.reader import ClinicReader
+from sessions.clinic.station import clinic_conflicts, resolve_clinic_conflict
+from sessions.clinic.uploader import ClinicUploader
+from sessions.errors import DuplicateSubjectError
+from tests.support.clinic import record_sessions
+
+
+@dataclass
+class Device:
+    store: SessionStore
+    uploader: ClinicUploader
+
+    def sync(self) -> None:
+        assert self.uploader.run_round(), self.uploader.status.last_error
+
+    def subject(self, code: str) -> dict[str, object]:
+        return self.store.queries.get_subject_by_code(code).to_dict()
+
+
+@pytest.fixture
+def devices(tmp_path: Path, clinic_url: str) -> Iterator[tuple[Device, Device]]:
+    stores = [SessionStore(tmp_path / name / "orthosis.sqlite3") for name in ("a", "b")]
+    yield tuple(Device(s, ClinicUploader(s, clinic_url)) for s in stores)  # type: ignore[misc]
+    for store in stores:
+        store.close()
+
+
+def test_offline_edits_of_different_fields_are_both_kept(devices: tuple[Device, Device], clinic_url: str) -> None:
+    a, b = devices
+    subject = a.store.create_subject("P-1", body_mass_kg=70.0, height_m=1.7)
+    a.sync()
+    b.sync()
+    b_id = b.store.queries.get_subject_by_code("P-1").id
+    a.store.update_subject(subject.id, body_mass_kg=68.5)  # both offline
+    b.store.update_subject(b_id, notes="left knee stiff")
+    for device in (a, b, a):
+        device.sync()
+    for device in (a, b):
+        record = device.subject("P-1")
+        assert (record["body_mass_kg"], record["notes"], record["height_m"]) == (68.5, "left knee stiff", 1.7)
+    with ClinicReader(clinic_url) as clinic:
+        assert clinic.get_subject_by_code("p-1").notes == "left knee stiff"
+
+
+def test_same_field_last_edit_wins_and_the_earlier_is_kept(devices: tuple[Device, Device], clinic_url: str) -> None:
+    a, b = devices
+    subject = a.store.create_subject("P-2", body_mass_kg=80.0, height_m=1.8)
+    a.sync()
+    b.sync()
+    a.store.update_subject(subject.id, body_mass_kg=79.0)  # earlier
+    b.store.update_subject(b.store.queries.get_subject_by_code("P-2").id, body_mass_kg=78.0)  # later
+    b.sync()
+    a.sync()  # the earlier edit arrives last: it must not win
+    b.sync()
+    assert a.subject("P-2")["body_mass_kg"] == b.subject("P-2")["body_mass_kg"] == 78.0
+    with connect(clinic_url) as pg:
+        history = pg.execute(
+            "SELECT value::text, device_id FROM subject_history WHERE field = 'body_mass_kg' ORDER BY edited_at"
+        ).fetchall()
+    assert [float(v) for v, _ in history] == [80.0, 79.0, 78.0]
+    assert [d for _, d in history] == [a.store.device_id, a.store.device_id, b.store.device_id]
+
+
+def test_same_code_created_offline_is_a_conflict_until_merged(devices: tuple[Device, Device], clinic_url: str) -> None:
+    a, b = devices
+    on_a = a.store.create_subject("P-3", body_mass_kg=60.0, height_m=1.6)
+    on_b = b.store.create_subject("p-3", body_mass_kg=61.0, height_m=1.6)
+    record_sessions(a.store, on_a.id, 1, 2_000)
+    record_sessions(b.store, on_b.id, 2, 2_000)
+    a.sync()
+    b.sync()
+    a.sync()
+    conflicts = clinic_conflicts(clinic_url)
+    assert [(c["uuid"], c["other"]["uuid"]) for c in conflicts] == [(on_b.uuid, on_a.uuid)]
+    # Never merged silently: each device keeps its own record, the other's is left aside.
+    assert a.uploader.status.deferred_subjects == 1 and b.uploader.status.deferred_subjects == 1
+    assert a.subject("P-3")["uuid"] == on_a.uuid and b.subject("P-3")["uuid"] == on_b.uuid
+
+    resolve_clinic_conflict(clinic_url, str(on_b.uuid), "merge", None)
+    record_sessions(b.store, on_b.id, 1, 2_000)  # recorded before B learns of the merge
+    for device in (b, a, b):
+        device.sync()
+    assert clinic_conflicts(clinic_url) == []
+    for device in (a, b):
+        subjects = [s for s in device.store.queries.list_subjects() if s.code.lower() == "p-3"]
+        assert [s.uuid for s in subjects] == [on_a.uuid]
+    assert b.store.queries.count_sessions(subject_id=b.store.queries.get_subject_by_code("P-3").id) == 3
+    with ClinicReader(clinic_url) as clinic:
+        merged = clinic.get_subject_by_code("P-3")
+        assert merged.uuid == on_a.uuid
+        assert clinic.count_sessions(subject_id=merged.id) == 4
+        assert len(clinic.list_subjects()) == 1
+
+
+def test_conflict_resolved_by_renaming(devices: tuple[Device, Device], clinic_url: str) -> None:
+    a, b = devices
+    a.store.create_subject("P-4", body_mass_kg=60.0, height_m=1.6)
+    on_b = b.store.create_subject("P-4", body_mass_kg=90.0, height_m=1.9)
+    a.sync()
+    b.sync()
+    with pytest.raises(DuplicateSubjectError):
+        resolve_clinic_conflict(clinic_url, str(on_b.uuid), "rename", "p-4")
+    resolve_clinic_conflict(clinic_url, str(on_b.uuid), "rename", "P-5")
+    for device in (a, b, a):
+        device.sync()
+    for device in (a, b):
+        assert device.subject("P-5")["body_mass_kg"] == 90.0 and device.subject("P-4")["body_mass_kg"] == 60.0
+        assert device.uploader.status.deferred_subjects == 0
+    assert clinic_conflicts(clinic_url) == []
