@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
 # Installs the Debian packages the tests use when they are missing: chromium (browser
-# tests, driven by Playwright) and its fonts. Needs root when something is missing.
+# tests, driven by Playwright) and its fonts; postgresql (the clinic tests start a
+# throwaway cluster with its initdb and pg_ctl, found under /usr/lib/postgresql/<version>/bin).
+# Needs root when something is missing.
 set -euo pipefail
 missing=()
 command -v chromium >/dev/null 2>&1 || missing+=(chromium)
+compgen -G "/usr/lib/postgresql/*/bin/initdb" >/dev/null || missing+=(postgresql)
 dpkg-query -W -f='${Status}' fonts-dejavu-core 2>/dev/null | grep -q "install ok installed" || missing+=(fonts-dejavu-core)
 if [ ${#missing[@]} -eq 0 ]; then
     exit 0

@@ -47,6 +47,25 @@ def encode_columns(arrays: Mapping[str, np.ndarray], extra: Mapping[str, Any]) -
     yield "}"
 
 
+def _pieces_of_a_slice(pieces: Iterator[str], slice_chars: int) -> Iterator[str]:
+    """The pieces joined into parts of at least ``slice_chars`` characters.
+
+    Starlette hands each part of a plain iterator over to its thread pool (a thread hop
+    each); the ~45 small pieces of a 2000-point plot cost more in hops than in encoding.
+    """
+    buffer: list[str] = []
+    size = 0
+    for piece in pieces:
+        buffer.append(piece)
+        size += len(piece)
+        if size >= slice_chars:
+            yield "".join(buffer)
+            buffer, size = [], 0
+    if buffer:
+        yield "".join(buffer)
+
+
 def columns_response(arrays: Mapping[str, np.ndarray], extra: Mapping[str, Any]) -> StreamingResponse:
     """A streamed ``application/json`` answer of number arrays plus a few plain fields."""
-    return StreamingResponse(encode_columns(arrays, extra), media_type="application/json")
+    parts = _pieces_of_a_slice(encode_columns(arrays, extra), SLICE_VALUES * 20)
+    return StreamingResponse(parts, media_type="application/json")

@@ -9,7 +9,7 @@ from typing import TypeVar
 
 from control_core.contract import Event, EventKind
 from sessions import SessionStore
-from tests.support.synthetic import sample_block
+from tests.support.synthetic import synthetic_block
 
 T = TypeVar("T")
 
@@ -23,7 +23,7 @@ def record_sessions(
     for i in range(count):
         began = start + timedelta(hours=i)
         session_id = store.create_session(subject_id, {"index": i}, controller="APSMC", started_at=began)
-        store.append_samples(session_id, sample_block(0, n_samples))
+        store.append_samples(session_id, synthetic_block(0, n_samples))  # type: ignore[arg-type]
         store.append_events(session_id, [Event(EventKind.START, 0, 0.0, "start")])
         store.finish_session(session_id, "completed", "done", ended_at=began + timedelta(seconds=n_samples / 1000))
         uuids.append(str(store.queries.get_session(session_id).uuid))

@@ -81,15 +81,20 @@ class PgCluster:
             timeout=120,
         )
 
-    def init(self) -> None:
-        """initdb, the configuration, start, the test login."""
+    def init(self, *, durable: bool = False) -> None:
+        """initdb, the configuration, start, the test login.
+
+        Args:
+            durable: Keep PostgreSQL's fsync and synchronous commit (for benchmarks);
+                the tests turn them off, as nothing must survive a power cut here.
+        """
         self._cmd("initdb", "-D", str(self.data), "-U", "postgres", "--auth-local=trust", "--auth-host=scram-sha-256",
                   "-E", "UTF8", "--no-instructions")  # fmt: skip
         with open(self.data / "postgresql.conf", "a", encoding="utf-8") as conf:
             conf.write(
                 f"listen_addresses = '127.0.0.1'\nport = {self.port}\nunix_socket_directories = '{self.socket_dir}'\n"
-                "fsync = off\nsynchronous_commit = off\nfull_page_writes = off\nshared_buffers = 64MB\n"
-                "max_connections = 60\nlog_min_messages = warning\n"
+                "shared_buffers = 128MB\nmax_connections = 60\nlog_min_messages = warning\n"
+                + ("" if durable else "fsync = off\nsynchronous_commit = off\nfull_page_writes = off\n")
             )
         self.start()
         self.admin(f"CREATE ROLE {USER} LOGIN PASSWORD '{PASSWORD}' CREATEDB")
@@ -147,7 +152,7 @@ class PgCluster:
 
 
 @contextmanager
-def running_cluster() -> Iterator[PgCluster]:
+def running_cluster(*, durable: bool = False) -> Iterator[PgCluster]:
     """A started cluster, removed at the end.
 
     Raises:
@@ -158,7 +163,7 @@ def running_cluster() -> Iterator[PgCluster]:
         raise RuntimeError("PostgreSQL binaries not found")
     cluster = PgCluster(bin_dir)
     try:
-        cluster.init()
+        cluster.init(durable=durable)
         yield cluster
     finally:
         cluster.destroy()

@@ -17,10 +17,10 @@ ENCODER_STEP_RAD = 2 * math.pi / 2**16
 """Resolution of the simulated 16-bit encoder."""
 
 
-def sample_block(
+def synthetic_block(
     start_tick: int, n: int, period_s: float = 0.001, rng: np.random.Generator | None = None
-) -> list[tuple[Any, ...]]:
-    """``n`` sample tuples (``SAMPLE_FIELDS`` order) from ``start_tick`` on.
+) -> np.ndarray:
+    """``n`` samples from ``start_tick`` on as an (n, 12) float64 array in ``SAMPLE_FIELDS`` order.
 
     ``t_s`` is ``tick * period_s`` exactly, as the control loop writes it.
     """
@@ -39,7 +39,15 @@ def sample_block(
     kd = np.full(n, 1.5)
     tau_h = 0.3 * np.sin(2 * np.pi * 0.7 * t) + rng.normal(0, 0.02, n)
     flags = np.where((t % 30.0) < 0.5, int(SampleFlag.KP_LIMIT), 0)
-    columns: list[list[Any]] = [tick.tolist(), t.tolist()]
-    columns += [c.tolist() for c in (q_des, q, qd, tau, proxy, kp, ki, kd, tau_h)]
-    columns.append(flags.tolist())
+    return np.column_stack((tick, t, q_des, q, qd, tau, proxy, kp, ki, kd, tau_h, flags)).astype(np.float64)
+
+
+def sample_block(
+    start_tick: int, n: int, period_s: float = 0.001, rng: np.random.Generator | None = None
+) -> list[tuple[Any, ...]]:
+    """``n`` sample tuples (``SAMPLE_FIELDS`` order) from ``start_tick`` on (see :func:`synthetic_block`)."""
+    block = synthetic_block(start_tick, n, period_s, rng)
+    columns: list[list[Any]] = [block[:, 0].astype(np.int64).tolist(), block[:, 1].tolist()]
+    columns += [block[:, i].tolist() for i in range(2, 11)]
+    columns.append(block[:, 11].astype(np.int64).tolist())
     return list(zip(*columns, strict=True))

@@ -1,0 +1,261 @@
+"""Benchmark of the clinic database: devices uploading, then the station's history queries.
+
+Builds ``--devices`` device databases (10 by default), each with ``--sessions``
+recorded sessions (100) of ``--minutes`` (10) of the project's synthetic recorder data
+(:func:`tests.support.synthetic.synthetic_block`, written through the store as a batch
+run writes it), on 10 patients shared by every device (created on the first device,
+pulled by the others), so one patient has ``devices * sessions / 10`` sessions from
+every device. A throwaway PostgreSQL cluster (Debian's binaries, fsync on) is started
+unless ``--url`` names a database.
+
+Then:
+
+1. **upload**: each device's uploader empties its outbox alone (one link at a time);
+   throughput is recorded session time over upload wall time (target >= 50x real time
+   per device link, on loopback);
+2. **station**: a real station server (``orthosis serve --store postgresql://...`` in a
+   process of its own, on 127.0.0.1) answers the history list (``GET /api/sessions``, target p99 < 50 ms),
+   one patient's progress over all their sessions (``GET /api/subjects/{id}/progress``,
+   < 200 ms) and a 2000-point plot of a random session (``GET .../samples?points=2000``,
+   < 50 ms); the same requests to a device's own server (its SQLite) are the baseline
+   measured in the same run.
+
+``--scale`` multiplies the number of sessions per device (0.1: 10 per device, 100 in all)
+for a routine run; the full size is ``--scale 1``. The last line printed is one JSON object.
+
+Usage: ``python benchmarks/clinic.py [--scale 1] [--devices 10] [--sessions 100] [--minutes 10]
+[--requests 200] [--url postgresql://...] [--keep DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import random
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from control_core.contract import Event, EventKind  # noqa: E402
+from server.testing import free_port  # noqa: E402
+from sessions import SessionStore  # noqa: E402
+from sessions.clinic.uploader import ClinicUploader  # noqa: E402
+from tests.support.postgres import running_cluster  # noqa: E402
+from tests.support.synthetic import synthetic_block  # noqa: E402
+
+PATIENTS = 10
+RATE_HZ = 1000
+TARGETS = {"upload_x_realtime": 50.0, "history_p99_ms": 50.0, "progress_p99_ms": 200.0, "plot_p99_ms": 50.0}
+
+
+def record_device(args: tuple[Path, int, int, int]) -> float:
+    """Record one device's sessions (in a process of its own); seconds it took."""
+    path, device_index, n_sessions, n_samples = args
+    began = time.perf_counter()
+    start = datetime(2026, 1, 5, 8, 0, tzinfo=UTC) + timedelta(minutes=device_index)
+    with SessionStore(path) as store:
+        patients = store.queries.list_subjects()
+        rng = np.random.default_rng(device_index)
+        for i in range(n_sessions):
+            at = start + timedelta(hours=12 * i)
+            subject = patients[i % len(patients)]
+            session_id = store.create_session(subject.id, {"bench": True}, controller="APSMC", started_at=at)
+            block = synthetic_block(0, n_samples, 1.0 / RATE_HZ, rng)
+            store.append_samples(session_id, block)  # type: ignore[arg-type]
+            store.append_events(session_id, [Event(EventKind.START, 0, 0.0, "bench")])
+            end = at + timedelta(seconds=n_samples / RATE_HZ)
+            store.finish_session(session_id, "completed", "bench", ended_at=end)
+    return time.perf_counter() - began
+
+
+def prepare_devices(folder: Path, url: str, devices: int, sessions: int, n_samples: int) -> list[Path]:
+    """Device databases sharing the patients of the first one, then their sessions recorded."""
+    paths = [folder / f"device-{d:02d}.sqlite3" for d in range(devices)]
+    with SessionStore(paths[0]) as first:
+        for p in range(PATIENTS):
+            first.create_subject(f"PAT-{p:02d}", body_mass_kg=60.0 + p, height_m=1.6 + p / 100)
+        assert ClinicUploader(first, url).run_round()
+    for path in paths[1:]:
+        with SessionStore(path) as store:
+            assert ClinicUploader(store, url).run_round()  # pulls the patients
+    jobs = [(path, d, sessions, n_samples) for d, path in enumerate(paths)]
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        pool.map(record_device, jobs)
+    return paths
+
+
+def upload_all(paths: list[Path], url: str, session_s: float) -> list[dict[str, Any]]:
+    """Each device uploads alone; per device: sessions, bytes, seconds, times real time."""
+    results = []
+    for path in paths:
+        with SessionStore(path) as store:
+            uploader = ClinicUploader(store, url)
+            with store.reader() as reader:
+                n = reader.outbox_counts().get("session", 0)
+            began = time.perf_counter()
+            ok = uploader.run_round()
+            elapsed = time.perf_counter() - began
+            assert ok, uploader.status.last_error
+            results.append(
+                {
+                    "device": path.stem,
+                    "sessions": n,
+                    "db_mb": round(path.stat().st_size / 1e6, 1),
+                    "seconds": round(elapsed, 2),
+                    "x_realtime": round(n * session_s / elapsed, 1),
+                }
+            )
+            print(f"  {path.stem}: {n} sessions in {elapsed:.1f} s = {n * session_s / elapsed:.0f}x real time")
+    return results
+
+
+@contextmanager
+def served(*options: str) -> Iterator[str]:
+    """``orthosis serve`` in a process of its own on a free loopback port; its URL."""
+    port = free_port()
+    command = [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--no-viewer", *options]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ORTHOSIS_")}
+    env["PYTHONPATH"] = str(ROOT)
+    proc = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(url + "/api/health", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the server ({' '.join(options[:1])}) did not start")
+            time.sleep(0.1)
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def timed(call: Callable[[], httpx.Response], repeats: int) -> dict[str, float]:
+    """p50 / p99 / max in ms of ``repeats`` calls (each must answer 200)."""
+    times = []
+    for _ in range(repeats):
+        began = time.perf_counter()
+        response = call()
+        times.append((time.perf_counter() - began) * 1000)
+        assert response.status_code == 200, response.text[:200]
+    times.sort()
+    return {
+        "p50_ms": round(statistics.median(times), 2),
+        "p99_ms": round(times[min(len(times) - 1, int(len(times) * 0.99))], 2),
+        "max_ms": round(times[-1], 2),
+    }
+
+
+def query_figures(base_url: str, repeats: int, rng: random.Random) -> dict[str, Any]:
+    """The three station requests against one server."""
+    with httpx.Client(base_url=base_url, timeout=30) as client:
+        total = client.get("/api/sessions", params={"limit": 1}).json()["total"]
+        ids = [s["id"] for s in client.get("/api/sessions", params={"limit": 1000}).json()["items"]]
+        patient = client.get("/api/subjects").json()[0]
+        progress_n = len(client.get(f"/api/subjects/{patient['id']}/progress").json())
+        for _ in range(5):  # warm the connections and caches
+            client.get("/api/sessions")
+        return {
+            "sessions": total,
+            "progress_sessions": progress_n,
+            "history": timed(lambda: client.get("/api/sessions", params={"limit": 50}), repeats),
+            "progress": timed(lambda: client.get(f"/api/subjects/{patient['id']}/progress"), repeats),
+            "plot": timed(
+                lambda: client.get(f"/api/sessions/{rng.choice(ids)}/samples", params={"points": 2000}), repeats
+            ),
+        }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--devices", type=int, default=10)
+    parser.add_argument("--sessions", type=int, default=100, help="sessions per device at --scale 1")
+    parser.add_argument("--minutes", type=float, default=10.0, help="length of each session")
+    parser.add_argument("--scale", type=float, default=0.1, help="fraction of --sessions recorded (1: full size)")
+    parser.add_argument("--requests", type=int, default=200, help="requests per station figure")
+    parser.add_argument("--url", help="an empty clinic database to use instead of a throwaway cluster")
+    parser.add_argument("--keep", type=Path, help="keep the device databases in this folder")
+    args = parser.parse_args(argv)
+    sessions = max(1, round(args.sessions * args.scale))
+    n_samples = int(args.minutes * 60 * RATE_HZ)
+    folder = args.keep or Path(tempfile.mkdtemp(prefix="orthosis-clinic-bench-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = random.Random(1)
+    with ExitStack() as stack:
+        if args.url is None:
+            cluster = stack.enter_context(running_cluster(durable=True))
+            url = cluster.url(cluster.new_database())
+        else:
+            url = args.url
+        print(f"recording {args.devices} devices x {sessions} sessions of {args.minutes:g} min ...", flush=True)
+        began = time.perf_counter()
+        paths = prepare_devices(folder, url, args.devices, sessions, n_samples)
+        record_s = time.perf_counter() - began
+        print(f"recorded in {record_s:.0f} s; uploading one device at a time ...", flush=True)
+        uploads = upload_all(paths, url, n_samples / RATE_HZ)
+        station = stack.enter_context(served("--store", url))
+        device = stack.enter_context(served("--db", str(paths[0])))
+        figures = {"station": query_figures(station, args.requests, rng)}
+        figures["device_baseline"] = query_figures(device, args.requests, rng)
+    if args.keep is None:
+        shutil.rmtree(folder, ignore_errors=True)
+    worst_upload = min(u["x_realtime"] for u in uploads)
+    st = figures["station"]
+    checks = {
+        "upload_x_realtime": worst_upload >= TARGETS["upload_x_realtime"],
+        "history_p99_ms": st["history"]["p99_ms"] < TARGETS["history_p99_ms"],
+        "progress_p99_ms": st["progress"]["p99_ms"] < TARGETS["progress_p99_ms"],
+        "plot_p99_ms": st["plot"]["p99_ms"] < TARGETS["plot_p99_ms"],
+    }
+    for name in ("station", "device_baseline"):
+        f = figures[name]
+        print(
+            f"{name}: {f['sessions']} sessions; history p99 {f['history']['p99_ms']} ms, progress of"
+            f" {f['progress_sessions']} sessions p99 {f['progress']['p99_ms']} ms, 2000-point plot p99"
+            f" {f['plot']['p99_ms']} ms"
+        )
+    summary = {
+        "devices": args.devices,
+        "sessions_per_device": sessions,
+        "session_minutes": args.minutes,
+        "scale": args.scale,
+        "record_s": round(record_s, 1),
+        "upload_x_realtime_min": worst_upload,
+        "upload_x_realtime_median": statistics.median(u["x_realtime"] for u in uploads),
+        "uploads": uploads,
+        **figures,
+        "targets": TARGETS,
+        "pass": checks,
+        "all_pass": all(checks.values()),
+    }
+    print(json.dumps(summary))
+    return 0 if summary["all_pass"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
