@@ -207,6 +207,10 @@ def migrate_pg(conn: Any) -> list[int]:
         SchemaError: The database is newer than this code.
     """
     applied: list[int] = []
+    current = pg_schema_version(conn)
+    conn.commit()
+    if current == PG_LATEST_VERSION:
+        return applied  # nothing to do: a role without CREATE rights (the station's) gets here
     with conn.transaction():
         conn.execute("SELECT pg_advisory_xact_lock(%s)", (_LOCK_KEY,))
         conn.execute(

@@ -150,3 +150,30 @@ def test_unreachable_clinic_says_so_without_credentials(
         conflicts = c.get("/api/clinic/conflicts")
         assert conflicts.status_code == 503 and PASSWORD not in conflicts.text
     assert PASSWORD not in caplog.text and "no_such_database" in caplog.text
+
+
+def test_station_works_with_the_limited_role_of_the_readme(
+    device: httpx.Client, clinic: str, pg_cluster: PgCluster
+) -> None:
+    from sessions.clinic.station import StationStore, resolve_clinic_conflict
+
+    dbname = clinic.rsplit("/", 1)[1]
+    role = f"station_{dbname}"
+    pg_cluster.admin(f"CREATE ROLE {role} LOGIN PASSWORD 'station-pw'")
+    for grant in (
+        f"GRANT SELECT ON ALL TABLES IN SCHEMA public TO {role}",
+        f"GRANT INSERT, UPDATE ON subjects, subject_history TO {role}",
+        f"GRANT UPDATE ON sessions TO {role}",
+        f"GRANT USAGE ON ALL SEQUENCES IN SCHEMA public TO {role}",
+    ):
+        pg_cluster.admin(grant, dbname)
+    url = f"postgresql://{role}:station-pw@127.0.0.1:{pg_cluster.port}/{dbname}"
+    store = StationStore(url)
+    try:
+        assert store.queries.count_sessions() >= 3
+        created = store.create_subject("P-300", body_mass_kg=70.0, height_m=1.7)
+        assert store.update_subject(created.id, notes="limited role").notes == "limited role"
+        with pytest.raises(LookupError):
+            resolve_clinic_conflict(url, str(created.uuid), "merge", None)  # not in conflict: 404
+    finally:
+        store.close()
