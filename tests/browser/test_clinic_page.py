@@ -1,0 +1,56 @@
+"""The clinic indicator of the page, on a device uploading to a real PostgreSQL and on the clinic station."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from playwright.sync_api import Browser, expect
+
+from tests.browser.conftest import App, ConsoleLog, open_page, run_app
+
+pytestmark = pytest.mark.browser
+
+
+@pytest.fixture(scope="module")
+def clinic_db(pg_cluster) -> str:  # type: ignore[no-untyped-def]
+    return str(pg_cluster.url(pg_cluster.new_database()))
+
+
+@pytest.fixture(scope="module")
+def device_app(tmp_path_factory: pytest.TempPathFactory, clinic_db: str) -> Iterator[App]:
+    with run_app(tmp_path_factory.mktemp("clinic-device"), "--clinic", clinic_db, "--no-viewer") as running:
+        yield running
+
+
+def test_device_shows_what_is_left_to_send(browser: Browser, device_app: App, console: ConsoleLog) -> None:
+    subject = device_app.create_subject("CL-1")
+    device_app.run_session(subject["id"], duration_s=1.0)
+    deadline = time.monotonic() + 30
+    while device_app.http.get("/api/clinic").json()["pending_total"]:
+        assert time.monotonic() < deadline, "the session was not uploaded"
+        time.sleep(0.2)
+    with open_page(browser, device_app.base_url, console) as page:
+        page.goto("/#/history")
+        expect(page.get_by_test_id("bar-clinic")).to_have_text("clinic: up to date", timeout=15_000)
+    assert console.unexpected() == []
+
+
+def test_station_shows_devices_and_filters_by_device(
+    browser: Browser, device_app: App, clinic_db: str, console: ConsoleLog, tmp_path: Path, screenshots: Path
+) -> None:
+    device_id = device_app.http.get("/api/clinic").json()["device_id"]
+    with (
+        run_app(tmp_path, "--store", clinic_db, "--no-viewer") as station,
+        open_page(browser, station.base_url, console) as page,
+    ):
+        page.goto("/#/history")
+        expect(page.get_by_test_id("bar-clinic")).to_have_text("clinic station · 1 device", timeout=15_000)
+        select = page.get_by_test_id("filter-device")
+        expect(select.locator("option")).to_have_count(2)
+        select.select_option(device_id)
+        expect(page.get_by_test_id("history-count")).to_have_text("1 of 1 session", timeout=10_000)
+        page.screenshot(path=str(screenshots / "clinic-station-history.png"))
+    assert console.unexpected() == []
