@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import importlib.util
 import logging
 import socket
 import sqlite3
@@ -80,7 +79,7 @@ def check_database(settings: Settings) -> str | None:
 
     if settings.store_url is not None:
         return _check_station(settings.store_url)
-    if settings.clinic_url is not None and importlib.util.find_spec("psycopg") is None:
+    if settings.clinic_url is not None and not _has_psycopg():
         return _NO_PSYCOPG
     try:
         if settings.read_only:
@@ -93,6 +92,14 @@ def check_database(settings: Settings) -> str | None:
     except (StoreError, OSError, sqlite3.Error) as exc:
         return f"cannot open the database {settings.db_path}: {exc}"
     return None
+
+
+def _has_psycopg() -> bool:
+    try:
+        import psycopg  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _check_station(url: str) -> str | None:

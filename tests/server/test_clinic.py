@@ -177,3 +177,33 @@ def test_station_works_with_the_limited_role_of_the_readme(
             resolve_clinic_conflict(url, str(created.uuid), "merge", None)  # not in conflict: 404
     finally:
         store.close()
+
+
+def test_the_default_server_needs_no_psycopg(tmp_path: Path) -> None:
+    """Without the clinic extra the server starts, records and answers /api/clinic (psycopg blocked)."""
+    import subprocess
+    import sys
+
+    from tests.support import REPO_ROOT
+
+    script = f"""
+import sys
+sys.modules["psycopg"] = None  # import psycopg now raises ImportError
+import httpx
+from server.settings import Settings
+from server.testing import ServerThread
+with ServerThread(Settings(db_path={str(tmp_path / "db.sqlite3")!r}, viewer=False)) as srv:
+    assert httpx.get(srv.url + "/api/clinic").json()["mode"] == "local"
+    body = {{"code": "N1", "body_mass_kg": 60, "height_m": 1.7}}
+    assert httpx.post(srv.url + "/api/subjects", json=body).status_code == 201
+assert "psycopg" not in [m for m in sys.modules if sys.modules[m] is not None]
+print("ok")
+"""
+    done = subprocess.run([sys.executable, "-c", script], cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-2000:]
+    refused = subprocess.run(
+        [sys.executable, "-c", "import sys; sys.modules['psycopg'] = None; from orthosis.cli import main;"
+         f" sys.exit(main(['serve', '--db', {str(tmp_path / 'x.sqlite3')!r}, '--clinic', 'postgresql://']))"],
+        cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert refused.returncode == 2 and "pip install 'knee-orthosis[clinic]'" in refused.stderr
