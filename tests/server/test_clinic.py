@@ -207,3 +207,13 @@ print("ok")
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert refused.returncode == 2 and "pip install 'knee-orthosis[clinic]'" in refused.stderr
+
+
+def test_station_refused_at_start_without_credentials_in_the_message(tmp_path: Path, pg_cluster: PgCluster) -> None:
+    from tests.support.servers import run_server_expecting_refusal
+
+    url = f"postgresql://orthosis:wrong-{PASSWORD}@127.0.0.1:{pg_cluster.port}/postgres"
+    done = run_server_expecting_refusal(tmp_path / "unused.sqlite3", "--store", url)
+    assert done.returncode == 2
+    assert "cannot serve the clinic database" in done.stderr and "password authentication failed" in done.stderr
+    assert PASSWORD not in done.stderr + done.stdout

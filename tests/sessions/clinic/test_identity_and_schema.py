@@ -114,3 +114,26 @@ def test_reader_is_read_only(clinic_url: str) -> None:
         migrate_pg(conn)
     with ClinicReader(clinic_url) as reader, pytest.raises(psycopg.errors.ReadOnlySqlTransaction):
         reader._all("DELETE FROM sessions")
+
+
+def test_device_profile_is_replicated_newest_first(tmp_path: Path, clinic_url: str) -> None:
+    from dataclasses import replace
+
+    from control_core.actuators.profile import DeviceProfile
+    from sessions.clinic.uploader import ClinicUploader
+
+    with SessionStore(tmp_path / "db.sqlite3") as store:
+        uploader = ClinicUploader(store, clinic_url)
+        first = replace(DeviceProfile(), motor_id=7, angle_offset_rad=0.25, direction=-1)
+        store.save_device_profile(first)
+        assert uploader.run_round(), uploader.status.last_error
+        with ClinicReader(clinic_url) as clinic:
+            assert clinic.device_profile(store.device_id) == first
+            assert clinic.device_profile() == DeviceProfile()
+        second = replace(first, motor_id=9)
+        store.save_device_profile(second)
+        assert uploader.run_round()
+        assert uploader.run_round()  # nothing left: the outbox is empty, the clinic keeps the newest
+        with ClinicReader(clinic_url) as clinic:
+            assert clinic.device_profile(store.device_id) == second
+            assert [d["device_id"] for d in clinic.list_devices()] == [store.device_id]
