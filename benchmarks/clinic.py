@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import os
 import random
 import shutil
 import statistics
@@ -54,7 +53,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from control_core.contract import Event, EventKind  # noqa: E402
-from server.testing import free_port  # noqa: E402
+from server.testing import clean_env, free_port, wait_until_healthy  # noqa: E402
 from sessions import SessionStore  # noqa: E402
 from sessions.clinic.uploader import ClinicUploader  # noqa: E402
 from tests.support.postgres import running_cluster  # noqa: E402
@@ -131,21 +130,11 @@ def served(*options: str) -> Iterator[str]:
     """``orthosis serve`` in a process of its own on a free loopback port; its URL."""
     port = free_port()
     command = [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--no-viewer", *options]
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ORTHOSIS_")}
-    env["PYTHONPATH"] = str(ROOT)
+    env = clean_env(PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(url + "/api/health", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the server ({' '.join(options[:1])}) did not start")
-            time.sleep(0.1)
+        wait_until_healthy(proc, url, timeout_s=60)
         yield url
     finally:
         proc.terminate()

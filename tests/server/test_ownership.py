@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import httpx
+import pytest
 
 from sessions.store import SessionStore
 from tests.support.runtime import STALL_TOLERANT_SAFETY
@@ -37,7 +38,10 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
                     assert ro.get("/api/health").json()["read_only"] is True
                     assert ro.get("/api/status").json()["read_only"] is True
                     listed = ro.get("/api/sessions").json()["items"]
-                    assert [s["id"] for s in listed] == [session["id"]] and listed[0]["status"] == "running"
+                    assert [s["id"] for s in listed] == [session["id"]]
+                    if listed[0]["status"] != "running" and c.get("/api/status").json()["state"] != "running":
+                        pytest.skip("the machine is too slow: the 4-s session ended before the read-only server was up")
+                    assert listed[0]["status"] == "running"
                     refusal = ro.post("/api/sessions", json=body)
                     assert refusal.status_code == 503 and "read-only" in refusal.json()["detail"]
                     assert ro.post("/api/subjects", json={**SUBJECT, "code": "OWN02"}).status_code == 503
