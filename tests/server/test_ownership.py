@@ -22,7 +22,7 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
     try:
         with httpx.Client(base_url=url, timeout=10) as c:
             subject = c.post("/api/subjects", json=SUBJECT).json()
-            body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 4}}
+            body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 60}}
             body["safety"] = STALL_TOLERANT_SAFETY
             session = c.post("/api/sessions", json=body).json()
             assert session["status"] == "running"
@@ -40,7 +40,9 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
                     listed = ro.get("/api/sessions").json()["items"]
                     assert [s["id"] for s in listed] == [session["id"]]
                     if listed[0]["status"] != "running" and c.get("/api/status").json()["state"] != "running":
-                        pytest.skip("the machine is too slow: the 4-s session ended before the read-only server was up")
+                        ended = c.get(f"/api/sessions/{session['id']}").json()
+                        pytest.skip(f"the machine is too slow: the session ended ({ended['status']}: {ended['reason']})"
+                                    " before the read-only server was up")  # fmt: skip
                     assert listed[0]["status"] == "running"
                     refusal = ro.post("/api/sessions", json=body)
                     assert refusal.status_code == 503 and "read-only" in refusal.json()["detail"]
@@ -48,6 +50,7 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
             finally:
                 stop(second)
 
+            assert c.post(f"/api/sessions/{session['id']}/stop").status_code == 202
             deadline = time.monotonic() + 30
             while c.get("/api/status").json()["state"] not in ("idle", "faulted", "estopped"):
                 assert time.monotonic() < deadline
@@ -56,7 +59,7 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
         stop(first)
     with SessionStore(db) as store:
         info = store.queries.get_session(session["id"])
-        assert str(info.status) == "completed", (info.status, info.reason)
+        assert str(info.status) == "stopped", (info.status, info.reason)
         kinds = [str(e.kind) for e in store.queries.list_events(session["id"])]
         assert "recorder_error" not in kinds
 
