@@ -7,7 +7,6 @@ import time
 from pathlib import Path
 
 import httpx
-import pytest
 
 from sessions.store import SessionStore
 from tests.support.runtime import STALL_TOLERANT_SAFETY
@@ -22,7 +21,7 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
     try:
         with httpx.Client(base_url=url, timeout=10) as c:
             subject = c.post("/api/subjects", json=SUBJECT).json()
-            body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 60}}
+            body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 600}}
             body["safety"] = STALL_TOLERANT_SAFETY
             session = c.post("/api/sessions", json=body).json()
             assert session["status"] == "running"
@@ -38,18 +37,15 @@ def test_a_second_server_is_refused_or_read_only_and_the_live_session_is_untouch
                     assert ro.get("/api/health").json()["read_only"] is True
                     assert ro.get("/api/status").json()["read_only"] is True
                     listed = ro.get("/api/sessions").json()["items"]
-                    assert [s["id"] for s in listed] == [session["id"]]
-                    if listed[0]["status"] != "running" and c.get("/api/status").json()["state"] != "running":
-                        ended = c.get(f"/api/sessions/{session['id']}").json()
-                        pytest.skip(f"the machine is too slow: the session ended ({ended['status']}: {ended['reason']})"
-                                    " before the read-only server was up")  # fmt: skip
-                    assert listed[0]["status"] == "running"
+                    assert [s["id"] for s in listed] == [session["id"]] and listed[0]["status"] == "running"
                     refusal = ro.post("/api/sessions", json=body)
                     assert refusal.status_code == 503 and "read-only" in refusal.json()["detail"]
                     assert ro.post("/api/subjects", json={**SUBJECT, "code": "OWN02"}).status_code == 503
             finally:
                 stop(second)
 
+            # The session ran through both checks (600 s is longer than any machine takes for them).
+            assert c.get("/api/status").json()["state"] == "running"
             assert c.post(f"/api/sessions/{session['id']}/stop").status_code == 202
             deadline = time.monotonic() + 30
             while c.get("/api/status").json()["state"] not in ("idle", "faulted", "estopped"):
