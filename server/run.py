@@ -25,6 +25,8 @@ from server.settings import Settings
 
 log = logging.getLogger("orthosis.server")
 
+_NO_PSYCOPG = "the clinic database needs psycopg: pip install 'knee-orthosis[clinic]'"
+
 
 class _Server(uvicorn.Server):
     """uvicorn's server, asking the running session to stop as soon as a signal arrives.
@@ -75,6 +77,10 @@ def check_database(settings: Settings) -> str | None:
     from sessions.read_only import ReadOnlyStore
     from sessions.store import SessionStore
 
+    if settings.store_url is not None:
+        return _check_station(settings.store_url)
+    if settings.clinic_url is not None and not _has_psycopg():
+        return _NO_PSYCOPG
     try:
         if settings.read_only:
             ReadOnlyStore(settings.db_path).close()
@@ -85,6 +91,29 @@ def check_database(settings: Settings) -> str | None:
         return f"{exc}; stop it first, or add --read-only to show its history without recording"
     except (StoreError, OSError, sqlite3.Error) as exc:
         return f"cannot open the database {settings.db_path}: {exc}"
+    return None
+
+
+def _has_psycopg() -> bool:
+    try:
+        import psycopg  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _check_station(url: str) -> str | None:
+    from sessions.errors import StoreError
+
+    try:
+        from sessions.clinic.station import StationStore
+    except ImportError:
+        return _NO_PSYCOPG
+
+    try:
+        StationStore(url).close()
+    except StoreError as exc:  # the message names no credentials
+        return f"cannot serve the clinic database: {exc}"
     return None
 
 

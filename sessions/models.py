@@ -111,11 +111,14 @@ class Subject:
     affected_side: str = ""
     """``left``, ``right``, ``both`` or empty (not given)."""
     diagnosis: str = ""
+    uuid: str | None = None
+    """Global id (the same on every device and in the clinic database)."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
         return {
             "id": self.id,
+            "uuid": self.uuid,
             "code": self.code,
             "body_mass_kg": self.body_mass_kg,
             "height_m": self.height_m,
@@ -152,11 +155,17 @@ class SessionInfo:
     summary: SessionSummary
     timing: dict[str, Any]
     config: dict[str, Any] = field(repr=False)
+    uuid: str | None = None
+    """Global id (the same on the device and in the clinic database)."""
+    device_id: str | None = None
+    """The device that recorded it."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
         return {
             "id": self.id,
+            "uuid": self.uuid,
+            "device_id": self.device_id,
             "subject_id": self.subject_id,
             "subject_code": self.subject_code,
             "status": str(self.status),

@@ -69,6 +69,8 @@ def point_of(entry: ProgressEntry) -> dict[str, Any]:
     protocol = s.config.get("protocol") or {}
     return {
         "session_id": s.id,
+        "uuid": s.uuid,
+        "device_id": s.device_id,
         "started_at": s.started_at.isoformat(),
         "status": str(s.status),
         "controller": s.controller,

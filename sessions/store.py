@@ -16,9 +16,10 @@ live session).
 from __future__ import annotations
 
 import sqlite3
+import uuid
 from collections.abc import Iterator
 from datetime import datetime
-from typing import Any
+from typing import TYPE_CHECKING, Any, Union
 
 from control_core.actuators.profile import DeviceProfile
 from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
@@ -33,12 +34,21 @@ from sessions.models import SessionInfo, SessionSummary, Subject
 from sessions.plant_models import ANTHROPOMETRIC, entered_provenance
 from sessions.read_only import ReadOnlyStore
 from sessions.status import SessionStatus
-from sessions.storage.checks import check_code, check_number, check_overrides, check_period, installed_version
+from sessions.storage.checks import (
+    check_code,
+    check_number,
+    check_overrides,
+    check_period,
+    check_side,
+    installed_version,
+)
+from sessions.storage.clinic_schema import queue_item, record_edits
 from sessions.storage.clinical_writes import ClinicalStore
 from sessions.storage.layout import ChunkColumns, unpack_chunk
 from sessions.storage.metrics import metrics_of, write_metrics
 from sessions.storage.model_sql import insert_model
 from sessions.storage.model_writes import ModelWriter
+from sessions.storage.outbox import OutboxWriter
 from sessions.storage.sql import (
     NumberedChunk,
     require,
@@ -49,16 +59,7 @@ from sessions.storage.values import dumps_json, loads_json, to_db_time, utc_now
 
 ABORTED_REASON = "process ended before the session finished (found running at startup)"
 
-AFFECTED_SIDES = ("", "left", "right", "both")
-"""The affected side of a patient ('' when not given)."""
-
 _CHUNK_PAGE = 64
-
-
-def _check_side(side: str) -> str:
-    if side not in AFFECTED_SIDES:
-        raise InvalidValueError("affected_side is one of left, right, both (or empty)")
-    return side
 
 
 class _Unset:
@@ -68,7 +69,7 @@ class _Unset:
 _UNSET: Any = _Unset()
 
 
-class SessionStore(ModelWriter, ClinicalStore):
+class SessionStore(ModelWriter, ClinicalStore, OutboxWriter):
     """Subjects, sessions, samples and events in one SQLite file.
 
     Args:
@@ -109,25 +110,28 @@ class SessionStore(ModelWriter, ClinicalStore):
             DuplicateSubjectError: The code is taken.
             InvalidValueError: A value is out of its domain.
         """
-        values = (
-            check_code(code),
-            check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
-            check_number("height_m", height_m, *HEIGHT_RANGE_M),
-            check_overrides(plant_overrides),
-            str(notes),
-            to_db_time(utc_now()),
-            _check_side(affected_side),
-            str(diagnosis),
-        )
+        fields: dict[str, Any] = {
+            "code": check_code(code),
+            "body_mass_kg": check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
+            "height_m": check_number("height_m", height_m, *HEIGHT_RANGE_M),
+            "plant_overrides": check_overrides(plant_overrides),
+            "notes": str(notes),
+            "affected_side": check_side(affected_side),
+            "diagnosis": str(diagnosis),
+        }
+        created_at, subject_uuid = to_db_time(utc_now()), str(uuid.uuid4())
+        values = (*fields.values(), created_at, subject_uuid)
         try:
             with self._transaction() as conn:
                 cursor = conn.execute(
                     "INSERT INTO subjects (code, body_mass_kg, height_m, plant_overrides, notes,"
-                    " created_at, affected_side, diagnosis) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    " affected_side, diagnosis, created_at, uuid) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     values,
                 )
                 subject_id = int(cursor.lastrowid or 0)
-                insert_model(conn, subject_id, values[3], ANTHROPOMETRIC)
+                insert_model(conn, subject_id, fields["plant_overrides"], ANTHROPOMETRIC)
+                fields["plant_overrides"] = plant_overrides or {}
+                record_edits(conn, subject_uuid, fields, self.device_id, created_at)
         except sqlite3.IntegrityError:
             raise DuplicateSubjectError(values[0]) from None
         return self.queries.get_subject(subject_id)
@@ -166,7 +170,7 @@ class SessionStore(ModelWriter, ClinicalStore):
         if notes is not _UNSET:
             changes["notes"] = str(notes)
         if affected_side is not _UNSET:
-            changes["affected_side"] = _check_side(affected_side)
+            changes["affected_side"] = check_side(affected_side)
         if diagnosis is not _UNSET:
             changes["diagnosis"] = str(diagnosis)
         try:
@@ -183,6 +187,9 @@ class SessionStore(ModelWriter, ClinicalStore):
                         f"UPDATE subjects SET {assignments} WHERE id = ?",
                         (*changes.values(), subject_id),
                     )
+                    edited = {k: (plant_overrides or {}) if k == "plant_overrides" else v for k, v in changes.items()}
+                    row = conn.execute("SELECT uuid FROM subjects WHERE id = ?", (subject_id,)).fetchone()
+                    record_edits(conn, row[0], edited, self.device_id, to_db_time(utc_now()))
         except sqlite3.IntegrityError:
             raise DuplicateSubjectError(str(changes.get("code"))) from None
         return self.queries.get_subject(subject_id)
@@ -261,13 +268,14 @@ class SessionStore(ModelWriter, ClinicalStore):
             period,
             str(SessionStatus.RUNNING),
             to_db_time(started_at or utc_now()),
+            str(uuid.uuid4()),
         )
         with self._transaction() as conn:
             if subject_id is not None:
                 require(conn, "subjects", "subject", subject_id)
             cursor = conn.execute(
                 "INSERT INTO sessions (subject_id, config, controller, trajectory_kind, backend,"
-                " software_version, period_s, status, started_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                " software_version, period_s, status, started_at, uuid) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 row,
             )
         return int(cursor.lastrowid or 0)
@@ -318,10 +326,12 @@ class SessionStore(ModelWriter, ClinicalStore):
         timing: dict[str, Any] | None,
         ended_at: str | None,
     ) -> None:
-        row = conn.execute("SELECT status, period_s, started_at FROM sessions WHERE id = ?", (session_id,)).fetchone()
+        row = conn.execute(
+            "SELECT status, period_s, started_at, uuid FROM sessions WHERE id = ?", (session_id,)
+        ).fetchone()
         if row is None:
             raise NotFoundError("session", session_id)
-        current, period_s, started_at = row
+        current, period_s, started_at, session_uuid = row
         if current != SessionStatus.RUNNING:
             raise StoreError(f"session {session_id} is already {current}")
         computed, span_s = summary_from_chunks(conn, session_id, period_s)
@@ -337,6 +347,7 @@ class SessionStore(ModelWriter, ClinicalStore):
             "UPDATE sessions SET status = ?, reason = ?, ended_at = ?, duration_s = ?, timing = ? WHERE id = ?",
             (str(status), str(reason), ended_at, span_s, dumps_json(timing or {}), session_id),
         )
+        queue_item(conn, "session", session_uuid)  # a finished session is sent to the clinic
 
     def mark_unfinished_aborted(self, reason: str = ABORTED_REASON) -> list[int]:
         """Mark every session still ``running`` as ``aborted`` (call once at startup).
@@ -396,6 +407,7 @@ class SessionStore(ModelWriter, ClinicalStore):
                     to_db_time(utc_now()),
                 ),
             )
+            queue_item(conn, "device_profile", "profile")
         return profile
 
     def delete_session(self, session_id: int) -> None:
@@ -429,7 +441,10 @@ def _chunks(conn: sqlite3.Connection, session_id: int, period_s: float) -> Itera
             return
 
 
-Store = SessionStore | ReadOnlyStore
-"""The store a server holds: the writer of a database it owns, or a read-only view."""
+if TYPE_CHECKING:
+    from sessions.clinic.station import StationStore
+
+Store = Union[SessionStore, ReadOnlyStore, "StationStore"]
+"""The store a server holds: the writer of a database it owns, a read-only view, or the clinic station's."""
 
 __all__ = ["ABORTED_REASON", "NumberedChunk", "SessionStore", "Store"]

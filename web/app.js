@@ -7,7 +7,8 @@
 // A page module is a view object with `show(id)` (and `bind()`); to add one, add its nav
 // link and its <section data-view="name"> to index.html and a line to ROUTES.
 
-import { get, learnEstopUrl, post, setTokenPrompt, urgentEstop, urgentPost } from "./api.js";
+import { get, getToken, learnEstopUrl, post, setTokenPrompt, urgentEstop, urgentPost } from "./api.js";
+import { startClinicIndicator } from "./clinic.js";
 import { DeviceView } from "./device.js";
 import { HistoryView } from "./history.js";
 import { LiveLimitsView } from "./limits.js";
@@ -346,6 +347,7 @@ async function init() {
   }
   new Telemetry({ onState, onTiming: (t) => status.updateTiming(t), onConnection }).start();
   await route();
+  startClinicIndicator();
   document.documentElement.dataset.ready = "true";
   performance.mark("orthosis-ready");
   // After the page is ready: the plot library, then the 3D view (each loads on its own).

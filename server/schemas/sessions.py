@@ -166,6 +166,8 @@ class SessionOut(BaseModel):
     config: dict[str, Any]
     summary: SummaryOut
     ending: dict[str, str] = Field(description="How it ended, in words: kind (the status), title, detail")
+    uuid: str | None = Field(None, description="Global id: the same on the device and in the clinic database")
+    device_id: str | None = Field(None, description="The device that recorded it")
 
 
 class SessionList(BaseModel):

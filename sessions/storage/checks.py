@@ -49,3 +49,14 @@ def check_period(value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
         raise InvalidValueError(f"period_s must be positive, got {value!r}")
     return float(value)
+
+
+AFFECTED_SIDES = ("", "left", "right", "both")
+"""The affected side of a patient ('' when not given)."""
+
+
+def check_side(side: str) -> str:
+    """A patient's affected side (one of :data:`AFFECTED_SIDES`)."""
+    if side not in AFFECTED_SIDES:
+        raise InvalidValueError("affected_side is one of left, right, both (or empty)")
+    return side

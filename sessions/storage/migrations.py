@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from sessions.errors import SchemaError
+from sessions.storage.clinic_schema import apply_identity_outbox
 from sessions.storage.layout import LAYOUT_VERSION, unpack_chunk
 from sessions.storage.model_sql import create_model_tables
 from sessions.storage.overview import OVERVIEW_STEP_TICKS, compute_entries, pack_entries
@@ -268,6 +269,7 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(3, "outcome 'estopped'; device_profile", _v3, rebuilds_tables=True),
     Migration(4, "subject models (provenance, history) and identifications", create_model_tables),
     Migration(5, "patients' side and diagnosis; protocols; session notes and metrics", _workflow),
+    Migration(6, "clinic: device id, UUIDs of subjects and sessions, patient edits, outbox", apply_identity_outbox),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

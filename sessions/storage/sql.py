@@ -26,10 +26,10 @@ SESSION_COLUMNS = (
     "s.id, s.subject_id, subj.code, s.status, s.reason, s.controller, s.trajectory_kind,"
     " s.backend, s.software_version, s.period_s, s.started_at, s.ended_at, s.duration_s,"
     " s.n_samples, s.rmse_rad, s.max_abs_error_rad, s.max_abs_torque_nm, s.kp_limit_s,"
-    " s.ki_limit_s, s.kd_limit_s, s.timing, s.config"
+    " s.ki_limit_s, s.kd_limit_s, s.timing, s.config, s.uuid"
 )
-SESSION_FROM = " FROM sessions AS s LEFT JOIN subjects AS subj ON subj.id = s.subject_id"
-SUBJECT_COLUMNS = "id, code, body_mass_kg, height_m, plant_overrides, notes, created_at, affected_side, diagnosis"
+"""The columns of :func:`session_from_row`; the device id's expression follows them."""
+SUBJECT_COLUMNS = "id, code, body_mass_kg, height_m, plant_overrides, notes, created_at, uuid, affected_side, diagnosis"
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,9 +164,14 @@ def subject_from_row(row: tuple[Any, ...]) -> Subject:
         plant_overrides=loads_json(row[4], {}),
         notes=row[5],
         created_at=created,
-        affected_side=row[7],
-        diagnosis=row[8],
+        uuid=_text(row[7]),
+        affected_side=row[8] or "",
+        diagnosis=row[9] or "",
     )
+
+
+def _text(value: Any) -> str | None:
+    return None if value is None else str(value)
 
 
 def session_from_row(row: tuple[Any, ...]) -> SessionInfo:
@@ -189,6 +194,8 @@ def session_from_row(row: tuple[Any, ...]) -> SessionInfo:
         summary=SessionSummary(row[13], row[14], row[15], row[16], row[17] or 0.0, row[18] or 0.0, row[19] or 0.0),
         timing=loads_json(row[20], {}),
         config=loads_json(row[21], {}),
+        uuid=_text(row[22]),
+        device_id=_text(row[23]),
     )
 
 
@@ -209,9 +216,14 @@ def session_filter(
     controller: str | None,
     since: datetime | str | float | None,
     until: datetime | str | float | None,
+    device: tuple[str, str] | None = None,
 ) -> tuple[str, tuple[Any, ...]]:
+    """The WHERE clause of a session history filter; ``device``: (its SQL expression, the id)."""
     clauses: list[str] = []
     params: list[Any] = []
+    if device is not None:
+        clauses.append(f"{device[0]} = ?")
+        params.append(device[1])
     if subject_id is not None:
         clauses.append("s.subject_id = ?")
         params.append(int(subject_id))
