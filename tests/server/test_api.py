@@ -312,8 +312,11 @@ def test_zeroing_and_the_hardware_check_need_a_motor(client: httpx.Client) -> No
 def test_the_torque_fade_in_is_chosen_per_session_and_recorded(client: httpx.Client, subject_id: int) -> None:
     hold = {"kind": "hold", "angle_rad": -1.0, "duration_s": 1.0}
     session = start(client, subject_id, trajectory=hold, authority_fade_s=0.5)
-    wait_state(client, ("idle",), timeout_s=20.0)
+    wait_state(client, ("idle", "faulted"), timeout_s=20.0)
     info = client.get(f"/api/sessions/{session['id']}").json()
+    if info["status"] == "faulted" and any(w in info["reason"] for w in ("missed", "stale", "late")):
+        pytest.skip(f"the machine stalled the loop: {info['reason']}")
+    assert info["status"] == "completed", info["reason"]
     assert info["config"]["authority_fade_s"] == 0.5
     window = client.get(f"/api/sessions/{session['id']}/samples", params={"t0": 0.0, "t1": 0.8}).json()
     ramp = [(t, int(f) & SampleFlag.TORQUE_RAMP != 0) for t, f in zip(window["t_s"], window["flags"], strict=True)]

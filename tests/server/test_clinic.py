@@ -14,6 +14,7 @@ from typing import Any
 import httpx
 import pytest
 
+from pathlib import Path
 from server.settings import Settings
 from server.testing import ServerThread
 from sessions import SessionStore
@@ -191,9 +192,10 @@ def test_the_default_server_needs_no_psycopg(tmp_path: Path) -> None:
 import sys
 sys.modules["psycopg"] = None  # import psycopg now raises ImportError
 import httpx
+from pathlib import Path
 from server.settings import Settings
 from server.testing import ServerThread
-with ServerThread(Settings(db_path={str(tmp_path / "db.sqlite3")!r}, viewer=False)) as srv:
+with ServerThread(Settings(db_path=Path({str(tmp_path / "db.sqlite3")!r}), viewer=False)) as srv:
     assert httpx.get(srv.url + "/api/clinic").json()["mode"] == "local"
     body = {{"code": "N1", "body_mass_kg": 60, "height_m": 1.7}}
     assert httpx.post(srv.url + "/api/subjects", json=body).status_code == 201

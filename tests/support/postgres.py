@@ -85,8 +85,10 @@ class PgCluster:
         """initdb, the configuration, start, the test login.
 
         Args:
-            durable: Keep PostgreSQL's fsync and synchronous commit (for benchmarks);
-                the tests turn them off, as nothing must survive a power cut here.
+            durable: Keep PostgreSQL's fsync (for benchmarks); the tests turn it off, as
+                nothing must survive a power cut here. Commits stay synchronous either
+                way: the fault tests kill the server with SIGKILL, and an acknowledged
+                commit must survive that (with ``synchronous_commit = off`` it may not).
         """
         self._cmd("initdb", "-D", str(self.data), "-U", "postgres", "--auth-local=trust", "--auth-host=scram-sha-256",
                   "-E", "UTF8", "--no-instructions")  # fmt: skip
@@ -94,7 +96,7 @@ class PgCluster:
             conf.write(
                 f"listen_addresses = '127.0.0.1'\nport = {self.port}\nunix_socket_directories = '{self.socket_dir}'\n"
                 "shared_buffers = 128MB\nmax_connections = 60\nlog_min_messages = warning\n"
-                + ("" if durable else "fsync = off\nsynchronous_commit = off\nfull_page_writes = off\n")
+                + ("" if durable else "fsync = off\nfull_page_writes = off\n")
             )
         self.start()
         self.admin(f"CREATE ROLE {USER} LOGIN PASSWORD '{PASSWORD}' CREATEDB")

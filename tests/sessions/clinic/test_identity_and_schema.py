@@ -13,6 +13,7 @@ from sessions import SchemaError, SessionStore
 from sessions.clinic.connection import connect
 from sessions.clinic.reader import ClinicReader
 from sessions.clinic.schema import PG_LATEST_VERSION, PG_MIGRATIONS, migrate_pg, pg_schema_version
+from sessions.storage.clinic_schema import SUBJECT_FIELDS
 from sessions.storage.connection import connect_writer
 from sessions.storage.migrations import migrate
 from tests.support.clinic import record_sessions
@@ -43,8 +44,8 @@ def test_sessions_and_subjects_get_uuids_and_are_queued(tmp_path: Path) -> None:
         (finished,) = record_sessions(store, subject.id, 1, 100)
         assert subject.uuid and store.queries.get_session(running).uuid
         kinds = [k for k, _ in outbox(path)]
-        # Five fields at creation, one edit; only the finished session.
-        assert kinds.count("subject_edit") == 6
+        # Every field at creation, one edit; only the finished session.
+        assert kinds.count("subject_edit") == len(SUBJECT_FIELDS) + 1
         assert ("session", finished) in outbox(path) and kinds.count("session") == 1
         store.finish_session(running, "stopped")
         assert kinds.count("session") + 1 == [k for k, _ in outbox(path)].count("session")
@@ -67,7 +68,7 @@ def test_an_old_file_gets_identity_and_queues_its_history(tmp_path: Path) -> Non
         assert store.queries.get_subject_by_code("old").uuid
     queued = outbox(path)
     assert [k for k, _ in queued].count("session") == 1  # the running one is queued when it ends
-    assert [k for k, _ in queued].count("subject_edit") == 5
+    assert [k for k, _ in queued].count("subject_edit") == len(SUBJECT_FIELDS)
 
 
 def test_clinic_migrations_are_numbered_and_recorded(clinic_url: str) -> None:
