@@ -33,6 +33,7 @@ import logging
 import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +52,7 @@ from server.errors import install_error_handlers
 from server.hardening import harden, policy_of, start_estop_listener
 from server.hardware import HardwareService, adopt_profile_options
 from server.identification import IdentificationService
+from server.progress import progress_series
 from server.responses import OPEN, PROTECTED
 from server.routes import (
     access,
@@ -135,6 +137,66 @@ def _start_uploader(store: SessionStore, url: str) -> Any:
     return uploader
 
 
+async def _open_store(settings: Settings) -> tuple[Store, DatabaseOwner | None, Any]:
+    """The server's store (station, read-only view or owned database), its owner lock, the clinic uploader."""
+    if settings.store_url is not None:
+        store = await asyncio.to_thread(_open_station, settings.store_url)
+        log.info("clinic station: every device's history from %s; no control loop", describe(settings.store_url))
+        return store, None, None
+    if settings.read_only:
+        store = await asyncio.to_thread(ReadOnlyStore, settings.db_path)
+        log.warning("read-only history mode: %s is shown, nothing is recorded or changed", settings.db_path)
+        return store, None, None
+    # Only a dead owner's sessions may be marked aborted: take the database first.
+    owner = DatabaseOwner(settings.db_path, port=settings.port)
+    await asyncio.to_thread(owner.acquire)
+    owned = await asyncio.to_thread(SessionStore, settings.db_path)
+    aborted = await asyncio.to_thread(owned.mark_unfinished_aborted)
+    if aborted:
+        log.warning("sessions left running by a previous process marked aborted: %s", aborted)
+    if settings.demo_subjects:
+        await asyncio.to_thread(_seed_demo_subjects, owned)
+    uploader = _start_uploader(owned, settings.clinic_url) if settings.clinic_url is not None else None
+    return owned, owner, uploader
+
+
+async def _build_service(settings: Settings, store: Store, estop_line: EstopLine) -> ControlService:
+    """The control service over ``store``, with the device profile's bus options."""
+    writable = store if isinstance(store, SessionStore) else None
+    can_options = await asyncio.to_thread(adopt_profile_options, writable, settings.bus_options())
+    return ControlService(
+        store,
+        settings.backend,
+        loop_in_process=settings.loop_in_process,
+        can_options=can_options,
+        read_only=settings.read_only or settings.station,
+        can_trace_dir=settings.can_trace_dir,
+        estop_line=estop_line,
+        refusal=STATION_REFUSAL if settings.station else READ_ONLY_REFUSAL,
+    )
+
+
+async def _start_viewer(app: FastAPI, settings: Settings, service: ControlService) -> None:
+    """The 3D view and its view port, when the settings ask for them (``app.state.viewer``, ``view_port``)."""
+    viewer: LegViewer | None = None
+    view_port: ViewPortServer | None = None
+    if settings.viewer:
+        viewer = LegViewer(lambda: {**service.live_state(), "timing": service.timing}, port=settings.viser_port)
+        await asyncio.to_thread(viewer.start)
+        view_port = ViewPortServer(app, settings, policy_of(settings))
+        view_port.share(viewer=viewer, viser_http=app.state.viser_http)
+        await view_port.start()
+    app.state.viewer = viewer
+    app.state.view_port = view_port
+
+
+async def _stop_viewer(app: FastAPI) -> None:
+    if app.state.view_port is not None:
+        await app.state.view_port.stop()
+    if app.state.viewer is not None:
+        await asyncio.to_thread(app.state.viewer.stop)
+
+
 @asynccontextmanager
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings: Settings = app.state.settings
@@ -143,73 +205,29 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     if switch_interval_s is not None:
         # A loop thread in this process must get the GIL back quickly.
         sys.setswitchinterval(switch_interval_s)
-    owner: DatabaseOwner | None = None
-    store: Store
-    uploader: Any = None
-    read_only = settings.read_only or settings.station
-    refusal = STATION_REFUSAL if settings.station else READ_ONLY_REFUSAL
-    if settings.store_url is not None:
-        store = await asyncio.to_thread(_open_station, settings.store_url)
-        log.info("clinic station: every device's history from %s; no control loop", describe(settings.store_url))
-    elif settings.read_only:
-        store = await asyncio.to_thread(ReadOnlyStore, settings.db_path)
-        log.warning("read-only history mode: %s is shown, nothing is recorded or changed", settings.db_path)
-    else:
-        # Only a dead owner's sessions may be marked aborted: take the database first.
-        owner = DatabaseOwner(settings.db_path, port=settings.port)
-        await asyncio.to_thread(owner.acquire)
-        store = await asyncio.to_thread(SessionStore, settings.db_path)
-        aborted = await asyncio.to_thread(store.mark_unfinished_aborted)
-        if aborted:
-            log.warning("sessions left running by a previous process marked aborted: %s", aborted)
-        if settings.demo_subjects:
-            await asyncio.to_thread(_seed_demo_subjects, store)
-        if settings.clinic_url is not None:
-            uploader = _start_uploader(store, settings.clinic_url)
+    store, owner, uploader = await _open_store(settings)
     estop_line = EstopLine()  # pressed by the e-stop listener's process, read by every loop
-    writable = store if isinstance(store, SessionStore) else None
-    can_options = await asyncio.to_thread(adopt_profile_options, writable, settings.bus_options())
-    service = ControlService(
-        store,
-        settings.backend,
-        loop_in_process=settings.loop_in_process,
-        can_options=can_options,
-        read_only=read_only,
-        can_trace_dir=settings.can_trace_dir,
-        estop_line=estop_line,
-        refusal=refusal,
-    )
+    service = await _build_service(settings, store, estop_line)
     hub = TelemetryHub(service)
+    watch = RecorderWatch(service)
     app.state.hardware = HardwareService(service)
     app.state.identification = await asyncio.to_thread(IdentificationService, store)
     app.state.sweeps = SweepService(sweeps_root(settings.db_path))  # workers of their own; see server/sweeps.py
-    watch = RecorderWatch(service)
-    viewer: LegViewer | None = None
-    if settings.viewer:
-        viewer = LegViewer(lambda: {**service.live_state(), "timing": service.timing}, port=settings.viser_port)
-        await asyncio.to_thread(viewer.start)
+    app.state.progress_sources.append(partial(progress_series, store))  # the pendulum test's measures
     app.state.store = store
     app.state.uploader = uploader
     app.state.service = service
     app.state.hub = hub
-    app.state.viewer = viewer
     app.state.viser_http = httpx.AsyncClient(timeout=10.0, headers={"Accept-Encoding": "identity"})
+    await _start_viewer(app, settings, service)
     hub.start()
     watch.start()
     listener = await start_estop_listener(app, estop_line)
-    view_port: ViewPortServer | None = None
-    if viewer is not None:
-        view_port = ViewPortServer(app, settings, policy_of(settings))
-        view_port.share(viewer=viewer, viser_http=app.state.viser_http)
-        await view_port.start()
-    app.state.view_port = view_port
     log.info("orthosis server ready (db %s, backend %s)", settings.db_path, settings.backend)
     try:
         yield
     finally:
         log.info("shutting down")
-        if view_port is not None:
-            await view_port.stop()
         await asyncio.to_thread(listener.stop)
         await watch.stop()
         await hub.stop()
@@ -218,8 +236,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         await asyncio.to_thread(app.state.sweeps.shutdown)
         if uploader is not None:
             await asyncio.to_thread(uploader.stop)
-        if viewer is not None:
-            await asyncio.to_thread(viewer.stop)
+        await _stop_viewer(app)
         await app.state.viser_http.aclose()
         await asyncio.to_thread(store.close)
         if owner is not None:

@@ -8,6 +8,7 @@ the other parameters and the reflex threshold when a reflex was fitted.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from fastapi.exceptions import RequestValidationError
@@ -16,8 +17,10 @@ from control_core.runtime.config import PENDULUM_KIND
 from server.build import subject_params
 from server.identification import load_record
 from sessions.plant_models import IdentificationRecord, IdentificationStatus
+from sessions.progress import ExtraSeries, SeriesPoint
 from sessions.reports.pendulum import trial_summaries
 from sessions.status import SessionStatus
+from sessions.storage.clinical_reads import ProgressEntry
 from sessions.store import Store
 
 MAX_TESTS = 1000
@@ -92,3 +95,27 @@ def passive_dynamics(store: Store, subject_id: int) -> dict[str, Any]:
         entry["B"] = (entry["params"] or {}).get("B")
         series.append(entry)
     return {"subject_id": subject_id, "series": series}
+
+
+PROGRESS_SERIES: tuple[tuple[str, str, str], ...] = (
+    ("r2", "Relaxation index R2 (pendulum test)", ""),
+    ("K", "Passive stiffness K", "N·m/rad"),
+    ("B", "Passive damping B", "N·m·s/rad"),
+    ("reflex_threshold_rad_s", "Stretch-reflex threshold", "rad/s"),
+)
+"""The pendulum test's measures in a patient's progress: key of the series above, label, unit."""
+
+
+def progress_series(
+    store: Store, _reader: Any, subject_id: int, _entries: Sequence[ProgressEntry]
+) -> list[ExtraSeries]:
+    """The passive-dynamics measures as series of a patient's progress (an ``ExtraSeriesSource`` given ``store``)."""
+    tests = passive_dynamics(store, subject_id)["series"]
+    out: list[ExtraSeries] = []
+    for key, label, unit in PROGRESS_SERIES:
+        points = [
+            SeriesPoint(session_id=t["session_id"], started_at=t["started_at"] or "", value=t[key]) for t in tests
+        ]
+        if any(p["value"] is not None for p in points):
+            out.append(ExtraSeries(key=key, label=label, unit=unit, group="passive_dynamics", points=points))
+    return out

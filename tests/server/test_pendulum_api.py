@@ -154,6 +154,10 @@ def test_a_test_is_identified_accepted_and_the_next_session_runs_with_the_new_mo
     (point,) = [p for p in series if p["session_id"] == sid]
     assert point["accepted"] and point["r2"] == pytest.approx(1.4, abs=0.05)
     assert point["K"] == pytest.approx(params["K"]) and point["B"] == pytest.approx(params["B"])
+    # The same measures in the patient's progress, as series of its passive dynamics.
+    extra = {s["key"]: s for s in client.get(f"/api/subjects/{subject_id}/progress").json()["extra_series"]}
+    assert {"r2", "K", "B"} <= set(extra) and extra["K"]["group"] == "passive_dynamics"
+    assert [p["value"] for p in extra["K"]["points"] if p["session_id"] == sid] == [pytest.approx(params["K"])]
     # The next session records the model it runs with: the identified one.
     body = {"subject_id": subject_id, "trajectory": {"kind": "hold", "angle_rad": -1.3, "duration_s": 0.2}}
     nxt = client.post("/api/sessions", json={**body, "safety": STALL_TOLERANT_SAFETY})
