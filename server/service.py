@@ -26,12 +26,10 @@ Concurrency: every public method may be called from any thread.
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,62 +37,26 @@ from control_core.actuators.profile import DeviceProfile
 from control_core.actuators.registry import (
     HARDWARE_BACKENDS,
     UnknownBackendError,
-    create_actuator,
     torque_capacity_nm,
 )
 from control_core.contract import Outcome, finite_or_none, gain_limit_names
-from control_core.controllers import GainLimits
-from control_core.planner import RunPlan, merge_gain_limits, merge_safety
+from control_core.planner import RunPlan
 from control_core.runtime.commands import EstopLine, LineEstop
-from control_core.runtime.interface import LoopState, Runner, StartRefusedError
-from control_core.runtime.process_runner import ProcessSessionRunner
-from control_core.runtime.runner import SessionRunner
-from control_core.runtime.timing import freeze_heap
-from control_core.safety import SafetyLimits
+from control_core.runtime.interface import LoopState, StartRefusedError
 from control_core.subject import SubjectParams
-from control_core.trajectories import BaseTrajectory, TrajectoryLimitError, check_trajectory
-from server.build import plan_session, plan_test, request_errors, subject_params
+from server.build import plan_session, plan_test, subject_params
 from server.errors import ConflictError, UnavailableError, field_error
-from server.schemas.common import set_fields
+from server.live_session import ActiveSession, apply_limits
 from server.schemas.pendulum import PendulumStart
 from server.schemas.sessions import LimitsPatch, SessionStart
+from server.session_launch import prepare_runner, session_config
 from sessions.models import SessionInfo
-from sessions.recorder import Recorder
 from sessions.store import SessionStore, Store
 
 log = logging.getLogger("orthosis.server")
 
-SAMPLE_QUEUE_SIZE = 60_000
-"""Samples the loop may queue ahead of the recorder (60 s at 1 kHz)."""
-
 SHUTDOWN_REASON = "server shutdown"
 """The reason of a session stopped because the server is shutting down."""
-
-_LIMIT_NAMES = {"velocity": "velocity_limit_rad_s", "rom_min": "rom_min_rad", "rom_max": "rom_max_rad"}
-
-
-@dataclass
-class ActiveSession:
-    """The session the service runs (or ran last)."""
-
-    id: int
-    runner: Runner
-    recorder: Recorder
-    subject: SubjectParams
-    plan: RunPlan
-    gain_limits: GainLimits | None
-    trajectory: BaseTrajectory | None
-
-
-def _check_running_trajectory(active: ActiveSession, safety: SafetyLimits) -> None:
-    """Refuse new limits that the running trajectory would break (422 naming the limit)."""
-    velocity = min(active.subject.velocity_limit_rad_s, safety.velocity_limit_rad_s)
-    assert active.trajectory is not None
-    try:
-        check_trajectory(active.trajectory, safety.rom_min_rad, safety.rom_max_rad, velocity)
-    except TrajectoryLimitError as exc:
-        name = _LIMIT_NAMES.get(exc.limit, "rom_min_rad")
-        raise field_error(("body", "safety", name), f"the running trajectory {exc.reason}", exc.value) from None
 
 
 class ControlService:
@@ -250,12 +212,9 @@ class ControlService:
         if not isinstance(store, SessionStore):  # read-only: refused in start() already
             raise UnavailableError("this server shows the history read-only")
         cfg = plan.run_config
-        config = dict(plan.config_json)
-        config["model"] = self._model_record(subject_id, subject)
-        if plan.backend in HARDWARE_BACKENDS:
-            config["device"] = self.device_profile().to_dict()  # the calibration it ran with
-            if plan.backend == "can":
-                config["bus"] = dict(self.can_options)
+        model = self.store.queries.current_model(subject_id)
+        device = self.device_profile() if plan.backend in HARDWARE_BACKENDS else None
+        config = session_config(plan, model, subject, device, self.can_options)
         session_id = store.create_session(
             subject_id,
             config,
@@ -275,7 +234,16 @@ class ControlService:
             backend_options["trace_path"] = str(trace)
             store.update_config(session_id, can_trace=str(trace))
         try:
-            runner, recorder = self._prepare_runner(session_id, plan, backend_options, presses_before)
+            line = self.estop_line
+            runner, recorder = prepare_runner(
+                store,
+                session_id,
+                plan,
+                backend_options,
+                loop_in_process=self.loop_in_process,
+                estop=LineEstop(line, presses_before) if line is not None else None,
+                on_recorder_error=lambda text: self._recorder_failed(session_id, text),
+            )
         except BaseException:
             store.delete_session(session_id)
             raise
@@ -293,55 +261,6 @@ class ControlService:
             self.estop_line.session_id = session_id
         log.info("session %d started (%s, %s)", session_id, cfg.kind, plan.backend)
         return active
-
-    def _model_record(self, subject_id: int, subject: SubjectParams) -> dict[str, Any]:
-        """The model a session runs with, for its record: version, provenance, plant."""
-        model = self.store.queries.current_model(subject_id)
-        return {
-            "version": model.version,
-            "provenance": model.provenance,
-            "since": model.created_at.isoformat(),
-            "plant": subject.plant().paper_symbols(),
-        }
-
-    def _prepare_runner(
-        self, session_id: int, plan: RunPlan, backend_options: dict[str, Any], presses_before: int
-    ) -> tuple[Runner, Recorder]:
-        """The session's runner (in a control process, or a thread here) and its recorder, claimed.
-
-        ``presses_before``: the e-stop line's presses when the start request arrived (a
-        later press stops this session).
-        """
-        assert isinstance(self.store, SessionStore)
-        cfg = plan.run_config
-        samples: queue.Queue[Any] = queue.Queue(maxsize=SAMPLE_QUEUE_SIZE)
-        events: queue.Queue[Any] = queue.Queue()
-        line = self.estop_line
-        estop = LineEstop(line, presses_before) if line is not None else None
-        runner: Runner
-        actuator = None
-        if self.loop_in_process:
-            runner = ProcessSessionRunner(
-                plan.backend, backend_options, cfg, sample_queue=samples, event_queue=events, estop=estop
-            )
-        else:
-            try:
-                actuator = create_actuator(plan.backend, **backend_options)
-            except Exception as exc:
-                raise ConflictError(f"actuator {plan.backend!r} could not be created: {exc}") from None
-            runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events, estop=estop)
-        recorder = Recorder(
-            self.store, session_id, samples, events, on_error=lambda text: self._recorder_failed(session_id, text)
-        )
-        try:
-            recorder.start()
-        except Exception:
-            if actuator is not None:
-                actuator.stop()
-            raise
-        if actuator is not None:
-            freeze_heap()
-        return runner, recorder
 
     def _recorder_failed(self, session_id: int, text: str) -> None:
         active = self._active
@@ -395,29 +314,7 @@ class ControlService:
         if active.trajectory is None or active.gain_limits is None:
             raise ConflictError(f"session {session_id} is a pendulum test: its limits are set by its protocol")
         with self._limits_lock:  # each change merges onto the one before it
-            return self._update_limits(active, body)
-
-    def _update_limits(self, active: ActiveSession, body: LimitsPatch) -> dict[str, Any]:
-        session_id = active.id
-        runner = active.runner
-        # Both parts are checked before either is applied: a refused request changes nothing.
-        limits = safety = None
-        with request_errors("body"):
-            if body.gain_limits is not None and active.gain_limits is not None:
-                limits = merge_gain_limits(active.gain_limits, set_fields(body.gain_limits))
-            if body.safety is not None:
-                safety = merge_safety(runner.safety_limits, set_fields(body.safety), active.subject)
-        if safety is not None:
-            _check_running_trajectory(active, safety)
-        answer: dict[str, Any] = {"id": session_id}
-        if limits is not None:
-            runner.update_gain_limits(limits)
-            active.gain_limits = limits
-            answer["gain_limits"] = limits
-        if safety is not None:
-            runner.update_safety_limits(safety)
-            answer["safety"] = safety
-        return answer
+            return apply_limits(active, body)
 
     # ----- state -------------------------------------------------------------------------
 

@@ -1,0 +1,89 @@
+"""A session's record and its start: the configuration it records, its runner (the loop in a control
+process of its own, or in a thread here) and its recorder."""
+
+from __future__ import annotations
+
+import queue
+from collections.abc import Callable
+from typing import Any
+
+from control_core.actuators.profile import DeviceProfile
+from control_core.actuators.registry import create_actuator
+from control_core.planner import RunPlan
+from control_core.runtime.commands import EstopSignal
+from control_core.runtime.interface import Runner
+from control_core.runtime.process_runner import ProcessSessionRunner
+from control_core.runtime.runner import SessionRunner
+from control_core.runtime.timing import freeze_heap
+from control_core.subject import SubjectParams
+from server.errors import ConflictError
+from sessions.plant_models import SubjectModel
+from sessions.recorder import Recorder
+from sessions.store import SessionStore
+
+SAMPLE_QUEUE_SIZE = 60_000
+"""Samples the loop may queue ahead of the recorder (60 s at 1 kHz)."""
+
+
+def session_config(
+    plan: RunPlan,
+    model: SubjectModel,
+    subject: SubjectParams,
+    device: DeviceProfile | None,
+    can_options: dict[str, Any],
+) -> dict[str, Any]:
+    """The configuration a session records: the plan's, the model it runs with, the device's calibration and bus."""
+    config = dict(plan.config_json)
+    config["model"] = {
+        "version": model.version,
+        "provenance": model.provenance,
+        "since": model.created_at.isoformat(),
+        "plant": subject.plant().paper_symbols(),
+    }
+    if device is not None:
+        config["device"] = device.to_dict()  # the calibration it ran with
+        if plan.backend == "can":
+            config["bus"] = dict(can_options)
+    return config
+
+
+def prepare_runner(
+    store: SessionStore,
+    session_id: int,
+    plan: RunPlan,
+    backend_options: dict[str, Any],
+    *,
+    loop_in_process: bool,
+    estop: EstopSignal | None,
+    on_recorder_error: Callable[[str], None],
+) -> tuple[Runner, Recorder]:
+    """The session's runner (in a control process, or a thread here) and its recorder, started.
+
+    Raises:
+        ConflictError: The actuator could not be created (in-thread loop).
+    """
+    cfg = plan.run_config
+    samples: queue.Queue[Any] = queue.Queue(maxsize=SAMPLE_QUEUE_SIZE)
+    events: queue.Queue[Any] = queue.Queue()
+    runner: Runner
+    actuator = None
+    if loop_in_process:
+        runner = ProcessSessionRunner(
+            plan.backend, backend_options, cfg, sample_queue=samples, event_queue=events, estop=estop
+        )
+    else:
+        try:
+            actuator = create_actuator(plan.backend, **backend_options)
+        except Exception as exc:
+            raise ConflictError(f"actuator {plan.backend!r} could not be created: {exc}") from None
+        runner = SessionRunner(actuator, cfg, sample_queue=samples, event_queue=events, estop=estop)
+    recorder = Recorder(store, session_id, samples, events, on_error=on_recorder_error)
+    try:
+        recorder.start()
+    except Exception:
+        if actuator is not None:
+            actuator.stop()
+        raise
+    if actuator is not None:
+        freeze_heap()
+    return runner, recorder
