@@ -26,7 +26,7 @@ from sessions.clinic.replication import SUBJECTS
 from sessions.clinic.schema import migrate_pg
 from sessions.models import Subject
 from sessions.read_only import ReadOnlyStoreError
-from sessions.storage.checks import check_code, check_number, check_side
+from sessions.storage.checks import check_code, check_number, check_side, check_subject
 from sessions.storage.values import to_db_time, utc_now
 
 STATION_DEVICE = "station"
@@ -144,15 +144,7 @@ class StationStore:
         diagnosis: str = "",
     ) -> Subject:
         """Add a patient (its code must be free: 409 otherwise)."""
-        values = {
-            "code": check_code(code),
-            "body_mass_kg": check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
-            "height_m": check_number("height_m", height_m, *HEIGHT_RANGE_M),
-            "plant_overrides": dict(plant_overrides or {}),
-            "notes": str(notes),
-            "affected_side": check_side(affected_side),
-            "diagnosis": str(diagnosis),
-        }
+        values = check_subject(code, body_mass_kg, height_m, plant_overrides, notes, affected_side, diagnosis)
         subject_uuid = str(uuid.uuid4())
         self._edit(subject_uuid, values)
         return self._by_uuid(subject_uuid)

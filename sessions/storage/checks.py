@@ -5,6 +5,7 @@ from __future__ import annotations
 from importlib import metadata
 from typing import Any
 
+from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
 from sessions.errors import InvalidValueError
 from sessions.storage.values import dumps_json
 
@@ -60,3 +61,25 @@ def check_side(side: str) -> str:
     if side not in AFFECTED_SIDES:
         raise InvalidValueError("affected_side is one of left, right, both (or empty)")
     return side
+
+
+def check_subject(
+    code: str,
+    body_mass_kg: float | None,
+    height_m: float | None,
+    plant_overrides: dict[str, Any] | None,
+    notes: str,
+    affected_side: str,
+    diagnosis: str,
+) -> dict[str, Any]:
+    """A new patient record's fields, checked, in the order of the subjects table (overrides as a mapping)."""
+    check_overrides(plant_overrides)
+    return {
+        "code": check_code(code),
+        "body_mass_kg": check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
+        "height_m": check_number("height_m", height_m, *HEIGHT_RANGE_M),
+        "plant_overrides": dict(plant_overrides or {}),
+        "notes": str(notes),
+        "affected_side": check_side(affected_side),
+        "diagnosis": str(diagnosis),
+    }

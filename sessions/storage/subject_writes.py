@@ -10,12 +10,12 @@ from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
 from sessions.errors import DuplicateSubjectError, StoreError, SubjectHasSessionsError
 from sessions.models import Subject
 from sessions.plant_models import ANTHROPOMETRIC, entered_provenance
-from sessions.storage.checks import check_code, check_number, check_overrides, check_side
+from sessions.storage.checks import check_code, check_number, check_overrides, check_side, check_subject
 from sessions.storage.clinic_schema import record_edits
 from sessions.storage.database import Database
 from sessions.storage.model_sql import insert_model
 from sessions.storage.sql import require
-from sessions.storage.values import to_db_time, utc_now
+from sessions.storage.values import dumps_json, to_db_time, utc_now
 
 
 class _Unset:
@@ -54,17 +54,10 @@ class SubjectWriter(Database):
             DuplicateSubjectError: The code is taken.
             InvalidValueError: A value is out of its domain.
         """
-        fields: dict[str, Any] = {
-            "code": check_code(code),
-            "body_mass_kg": check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
-            "height_m": check_number("height_m", height_m, *HEIGHT_RANGE_M),
-            "plant_overrides": check_overrides(plant_overrides),
-            "notes": str(notes),
-            "affected_side": check_side(affected_side),
-            "diagnosis": str(diagnosis),
-        }
+        fields = check_subject(code, body_mass_kg, height_m, plant_overrides, notes, affected_side, diagnosis)
         created_at, subject_uuid = to_db_time(utc_now()), str(uuid.uuid4())
-        values = (*fields.values(), created_at, subject_uuid)
+        overrides_json = dumps_json(fields["plant_overrides"])
+        values = (*{**fields, "plant_overrides": overrides_json}.values(), created_at, subject_uuid)
         try:
             with self._transaction() as conn:
                 cursor = conn.execute(
@@ -73,8 +66,7 @@ class SubjectWriter(Database):
                     values,
                 )
                 subject_id = int(cursor.lastrowid or 0)
-                insert_model(conn, subject_id, fields["plant_overrides"], ANTHROPOMETRIC)
-                fields["plant_overrides"] = plant_overrides or {}
+                insert_model(conn, subject_id, overrides_json, ANTHROPOMETRIC)
                 record_edits(conn, subject_uuid, fields, self.device_id, created_at)
         except sqlite3.IntegrityError:
             raise DuplicateSubjectError(values[0]) from None
