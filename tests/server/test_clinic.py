@@ -14,7 +14,6 @@ from typing import Any
 import httpx
 import pytest
 
-from pathlib import Path
 from server.settings import Settings
 from server.testing import ServerThread
 from sessions import SessionStore
