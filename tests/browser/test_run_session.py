@@ -79,8 +79,10 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     # Live numbers change.
     live = [page.get_by_test_id(k) for k in ("st-elapsed", "st-error", "st-torque", "st-angle")]
     seen = set()
-    for _ in range(6):
+    for _ in range(40):  # the elapsed time shows whole seconds (m:ss): watch for up to ~5 s
         seen.add(tuple(loc.inner_text() for loc in live))
+        if len({s[0] for s in seen}) > 1 and len({s[1:] for s in seen}) > 1:
+            break
         page.wait_for_timeout(120)
     assert len({s[0] for s in seen}) > 1, seen  # elapsed time moves
     assert len({s[1:] for s in seen}) > 1, seen  # error / torque / angle move
