@@ -18,7 +18,6 @@ from typing import Any
 import psycopg
 
 from control_core.actuators.profile import DeviceProfile
-from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
 from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
 from sessions.clinic.lww import Edit, list_conflicts, push_edits, resolve_conflict
 from sessions.clinic.reader import ClinicReader
@@ -26,7 +25,7 @@ from sessions.clinic.replication import SUBJECTS
 from sessions.clinic.schema import migrate_pg
 from sessions.models import Subject
 from sessions.read_only import ReadOnlyStoreError
-from sessions.storage.checks import check_code, check_number, check_side, check_subject
+from sessions.storage.checks import check_subject, check_subject_field
 from sessions.storage.values import to_db_time, utc_now
 
 STATION_DEVICE = "station"
@@ -152,20 +151,7 @@ class StationStore:
     def update_subject(self, subject_id: int, **changes: Any) -> Subject:
         """Change some fields of a patient (as an edit of the station, merged like any other)."""
         current = self._queries.get_subject(subject_id)
-        values: dict[str, Any] = {}
-        for name, value in changes.items():
-            if name == "code":
-                values[name] = check_code(value)
-            elif name == "body_mass_kg":
-                values[name] = check_number(name, value, *BODY_MASS_RANGE_KG)
-            elif name == "height_m":
-                values[name] = check_number(name, value, *HEIGHT_RANGE_M)
-            elif name == "plant_overrides":
-                values[name] = dict(value or {})
-            elif name == "affected_side":
-                values[name] = check_side(value)
-            else:
-                values[name] = str(value)
+        values = {name: check_subject_field(name, value) for name, value in changes.items()}
         assert current.uuid is not None
         if values:
             self._edit(current.uuid, values)

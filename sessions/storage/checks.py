@@ -73,13 +73,35 @@ def check_subject(
     diagnosis: str,
 ) -> dict[str, Any]:
     """A new patient record's fields, checked, in the order of the subjects table (overrides as a mapping)."""
-    check_overrides(plant_overrides)
-    return {
-        "code": check_code(code),
-        "body_mass_kg": check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG),
-        "height_m": check_number("height_m", height_m, *HEIGHT_RANGE_M),
-        "plant_overrides": dict(plant_overrides or {}),
-        "notes": str(notes),
-        "affected_side": check_side(affected_side),
-        "diagnosis": str(diagnosis),
+    fields = {
+        "code": code,
+        "body_mass_kg": body_mass_kg,
+        "height_m": height_m,
+        "plant_overrides": plant_overrides,
+        "notes": notes,
+        "affected_side": affected_side,
+        "diagnosis": diagnosis,
     }
+    return {name: check_subject_field(name, value) for name, value in fields.items()}
+
+
+def check_subject_field(name: str, value: Any) -> Any:
+    """One field of a patient record, checked (``plant_overrides`` as a mapping).
+
+    Raises:
+        InvalidValueError: The value is out of its domain, or no such field.
+    """
+    if name == "code":
+        return check_code(value)
+    if name == "body_mass_kg":
+        return check_number(name, value, *BODY_MASS_RANGE_KG)
+    if name == "height_m":
+        return check_number(name, value, *HEIGHT_RANGE_M)
+    if name == "plant_overrides":
+        check_overrides(value)
+        return dict(value or {})
+    if name == "affected_side":
+        return check_side(value)
+    if name in ("notes", "diagnosis"):
+        return str(value)
+    raise InvalidValueError(f"{name} is not a field of a patient record")

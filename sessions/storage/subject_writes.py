@@ -6,11 +6,10 @@ import sqlite3
 import uuid
 from typing import Any
 
-from control_core.subject import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
 from sessions.errors import DuplicateSubjectError, StoreError, SubjectHasSessionsError
 from sessions.models import Subject
 from sessions.plant_models import ANTHROPOMETRIC, entered_provenance
-from sessions.storage.checks import check_code, check_number, check_overrides, check_side, check_subject
+from sessions.storage.checks import check_subject, check_subject_field
 from sessions.storage.clinic_schema import record_edits
 from sessions.storage.database import Database
 from sessions.storage.model_sql import insert_model
@@ -94,21 +93,18 @@ class SubjectWriter(Database):
             DuplicateSubjectError: The new code is taken.
             InvalidValueError: A value is out of its domain.
         """
-        changes: dict[str, Any] = {}
-        if code is not _UNSET:
-            changes["code"] = check_code(code)
-        if body_mass_kg is not _UNSET:
-            changes["body_mass_kg"] = check_number("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG)
-        if height_m is not _UNSET:
-            changes["height_m"] = check_number("height_m", height_m, *HEIGHT_RANGE_M)
-        if plant_overrides is not _UNSET:
-            changes["plant_overrides"] = check_overrides(plant_overrides)
-        if notes is not _UNSET:
-            changes["notes"] = str(notes)
-        if affected_side is not _UNSET:
-            changes["affected_side"] = check_side(affected_side)
-        if diagnosis is not _UNSET:
-            changes["diagnosis"] = str(diagnosis)
+        given = {
+            "code": code,
+            "body_mass_kg": body_mass_kg,
+            "height_m": height_m,
+            "plant_overrides": plant_overrides,
+            "notes": notes,
+            "affected_side": affected_side,
+            "diagnosis": diagnosis,
+        }
+        changes = {name: check_subject_field(name, v) for name, v in given.items() if v is not _UNSET}
+        if "plant_overrides" in changes:
+            changes["plant_overrides"] = dumps_json(changes["plant_overrides"])
         try:
             with self._transaction() as conn:
                 require(conn, "subjects", "subject", subject_id)
