@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import re
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,34 +33,47 @@ def test_a_busy_3d_view_does_not_hold_up_the_page_or_estop(page: Page, app: App)
     subject = app.create_subject(code())
     open_run(page, subject)
     frame = viser_frame(page)
-    app.wait_idle()
-    body = {
-        "subject_id": subject["id"],
-        "trajectory": {"kind": "hold", "duration_s": 30},
-        "safety": STALL_TOLERANT_SAFETY,
-    }
-    r = app.http.post("/api/sessions", json=body)
-    assert r.status_code == 201, r.text
-    sid = r.json()["id"]
-    wait_running(page)
-    # The view's script runs a long task (as loading or rendering in software does).
-    frame.evaluate(
-        f"""() => {{ setTimeout(() => {{
-              const t = Date.now(); while (Date.now() - t < {BUSY_MS}) {{}}
-              window.__busyEnd = Date.now();
-            }}, 50); }}"""
-    )
-    page.wait_for_timeout(300)
-    # The page answers and E-STOP goes out while the view is still busy.
-    page_now = page.evaluate("() => Date.now()")
-    page.get_by_test_id("estop").click()
-    app_state = app.wait_idle(5.0)
-    answered_at = page.evaluate("() => Date.now()")
-    busy_end = frame.evaluate("() => window.__busyEnd")
-    assert page_now < busy_end - 1000, (page_now, busy_end)
-    assert answered_at < busy_end, (answered_at, busy_end)
-    assert app_state["state"] == "estopped"
-    assert app.session(sid)["status"] == "estopped"
+    late_ms = []
+    for _attempt in range(3):
+        app.wait_idle()
+        body = {
+            "subject_id": subject["id"],
+            "trajectory": {"kind": "hold", "duration_s": 30},
+            "safety": STALL_TOLERANT_SAFETY,
+        }
+        r = app.http.post("/api/sessions", json=body)
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        wait_running(page)
+        # The view's script runs a long task (as loading or rendering in software does).
+        # Its start is only known afterwards: the view's messages wait for its task to end.
+        frame.evaluate(
+            f"""() => {{ setTimeout(() => {{
+                  window.__busyStart = Date.now();
+                  const t = Date.now(); while (Date.now() - t < {BUSY_MS}) {{}}
+                  window.__busyEnd = Date.now();
+                }}, 50); }}"""
+        )
+        page.wait_for_timeout(300)
+        # The page answers and E-STOP goes out while the view is still busy.
+        page_now = page.evaluate("() => Date.now()")
+        page.get_by_test_id("estop").click()
+        app_state = app.wait_idle(5.0)
+        answered_at = page.evaluate("() => Date.now()")
+        frame.wait_for_function("() => window.__busyEnd !== undefined", timeout=30_000)
+        busy_start, busy_end = frame.evaluate(
+            "() => { const s = [window.__busyStart, window.__busyEnd]; delete window.__busyEnd; return s; }"
+        )
+        assert app_state["state"] == "estopped"
+        assert app.session(sid)["status"] == "estopped"
+        if busy_start > page_now:
+            # The view was still busy with its own work when the task was due: try again.
+            late_ms.append(busy_start - page_now)
+            continue
+        assert page_now < busy_end - 1000, (page_now, busy_end)
+        assert answered_at < busy_end, (answered_at, busy_end)
+        return
+    pytest.skip(f"the view's long task started late in every attempt ({late_ms} ms after the page was asked)")
 
 
 def test_escape_in_the_3d_view_is_estop(page: Page, app: App) -> None:
@@ -84,22 +98,34 @@ def test_escape_in_the_3d_view_is_estop(page: Page, app: App) -> None:
     assert app.session(sid)["reason"] == "e-stop (operator, e-stop port)"
 
 
-def test_the_view_is_framed_on_the_leg_with_its_panel_folded(page: Page, app: App, screenshots: Path) -> None:
-    with_3d_view(page)
-    open_run(page)
-    frame = viser_frame(page)
-    page.wait_for_timeout(1500)
-    # viser's own panel (its status line) and its software-rendering notice are not over the scene.
-    expect(frame.get_by_text("view only: sessions are run from the dashboard")).to_be_hidden()
-    expect(frame.get_by_text("Software WebGL rendering detected")).to_be_hidden()
-    shot = page.locator("#viser-frame").screenshot(path=str(screenshots / "23-3d-view.png"))
+def skin_pixels(shot: bytes) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """Rows and columns of the leg's skin in a screenshot, and the image's height and width."""
     pixels = mpimg.imread(io.BytesIO(shot))[:, :, :3]
     # Skin, shaded: warm and light (red above green above blue), unlike the grid, the seat and the cuffs.
     r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
     skin = (r > 0.55) & (r - g > 0.08) & (g - b > 0.05) & (r - b > 0.18)
     rows, cols = np.nonzero(skin)
-    assert len(rows) > 300, "the leg is not in view"
     height, width = skin.shape
+    return rows, cols, (height, width)
+
+
+def test_the_view_is_framed_on_the_leg_with_its_panel_folded(page: Page, app: App, screenshots: Path) -> None:
+    with_3d_view(page)
+    open_run(page)
+    frame = viser_frame(page)
+    # viser's own panel (its status line) and its software-rendering notice are not over the scene.
+    expect(frame.get_by_text("view only: sessions are run from the dashboard")).to_be_hidden()
+    expect(frame.get_by_text("Software WebGL rendering detected")).to_be_hidden()
+    # The scene arrives over the view's websocket and is drawn in software: on a busy
+    # machine that takes seconds, so the test waits for the leg to be drawn.
+    deadline = time.monotonic() + 30
+    while True:
+        shot = page.locator("#viser-frame").screenshot(path=str(screenshots / "23-3d-view.png"))
+        rows, cols, (height, width) = skin_pixels(shot)
+        if len(rows) > 300 or time.monotonic() > deadline:
+            break
+        page.wait_for_timeout(500)
+    assert len(rows) > 300, "the leg is not in view"
     # The whole leg (thigh, shank, foot) inside the frame, not cut at an edge.
     assert rows.min() > 2 and rows.max() < height - 3, (rows.min(), rows.max(), height)
     assert cols.min() > 2 and cols.max() < width - 3, (cols.min(), cols.max(), width)
