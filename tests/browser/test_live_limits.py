@@ -125,7 +125,7 @@ def test_limits_of_the_running_session_change_from_the_live_panel(
     page.route(re.compile(r"/api/sessions/\d+/limits$"), lambda route: hung.append(route))
     kd_min.fill("2")
     apply.click()
-    for _ in range(50):
+    for _ in range(200):
         if hung:
             break
         page.wait_for_timeout(50)

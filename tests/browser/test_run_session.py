@@ -122,7 +122,10 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     page.route(re.compile(r"/api/trajectories/preview"), lambda route: hung.append(route))
     for _ in range(5):
         page.get_by_test_id("preview").click()
-    page.wait_for_timeout(100)
+    for _ in range(100):
+        if len(hung) >= 3:
+            break
+        page.wait_for_timeout(50)
     assert len(hung) >= 3, "the preview requests should be pending"
     # The key works while the embedded 3D view (the viser client) has the focus.
     page.locator("#viser-frame").click(position={"x": 80, "y": 200})
