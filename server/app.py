@@ -67,6 +67,7 @@ from server.routes import (
     subjects,
     sweeps,
     telemetry,
+    tracking_identification,
     viser_relay,
 )
 from server.service import ControlService
@@ -284,6 +285,7 @@ def create_app(settings: Settings) -> FastAPI:
         sessions,
         session_records,
         pendulum,
+        tracking_identification,
         device,
         clinic,
         sweeps,

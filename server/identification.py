@@ -1,16 +1,25 @@
-"""Identification of recorded pendulum tests, in a background thread of the server.
+"""Identification of recorded sessions, in a background thread of the server.
 
 Never in the control process: a fit takes up to a few seconds of CPU, and the control
-loop must not share it. :class:`IdentificationService` checks a request at once
-(answering what is wrong with the test while the caller waits: a session still
-running, aborted by an e-stop or a fault, not a pendulum test, a trace cut by the
-range of motion, flat or saturated: ``cannot identify: ...``), records the
-identification as ``running`` and runs the fit on its one worker thread, which records
-``done`` with the result, ``refused`` with the reason, or ``failed``.
+loop must not share it. :class:`IdentificationService` identifies pendulum tests
+(:meth:`~IdentificationService.start`) and tracking sessions alone
+(:meth:`~IdentificationService.start_tracking`). Both check a request at once, record
+the identification as ``running`` and run the fit on the one worker thread, which
+records ``done`` with the result, ``refused`` with the reason (``cannot identify:
+...``), or ``failed``.
+
+- A pendulum test is checked while the caller waits: a session still running, aborted
+  by an e-stop or a fault, not a pendulum test, a trace cut by the range of motion,
+  flat or saturated are answered at once.
+- A tracking session is refused at once while it runs or when it is a pendulum test;
+  what its samples allow (too short, aborted by a safe stop, saturated torque, a fit
+  that does not describe them) is the core's to say: the identification ends
+  ``refused`` with its reason.
 
 Accepting a ``done`` identification changes the subject's overrides and adds a model
-version ``identified from session N on <date>``, after checking that the values are
-within what a subject may have.
+version ``identified from session N on <date>`` (``identified from tracking session
+N on <date>`` for a tracking session), after checking that the values are within what
+a subject may have.
 
 Concurrency: every public method may be called from any thread (the routes' thread
 pool); fits run one at a time.
@@ -21,18 +30,21 @@ from __future__ import annotations
 import importlib.util
 import logging
 import math
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 from typing import Any
 
 from control_core.identification.errors import IdentificationError
 from control_core.runtime.config import PENDULUM_KIND
 from server.build import subject_params
 from server.errors import ConflictError, UnavailableError, field_error
-from server.schemas.pendulum import IdentifyBody
+from server.schemas.pendulum import IdentifyBody, TrackingIdentifyBody
 from sessions.errors import StoreError
 from sessions.models import SessionInfo
 from sessions.plant_models import IdentificationRecord, IdentificationStatus, SubjectModel, identified_provenance
 from sessions.reports.pendulum import PendulumRecord, analyse, out_of_range, precheck
+from sessions.reports.tracking import TRACKING_SOURCE, analyse_tracking
 from sessions.status import SessionStatus
 from sessions.store import SessionStore, Store
 
@@ -55,6 +67,17 @@ def pendulum_session(store: Store, session_id: int) -> SessionInfo:
     info = store.queries.get_session(session_id)
     if info.config.get("kind") != PENDULUM_KIND:
         raise ConflictError(f"session {session_id} is not a pendulum test")
+    return info
+
+
+def tracking_session(store: Store, session_id: int) -> SessionInfo:
+    """The session, which must not be a pendulum test (404 when missing, 409 for a test)."""
+    info = store.queries.get_session(session_id)
+    if info.config.get("kind") == PENDULUM_KIND:
+        raise ConflictError(
+            f"session {session_id} is a pendulum test: identify it with "
+            f"POST /api/pendulum-tests/{session_id}/identifications"
+        )
     return info
 
 
@@ -102,10 +125,34 @@ class IdentificationService:
             precheck(record, scale=body.scale, trials=body.trials)
         except IdentificationError as exc:
             raise field_error(("body",), str(exc)) from None
-        options = body.model_dump()
+        options = {"source": "pendulum", **body.model_dump()}
         run = self.store.start_identification(session_id, options)
         base = self._base_overrides(info)
-        self._pool.submit(self._run, run.id, record, body, base)
+        job = partial(analyse, record, scale=body.scale, reflex=body.reflex, trials=body.trials, base_overrides=base)
+        self._pool.submit(self._run, run.id, job)
+        return run
+
+    def start_tracking(self, session_id: int, body: TrackingIdentifyBody) -> IdentificationRecord:
+        """Start the identification of a finished tracking session alone (it runs in the background).
+
+        Raises:
+            NotFoundError: No such session.
+            ConflictError: A pendulum test, or still running.
+            UnavailableError: scipy is missing.
+            ReadOnlyStoreError: The store does not take identifications (read-only, the
+                clinic station): its reason.
+        """
+        info = tracking_session(self.store, session_id)
+        if info.status == SessionStatus.RUNNING:
+            raise ConflictError(f"cannot identify: session {session_id} is still running")
+        if not scipy_available():
+            raise UnavailableError("identification needs scipy: install the 'identify' extra")
+        record = load_record(self.store, info)
+        base = self._base_overrides(info)
+        job = partial(analyse_tracking, record, actuator_delay_ticks=body.actuator_delay_ticks, base_overrides=base)
+        options = {"source": TRACKING_SOURCE, "scale": "tracking session", **body.model_dump()}
+        run = self.store.start_identification(session_id, options)
+        self._pool.submit(self._run, run.id, job)
         return run
 
     def _base_overrides(self, info: SessionInfo) -> dict[str, Any]:
@@ -113,10 +160,10 @@ class IdentificationService:
             return {}
         return dict(self.store.queries.get_subject(info.subject_id).plant_overrides)
 
-    def _run(self, run_id: int, record: PendulumRecord, body: IdentifyBody, base: dict[str, Any]) -> None:
+    def _run(self, run_id: int, job: Callable[[], dict[str, Any]]) -> None:
         assert isinstance(self.store, SessionStore)
         try:
-            result = analyse(record, scale=body.scale, reflex=body.reflex, trials=body.trials, base_overrides=base)
+            result = job()
         except IdentificationError as exc:
             self.store.finish_identification(run_id, IdentificationStatus.REFUSED, str(exc))
             return
@@ -149,7 +196,8 @@ class IdentificationService:
         except Exception as exc:
             raise ConflictError(f"cannot accept: the identified values do not make a valid subject: {exc}") from None
         session = self.store.queries.get_session(run.session_id)
-        provenance = identified_provenance(run.session_id, session.started_at or run.created_at)
+        kind = "tracking session" if run.options.get("source") == TRACKING_SOURCE else "session"
+        provenance = identified_provenance(run.session_id, session.started_at or run.created_at, kind)
         try:
             return self.store.accept_identification(identification_id, overrides, provenance)
         except StoreError as exc:

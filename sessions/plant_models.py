@@ -4,9 +4,12 @@
   came from (:attr:`SubjectModel.provenance`): ``anthropometric`` (Winter's table and
   the assumed friction, damping, stiffness and rest angle, with any overrides the
   subject was created with), ``entered by hand on <date>`` (a therapist changed the
-  overrides), or ``identified from session <N> on <date>`` (an accepted fit). Every
+  overrides), or ``identified from session <N> on <date>`` (an accepted fit of a
+  pendulum test; ``identified from tracking session <N> on <date>`` for one of a
+  tracking session). Every
   version stays: the newest is the current one; the subject row keeps its overrides.
-- An :class:`IdentificationRecord` is one fit of a pendulum session, run in the
+- An :class:`IdentificationRecord` is one fit of a pendulum test or a tracking
+  session (``options["source"]``: ``pendulum`` or ``tracking``), run in the
   background by the server: ``running``, then ``done`` (a model to accept),
   ``refused`` (the data cannot be identified: ``reason`` says why) or ``failed``
   (an unexpected error, or the server ended before it finished).
@@ -28,9 +31,13 @@ def entered_provenance(moment: datetime) -> str:
     return f"entered by hand on {moment.date().isoformat()}"
 
 
-def identified_provenance(session_id: int, moment: datetime) -> str:
-    """Provenance of an accepted identification of ``session_id`` recorded at ``moment``."""
-    return f"identified from session {session_id} on {moment.date().isoformat()}"
+def identified_provenance(session_id: int, moment: datetime, kind: str = "session") -> str:
+    """Provenance of an accepted identification of ``session_id`` recorded at ``moment``.
+
+    ``kind`` names the session: ``session`` for a pendulum test, ``tracking session``
+    for one identified from its tracking alone.
+    """
+    return f"identified from {kind} {session_id} on {moment.date().isoformat()}"
 
 
 class IdentificationStatus(enum.StrEnum):
@@ -82,16 +89,17 @@ class SubjectModel:
 
 @dataclass(frozen=True, slots=True)
 class IdentificationRecord:
-    """One identification of a pendulum session.
+    """One identification of a pendulum test or a tracking session.
 
     Attributes:
         id: Row id.
-        session_id: The pendulum session.
+        session_id: The session identified.
         subject_id: Its subject (None for a session without one).
         status: An :class:`IdentificationStatus` value.
         reason: Why it was refused or failed (``cannot identify: ...``).
-        options: What was asked (scale source, reflex, trials).
-        result: Indices, the fit and its curves (see ``sessions.reports.pendulum``).
+        options: What was asked (``source``, scale source, reflex, trials, delay).
+        result: The fit and, for a pendulum test, its indices and curves (see
+            ``sessions.reports.pendulum`` and ``sessions.reports.tracking``).
         created_at: When it was asked for.
         finished_at: When it ended (None while running).
         accepted_model_id: The subject model it became, once accepted.

@@ -1,4 +1,4 @@
-"""Pendulum tests: the start request, identification requests and answers."""
+"""Pendulum tests: the start request; identification requests (pendulum and tracking) and answers."""
 
 from __future__ import annotations
 
@@ -60,6 +60,12 @@ class IdentifyBody(Body):
         None, description="Fit a stretch reflex too; null: the passive model, then with a reflex if it is refused"
     )
     trials: list[int] | None = Field(None, min_length=1, max_length=10, description="1-based trials (all when null)")
+
+
+class TrackingIdentifyBody(Body):
+    """``POST /api/sessions/{id}/identifications``: a tracking session identified alone."""
+
+    actuator_delay_ticks: int = Field(0, ge=0, le=50, description="Loop ticks between writing a torque and its acting")
 
 
 class IdentificationOut(BaseModel):

@@ -180,13 +180,13 @@ class StationStore:
         raise StationWriteError("a device profile is changed on its device")
 
     def start_identification(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a pendulum test is identified on the device that recorded it")
+        raise StationWriteError("a session is identified on the device that recorded it")
 
     def finish_identification(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a pendulum test is identified on the device that recorded it")
+        raise StationWriteError("a session is identified on the device that recorded it")
 
     def accept_identification(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a pendulum test is identified on the device that recorded it")
+        raise StationWriteError("a session is identified on the device that recorded it")
 
     def fail_unfinished_identifications(self, *args: Any, **kwargs: Any) -> int:
         """Nothing: identifications belong to the devices."""

@@ -91,7 +91,7 @@ def fill_skipped_ticks(
 
 @dataclass(frozen=True)
 class PendulumRecord:
-    """A pendulum session's configuration and samples."""
+    """A recorded session's configuration and samples (a pendulum test or a tracking session)."""
 
     config: Mapping[str, Any]
     columns: Mapping[str, npt.NDArray[Any]]

@@ -113,6 +113,10 @@ def test_station_refuses_sessions_and_device_writes(station: httpx.Client) -> No
         station.put("/api/device", json={"motor_id": 3}),
     ):
         assert answer.status_code == 503, answer.text
+    identify = station.post(f"/api/sessions/{session['id']}/identifications", json={})
+    assert identify.status_code == 503, identify.text
+    assert "identified on the device that recorded it" in identify.json()["detail"]
+    assert station.get(f"/api/sessions/{session['id']}/identifications").json() == []
     assert station.get(f"/api/sessions/{session['id']}").status_code == 200
 
 

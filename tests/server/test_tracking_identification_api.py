@@ -1,0 +1,208 @@
+"""Identifying a subject's leg from a recorded tracking session over REST.
+
+Real parts: the app served by uvicorn on loopback, the real loop on the simulated leg,
+a real SQLite file. A short sine session of a subject whose model is known (58 kg,
+1.72 m: the paper's subject A) is identified, refused while it runs and when e-stopped,
+accepted into a new model version; stored sessions that cannot be identified (too
+short, saturated torque) end ``refused`` with the core's reason.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from control_core.contract import SampleFlag
+from control_core.controllers import controller_preset
+from control_core.identification import rows_from_simulation
+from control_core.simulate import simulate
+from control_core.subject import subject_preset
+from control_core.trajectories import FadeIn, Sine
+from server.settings import Settings
+from server.testing import ServerThread
+from sessions.store import SessionStore
+from tests.support.runtime import STALL_TOLERANT_SAFETY
+
+TRUTH = subject_preset("A").plant().paper_symbols()
+SINE = {"kind": "sine", "centre_rad": -0.8, "amplitude_rad": 0.5, "period_s": 1.5, "duration_s": 3.0}
+LONGEST_FILLED_GAP_S = 0.0105
+"""Gaps of skipped deadlines up to 10 periods are filled in before the fit."""
+
+
+@pytest.fixture(scope="module")
+def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
+    db = tmp_path_factory.mktemp("tracking-id") / "orthosis.sqlite3"
+    with ServerThread(Settings(db_path=db, viewer=False)) as server:
+        yield server
+
+
+@pytest.fixture(scope="module")
+def client(srv: ServerThread) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=srv.url, timeout=30.0) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def subject_id(client: httpx.Client) -> int:
+    r = client.post("/api/subjects", json={"code": "T01", "body_mass_kg": 58, "height_m": 1.72})
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+def wait_idle(client: httpx.Client, timeout_s: float = 40.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while client.get("/api/status").json()["state"] in ("running", "stopping"):
+        assert time.monotonic() < deadline, "the session did not end"
+        time.sleep(0.05)
+
+
+def wait_identified(client: httpx.Client, identification_id: int, timeout_s: float = 60.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        run = client.get(f"/api/identifications/{identification_id}").json()
+        if run["status"] != "running":
+            return dict(run)
+        assert time.monotonic() < deadline, "the identification did not finish"
+        time.sleep(0.1)
+
+
+def start_session(client: httpx.Client, subject_id: int, trajectory: dict[str, Any]) -> int:
+    body = {"subject_id": subject_id, "controller": {"kind": "pid"}, "trajectory": trajectory}
+    r = client.post("/api/sessions", json={**body, "safety": STALL_TOLERANT_SAFETY})
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+@pytest.fixture(scope="module")
+def tracked(client: httpx.Client, subject_id: int) -> int:
+    """A finished sine session of the subject on the simulated leg."""
+    sid = start_session(client, subject_id, SINE)
+    wait_idle(client)
+    session = client.get(f"/api/sessions/{sid}").json()
+    if session["status"] != "completed":
+        pytest.skip(f"the session ended {session['status']} ({session['reason']}): the machine stalled the loop")
+    return sid
+
+
+def stored_tracking(srv: ServerThread, subject_id: int, rows: list[tuple[Any, ...]]) -> int:
+    """A finished tracking session written into the server's own database."""
+    store = srv.state("store")
+    assert isinstance(store, SessionStore)
+    config = {"kind": "tracking", "subject": subject_preset("A").to_dict()}
+    sid = store.create_session(subject_id, config, trajectory_kind="sine", backend="sim", period_s=0.001)
+    store.append_samples(sid, rows)
+    store.finish_session(sid, "completed", "exercise completed")
+    return sid
+
+
+def test_a_tracking_session_is_identified_and_accepted(client: httpx.Client, subject_id: int, tracked: int) -> None:
+    samples = client.get(f"/api/sessions/{tracked}/samples", params={"t0": 0, "t1": 60}).json()
+    longest_gap_s = float(np.max(np.diff(samples["t_s"])))
+    if longest_gap_s > LONGEST_FILLED_GAP_S:
+        pytest.skip(f"the loop stalled for {1000 * longest_gap_s:.0f} ms (busy machine): unevenly sampled")
+    r = client.post(f"/api/sessions/{tracked}/identifications")
+    assert r.status_code == 202, r.text
+    started = r.json()
+    assert started["status"] == "running" and started["session_id"] == tracked
+    assert started["options"] == {"source": "tracking", "scale": "tracking session", "actuator_delay_ticks": 0}
+    run = wait_identified(client, started["id"])
+    assert run["status"] == "done", run["reason"]
+    result = run["result"]
+    assert result["source"] == "tracking"
+    ident = result["identification"]
+    assert ident["scale_source"] == "tracking session" and ident["vaf_percent"] > 99.9
+    params = ident["params"]
+    # The core's tolerance for a tracking session (tests/control_core/identification).
+    for name in ("J", "tau_g", "B", "K"):
+        assert params[name] == pytest.approx(TRUTH[name], rel=0.01), name
+    assert params["A"] == pytest.approx(TRUTH["A"], rel=0.03)
+    assert params["q_r"] == pytest.approx(TRUTH["q_r"], abs=0.01)
+    assert result["current"] == pytest.approx(TRUTH)
+    assert result["proposed_overrides"]["inertia_override_kgm2"] == pytest.approx(params["J"])
+    assert result["out_of_range"] == []
+    listed = client.get(f"/api/sessions/{tracked}/identifications").json()
+    assert [x["id"] for x in listed] == [run["id"]]
+    accepted = client.post(f"/api/identifications/{run['id']}/accept")
+    assert accepted.status_code == 200, accepted.text
+    model = accepted.json()["model"]
+    assert model["provenance"].startswith(f"identified from tracking session {tracked} on ")
+    assert model["source_session_id"] == tracked and model["identification_id"] == run["id"]
+    assert accepted.json()["subject"]["plant"]["K"] == pytest.approx(params["K"])
+    again = client.post(f"/api/identifications/{run['id']}/accept")
+    assert again.status_code == 409 and "accepted already" in again.json()["detail"]
+    versions = client.get(f"/api/subjects/{subject_id}/models").json()
+    assert [(v["version"], v["current"]) for v in versions][-1] == (model["version"], True)
+    assert versions[-1]["provenance"] == model["provenance"]
+
+
+def test_a_running_then_estopped_session_is_refused_with_the_reason(client: httpx.Client, subject_id: int) -> None:
+    sid = start_session(client, subject_id, {"kind": "hold", "angle_rad": -1.0, "duration_s": 30.0})
+    running = client.post(f"/api/sessions/{sid}/identifications", json={})
+    assert running.status_code == 409 and running.json()["detail"] == (
+        f"cannot identify: session {sid} is still running"
+    )
+    time.sleep(0.5)
+    assert client.post("/api/estop").status_code == 202
+    wait_idle(client)
+    assert client.get(f"/api/sessions/{sid}").json()["status"] == "estopped"
+    r = client.post(f"/api/sessions/{sid}/identifications", json={})
+    assert r.status_code == 202, r.text
+    run = wait_identified(client, r.json()["id"])
+    assert run["status"] == "refused"
+    assert run["reason"].startswith("cannot identify: the tracking segment was aborted by a safe stop")
+    nothing = client.post(f"/api/identifications/{run['id']}/accept")
+    assert nothing.status_code == 409 and "refused" in nothing.json()["detail"]
+
+
+@pytest.fixture(scope="module")
+def simulated_rows() -> list[tuple[Any, ...]]:
+    """A 3 s sine on the simulated subject A, as the loop records it."""
+    traj = FadeIn(Sine(centre_rad=-0.8, amplitude_rad=0.5, period_s=1.5, duration_s=3.0), start_angle_rad=-0.8)
+    return rows_from_simulation(simulate(subject_preset("A").plant(), controller_preset("pid"), traj))
+
+
+def test_data_that_cannot_be_identified_end_refused_with_the_core_reason(
+    srv: ServerThread, client: httpx.Client, subject_id: int, simulated_rows: list[tuple[Any, ...]]
+) -> None:
+    saturated = [
+        (*row[:-1], int(row[-1]) | (int(SampleFlag.TORQUE_SATURATED) if 1000 <= i < 1010 else 0))
+        for i, row in enumerate(simulated_rows)
+    ]
+    cases = {
+        "is too short: 150 samples": simulated_rows[:150],
+        "torque saturated in the tracking segment": saturated,
+    }
+    for expected, rows in cases.items():
+        sid = stored_tracking(srv, subject_id, rows)
+        r = client.post(f"/api/sessions/{sid}/identifications", json={})
+        assert r.status_code == 202, (expected, r.text)
+        run = wait_identified(client, r.json()["id"])
+        assert run["status"] == "refused", (expected, run)
+        assert run["reason"].startswith("cannot identify: ") and expected in run["reason"], (expected, run["reason"])
+        assert run["result"] == {}
+
+
+def test_bad_requests_name_the_field_or_the_reason(srv: ServerThread, client: httpx.Client, subject_id: int) -> None:
+    store = srv.state("store")
+    assert isinstance(store, SessionStore)
+    config = {"kind": "pendulum", "subject": subject_preset("A").to_dict()}
+    pendulum = store.create_session(subject_id, config, trajectory_kind="pendulum", backend="sim", period_s=0.001)
+    store.finish_session(pendulum, "completed", "exercise completed")
+    r = client.post(f"/api/sessions/{pendulum}/identifications", json={})
+    assert r.status_code == 409
+    assert (
+        f"is a pendulum test: identify it with POST /api/pendulum-tests/{pendulum}/identifications"
+        in (r.json()["detail"])
+    )
+    assert client.post("/api/sessions/99999/identifications", json={}).status_code == 404
+    assert client.get("/api/sessions/99999/identifications").status_code == 404
+    for body, field in (({"actuator_delay_ticks": -1}, "actuator_delay_ticks"), ({"scale": "hold"}, "scale")):
+        bad = client.post(f"/api/sessions/{pendulum}/identifications", json=body)
+        assert bad.status_code == 422, bad.text
+        assert bad.json()["detail"][0]["loc"] == ["body", field]
+    assert client.get(f"/api/sessions/{pendulum}/identifications").json() == []
