@@ -6,21 +6,12 @@
 // uses only the public API (docs/api.md, "Pendulum tests").
 
 import { ApiError, get, post } from "./api.js";
+import { acceptable, acceptIdentification, fitSummary, parameterTable, waitForIdentification } from "./identification.js";
 import { plotlyReady } from "./plots.js";
 import { progressCard, showProgress } from "./passive-dynamics.js";
 import { $, el, fmt } from "./util.js";
 
 const PHASES = ["—", "lift", "hold", "release", "return", "done"];
-const SYMBOLS = [
-  ["J", "kg m²"],
-  ["tau_g", "N m"],
-  ["A", "N m"],
-  ["B", "N m s/rad"],
-  ["K", "N m/rad"],
-  ["q_r", "rad"],
-  ["reflex_gain", "N m s/rad"],
-  ["reflex_threshold", "rad/s"],
-];
 const COLORS = ["#1f5fa8", "#c05a00", "#2e7d32", "#6a1b9a", "#ad1457", "#00838f"];
 
 const EXPLANATION =
@@ -251,19 +242,13 @@ export class PendulumView {
     try {
       const run = await post(`/api/pendulum-tests/${this.sessionId}/identifications`, { scale: $("#pd-scale").value, reflex });
       $("#pd-fit-status").textContent = "Identifying…";
-      await this.waitFor(run.id);
+      const id = this.sessionId;
+      const done = await waitForIdentification(run.id, () => id === this.sessionId);
+      if (done) this.showIdentification(done);
     } catch (err) {
       $("#pd-fit-status").textContent = err.message;
     } finally {
       $("#pd-identify").disabled = false;
-    }
-  }
-
-  async waitFor(runId) {
-    for (;;) {
-      const run = await get(`/api/identifications/${runId}`);
-      if (run.status !== "running") return this.showIdentification(run);
-      await new Promise((r) => setTimeout(r, 300));
     }
   }
 
@@ -276,15 +261,9 @@ export class PendulumView {
       this.draw();
       return;
     }
-    const id = run.result.identification;
-    const accepted = run.accepted_model_id !== null;
-    status.textContent = `Fit: VAF ${fmt(id.vaf_percent, 3)} %, scale from the ${id.scale_source}${run.result.reflex_fitted ? ", with a stretch reflex" : ""}${accepted ? " — accepted" : ""}.`;
-    const head = el("tr", {}, ...["", "identified", "std err", "current", "unit"].map((h) => el("th", { text: h })));
-    const rows = SYMBOLS.filter(([s]) => s in id.params).map(([s, unit]) =>
-      el("tr", {}, el("th", { text: s }), el("td", { text: fmt(id.params[s], 4), "data-testid": `pd-id-${s}` }), el("td", { text: id.std_errors[s] === null ? "fixed" : Number(id.std_errors[s]).toPrecision(2) }), el("td", { text: run.result.current && s in run.result.current ? fmt(run.result.current[s], 4) : "—" }), el("td", { text: unit })),
-    );
-    $("#pd-params").replaceChildren(el("thead", {}, head), el("tbody", {}, ...rows));
-    $("#pd-accept").disabled = accepted || (run.result.out_of_range || []).length > 0;
+    status.textContent = fitSummary(run);
+    $("#pd-params").replaceChildren(...parameterTable(run, run.result.current, { testid: "pd-id" }));
+    $("#pd-accept").disabled = !acceptable(run);
     this.draw();
   }
 
@@ -293,8 +272,8 @@ export class PendulumView {
     if (!run) return;
     $("#pd-accept").disabled = true;
     try {
-      const res = await post(`/api/identifications/${run.id}/accept`);
-      $("#pd-fit-status").textContent = `Accepted: the model of ${res.subject.code} is now version ${res.model.version}, ${res.model.provenance}.`;
+      const { res, text } = await acceptIdentification(run.id);
+      $("#pd-fit-status").textContent = text;
       this.notify(`Model of ${res.subject.code}: ${res.model.provenance}.`);
       this.identification = { ...run, accepted_model_id: res.model.id };
       await this.refreshProgress();

@@ -1,10 +1,12 @@
 // The session page: how it ended, its summary, the therapist's notes and ratings
-// (editable at any time), its configuration and events in words, the plots, the report
+// (editable at any time), the identification of the leg from the session
+// (session-identify.js), its configuration and events in words, the plots, the report
 // (PDF) and the export (CSV).
 
 import { ApiError, get, put } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { drawSession, onTimeZoom } from "./plots.js";
+import { SessionIdentification } from "./session-identify.js";
 import { $, el, fmt, fmtClock, fmtDate, fmtDeg, fmtDuration, isNum } from "./util.js";
 
 const MAX_FULL_WINDOW_S = 120; // 120 000 samples at 1 kHz
@@ -27,9 +29,11 @@ export class SessionView {
     this.compareOverview = null;
     this.range = null;
     this.zoomSeq = 0;
+    this.identification = new SessionIdentification({ notify });
   }
 
   bind() {
+    this.identification.bind();
     $("#compare-select").addEventListener("change", () => this.setCompare($("#compare-select").value));
     const borg = $("#notes-borg");
     borg.replaceChildren(el("option", { value: "", text: "— not asked —" }), ...BORG.map((v) => el("option", { value: v, text: BORG_WORDS[v] ? `${v} (${BORG_WORDS[v]})` : v })));
@@ -69,6 +73,9 @@ export class SessionView {
     this.overview = samples;
     $("#progress-link").href = session.subject_id ? `#/progress/${session.subject_id}` : "#/patients";
     this.renderOutcome(session);
+    this.identification.show(session).catch((err) => {
+      $("#sid-status").textContent = err.message;
+    });
     this.renderSummary(session);
     this.renderNotes(notes);
     this.renderConfig(config, session.config || {});

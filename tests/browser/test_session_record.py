@@ -92,3 +92,31 @@ def test_the_live_card_names_the_patient_and_the_exercise(page: Page, app: App, 
     page.get_by_test_id("patient-view").click()
     page.get_by_test_id("stop").click()
     app.wait_idle()
+
+
+def test_the_leg_is_identified_from_the_session_and_accepted(
+    page: Page, app: App, recorded: dict, screenshots: Path
+) -> None:
+    without_3d_view(page)
+    page.goto(f"/#/session/{recorded['id']}")
+    page.wait_for_selector("html[data-ready]")
+    status = page.get_by_test_id("sid-status")
+    page.get_by_test_id("sid-start").click()
+    expect(status).to_have_attribute("data-state", re.compile("done|refused|failed"), timeout=60_000)
+    text = status.inner_text()
+    if "not evenly sampled" in text:
+        pytest.skip(f"the machine stalled the loop: {text}")
+    assert status.get_attribute("data-state") == "done", text
+    expect(status).to_contain_text("scale from the tracking session")
+    # The simulated leg is the patient's current model: the identified values match it.
+    for name in ("J", "tau_g", "B", "K"):
+        identified = float(page.get_by_test_id(f"sid-id-{name}").inner_text())
+        current = float(page.get_by_test_id(f"sid-id-current-{name}").inner_text())
+        assert identified == pytest.approx(current, rel=0.02), name
+    page.get_by_test_id("session-identify").screenshot(path=str(screenshots / "session-identify.png"))
+    page.get_by_test_id("sid-accept").click()
+    expect(status).to_contain_text(f"identified from tracking session {recorded['id']}", timeout=10_000)
+    expect(page.get_by_test_id("sid-accept")).to_be_disabled()
+    models = app.http.get(f"/api/subjects/{recorded['subject_id']}/models").json()
+    assert models[-1]["current"] and models[-1]["source_session_id"] == recorded["id"]
+    assert models[-1]["provenance"].startswith(f"identified from tracking session {recorded['id']} on ")
