@@ -95,7 +95,8 @@ def stored_tracking(srv: ServerThread, subject_id: int, rows: list[tuple[Any, ..
     assert isinstance(store, SessionStore)
     config = {"kind": "tracking", "subject": subject_preset("A").to_dict()}
     sid = store.create_session(subject_id, config, trajectory_kind="sine", backend="sim", period_s=0.001)
-    store.append_samples(sid, rows)
+    if rows:
+        store.append_samples(sid, rows)
     store.finish_session(sid, "completed", "exercise completed")
     return sid
 
@@ -174,6 +175,7 @@ def test_data_that_cannot_be_identified_end_refused_with_the_core_reason(
         for i, row in enumerate(simulated_rows)
     ]
     cases = {
+        "is too short: 0 samples": [],
         "is too short: 150 samples": simulated_rows[:150],
         "torque saturated in the tracking segment": saturated,
     }
