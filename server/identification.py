@@ -147,13 +147,16 @@ class IdentificationService:
             raise ConflictError(f"cannot identify: session {session_id} is still running")
         if not scipy_available():
             raise UnavailableError("identification needs scipy: install the 'identify' extra")
-        record = load_record(self.store, info)
         base = self._base_overrides(info)
-        job = partial(analyse_tracking, record, actuator_delay_ticks=body.actuator_delay_ticks, base_overrides=base)
         options = {"source": TRACKING_SOURCE, "scale": "tracking session", **body.model_dump()}
         run = self.store.start_identification(session_id, options)
-        self._pool.submit(self._run, run.id, job)
+        self._pool.submit(self._run, run.id, partial(self._tracking_job, info, body.actuator_delay_ticks, base))
         return run
+
+    def _tracking_job(self, info: SessionInfo, delay_ticks: int, base: dict[str, Any]) -> dict[str, Any]:
+        """Read the session's samples and fit (on the worker: a long session takes a while to read)."""
+        record = load_record(self.store, info)
+        return analyse_tracking(record, actuator_delay_ticks=delay_ticks, base_overrides=base)
 
     def _base_overrides(self, info: SessionInfo) -> dict[str, Any]:
         if info.subject_id is None:
