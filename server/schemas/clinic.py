@@ -40,6 +40,10 @@ class ClinicStatusOut(BaseModel):
     last_error: str | None = None
     last_error_at: float | None = None
     deferred_subjects: int = Field(0, description="Patients from the clinic whose code is taken here: a conflict")
+    deferred: dict[str, int] = Field(
+        default_factory=dict,
+        description="Records from the clinic left aside, by table (a protocol whose patient is not here yet)",
+    )
     problems: list[OutboxProblem] = Field(default_factory=list)
     devices: int | None = Field(None, description="Station: devices that sent something")
 

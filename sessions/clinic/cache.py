@@ -1,4 +1,7 @@
-"""The device's copy of the clinic's patients: pulled records merged into the local SQLite.
+"""The device's copy of the clinic's shared records: pulled records merged into the local SQLite.
+
+Patients are described here; protocols and session notes are merged the same way by
+:mod:`sessions.clinic.shared_cache`. :func:`apply_pulled` applies a page of any of them.
 
 A pulled record is merged field by field with the local one (the later edit of each
 field wins, by the times in ``field_times``), without queueing anything: it came from
@@ -14,11 +17,21 @@ from __future__ import annotations
 
 import json
 import sqlite3
+from collections.abc import Callable
 from typing import Any
 
+from sessions.clinic.lww import LwwTable
 from sessions.storage.values import dumps_json
 
 SUBJECT_CURSOR = "subjects_revision"
+
+Apply = Callable[[sqlite3.Connection, dict[str, Any]], bool]
+"""Merge one pulled record into the local copy; False to defer it (it is fetched again)."""
+
+
+def cursor_name(spec: LwwTable) -> str:
+    """The name of a table's pull cursor (``subjects_revision`` for patients)."""
+    return f"{spec.table}_revision"
 
 
 def read_cursor(conn: sqlite3.Connection, name: str) -> int:
@@ -36,10 +49,15 @@ def write_cursor(conn: sqlite3.Connection, name: str, value: int) -> None:
 
 
 def apply_subjects(conn: sqlite3.Connection, records: list[dict[str, Any]]) -> tuple[int, int]:
-    """Merge pulled subject records (inside the caller's transaction).
+    """Merge pulled subject records (inside the caller's transaction); see :func:`apply_records`."""
+    return apply_records(conn, records, _apply)
+
+
+def apply_records(conn: sqlite3.Connection, records: list[dict[str, Any]], apply: Apply) -> tuple[int, int]:
+    """Merge pulled records of one table (inside the caller's transaction).
 
     A deferred record is tried once more after the others (a rename among them may have
-    freed its code).
+    freed its code, a patient among them may be the one it names).
 
     Returns:
         The revision up to which every record was applied (the new cursor), and the
@@ -47,7 +65,7 @@ def apply_subjects(conn: sqlite3.Connection, records: list[dict[str, Any]]) -> t
     """
     pending = list(records)
     for _ in range(2):
-        pending = [r for r in pending if not _apply(conn, r)]
+        pending = [r for r in pending if not apply(conn, r)]
         if not pending:
             break
     cursor = min(r["revision"] for r in pending) - 1 if pending else max(r["revision"] for r in records)
@@ -70,6 +88,7 @@ def _apply_merge(conn: sqlite3.Connection, gone: str, into: str) -> None:
         conn.execute("UPDATE subjects SET uuid = ? WHERE id = ?", (into, local[0]))  # becomes the other's copy
         return
     conn.execute("UPDATE sessions SET subject_id = ? WHERE subject_id = ?", (target[0], local[0]))
+    conn.execute("UPDATE protocols SET subject_id = ? WHERE subject_id = ?", (target[0], local[0]))
     conn.execute("DELETE FROM subjects WHERE id = ?", (local[0],))
 
 
@@ -99,7 +118,7 @@ def _apply_fields(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
         )
         return True
     local_times = json.loads(row[1] or "{}")
-    newer = {f: v for f, v in values.items() if f in remote_times and _later(remote_times[f], local_times.get(f))}
+    newer = newer_fields(values, remote_times, local_times)
     if "code" in newer and clash is not None:
         return False
     if newer:
@@ -111,6 +130,11 @@ def _apply_fields(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
             (dumps_json(times), *stored.values(), row[0]),
         )
     return True
+
+
+def newer_fields(values: dict[str, Any], remote_times: dict[str, Any], local_times: dict[str, Any]) -> dict[str, Any]:
+    """The pulled values whose edits are later than the local copy's of the same field."""
+    return {f: v for f, v in values.items() if f in remote_times and _later(remote_times[f], local_times.get(f))}
 
 
 def _later(remote: list[str] | None, local: list[str] | None) -> bool:

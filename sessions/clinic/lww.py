@@ -37,6 +37,10 @@ class LwwTable:
         fields: The merged fields.
         json_fields: Those stored as JSON.
         unique: The field whose value must be unique among live records (case-insensitive).
+        record_column: The column of both edit tables naming the record's uuid.
+        revision_sequence: The clinic's sequence that numbers the table's changes (the pull cursor).
+        kind: The outbox kind of its edits on the device.
+        local_match: The device's condition selecting the record of a uuid (one ``?``).
     """
 
     table: str
@@ -45,6 +49,10 @@ class LwwTable:
     fields: tuple[str, ...]
     json_fields: tuple[str, ...] = ()
     unique: str | None = None
+    record_column: str = "subject_uuid"
+    revision_sequence: str = "subject_revision"
+    kind: str = "subject_edit"
+    local_match: str = "uuid = ?"
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,7 +112,7 @@ def push_edits(conn: Any, spec: LwwTable, edits: list[Edit], *, strict_unique: b
     by_record: dict[str, list[Edit]] = {}
     for edit in edits:
         inserted = conn.execute(
-            f"INSERT INTO {spec.history} (edit_uuid, subject_uuid, field, value, edited_at, device_id)"
+            f"INSERT INTO {spec.history} (edit_uuid, {spec.record_column}, field, value, edited_at, device_id)"
             " VALUES (%s, %s, %s, %s, %s, %s) ON CONFLICT (edit_uuid) DO NOTHING RETURNING edit_uuid",
             (edit.edit_uuid, edit.record_uuid, edit.field, json.dumps(edit.value), edit.edited_at, edit.device_id),
         ).fetchone()
@@ -138,7 +146,7 @@ def _merge_record(conn: Any, spec: LwwTable, record_uuid: str, edits: list[Edit]
         conflict_with = other
     assignments = "".join(f", {f} = %s" for f in changes)
     conn.execute(
-        f"UPDATE {spec.table} SET field_times = %s, conflict_with = %s, revision = nextval('subject_revision')"
+        f"UPDATE {spec.table} SET field_times = %s, conflict_with = %s, revision = nextval('{spec.revision_sequence}')"
         f"{assignments} WHERE uuid = %s",
         (json.dumps(times), conflict_with, *(_column_value(spec, f, v) for f, v in changes.items()), target),
     )
@@ -146,7 +154,11 @@ def _merge_record(conn: Any, spec: LwwTable, record_uuid: str, edits: list[Edit]
 
 
 def _create(conn: Any, spec: LwwTable, record_uuid: str, edits: list[Edit]) -> None:
-    """A record first seen: created from its edits, in conflict when its unique value is taken."""
+    """A record first seen: created from its edits, in conflict when its unique value is taken.
+
+    A table without a unique field takes any record (its fields keep their defaults
+    until an edit sets them).
+    """
     latest: dict[str, Edit] = {}
     for edit in edits:
         latest[edit.field] = edit
@@ -159,7 +171,7 @@ def _create(conn: Any, spec: LwwTable, record_uuid: str, edits: list[Edit]) -> N
     conn.execute(
         f"INSERT INTO {spec.table} (uuid, created_at, origin_device, field_times, conflict_with"
         f"{''.join(', ' + c for c in columns)}) VALUES (%s, %s, %s, '{{}}', %s{', %s' * len(columns)})",
-        (record_uuid, first.edited_at, first.device_id, record_uuid, *values),
+        (record_uuid, first.edited_at, first.device_id, record_uuid if spec.unique else None, *values),
     )
 
 
@@ -235,7 +247,7 @@ def resolve_conflict(
         conn.execute("UPDATE sessions SET subject_id = %s WHERE subject_id = %s", (other_id, record_id))
         conn.execute(
             f"UPDATE {spec.table} SET merged_into = %s, conflict_with = NULL,"
-            " revision = nextval('subject_revision') WHERE id = %s",
+            f" revision = nextval('{spec.revision_sequence}') WHERE id = %s",
             (other_uuid, record_id),
         )
         return {"uuid": record_uuid, "action": "merge", "merged_into": other_uuid}

@@ -15,11 +15,17 @@ Merge rules:
 - ``LATEST``: one record per device, the newest replaces the one before (the device's
   profile).
 
-To replicate another table (protocols, session notes and ratings...): add its columns
-(``uuid`` at least) in a device migration and a clinic migration, queue its items in the
-same transaction as the write that makes them (``clinic_schema.queue_item`` or
-``record_edits``), and add an entry here: for a field-merged table an :class:`LwwTable`
-and ``send=send_lww(spec)``; for a write-once row a ``send`` that inserts it with
+Field-merged tables are patients, protocols and session notes
+(:mod:`sessions.storage.shared_tables`). A session's notes are a record of their own,
+named by the session's uuid, so they are sent after the sessions but need no session in
+the clinic: a note written before its session was uploaded is merged all the same.
+
+To replicate another table: add its columns (``uuid`` at least) in a device migration
+and a clinic migration, queue its items in the same transaction as the write that makes
+them (``clinic_schema.queue_item`` or ``record_edits``), and add an entry here: for a
+field-merged table an :class:`LwwTable` in ``shared_tables`` and ``send=send_lww(spec)``
+(and, pulled back, an entry in :data:`PULLED` and its merge in
+:mod:`sessions.clinic.cache`); for a write-once row a ``send`` that inserts it with
 ``ON CONFLICT (uuid) DO NOTHING``, mapping its parent's uuid to the clinic's id as
 :func:`sessions.clinic.upload.clinic_subject_id` does.
 """
@@ -34,8 +40,10 @@ from typing import Any
 
 from sessions.clinic.lww import Edit, LwwTable, push_edits
 from sessions.clinic.upload import upload_device_profile, upload_session
-from sessions.storage.clinic_schema import SUBJECT_FIELDS
+from sessions.storage.shared_tables import NOTES, PROTOCOLS, SUBJECTS
 from sessions.storage.values import loads_json
+
+__all__ = ["NOTES", "PROTOCOLS", "PULLED", "REPLICATED", "SUBJECTS", "MergeRule", "Replicated", "send_lww"]
 
 
 class MergeRule(enum.StrEnum):
@@ -71,22 +79,11 @@ class Replicated:
     batch: int = 1
 
 
-SUBJECTS = LwwTable(
-    table="subjects",
-    history="subject_history",
-    local_edits="subject_edits",
-    fields=SUBJECT_FIELDS,
-    json_fields=("plant_overrides",),
-    unique="code",
-)
-"""Patients: merged per field; the code is unique among live records."""
-
-
 def local_edits(local: sqlite3.Connection, spec: LwwTable, refs: list[str]) -> list[Edit]:
     """The device's edits of these edit uuids, in the order they were made."""
     marks = ",".join("?" * len(refs))
     rows = local.execute(
-        f"SELECT edit_uuid, subject_uuid, field, value, edited_at, device_id FROM {spec.local_edits}"
+        f"SELECT edit_uuid, {spec.record_column}, field, value, edited_at, device_id FROM {spec.local_edits}"
         f" WHERE edit_uuid IN ({marks}) ORDER BY id",
         refs,
     ).fetchall()
@@ -114,11 +111,13 @@ def _send_profile(pg: Any, local: sqlite3.Connection, device_id: str, refs: list
 
 
 REPLICATED: tuple[Replicated, ...] = (
-    Replicated("subject_edit", "subjects", "uuid", MergeRule.FIELD_LWW, send_lww(SUBJECTS), batch=500),
+    Replicated(SUBJECTS.kind, "subjects", "uuid", MergeRule.FIELD_LWW, send_lww(SUBJECTS), batch=500),
+    Replicated(PROTOCOLS.kind, "protocols", "uuid", MergeRule.FIELD_LWW, send_lww(PROTOCOLS), batch=500),
     Replicated("device_profile", "device_profile", "device_id", MergeRule.LATEST, _send_profile),
     Replicated("session", "sessions", "uuid", MergeRule.ONCE, _send_sessions),
+    Replicated(NOTES.kind, "session_notes", "uuid", MergeRule.FIELD_LWW, send_lww(NOTES), batch=500),
 )
 """Every replicated kind, in upload order."""
 
-PULLED: tuple[LwwTable, ...] = (SUBJECTS,)
-"""Field-merged tables every device pulls back (its offline copy)."""
+PULLED: tuple[LwwTable, ...] = (SUBJECTS, PROTOCOLS, NOTES)
+"""Field-merged tables every device pulls back (its offline copy), patients first."""

@@ -9,8 +9,9 @@ The tables mirror the device's (same names and columns, so :mod:`sessions.histor
 queries both), with what a clinic adds: ``uuid`` and ``device_id`` on sessions, the
 device's own id of each session (``local_id``), ``devices`` and ``device_profiles``,
 the patients' merge bookkeeping (``field_times``, ``revision``, ``conflict_with``,
-``merged_into``) and ``subject_history`` (every edit, also those that lost). Samples keep
-the device's chunk layout (``bytea``).
+``merged_into``) and ``subject_history`` (every edit, also those that lost); session notes
+and protocols are merged the same way (``session_note_history``, ``protocol_history``).
+Samples keep the device's chunk layout (``bytea``).
 """
 
 from __future__ import annotations
@@ -167,9 +168,72 @@ ALTER TABLE subjects ADD COLUMN affected_side text NOT NULL DEFAULT '';
 ALTER TABLE subjects ADD COLUMN diagnosis text NOT NULL DEFAULT ''
 """
 
+_MERGED_COLUMNS = """
+    created_at timestamptz NOT NULL,
+    origin_device text,
+    field_times jsonb NOT NULL DEFAULT '{{}}',
+    revision bigint NOT NULL DEFAULT nextval('{sequence}'),
+    conflict_with uuid,
+    merged_into uuid
+"""
+"""The merge bookkeeping of a field-merged table (:mod:`sessions.clinic.lww`)."""
+
+_HISTORY = """
+CREATE TABLE {name} (
+    edit_uuid uuid PRIMARY KEY,
+    record_uuid uuid NOT NULL,
+    field text NOT NULL,
+    value jsonb,
+    edited_at timestamptz NOT NULL,
+    device_id text NOT NULL,
+    received_at timestamptz NOT NULL DEFAULT now()
+);
+CREATE INDEX {name}_by_record ON {name} (record_uuid, field, edited_at)
+"""
+"""Every edit of a field-merged table's records, winners and losers."""
+
+_V3 = (
+    """
+CREATE SEQUENCE session_note_revision;
+CREATE TABLE session_notes (
+    id bigserial PRIMARY KEY,
+    uuid uuid NOT NULL UNIQUE,
+    note text NOT NULL DEFAULT '',
+    borg_cr10 double precision CHECK (borg_cr10 IS NULL OR borg_cr10 BETWEEN 0 AND 10),
+    pain_nrs integer CHECK (pain_nrs IS NULL OR pain_nrs BETWEEN 0 AND 10),
+    therapist_initials text NOT NULL DEFAULT '',"""
+    + _MERGED_COLUMNS.format(sequence="session_note_revision")
+    + """);
+CREATE INDEX session_notes_by_revision ON session_notes (revision);"""
+    + _HISTORY.format(name="session_note_history")
+)
+"""Session notes and ratings, one record per session named by the session's uuid (no
+reference to ``sessions``: a note may arrive before its session)."""
+
+_V4 = (
+    """
+CREATE SEQUENCE protocol_revision;
+CREATE TABLE protocols (
+    id bigserial PRIMARY KEY,
+    uuid uuid NOT NULL UNIQUE,
+    name text NOT NULL DEFAULT '',
+    subject_uuid text,
+    description text NOT NULL DEFAULT '',
+    settings jsonb NOT NULL DEFAULT '{}',
+    deleted boolean NOT NULL DEFAULT false,"""
+    + _MERGED_COLUMNS.format(sequence="protocol_revision")
+    + """);
+CREATE INDEX protocols_by_revision ON protocols (revision);
+CREATE INDEX protocols_by_subject ON protocols (subject_uuid, name);"""
+    + _HISTORY.format(name="protocol_history")
+)
+"""Protocols shared by every device; a patient's names the patient by uuid (``subject_uuid``)."""
+
 PG_MIGRATIONS: tuple[PgMigration, ...] = (
     PgMigration(1, "devices, subjects with merge bookkeeping, sessions, events, samples (bytea chunks)", _script(_V1)),
     PgMigration(2, "patients' affected side and diagnosis", _script(_V2)),
+    PgMigration(3, "session notes and ratings, merged per field, with their history", _script(_V3)),
+    PgMigration(4, "protocols shared by every device, merged per field, with their history", _script(_V4)),
 )
 
 PG_LATEST_VERSION = PG_MIGRATIONS[-1].version

@@ -7,7 +7,8 @@ never holds the store's writer lock for longer than one outbox update. Each roun
 2. send every replicated kind in :data:`~sessions.clinic.replication.REPLICATED` order
    (patients' edits, the device profile, finished sessions), item by item; an item
    leaves the outbox only after the clinic committed it;
-3. pull the patients changed in the clinic into the local copy.
+3. pull the shared records changed in the clinic (patients, protocols, session notes)
+   into the local copy.
 
 A lost connection ends the round: the state becomes ``offline`` with the reason, and
 the next round (after a back-off of 1 s doubling up to ``max_backoff_s``) reconnects
@@ -27,8 +28,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
-from sessions.clinic.lww import pull_changes
-from sessions.clinic.replication import PULLED, REPLICATED, Replicated
+from sessions.clinic.lww import LwwTable, pull_changes
+from sessions.clinic.replication import PULLED, REPLICATED, SUBJECTS, Replicated
 from sessions.clinic.schema import migrate_pg
 from sessions.clinic.upload import register_device
 from sessions.reader import SessionReader
@@ -57,6 +58,8 @@ class UploaderStatus:
     last_error_at: float | None = None
     deferred_subjects: int = 0
     """Pulled patients left aside because their code is taken here (a conflict to resolve)."""
+    deferred: dict[str, int] = field(default_factory=dict)
+    """Pulled records left aside, by table (patients as above; protocols whose patient is not here)."""
 
 
 class ClinicUploader:
@@ -195,16 +198,22 @@ class ClinicUploader:
 
     def _pull(self) -> None:
         for spec in PULLED:
-            while not self._stop.is_set():
-                after = self.store.subjects_cursor()
-                records = pull_changes(self._pg, spec, after)
-                self._pg.rollback()  # end the read transaction
-                if not records:
-                    self.status.deferred_subjects = 0
-                    return
-                self.status.deferred_subjects = self.store.apply_clinic_subjects(records)
-                if self.status.deferred_subjects or len(records) < 500:
-                    return
+            self.status.deferred[spec.table] = self._pull_table(spec)
+        self.status.deferred_subjects = self.status.deferred.get(SUBJECTS.table, 0)
+
+    def _pull_table(self, spec: LwwTable) -> int:
+        """Pull one shared table's changes page by page; the number of records deferred."""
+        deferred = 0
+        while not self._stop.is_set():
+            after = self.store.pull_cursor(spec)
+            records = pull_changes(self._pg, spec, after)
+            self._pg.rollback()  # end the read transaction
+            if not records:
+                return 0
+            deferred = self.store.apply_clinic_records(spec, records)
+            if deferred or len(records) < 500:
+                return deferred
+        return deferred
 
     def _failed(self, state: str, exc: BaseException) -> None:
         text = failure_text(exc, self.conninfo)
@@ -233,5 +242,6 @@ class ClinicUploader:
             "last_error": status.last_error,
             "last_error_at": status.last_error_at,
             "deferred_subjects": status.deferred_subjects,
+            "deferred": dict(status.deferred),
             "problems": reader.outbox_problems(),
         }

@@ -21,7 +21,11 @@ import json
 import sqlite3
 import uuid
 
+from sessions.clinic.lww import LwwTable
+from sessions.storage.shared_tables import SUBJECT_FIELDS, SUBJECTS
 from sessions.storage.values import dumps_json, to_db_time, utc_now
+
+__all__ = ["SUBJECT_FIELDS", "apply_identity_outbox", "device_id_of", "queue_item", "record_edits"]
 
 _SCRIPT = """
 CREATE TABLE device_identity (
@@ -56,9 +60,6 @@ CREATE TABLE sync_state (
     value TEXT NOT NULL
 );
 """
-
-SUBJECT_FIELDS = ("code", "body_mass_kg", "height_m", "plant_overrides", "notes", "affected_side", "diagnosis")
-"""The fields of a patient record that are edited and merged one by one."""
 
 
 def _statements(script: str) -> list[str]:
@@ -98,23 +99,37 @@ def _json_value(text: str | None) -> object:
 
 
 def record_edits(
-    conn: sqlite3.Connection, subject_uuid: str, values: dict[str, object], device_id: str, edited_at: str
+    conn: sqlite3.Connection,
+    record_uuid: str,
+    values: dict[str, object],
+    device_id: str,
+    edited_at: str,
+    spec: LwwTable = SUBJECTS,
 ) -> None:
-    """Record edits of a patient record made here, set their field times, queue them for the clinic."""
-    rows = [(str(uuid.uuid4()), subject_uuid, f, dumps_json(v), edited_at, device_id) for f, v in values.items()]
+    """Record edits of a shared record made here, set their field times, queue them for the clinic.
+
+    Args:
+        conn: The writer's connection, inside the transaction of the write itself.
+        record_uuid: The record's global id.
+        values: The fields changed, by name, as plain JSON values.
+        device_id: This device.
+        edited_at: The time of the edit.
+        spec: The shared table (patients unless given).
+    """
+    rows = [(str(uuid.uuid4()), record_uuid, f, dumps_json(v), edited_at, device_id) for f, v in values.items()]
     conn.executemany(
-        "INSERT INTO subject_edits (edit_uuid, subject_uuid, field, value, edited_at, device_id)"
+        f"INSERT INTO {spec.local_edits} (edit_uuid, {spec.record_column}, field, value, edited_at, device_id)"
         " VALUES (?, ?, ?, ?, ?, ?)",
         rows,
     )
     times = {field: [edited_at, device_id] for field in values}
     conn.execute(
-        "UPDATE subjects SET field_times = json_patch(field_times, ?) WHERE uuid = ?",
-        (dumps_json(times), subject_uuid),
+        f"UPDATE {spec.table} SET field_times = json_patch(field_times, ?) WHERE {spec.local_match}",
+        (dumps_json(times), record_uuid),
     )
     conn.executemany(
-        "INSERT INTO outbox (kind, ref, queued_at) VALUES ('subject_edit', ?, ?) ON CONFLICT DO NOTHING",
-        [(row[0], edited_at) for row in rows],
+        "INSERT INTO outbox (kind, ref, queued_at) VALUES (?, ?, ?) ON CONFLICT DO NOTHING",
+        [(spec.kind, row[0], edited_at) for row in rows],
     )
 
 

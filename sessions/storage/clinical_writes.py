@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import math
 import re
+import sqlite3
+import uuid
 from typing import Any
 
 from sessions.errors import InvalidValueError, NotFoundError
 from sessions.models import Protocol, SessionNotes
 from sessions.storage.appending import SampleAppender
+from sessions.storage.clinic_schema import record_edits
+from sessions.storage.shared_tables import NOTES, PROTOCOLS
 from sessions.storage.sql import require
 from sessions.storage.values import dumps_json, to_db_time, utc_now
 
@@ -54,8 +58,34 @@ def check_initials(text: str) -> str:
     return text
 
 
+def _subject_uuid(conn: sqlite3.Connection, subject_id: int | None) -> str | None:
+    """The uuid of a patient that exists (None for None). Raises :class:`NotFoundError`."""
+    if subject_id is None:
+        return None
+    require(conn, "subjects", "subject", subject_id)
+    return str(conn.execute("SELECT uuid FROM subjects WHERE id = ?", (subject_id,)).fetchone()[0])
+
+
+def check_notes(note: str, borg_cr10: float | None, pain_nrs: int | None, therapist_initials: str) -> dict[str, Any]:
+    """A session's notes checked, by field (the fields of :data:`~sessions.storage.shared_tables.NOTES`).
+
+    Raises:
+        InvalidValueError: A rating outside 0-10 (pain: a whole number), bad initials.
+    """
+    return {
+        "note": str(note),
+        "borg_cr10": check_rating("borg_cr10", borg_cr10, integer=False),
+        "pain_nrs": check_rating("pain_nrs", pain_nrs, integer=True),
+        "therapist_initials": check_initials(therapist_initials),
+    }
+
+
 class ClinicalStore(SampleAppender):
-    """Protocols and session notes, on top of the recording store."""
+    """Protocols and session notes, on top of the recording store.
+
+    Both are shared with the clinic: every write records its edits and queues them in
+    its own transaction (:func:`~sessions.storage.clinic_schema.record_edits`).
+    """
 
     # -- protocols -------------------------------------------------------------------
 
@@ -70,15 +100,17 @@ class ClinicalStore(SampleAppender):
         """
         if not isinstance(settings, dict):
             raise InvalidValueError("protocol settings must be a mapping")
-        now = to_db_time(utc_now())
+        now, protocol_uuid, name = to_db_time(utc_now()), str(uuid.uuid4()), check_name(name)
         with self._transaction() as conn:
-            if subject_id is not None:
-                require(conn, "subjects", "subject", subject_id)
+            subject_uuid = _subject_uuid(conn, subject_id)
             cursor = conn.execute(
-                "INSERT INTO protocols (name, subject_id, description, settings, created_at, updated_at)"
-                " VALUES (?, ?, ?, ?, ?, ?)",
-                (check_name(name), subject_id, str(description), dumps_json(settings), now, now),
+                "INSERT INTO protocols (name, subject_id, description, settings, created_at, updated_at, uuid)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (name, subject_id, str(description), dumps_json(settings), now, now, protocol_uuid),
             )
+            values: dict[str, object] = {"name": name, "subject_uuid": subject_uuid, "description": str(description)}
+            values |= {"settings": settings, "deleted": False}
+            record_edits(conn, protocol_uuid, values, self.device_id, now, PROTOCOLS)
         return self.queries.get_protocol(int(cursor.lastrowid or 0))
 
     def update_protocol(
@@ -96,35 +128,45 @@ class ClinicalStore(SampleAppender):
             NotFoundError: No such protocol, or no such ``subject_id``.
             InvalidValueError: An empty name or settings that are not a mapping.
         """
-        changes: dict[str, Any] = {}
+        edits: dict[str, Any] = {}
         if name is not UNSET:
-            changes["name"] = check_name(name)
+            edits["name"] = check_name(name)
         if settings is not UNSET:
             if not isinstance(settings, dict):
                 raise InvalidValueError("protocol settings must be a mapping")
-            changes["settings"] = dumps_json(settings)
+            edits["settings"] = settings
         if description is not UNSET:
-            changes["description"] = str(description)
-        if subject_id is not UNSET:
-            changes["subject_id"] = subject_id
-        changes["updated_at"] = to_db_time(utc_now())
+            edits["description"] = str(description)
+        now = to_db_time(utc_now())
         with self._transaction() as conn:
             require(conn, "protocols", "protocol", protocol_id)
-            if changes.get("subject_id") is not None:
-                require(conn, "subjects", "subject", changes["subject_id"])
+            changes = {k: dumps_json(v) if k == "settings" else v for k, v in edits.items()}
+            if subject_id is not UNSET:
+                edits["subject_uuid"] = _subject_uuid(conn, subject_id)
+                changes["subject_id"] = subject_id
+            changes["updated_at"] = now
             # Column names come from the fixed keys above, values are parameters.
             assignments = ", ".join(f"{column} = ?" for column in changes)
             conn.execute(f"UPDATE protocols SET {assignments} WHERE id = ?", (*changes.values(), protocol_id))
+            record_edits(conn, self._protocol_uuid(conn, protocol_id), edits, self.device_id, now, PROTOCOLS)
         return self.queries.get_protocol(protocol_id)
+
+    @staticmethod
+    def _protocol_uuid(conn: sqlite3.Connection, protocol_id: int) -> str:
+        return str(conn.execute("SELECT uuid FROM protocols WHERE id = ?", (protocol_id,)).fetchone()[0])
 
     def delete_protocol(self, protocol_id: int) -> None:
         """Delete a protocol (sessions started from it keep their own copy of its settings).
+
+        It leaves every device: the clinic keeps it, marked deleted.
 
         Raises:
             NotFoundError: No such protocol.
         """
         with self._transaction() as conn:
             require(conn, "protocols", "protocol", protocol_id)
+            protocol_uuid = self._protocol_uuid(conn, protocol_id)
+            record_edits(conn, protocol_uuid, {"deleted": True}, self.device_id, to_db_time(utc_now()), PROTOCOLS)
             conn.execute("DELETE FROM protocols WHERE id = ?", (protocol_id,))
 
     # -- notes -------------------------------------------------------------------------
@@ -140,25 +182,33 @@ class ClinicalStore(SampleAppender):
     ) -> SessionNotes:
         """Write (or rewrite) a session's note, ratings and the therapist's initials.
 
+        The fields that changed are recorded as edits for the clinic (the others keep
+        the times of their own last edits, so an edit made elsewhere to another field
+        is not overwritten by this one).
+
         Raises:
             NotFoundError: No such session.
             InvalidValueError: A rating outside 0-10 (pain: a whole number), bad initials.
         """
-        values = (
-            str(note),
-            check_rating("borg_cr10", borg_cr10, integer=False),
-            check_rating("pain_nrs", pain_nrs, integer=True),
-            check_initials(therapist_initials),
-            to_db_time(utc_now()),
-        )
+        values = check_notes(note, borg_cr10, pain_nrs, therapist_initials)
+        now = to_db_time(utc_now())
         with self._transaction() as conn:
-            if conn.execute("SELECT 1 FROM sessions WHERE id = ?", (session_id,)).fetchone() is None:
+            row = conn.execute("SELECT uuid FROM sessions WHERE id = ?", (session_id,)).fetchone()
+            if row is None:
                 raise NotFoundError("session", session_id)
+            before = conn.execute(
+                "SELECT note, borg_cr10, pain_nrs, therapist_initials FROM session_notes WHERE session_id = ?",
+                (session_id,),
+            ).fetchone()
+            current = dict(zip(values, before or ("", None, None, ""), strict=True))
             conn.execute(
                 "INSERT INTO session_notes (session_id, note, borg_cr10, pain_nrs, therapist_initials, updated_at)"
                 " VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (session_id) DO UPDATE SET note = excluded.note,"
                 " borg_cr10 = excluded.borg_cr10, pain_nrs = excluded.pain_nrs,"
                 " therapist_initials = excluded.therapist_initials, updated_at = excluded.updated_at",
-                (session_id, *values),
+                (session_id, *values.values(), now),
             )
+            changed = {k: v for k, v in values.items() if v != current[k]}
+            if changed:
+                record_edits(conn, str(row[0]), changed, self.device_id, now, NOTES)
         return self.queries.get_notes(session_id)

@@ -24,6 +24,7 @@ from sessions.storage.clinic_schema import apply_identity_outbox
 from sessions.storage.layout import LAYOUT_VERSION, unpack_chunk
 from sessions.storage.model_sql import create_model_tables
 from sessions.storage.overview import OVERVIEW_STEP_TICKS, compute_entries, pack_entries
+from sessions.storage.shared_schema import apply_shared_notes, apply_shared_protocols
 from sessions.storage.values import to_db_time, utc_now
 
 _V1_CORE = """
@@ -270,6 +271,8 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(4, "subject models (provenance, history) and identifications", create_model_tables),
     Migration(5, "patients' side and diagnosis; protocols; session notes and metrics", _workflow),
     Migration(6, "clinic: device id, UUIDs of subjects and sessions, patient edits, outbox", apply_identity_outbox),
+    Migration(7, "clinic: session notes merged per field (field times, note edits)", apply_shared_notes),
+    Migration(8, "clinic: protocols shared (UUIDs, field times, protocol edits)", apply_shared_protocols),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -1,10 +1,12 @@
-"""The device's side of replication through the one writer: the outbox and the patients' cache."""
+"""The device's side of replication through the one writer: the outbox and the shared records' cache."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from sessions.clinic.cache import SUBJECT_CURSOR, apply_subjects, read_cursor, write_cursor
+from sessions.clinic.cache import cursor_name, read_cursor, write_cursor
+from sessions.clinic.lww import LwwTable
+from sessions.clinic.shared_cache import apply_pulled
 from sessions.storage.database import Database
 
 MAX_ERROR_CHARS = 500
@@ -26,14 +28,15 @@ class OutboxWriter(Database):
                 (error[:MAX_ERROR_CHARS], kind, ref),
             )
 
-    def subjects_cursor(self) -> int:
-        """The clinic revision up to which patients were pulled."""
+    def pull_cursor(self, spec: LwwTable) -> int:
+        """The clinic revision up to which a shared table was pulled."""
         with self._lock:
-            return read_cursor(self._conn, SUBJECT_CURSOR)
+            return read_cursor(self._conn, cursor_name(spec))
 
-    def apply_clinic_subjects(self, records: list[dict[str, Any]]) -> int:
-        """Merge pulled patient records into the local copy; the number deferred (code taken here)."""
+    def apply_clinic_records(self, spec: LwwTable, records: list[dict[str, Any]]) -> int:
+        """Merge pulled records into the local copy; the number deferred (a patient's code taken here,
+        a protocol's patient not here)."""
         with self._transaction() as conn:
-            cursor, deferred = apply_subjects(conn, records)
-            write_cursor(conn, SUBJECT_CURSOR, cursor)
+            cursor, deferred = apply_pulled(conn, spec, records)
+            write_cursor(conn, cursor_name(spec), cursor)
         return deferred
