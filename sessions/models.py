@@ -251,6 +251,7 @@ class Protocol:
         settings: The body of ``POST /api/sessions`` without ``subject_id`` (controller,
             trajectory, safety, backend, wearer, fade-in), as given.
         subject_id: The patient it belongs to; None when shared by every patient.
+        uuid: Its global id (the same on every device and in the clinic database).
     """
 
     id: int
@@ -260,6 +261,7 @@ class Protocol:
     settings: dict[str, Any]
     created_at: datetime
     updated_at: datetime
+    uuid: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
@@ -271,6 +273,7 @@ class Protocol:
             "settings": self.settings,
             "created_at": _iso(self.created_at),
             "updated_at": _iso(self.updated_at),
+            "uuid": self.uuid,
         }
 
 

@@ -40,6 +40,7 @@ class ProtocolOut(BaseModel):
     settings: dict[str, Any]
     created_at: str | None
     updated_at: str | None
+    uuid: str | None
 
 
 class ProtocolStart(Body):

@@ -15,7 +15,7 @@ from sessions.clinic.connection import ClinicUnavailableError, connect, failure_
 from sessions.clinic.schema import check_pg_version
 from sessions.errors import NotFoundError
 from sessions.history import HistoryQueries
-from sessions.models import Protocol, SessionMetrics, SessionNotes
+from sessions.models import SessionMetrics
 from sessions.plant_models import IdentificationRecord, SubjectModel
 from sessions.storage.clinical_reads import ClinicalReads
 from sessions.storage.metrics import metrics_of
@@ -24,11 +24,11 @@ from sessions.storage.metrics import metrics_of
 class ClinicReader(HistoryQueries, ClinicalReads):
     """Read-only history of every device, from the clinic database.
 
-    The clinic database does not hold protocols, session notes, stored progress
-    measures, subject model versions or identifications yet: here a session has no
-    notes, its measures are computed from its samples, and there are no protocols, model
-    versions or identifications (each session's configuration still names the model it
-    ran with).
+    The clinic database holds every device's sessions, patients, protocols and session
+    notes. It does not hold stored progress measures, subject model versions or
+    identifications: here a session's measures are computed from its samples, and there
+    are no model versions or identifications (each session's configuration still names
+    the model it ran with).
 
     Args:
         conninfo: libpq connection string or URL.
@@ -41,6 +41,20 @@ class ClinicReader(HistoryQueries, ClinicalReads):
     SESSION_FROM = " FROM sessions AS s LEFT JOIN subjects AS subj ON subj.id = s.subject_id"
     DEVICE_ID = "s.device_id::text"
     SUBJECTS_SHOWN = "merged_into IS NULL"
+    _LAST_EDIT = "(SELECT max(t.value->>0) FROM jsonb_each({alias}.field_times) AS t)"
+    PROTOCOL_SELECT = (
+        "SELECT p.id, p.name, subj.id, p.description, p.settings, p.created_at, "
+        + _LAST_EDIT.format(alias="p")
+        + ", p.uuid::text FROM protocols AS p LEFT JOIN subjects AS subj ON subj.uuid::text = p.subject_uuid"
+        " WHERE NOT p.deleted"
+    )
+    PROTOCOL_ID = "p.id"
+    PROTOCOL_SUBJECT = "subj.id"
+    NOTES_SELECT = (
+        "SELECT n.note, n.borg_cr10, n.pain_nrs, n.therapist_initials, "
+        + _LAST_EDIT.format(alias="n")
+        + " FROM session_notes AS n JOIN sessions AS s ON s.uuid = n.uuid WHERE s.id = ?"
+    )
 
     def __init__(self, conninfo: str) -> None:
         super().__init__()
@@ -114,23 +128,10 @@ class ClinicReader(HistoryQueries, ClinicalReads):
             for r in rows
         ]
 
-    def get_notes(self, session_id: int) -> SessionNotes:
-        """No notes (not replicated yet). Raises :class:`NotFoundError` for no such session."""
-        self._period(session_id)
-        return SessionNotes(session_id)
-
     def session_metrics(self, session_id: int) -> SessionMetrics:
         """A session's progress measures, computed from its samples."""
         self._period(session_id)
         return metrics_of(self.iter_chunks(session_id))
-
-    def get_protocol(self, protocol_id: int) -> Protocol:
-        """Protocols are kept on the devices. Raises :class:`NotFoundError`."""
-        raise NotFoundError("protocol", protocol_id)
-
-    def list_protocols(self, *, subject_id: int | None = None, shared: bool = True) -> list[Protocol]:
-        """None: protocols are kept on the devices."""
-        return []
 
     def subject_models(self, subject_id: int) -> list[SubjectModel]:
         """None: model versions are kept on the devices. Raises :class:`NotFoundError` for no such subject."""

@@ -1,12 +1,13 @@
-"""The review station's store: the clinic database, read-only but for patient records.
+"""The review station's store: the clinic database, read-only but for notes, ratings and patient records.
 
 ``orthosis serve --store postgresql://...`` serves the history of every device from the
 clinic database, with no control loop. Its queries run on read-only connections
-(``default_transaction_read_only``); the only writes it makes are patient records
-(created or edited here as edits of the station, merged like any device's) and the
-resolution of patient conflicts, on a connection of their own. Everything else a
-device's store writes (sessions, samples, the device profile) answers
-:class:`StationWriteError` (503).
+(``default_transaction_read_only``); the only writes it makes are patient records and
+sessions' notes and ratings (created or edited here as edits of the station, merged like
+any device's, and pulled back by the devices) and the resolution of patient conflicts,
+on a connection of their own. Everything else a device's store writes (sessions,
+samples, protocols, the device profile) answers :class:`StationWriteError` (503);
+protocols are shown here, and written on the devices.
 """
 
 from __future__ import annotations
@@ -19,13 +20,15 @@ import psycopg
 
 from control_core.actuators.profile import DeviceProfile
 from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
-from sessions.clinic.lww import Edit, list_conflicts, push_edits, resolve_conflict
+from sessions.clinic.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
 from sessions.clinic.reader import ClinicReader
-from sessions.clinic.replication import SUBJECTS
+from sessions.clinic.replication import NOTES, SUBJECTS
 from sessions.clinic.schema import migrate_pg
-from sessions.models import Subject
+from sessions.errors import NotFoundError
+from sessions.models import SessionNotes, Subject
 from sessions.read_only import ReadOnlyStoreError
 from sessions.storage.checks import check_subject, check_subject_field
+from sessions.storage.clinical_writes import check_notes
 from sessions.storage.values import to_db_time, utc_now
 
 STATION_DEVICE = "station"
@@ -122,12 +125,13 @@ class StationStore:
 
     # -- patients: the station's writes ------------------------------------------------
 
-    def _edit(self, subject_uuid: str, values: dict[str, Any], *, strict: bool = True) -> None:
+    def _edit(self, record_uuid: str, values: dict[str, Any], *, spec: LwwTable = SUBJECTS) -> None:
+        """Edits of the station, merged in one transaction (a taken patient code: 409)."""
         now = to_db_time(utc_now())
-        edits = [Edit(str(uuid.uuid4()), subject_uuid, f, v, now, STATION_DEVICE) for f, v in values.items()]
+        edits = [Edit(str(uuid.uuid4()), record_uuid, f, v, now, STATION_DEVICE) for f, v in values.items()]
         try:
             with connect(self.conninfo) as conn, conn.transaction():
-                push_edits(conn, SUBJECTS, edits, strict_unique=strict)
+                push_edits(conn, spec, edits, strict_unique=True)
         except psycopg.Error as exc:
             raise ClinicUnavailableError(f"clinic database: {failure_text(exc, self.conninfo)}") from None
 
@@ -162,6 +166,33 @@ class StationStore:
         assert row is not None
         return self._queries.get_subject(int(row[0]))
 
+    # -- session notes and ratings: the station's writes ---------------------------------
+
+    def save_notes(
+        self,
+        session_id: int,
+        *,
+        note: str = "",
+        borg_cr10: float | None = None,
+        pain_nrs: int | None = None,
+        therapist_initials: str = "",
+    ) -> SessionNotes:
+        """Write a session's notes and ratings: the fields that changed, as edits of the station.
+
+        Raises:
+            NotFoundError: No such session.
+            InvalidValueError: A rating outside 0-10 (pain: a whole number), bad initials.
+        """
+        values = check_notes(note, borg_cr10, pain_nrs, therapist_initials)
+        row = self._queries._one("SELECT uuid::text FROM sessions WHERE id = ?", (session_id,))
+        if row is None:
+            raise NotFoundError("session", session_id)
+        current = self._queries.get_notes(session_id).to_dict()
+        changed = {k: v for k, v in values.items() if v != current[k]}
+        if changed:
+            self._edit(str(row[0]), changed, spec=NOTES)
+        return self._queries.get_notes(session_id)
+
     # -- what the station does not write -----------------------------------------------
 
     def delete_subject(self, *args: Any, **kwargs: Any) -> Any:
@@ -193,16 +224,13 @@ class StationStore:
         return 0
 
     def create_protocol(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("protocols are kept on each device (the clinic database has none yet)")
+        raise StationWriteError("protocols are written on the devices (the station shows them)")
 
     def update_protocol(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("protocols are kept on each device (the clinic database has none yet)")
+        raise StationWriteError("protocols are written on the devices (the station shows them)")
 
     def delete_protocol(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("protocols are kept on each device (the clinic database has none yet)")
-
-    def save_notes(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("session notes are written on the device that recorded the session")
+        raise StationWriteError("protocols are written on the devices (the station shows them)")
 
     def device_profile(self) -> DeviceProfile:
         """The station has no device: the defaults."""

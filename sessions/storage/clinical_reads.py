@@ -19,7 +19,7 @@ from sessions.storage.layout import ChunkColumns
 from sessions.storage.metrics import METRIC_COLUMNS, metrics_from_row, metrics_of
 from sessions.storage.values import from_db_time, loads_json
 
-PROTOCOL_COLUMNS = "id, name, subject_id, description, settings, created_at, updated_at"
+PROTOCOL_COLUMNS = "id, name, subject_id, description, settings, created_at, updated_at, uuid"
 _PAGE = 500
 
 
@@ -46,6 +46,11 @@ class ProgressEntry:
 
 
 class _Reader(Protocol):
+    PROTOCOL_SELECT: str
+    PROTOCOL_ID: str
+    PROTOCOL_SUBJECT: str
+    NOTES_SELECT: str
+
     def _all(self, sql: str, params: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]: ...
     def _one(self, sql: str, params: tuple[Any, ...]) -> tuple[Any, ...] | None: ...
     def _period(self, session_id: int) -> float: ...
@@ -71,11 +76,25 @@ class _Reader(Protocol):
 def protocol_from_row(row: Sequence[Any]) -> ProtocolRecord:
     created, updated = from_db_time(row[5]), from_db_time(row[6])
     assert created is not None and updated is not None
-    return ProtocolRecord(row[0], row[1], row[2], row[3], loads_json(row[4], {}), created, updated)
+    return ProtocolRecord(row[0], row[1], row[2], row[3], loads_json(row[4], {}), created, updated, row[7])
 
 
 class ClinicalReads:
-    """Queries of patients' records (mixed into :class:`~sessions.reader.SessionReader`)."""
+    """Queries of patients' records (mixed into :class:`~sessions.reader.SessionReader`).
+
+    The class attributes are the parts of the queries that differ in the clinic's
+    database (:class:`sessions.clinic.reader.ClinicReader`), where protocols name their
+    patient by uuid and a session's notes are found by the session's uuid.
+    """
+
+    PROTOCOL_SELECT = f"SELECT {PROTOCOL_COLUMNS} FROM protocols WHERE 1 = 1"
+    """The protocols, as :data:`PROTOCOL_COLUMNS`; conditions follow with ``AND``."""
+    PROTOCOL_ID = "id"
+    PROTOCOL_SUBJECT = "subject_id"
+    NOTES_SELECT = (
+        "SELECT note, borg_cr10, pain_nrs, therapist_initials, updated_at FROM session_notes WHERE session_id = ?"
+    )
+    """A session's notes by the session's id."""
 
     def last_sessions(self: _Reader, subject_ids: Sequence[int]) -> dict[int, LastSession]:
         """The latest session of each of ``subject_ids`` that has one."""
@@ -100,7 +119,7 @@ class ClinicalReads:
 
     def get_protocol(self: _Reader, protocol_id: int) -> ProtocolRecord:
         """One protocol. Raises :class:`NotFoundError`."""
-        row = self._one(f"SELECT {PROTOCOL_COLUMNS} FROM protocols WHERE id = ?", (protocol_id,))
+        row = self._one(f"{self.PROTOCOL_SELECT} AND {self.PROTOCOL_ID} = ?", (protocol_id,))
         if row is None:
             raise NotFoundError("protocol", protocol_id)
         return protocol_from_row(row)
@@ -110,14 +129,14 @@ class ClinicalReads:
         clauses = []
         params: list[Any] = []
         if shared:
-            clauses.append("subject_id IS NULL")
+            clauses.append(f"{self.PROTOCOL_SUBJECT} IS NULL")
         if subject_id is not None:
-            clauses.append("subject_id = ?")
+            clauses.append(f"{self.PROTOCOL_SUBJECT} = ?")
             params.append(subject_id)
         if not clauses:
             return []
         rows = self._all(
-            f"SELECT {PROTOCOL_COLUMNS} FROM protocols WHERE {' OR '.join(clauses)} ORDER BY name, id",
+            f"{self.PROTOCOL_SELECT} AND ({' OR '.join(clauses)}) ORDER BY 2, 1",
             tuple(params),
         )
         return [protocol_from_row(r) for r in rows]
@@ -127,10 +146,7 @@ class ClinicalReads:
     def get_notes(self: _Reader, session_id: int) -> SessionNotes:
         """A session's notes and ratings (empty when none were written). Raises :class:`NotFoundError`."""
         self._period(session_id)
-        row = self._one(
-            "SELECT note, borg_cr10, pain_nrs, therapist_initials, updated_at FROM session_notes WHERE session_id = ?",
-            (session_id,),
-        )
+        row = self._one(self.NOTES_SELECT, (session_id,))
         if row is None:
             return SessionNotes(session_id)
         return SessionNotes(session_id, row[0], row[1], row[2], row[3], from_db_time(row[4]))
