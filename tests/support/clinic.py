@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from control_core.contract import Event, EventKind
 from sessions import SessionStore
 from tests.support.synthetic import synthetic_block
+
+if TYPE_CHECKING:
+    from sessions.clinic.uploader import ClinicUploader
 
 T = TypeVar("T")
 
@@ -28,6 +32,20 @@ def record_sessions(
         store.finish_session(session_id, "completed", "done", ended_at=began + timedelta(seconds=n_samples / 1000))
         uuids.append(str(store.queries.get_session(session_id).uuid))
     return uuids
+
+
+@dataclass
+class Device:
+    """A device's store and its uploader, synchronised by hand (one round at a time)."""
+
+    store: SessionStore
+    uploader: ClinicUploader
+
+    def sync(self) -> None:
+        assert self.uploader.run_round(), self.uploader.status.last_error
+
+    def subject(self, code: str) -> dict[str, object]:
+        return self.store.queries.get_subject_by_code(code).to_dict()
 
 
 def wait_for(check: Callable[[], T | None], timeout_s: float = 30.0, what: str = "the condition") -> T:

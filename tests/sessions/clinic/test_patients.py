@@ -2,39 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from dataclasses import dataclass
-from pathlib import Path
-
 import pytest
 
-from sessions import SessionStore
 from sessions.clinic.connection import connect
 from sessions.clinic.reader import ClinicReader
 from sessions.clinic.station import clinic_conflicts, resolve_clinic_conflict
-from sessions.clinic.uploader import ClinicUploader
 from sessions.errors import DuplicateSubjectError
-from tests.support.clinic import record_sessions
-
-
-@dataclass
-class Device:
-    store: SessionStore
-    uploader: ClinicUploader
-
-    def sync(self) -> None:
-        assert self.uploader.run_round(), self.uploader.status.last_error
-
-    def subject(self, code: str) -> dict[str, object]:
-        return self.store.queries.get_subject_by_code(code).to_dict()
-
-
-@pytest.fixture
-def devices(tmp_path: Path, clinic_url: str) -> Iterator[tuple[Device, Device]]:
-    stores = [SessionStore(tmp_path / name / "orthosis.sqlite3") for name in ("a", "b")]
-    yield tuple(Device(s, ClinicUploader(s, clinic_url)) for s in stores)  # type: ignore[misc]
-    for store in stores:
-        store.close()
+from tests.support.clinic import Device, record_sessions
 
 
 def test_offline_edits_of_different_fields_are_both_kept(devices: tuple[Device, Device], clinic_url: str) -> None:
