@@ -163,7 +163,7 @@ def test_station_works_with_the_limited_role_of_the_readme(
     pg_cluster.admin(f"CREATE ROLE {role} LOGIN PASSWORD 'station-pw'")
     for grant in (
         f"GRANT SELECT ON ALL TABLES IN SCHEMA public TO {role}",
-        f"GRANT INSERT, UPDATE ON subjects, subject_history TO {role}",
+        f"GRANT INSERT, UPDATE ON subjects, subject_history, session_notes, session_note_history TO {role}",
         f"GRANT UPDATE ON sessions TO {role}",
         f"GRANT USAGE ON ALL SEQUENCES IN SCHEMA public TO {role}",
     ):
@@ -174,6 +174,8 @@ def test_station_works_with_the_limited_role_of_the_readme(
         assert store.queries.count_sessions() >= 3
         created = store.create_subject("P-300", body_mass_kg=70.0, height_m=1.7)
         assert store.update_subject(created.id, notes="limited role").notes == "limited role"
+        session_id = store.queries.list_sessions(limit=1)[0].id
+        assert store.save_notes(session_id, note="limited role", pain_nrs=2).pain_nrs == 2
         with pytest.raises(LookupError):
             resolve_clinic_conflict(url, str(created.uuid), "merge", None)  # not in conflict: 404
     finally:
@@ -219,3 +221,43 @@ def test_station_refused_at_start_without_credentials_in_the_message(tmp_path: P
     assert done.returncode == 2
     assert "cannot serve the clinic database" in done.stderr and "password authentication failed" in done.stderr
     assert PASSWORD not in done.stderr + done.stdout
+
+
+def test_notes_are_written_on_either_side_and_reach_the_other(device: httpx.Client, station: httpx.Client) -> None:
+    local = device.get("/api/sessions", params={"limit": 100}).json()["items"][-1]
+    written = {"note": "knee warm", "borg_cr10": 3.5, "pain_nrs": 1, "therapist_initials": "AB"}
+    assert device.put(f"/api/sessions/{local['id']}/notes", json=written).status_code == 200
+    wait_for(lambda: uploaded(device), what="the notes' upload")
+    (remote,) = [
+        s for s in station.get("/api/sessions", params={"limit": 100}).json()["items"] if s["uuid"] == local["uuid"]
+    ]
+    url = f"/api/sessions/{remote['id']}/notes"
+    shown = station.get(url).json()
+    assert {k: shown[k] for k in written} == written and shown["updated_at"]
+
+    bad = station.put(url, json={**written, "pain_nrs": 11})
+    assert bad.status_code == 422 and "pain_nrs" in bad.text
+    assert station.put("/api/sessions/999999/notes", json=written).status_code == 404
+    assert station.get(url).json()["pain_nrs"] == 1  # nothing written by the refused ones
+
+    edited = {**written, "pain_nrs": 4, "therapist_initials": "CD"}
+    r = station.put(url, json=edited)
+    assert r.status_code == 200 and r.json()["pain_nrs"] == 4
+    back = wait_for(
+        lambda: (n := device.get(f"/api/sessions/{local['id']}/notes").json())["pain_nrs"] == 4 and n,
+        what="the station's edit on the device",
+    )
+    assert {k: back[k] for k in written} == edited
+
+
+def test_a_protocol_saved_on_the_device_is_shown_by_the_station(device: httpx.Client, station: httpx.Client) -> None:
+    r = device.post("/api/protocols", json={"name": "Warm-up", "description": "shared by all"})
+    assert r.status_code == 201, r.text
+    made = r.json()
+    assert made["uuid"]
+    wait_for(lambda: uploaded(device), what="the protocol's upload")
+    shown = [p for p in station.get("/api/protocols").json() if p["uuid"] == made["uuid"]]
+    assert [(p["name"], p["description"], p["subject_id"]) for p in shown] == [("Warm-up", "shared by all", None)]
+    assert station.get(f"/api/protocols/{shown[0]['id']}").json()["settings"] == made["settings"]
+    refused = station.post("/api/protocols", json={"name": "Elsewhere"})
+    assert refused.status_code == 503 and "written on the devices" in refused.text
