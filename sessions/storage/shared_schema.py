@@ -2,7 +2,7 @@
 
 - ``session_notes.field_times`` and ``session_note_edits``: the notes and ratings of a
   session are merged per field like a patient (:data:`~sessions.storage.shared_tables.NOTES`);
-  every edit made here or pulled from the clinic is kept.
+  every edit made here is kept (the clinic keeps every edit of every device).
 - ``protocols.uuid``, ``protocols.field_times`` and ``protocol_edits``: a protocol has a
   global id and is merged per field (:data:`~sessions.storage.shared_tables.PROTOCOLS`).
 
