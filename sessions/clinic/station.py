@@ -22,7 +22,7 @@ from control_core.actuators.profile import DeviceProfile
 from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
 from sessions.clinic.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
 from sessions.clinic.reader import ClinicReader
-from sessions.clinic.replication import NOTES, SUBJECTS
+from sessions.clinic.replication import NOTES, PROTOCOLS, SUBJECTS
 from sessions.clinic.schema import migrate_pg
 from sessions.errors import NotFoundError
 from sessions.models import SessionNotes, Subject
@@ -53,6 +53,8 @@ def clinic_conflicts(conninfo: str) -> list[dict[str, Any]]:
 def resolve_clinic_conflict(conninfo: str, subject_uuid: str, action: str, code: str | None) -> dict[str, Any]:
     """Resolve a conflict in the clinic database (``merge`` into the other patient, or ``rename`` to ``code``).
 
+    A merge moves the patient's protocols to the other patient too.
+
     Raises:
         NotFoundError: No such patient in conflict.
         DuplicateSubjectError: ``code`` is taken too.
@@ -60,9 +62,22 @@ def resolve_clinic_conflict(conninfo: str, subject_uuid: str, action: str, code:
     """
     try:
         with connect(conninfo) as conn, conn.transaction():
-            return resolve_conflict(conn, SUBJECTS, subject_uuid, action, new_value=code, by=STATION_DEVICE)
+            done = resolve_conflict(conn, SUBJECTS, subject_uuid, action, new_value=code, by=STATION_DEVICE)
+            if action == "merge":
+                _move_protocols(conn, subject_uuid, str(done["merged_into"]))
+            return done
     except psycopg.Error as exc:
         raise ClinicUnavailableError(f"clinic database: {failure_text(exc, conninfo)}") from None
+
+
+def _move_protocols(conn: Any, from_uuid: str, to_uuid: str) -> None:
+    """The protocols of a patient merged into another follow it: edits of the station, pulled by every device."""
+    rows = conn.execute(
+        "SELECT uuid::text FROM protocols WHERE subject_uuid = %s AND NOT deleted", (from_uuid,)
+    ).fetchall()
+    now = to_db_time(utc_now())
+    edits = [Edit(str(uuid.uuid4()), r[0], "subject_uuid", to_uuid, now, STATION_DEVICE) for r in rows]
+    push_edits(conn, PROTOCOLS, edits)
 
 
 class StationWriteError(ReadOnlyStoreError):

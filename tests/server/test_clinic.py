@@ -165,6 +165,7 @@ def test_station_works_with_the_limited_role_of_the_readme(
         f"GRANT SELECT ON ALL TABLES IN SCHEMA public TO {role}",
         f"GRANT INSERT, UPDATE ON subjects, subject_history, session_notes, session_note_history TO {role}",
         f"GRANT UPDATE ON sessions TO {role}",
+        f"GRANT INSERT, UPDATE ON protocols, protocol_history TO {role}",
         f"GRANT USAGE ON ALL SEQUENCES IN SCHEMA public TO {role}",
     ):
         pg_cluster.admin(grant, dbname)

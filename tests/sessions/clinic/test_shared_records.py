@@ -8,7 +8,7 @@ from pathlib import Path
 from sessions import SessionStore
 from sessions.clinic.connection import connect
 from sessions.clinic.reader import ClinicReader
-from sessions.clinic.station import StationStore
+from sessions.clinic.station import StationStore, resolve_clinic_conflict
 from sessions.clinic.uploader import ClinicUploader
 from sessions.storage.connection import connect_writer
 from sessions.storage.migrations import migrate
@@ -209,3 +209,23 @@ def test_an_old_file_queues_its_notes_and_protocols(
     with ClinicReader(clinic_url) as clinic:
         (session,) = clinic.list_sessions()
         assert (clinic.get_notes(session.id).note, clinic.get_notes(session.id).pain_nrs) == ("old note", 3)
+
+
+def test_protocols_follow_a_patient_merged_into_another(devices: tuple[Device, Device], clinic_url: str) -> None:
+    a, b = devices
+    a.store.create_subject("N-5", body_mass_kg=60.0, height_m=1.6)
+    on_b = b.store.create_subject("n-5", body_mass_kg=61.0, height_m=1.6)  # the same code, offline
+    made = b.store.create_protocol("B's own", SETTINGS, subject_id=on_b.id)
+    for device in (a, b, a):
+        device.sync()
+    assert a.uploader.status.deferred == {"subjects": 1, "protocols": 1, "session_notes": 0}
+    resolve_clinic_conflict(clinic_url, str(on_b.uuid), "merge", None)
+    for device in (b, a):
+        device.sync()
+    for device in (a, b):
+        patient = device.store.queries.get_subject_by_code("N-5")
+        assert [p.uuid for p in device.store.queries.list_protocols(subject_id=patient.id, shared=False)] == [made.uuid]
+        assert device.uploader.status.deferred == {"subjects": 0, "protocols": 0, "session_notes": 0}
+    with ClinicReader(clinic_url) as clinic:
+        patient = clinic.get_subject_by_code("N-5")
+        assert [p.uuid for p in clinic.list_protocols(subject_id=patient.id, shared=False)] == [made.uuid]
