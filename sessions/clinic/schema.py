@@ -1,9 +1,9 @@
 """The clinic database's schema: numbered migrations recorded in ``schema_migrations``.
 
 As in the device's SQLite (:mod:`sessions.storage.migrations`): each migration runs in a
-transaction with its row in ``schema_migrations (version, name, applied_at)``, under a
-transaction-level advisory lock so that two devices connecting at once do not both apply
-it; a database newer than this code is refused.
+transaction with its row in ``schema_migrations (version, name, applied_at)``, under an
+advisory lock so that two devices connecting at once do not both apply it; a database
+newer than this code is refused.
 
 The tables mirror the device's (same names and columns, so :mod:`sessions.history`
 queries both), with what a clinic adds: ``uuid`` and ``device_id`` on sessions, the
@@ -270,26 +270,41 @@ def check_pg_version(conn: Any) -> int:
 def migrate_pg(conn: Any) -> list[int]:
     """Apply the pending migrations, each in its own transaction; the versions applied now.
 
+    The connection holds the migrations' advisory lock (session level) from the first
+    pending migration to the last, so of several connections migrating at once one
+    applies them all and the others find nothing left to do.
+
     Args:
-        conn: A psycopg connection not in autocommit mode.
+        conn: A psycopg connection not inside a transaction.
 
     Raises:
         SchemaError: The database is newer than this code.
     """
-    applied: list[int] = []
     current = pg_schema_version(conn)
     conn.commit()
     if current == PG_LATEST_VERSION:
-        return applied  # nothing to do: a role without CREATE rights (the station's) gets here
+        return []  # nothing to do: a role without CREATE rights (the station's) gets here
+    conn.execute("SELECT pg_advisory_lock(%s)", (_LOCK_KEY,))
+    conn.commit()
+    try:
+        return _apply_pending(conn)
+    finally:
+        if not conn.broken:  # a lost connection has lost its lock with it
+            conn.rollback()
+            conn.execute("SELECT pg_advisory_unlock(%s)", (_LOCK_KEY,))
+            conn.commit()
+
+
+def _apply_pending(conn: Any) -> list[int]:
+    """The migrations not applied yet, each in its own transaction (under the caller's lock)."""
+    applied: list[int] = []
     with conn.transaction():
-        conn.execute("SELECT pg_advisory_xact_lock(%s)", (_LOCK_KEY,))
         conn.execute(
             "CREATE TABLE IF NOT EXISTS schema_migrations ("
             " version integer PRIMARY KEY, name text NOT NULL, applied_at timestamptz NOT NULL DEFAULT now())"
         )
     for migration in PG_MIGRATIONS:
         with conn.transaction():
-            conn.execute("SELECT pg_advisory_xact_lock(%s)", (_LOCK_KEY,))
             version = pg_schema_version(conn)
             if version > PG_LATEST_VERSION:
                 raise SchemaError(
@@ -303,5 +318,4 @@ def migrate_pg(conn: Any) -> list[int]:
                 "INSERT INTO schema_migrations (version, name) VALUES (%s, %s)", (migration.version, migration.name)
             )
             applied.append(migration.version)
-    conn.commit()
     return applied
