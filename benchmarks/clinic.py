@@ -166,7 +166,7 @@ def query_figures(base_url: str, repeats: int, rng: random.Random) -> dict[str, 
         total = client.get("/api/sessions", params={"limit": 1}).json()["total"]
         ids = [s["id"] for s in client.get("/api/sessions", params={"limit": 1000}).json()["items"]]
         patient = client.get("/api/subjects").json()[0]
-        progress_n = len(client.get(f"/api/subjects/{patient['id']}/progress").json())
+        progress_n = len(client.get(f"/api/subjects/{patient['id']}/progress").json()["points"])
         for _ in range(5):  # warm the connections and caches
             client.get("/api/sessions")
         return {

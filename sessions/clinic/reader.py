@@ -18,17 +18,17 @@ from sessions.history import HistoryQueries
 from sessions.models import SessionMetrics
 from sessions.plant_models import IdentificationRecord, SubjectModel
 from sessions.storage.clinical_reads import ClinicalReads
-from sessions.storage.metrics import metrics_of
+from sessions.storage.metrics import METRIC_COLUMNS, metrics_from_row, metrics_of
 
 
 class ClinicReader(HistoryQueries, ClinicalReads):
     """Read-only history of every device, from the clinic database.
 
-    The clinic database holds every device's sessions, patients, protocols and session
-    notes. It does not hold stored progress measures, subject model versions or
-    identifications: here a session's measures are computed from its samples, and there
-    are no model versions or identifications (each session's configuration still names
-    the model it ran with).
+    The clinic database holds every device's sessions with their progress measures,
+    patients, protocols and session notes. It does not hold subject model versions or
+    identifications (each session's configuration still names the model it ran with). A
+    session sent without its measures (by a device older than them) has them computed
+    from its samples.
 
     Args:
         conninfo: libpq connection string or URL.
@@ -129,7 +129,10 @@ class ClinicReader(HistoryQueries, ClinicalReads):
         ]
 
     def session_metrics(self, session_id: int) -> SessionMetrics:
-        """A session's progress measures, computed from its samples."""
+        """A session's progress measures: those its device sent, else computed from its samples."""
+        row = self._one(f"SELECT {METRIC_COLUMNS} FROM session_metrics WHERE session_id = ?", (session_id,))
+        if row is not None:
+            return metrics_from_row(row)
         self._period(session_id)
         return metrics_of(self.iter_chunks(session_id))
 

@@ -229,11 +229,29 @@ CREATE INDEX protocols_by_subject ON protocols (subject_uuid, name);"""
 )
 """Protocols shared by every device; a patient's names the patient by uuid (``subject_uuid``)."""
 
+_V5 = """
+CREATE TABLE session_metrics (
+    session_id bigint PRIMARY KEY REFERENCES sessions(id) ON DELETE CASCADE,
+    exercise_samples bigint NOT NULL,
+    q_min_rad double precision,
+    q_max_rad double precision,
+    peak_abs_torque_nm double precision,
+    mean_abs_torque_nm double precision,
+    final_kp double precision,
+    final_ki double precision,
+    final_kd double precision
+);
+"""
+"""A session's progress measures as its device computed them when it closed the session
+(:mod:`sessions.storage.metrics`), sent with the session: the station's progress view
+does not read every sample. A session sent before this table existed has no row."""
+
 PG_MIGRATIONS: tuple[PgMigration, ...] = (
     PgMigration(1, "devices, subjects with merge bookkeeping, sessions, events, samples (bytea chunks)", _script(_V1)),
     PgMigration(2, "patients' affected side and diagnosis", _script(_V2)),
     PgMigration(3, "session notes and ratings, merged per field, with their history", _script(_V3)),
     PgMigration(4, "protocols shared by every device, merged per field, with their history", _script(_V4)),
+    PgMigration(5, "sessions' progress measures, sent with the session", _script(_V5)),
 )
 
 PG_LATEST_VERSION = PG_MIGRATIONS[-1].version

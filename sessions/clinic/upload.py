@@ -1,8 +1,9 @@
-"""Sending one finished session (row, chunks, overview, events) and the device's profile to the clinic.
+"""Sending one finished session (row, chunks, overview, events, measures) and the device's profile to the clinic.
 
 A session goes in one PostgreSQL transaction: ``INSERT ... ON CONFLICT (uuid) DO
 NOTHING`` of its row, then ``COPY`` of its chunk rows (the device's compressed layout,
-as ``bytea``), overview rows and events. Either all of it is committed or none, and a
+as ``bytea``), overview rows and events, and its progress measures as the device
+stored them when it closed the session. Either all of it is committed or none, and a
 second upload of the same session (after a crash between the commit and the outbox
 update, or a retry) finds its uuid and adds nothing: at least once, never twice.
 """
@@ -13,6 +14,7 @@ import sqlite3
 from typing import Any
 
 from sessions.errors import StoreError
+from sessions.storage.metrics import METRIC_COLUMNS
 
 _SESSION_COLUMNS = (
     "id, subject_id, config, controller, trajectory_kind, backend, software_version, period_s, status,"
@@ -120,6 +122,14 @@ def _copy_children(pg: Any, local: sqlite3.Connection, local_id: int, clinic_id:
         )
         for event in _pages(local, sql, local_id):
             copy.write_row((clinic_id, *event[1:]))
+    metrics = local.execute(
+        f"SELECT {METRIC_COLUMNS} FROM session_metrics WHERE session_id = ?", (local_id,)
+    ).fetchone()
+    if metrics is not None:  # a session closed before the device had the table has none: the station computes them
+        pg.execute(
+            f"INSERT INTO session_metrics (session_id, {METRIC_COLUMNS}) VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s)",
+            (clinic_id, *metrics),
+        )
 
 
 def upload_device_profile(pg: Any, local: sqlite3.Connection, device_id: str) -> bool:
