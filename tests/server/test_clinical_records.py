@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -16,6 +15,7 @@ import pytest
 
 from server.settings import Settings
 from server.testing import ServerThread
+from tests.support.api_client import wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 SINE = {"kind": "sine", "centre_rad": -0.8, "amplitude_rad": 0.5, "period_s": 1.0, "duration_s": 2.0}
@@ -27,13 +27,6 @@ def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
     db = tmp_path_factory.mktemp("records") / "orthosis.sqlite3"
     with ServerThread(Settings(db_path=db, viewer=False)) as server, httpx.Client(base_url=server.url, timeout=20) as c:
         yield c
-
-
-def wait_idle(client: httpx.Client, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while client.get("/api/status").json()["state"] in ("running", "stopping"):
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
 
 
 def finished(client: httpx.Client, sid: int) -> dict[str, Any]:

@@ -25,6 +25,7 @@ from control_core.subject import subject_preset
 from server.settings import Settings
 from server.testing import ServerThread
 from sessions.store import SessionStore
+from tests.support.api_client import wait_identified, wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 QUICK: dict[str, Any] = {
@@ -56,23 +57,6 @@ def subject_id(client: httpx.Client) -> int:
     r = client.post("/api/subjects", json={"code": "P01", "body_mass_kg": 58, "height_m": 1.72})
     assert r.status_code == 201, r.text
     return int(r.json()["id"])
-
-
-def wait_idle(client: httpx.Client, timeout_s: float = 40.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while client.get("/api/status").json()["state"] in ("running", "stopping"):
-        assert time.monotonic() < deadline, "the test did not end"
-        time.sleep(0.05)
-
-
-def wait_identified(client: httpx.Client, identification_id: int, timeout_s: float = 60.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        run = client.get(f"/api/identifications/{identification_id}").json()
-        if run["status"] != "running":
-            return run
-        assert time.monotonic() < deadline, "the identification did not finish"
-        time.sleep(0.1)
 
 
 def loc_of(r: httpx.Response) -> list[Any]:

@@ -26,6 +26,7 @@ from control_core.trajectories import FadeIn, Sine
 from server.settings import Settings
 from server.testing import ServerThread
 from sessions.store import SessionStore
+from tests.support.api_client import wait_identified, wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 TRUTH = subject_preset("A").plant().paper_symbols()
@@ -52,23 +53,6 @@ def subject_id(client: httpx.Client) -> int:
     r = client.post("/api/subjects", json={"code": "T01", "body_mass_kg": 58, "height_m": 1.72})
     assert r.status_code == 201, r.text
     return int(r.json()["id"])
-
-
-def wait_idle(client: httpx.Client, timeout_s: float = 40.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while client.get("/api/status").json()["state"] in ("running", "stopping"):
-        assert time.monotonic() < deadline, "the session did not end"
-        time.sleep(0.05)
-
-
-def wait_identified(client: httpx.Client, identification_id: int, timeout_s: float = 60.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        run = client.get(f"/api/identifications/{identification_id}").json()
-        if run["status"] != "running":
-            return dict(run)
-        assert time.monotonic() < deadline, "the identification did not finish"
-        time.sleep(0.1)
 
 
 def start_session(client: httpx.Client, subject_id: int, trajectory: dict[str, Any]) -> int:
