@@ -54,3 +54,48 @@ def test_station_shows_devices_and_filters_by_device(
         expect(page.get_by_test_id("history-count")).to_have_text("1 of 1 session", timeout=10_000)
         page.screenshot(path=str(screenshots / "clinic-station-history.png"))
     assert console.unexpected() == []
+
+
+def wait_for(condition, what: str, timeout_s: float = 30.0) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.2)
+
+
+def test_notes_written_on_the_device_are_edited_on_the_station_and_come_back(
+    browser: Browser, device_app: App, clinic_db: str, console: ConsoleLog, tmp_path: Path, screenshots: Path
+) -> None:
+    subject = device_app.create_subject("CL-2")
+    session = device_app.run_session(subject["id"], duration_s=1.0)
+    written = {"note": "knee stiff at the start", "borg_cr10": 3, "pain_nrs": 2, "therapist_initials": "DV"}
+    r = device_app.http.put(f"/api/sessions/{session['id']}/notes", json=written)
+    assert r.status_code == 200, r.text
+    wait_for(lambda: device_app.http.get("/api/clinic").json()["pending_total"] == 0, "the notes were not uploaded")
+    with (
+        run_app(tmp_path, "--store", clinic_db, "--no-viewer") as station,
+        open_page(browser, station.base_url, console) as page,
+    ):
+        (on_station,) = [
+            s
+            for s in station.http.get("/api/sessions", params={"limit": 1000}).json()["items"]
+            if s["uuid"] == session["uuid"]
+        ]
+        page.goto(f"/#/session/{on_station['id']}")
+        note = page.get_by_test_id("notes-note")
+        expect(note).to_have_value("knee stiff at the start", timeout=15_000)
+        expect(page.get_by_test_id("notes-initials")).to_have_value("DV")
+        note.fill("knee stiff at the start; better after 5 min")
+        page.get_by_test_id("notes-pain").select_option("1")
+        page.get_by_test_id("save-notes").click()
+        expect(page.get_by_test_id("notes-status")).to_contain_text("Saved")
+        page.screenshot(path=str(screenshots / "clinic-station-notes.png"), full_page=True)
+
+    def back_on_device() -> bool:
+        notes = device_app.http.get(f"/api/sessions/{session['id']}/notes").json()
+        return bool(notes["note"].endswith("better after 5 min") and notes["pain_nrs"] == 1)
+
+    wait_for(back_on_device, "the station's edit did not reach the device")
+    notes = device_app.http.get(f"/api/sessions/{session['id']}/notes").json()
+    assert notes["borg_cr10"] == 3 and notes["therapist_initials"] == "DV"  # fields not edited are kept
+    assert console.unexpected() == []
