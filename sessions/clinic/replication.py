@@ -8,7 +8,8 @@ first, so that a session's subject is there before the session).
 Merge rules:
 
 - ``ONCE``: written once when finished, never changed afterwards (a session with its
-  samples and events); a second copy is recognised by its uuid and ignored.
+  samples, events and progress measures); a second copy is recognised by its uuid and
+  ignored.
 - ``FIELD_LWW``: edited anywhere; merged per field, the last edit wins, every edit kept
   in the clinic's history table, a taken unique value becomes a conflict
   (:mod:`sessions.clinic.lww`). Pulled back to every device.
