@@ -27,6 +27,7 @@ export class PatientChoice {
     this.run = run; // the RunView: its preview, its protocols, its onSubjectsChanged
     this.notify = notify;
     this.subjects = [];
+    this.deletingId = null; // the patient whose DELETE is in flight
     this.deleteId = null; // patient named in the open delete confirmation
   }
 
@@ -154,6 +155,8 @@ export class PatientChoice {
     const box = $("#fs-subject");
     const btn = $("#btn-delete-subject");
     btn.disabled = true;
+    this.deletingId = s.id;
+    this.run.cancelPreview();
     try {
       await del(`/api/subjects/${s.id}`);
       this.notify(`Patient ${s.code} deleted.`);
@@ -166,6 +169,7 @@ export class PatientChoice {
       showGeneral(box, deleteRefusal(s, err), "data-derror-for");
       if (err instanceof ApiError && err.status === 404) await this.load().catch(() => {});
     } finally {
+      this.deletingId = null;
       btn.disabled = !this.current();
     }
   }

@@ -48,6 +48,7 @@ export class RunView {
     this.presets = null;
     this.trajValues = {}; // values typed per exercise kind, kept when switching kinds
     this.previewSeq = 0;
+    this.previewAbort = null; // the preview request in flight
     this.onSubjectsChanged = () => {};
     this.protocols = new ProtocolPicker({ run: this, notify });
     this.patients = new PatientChoice({ run: this, notify });
@@ -181,18 +182,29 @@ export class RunView {
 
   schedulePreview = debounce(() => this.preview(), 250);
 
+  /** Drop the preview in flight (before its patient is deleted: it would ask for a patient that is gone). */
+  cancelPreview() {
+    this.previewSeq += 1;
+    this.previewAbort?.abort();
+    this.previewAbort = null;
+  }
+
   async preview() {
-    const seq = ++this.previewSeq;
+    this.cancelPreview();
+    const seq = this.previewSeq;
+    const abort = new AbortController();
+    this.previewAbort = abort;
     const traj = this.trajectory();
     const s = this.subject();
+    if (s && s.id === this.patients.deletingId) return; // being deleted: the next choice gets a preview
     const status = $("#preview-status");
     const section = $("#fs-trajectory");
     if (Object.values(traj).some((v) => typeof v === "number" && Number.isNaN(v))) return;
     let res;
     try {
-      res = await get(`/api/trajectories/preview${query({ ...traj, subject_id: s?.id, points: 500 })}`);
+      res = await get(`/api/trajectories/preview${query({ ...traj, subject_id: s?.id, points: 500 })}`, { signal: abort.signal });
     } catch (err) {
-      if (seq !== this.previewSeq) return;
+      if (seq !== this.previewSeq || abort.signal.aborted) return;
       clearErrors(section);
       if (err instanceof ApiError && err.fieldErrors.length) {
         showErrors(section, err.fieldErrors, { prefix: ["trajectory"] });

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
-from playwright.sync_api import Page, expect
+from playwright.sync_api import Error as PlaywrightError
+from playwright.sync_api import Page, Route, expect
 
 from tests.browser.helpers import (
     code,
@@ -44,6 +47,7 @@ def test_delete_subject_asks_first_and_keeps_subjects_with_sessions(
     page.get_by_test_id("create-subject").click()
     expect(notice).to_contain_text(f"Patient {new_code} created")
     expect(page.locator("#subject-select option:checked")).to_contain_text(new_code)
+    new_id = page.locator("#subject-select").input_value()
 
     # The page asks first; the safe answer has the focus, and Cancel deletes nothing.
     page.get_by_test_id("delete-subject").click()
@@ -60,9 +64,30 @@ def test_delete_subject_asks_first_and_keeps_subjects_with_sessions(
         page.keyboard.press("Escape")
     expect(notice).to_contain_text("E-STOP sent (Esc key) — accepted by the server")
     expect(confirm).to_be_visible()
+    # A preview of the patient's exercise is still on its way when the delete goes out:
+    # it is dropped, not answered "no such patient" after the delete.
+    held: list[Route] = []
+    page.route(re.compile(r"/api/trajectories/preview"), lambda route: held.append(route))
+    failed: list[str] = []
+    page.on("requestfailed", lambda r: failed.append(r.url) if "/api/trajectories/preview" in r.url else None)
+    answered: list[int] = []
+    page.on("response", lambda r: answered.append(r.status) if "/api/trajectories/preview" in r.url else None)
+    page.get_by_test_id("preview").click()
+    for _ in range(100):
+        if held:
+            break
+        page.wait_for_timeout(50)
+    assert held, "the preview request should be on its way"
     page.get_by_test_id("confirm-delete-subject").click()
     expect(notice).to_contain_text(f"Patient {new_code} deleted")
     expect(chooser.locator("option", has_text=new_code)).to_have_count(0)
+    page.unroute(re.compile(r"/api/trajectories/preview"))
+    for route in held:
+        with contextlib.suppress(PlaywrightError):
+            route.continue_()
+    expect(page.get_by_test_id("preview-status")).not_to_contain_text("Preview failed")
+    assert any(f"subject_id={new_id}&" in u for u in failed), failed
+    assert 404 not in answered, answered
     assert new_code not in [s["code"] for s in app.http.get("/api/subjects").json()]
 
     # A subject with a recorded session is refused, with the server's reason, and stays.
