@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from control_core.subject import subject_preset
@@ -148,6 +148,7 @@ def _dense_check(traj: object, rom: tuple[float, float], v_max: float, step_s: f
     fade=st.floats(0.0, 3.0),
     start=st.floats(-1.7, 0.0),
 )
+@example(kind="sine", a=-1.50390625, b=0.5, period=1.0, duration=1.0, fade=9.87156629976919e-120, start=0.0)
 def test_sampling_windows_find_what_dense_sampling_finds(
     kind: str, a: float, b: float, period: float, duration: float, fade: float, start: float
 ) -> None:
@@ -174,7 +175,21 @@ def test_sampling_windows_find_what_dense_sampling_finds(
         expected = _dense_check(traj, rom, v_max)
         try:
             check_trajectory(traj, rom[0], rom[1], v_max)
-            found = None
         except TrajectoryLimitError as exc:
-            found = exc.limit
-        assert found == expected, (traj, found, expected)
+            assert expected is not None, (traj, exc.limit)
+            # The limit named is broken where it says. It may be another limit than the
+            # dense grid's first when two are broken within one step of each other (a
+            # fade-in of 1e-119 s: the sine's centre is below the range from t = 0+, and
+            # the grid first sees its speed at t = 0.002 s).
+            assert _broken_at(traj, exc, rom, v_max), (traj, exc.limit, exc.t_s, exc.value)
+        else:
+            assert expected is None, (traj, expected)
+
+
+def _broken_at(traj: object, exc: TrajectoryLimitError, rom: tuple[float, float], v_max: float) -> bool:
+    """Whether the refusal's limit is broken at its time, with the value it reports."""
+    if exc.limit == "velocity":
+        v = traj.velocity(exc.t_s)  # type: ignore[attr-defined]
+        return bool(v == exc.value and abs(v) > v_max)
+    q = traj.position(exc.t_s)  # type: ignore[attr-defined]
+    return bool(q == exc.value and (q < rom[0] if exc.limit == "rom_min" else q > rom[1]))
