@@ -28,6 +28,20 @@ pytestmark = pytest.mark.browser
 BUSY_MS = 4000
 
 
+def start_hold(page: Page, app: App, subject: dict) -> int:
+    """Start a 30 s hold of ``subject`` over REST once the loop is idle; its id, once the page shows it running."""
+    app.wait_idle()
+    body = {
+        "subject_id": subject["id"],
+        "trajectory": {"kind": "hold", "duration_s": 30},
+        "safety": STALL_TOLERANT_SAFETY,
+    }
+    r = app.http.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    wait_running(page)
+    return int(r.json()["id"])
+
+
 def test_a_busy_3d_view_does_not_hold_up_the_page_or_estop(page: Page, app: App) -> None:
     with_3d_view(page)
     subject = app.create_subject(code())
@@ -35,16 +49,7 @@ def test_a_busy_3d_view_does_not_hold_up_the_page_or_estop(page: Page, app: App)
     frame = viser_frame(page)
     late_ms = []
     for _attempt in range(3):
-        app.wait_idle()
-        body = {
-            "subject_id": subject["id"],
-            "trajectory": {"kind": "hold", "duration_s": 30},
-            "safety": STALL_TOLERANT_SAFETY,
-        }
-        r = app.http.post("/api/sessions", json=body)
-        assert r.status_code == 201, r.text
-        sid = r.json()["id"]
-        wait_running(page)
+        sid = start_hold(page, app, subject)
         # The view's script runs a long task (as loading or rendering in software does).
         # Its start is only known afterwards: the view's messages wait for its task to end.
         frame.evaluate(
@@ -81,16 +86,7 @@ def test_escape_in_the_3d_view_is_estop(page: Page, app: App) -> None:
     subject = app.create_subject(code())
     open_run(page, subject)
     viser_frame(page)
-    app.wait_idle()
-    body = {
-        "subject_id": subject["id"],
-        "trajectory": {"kind": "hold", "duration_s": 30},
-        "safety": STALL_TOLERANT_SAFETY,
-    }
-    r = app.http.post("/api/sessions", json=body)
-    assert r.status_code == 201, r.text
-    sid = r.json()["id"]
-    wait_running(page)
+    sid = start_hold(page, app, subject)
     page.locator("#viser-frame").click(position={"x": 60, "y": 200})
     page.keyboard.press("Escape")
     expect(page.get_by_test_id("fault-banner")).to_contain_text(re.compile("e-stop", re.I))
