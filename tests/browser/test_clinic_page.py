@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -10,6 +9,7 @@ import pytest
 from playwright.sync_api import Browser, expect
 
 from tests.browser.conftest import App, ConsoleLog, open_page, run_app
+from tests.support.clinic import wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -28,10 +28,7 @@ def device_app(tmp_path_factory: pytest.TempPathFactory, clinic_db: str) -> Iter
 def test_device_shows_what_is_left_to_send(browser: Browser, device_app: App, console: ConsoleLog) -> None:
     subject = device_app.create_subject("CL-1")
     device_app.run_session(subject["id"], duration_s=1.0)
-    deadline = time.monotonic() + 30
-    while device_app.http.get("/api/clinic").json()["pending_total"]:
-        assert time.monotonic() < deadline, "the session was not uploaded"
-        time.sleep(0.2)
+    wait_for(lambda: device_app.http.get("/api/clinic").json()["pending_total"] == 0, what="the session's upload")
     with open_page(browser, device_app.base_url, console) as page:
         page.goto("/#/history")
         expect(page.get_by_test_id("bar-clinic")).to_have_text("clinic: up to date", timeout=15_000)
@@ -56,13 +53,6 @@ def test_station_shows_devices_and_filters_by_device(
     assert console.unexpected() == []
 
 
-def wait_for(condition, what: str, timeout_s: float = 30.0) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, what
-        time.sleep(0.2)
-
-
 def test_notes_written_on_the_device_are_edited_on_the_station_and_come_back(
     browser: Browser, device_app: App, clinic_db: str, console: ConsoleLog, tmp_path: Path, screenshots: Path
 ) -> None:
@@ -71,7 +61,7 @@ def test_notes_written_on_the_device_are_edited_on_the_station_and_come_back(
     written = {"note": "knee stiff at the start", "borg_cr10": 3, "pain_nrs": 2, "therapist_initials": "DV"}
     r = device_app.http.put(f"/api/sessions/{session['id']}/notes", json=written)
     assert r.status_code == 200, r.text
-    wait_for(lambda: device_app.http.get("/api/clinic").json()["pending_total"] == 0, "the notes were not uploaded")
+    wait_for(lambda: device_app.http.get("/api/clinic").json()["pending_total"] == 0, what="the notes' upload")
     with (
         run_app(tmp_path, "--store", clinic_db, "--no-viewer") as station,
         open_page(browser, station.base_url, console) as page,
@@ -95,7 +85,7 @@ def test_notes_written_on_the_device_are_edited_on_the_station_and_come_back(
         notes = device_app.http.get(f"/api/sessions/{session['id']}/notes").json()
         return bool(notes["note"].endswith("better after 5 min") and notes["pain_nrs"] == 1)
 
-    wait_for(back_on_device, "the station's edit did not reach the device")
+    wait_for(back_on_device, what="the station's edit reaching the device")
     notes = device_app.http.get(f"/api/sessions/{session['id']}/notes").json()
     assert notes["borg_cr10"] == 3 and notes["therapist_initials"] == "DV"  # fields not edited are kept
     assert console.unexpected() == []
