@@ -50,4 +50,5 @@ def trials_from_phases(phases: npt.ArrayLike) -> IntArray:
     codes = np.asarray(phases, dtype=np.int64)
     lift = codes == int(PendulumPhase.LIFT)
     starts = lift & ~np.concatenate(([False], lift[:-1]))
-    return np.cumsum(starts) - 1
+    trials: IntArray = np.cumsum(starts, dtype=np.int64) - 1
+    return trials
