@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import queue
-from collections.abc import Callable
 from dataclasses import asdict
 from typing import Any, Protocol
 
@@ -37,6 +36,7 @@ from control_core.runtime.exercise import Exercise, ExerciseTick, TrackingExerci
 from control_core.runtime.interface import LoopState
 from control_core.runtime.pendulum_exercise import PendulumExercise
 from control_core.runtime.sample_clock import SampleClock
+from control_core.runtime.timebase import TimeBase
 from control_core.runtime.timing import DeadlinePacer
 from control_core.safety import SafetyLimits, SafetySupervisor
 from control_core.trajectories import min_jerk_shape
@@ -108,7 +108,7 @@ class LoopCore:
         sample_queue: Where per-tick samples go (bounded; created when None).
         event_queue: Where events go (unbounded; created when None).
         estop: The e-stop signal read at every tick; a local one when None.
-        clock: Monotonic clock.
+        timebase: The loop's clock and how it waits (the machine's, or virtual time).
     """
 
     def __init__(
@@ -119,16 +119,17 @@ class LoopCore:
         sample_queue: SampleSink | None,
         event_queue: EventSink | None,
         estop: EstopSignal | None,
-        clock: Callable[[], float],
+        timebase: TimeBase,
     ) -> None:
         self.actuator = actuator
         self.config = config
         self.samples: Any = sample_queue if sample_queue is not None else queue.Queue(maxsize=60000)
         self.events: Any = event_queue if event_queue is not None else queue.Queue()
         self._estop: EstopSignal = estop if estop is not None else LocalEstop()
-        self._clock = clock
+        self.timebase = timebase
+        self._clock = timebase.now
         self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
-        self.pacer = DeadlinePacer(config.period_s, clock=clock)
+        self.pacer = DeadlinePacer(config.period_s, clock=timebase.now, sleep=timebase.sleep, spin_s=timebase.spin_s)
         self.supervisor = SafetySupervisor(config.safety, fault_name=actuator.fault_name)
         self.exercise = make_exercise(config)
         self._state = LoopState.IDLE

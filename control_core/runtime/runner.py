@@ -40,7 +40,6 @@ from __future__ import annotations
 import contextlib
 import math
 import threading
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -52,6 +51,7 @@ from control_core.runtime.config import RunConfig
 from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
 from control_core.runtime.loop_core import EventSink, LoopCore, SampleSink, TickMemory, make_exercise
 from control_core.runtime.snapshot import snapshot_dict
+from control_core.runtime.timebase import REAL_TIME, TimeBase
 from control_core.runtime.timing import TimingStats, freeze_heap, request_realtime_priority, set_switch_interval
 from control_core.safety import SafetyLimits
 
@@ -72,7 +72,9 @@ class SessionRunner(LoopCore, CommandMethods):
         event_queue: Where events go (unbounded; created when None).
         estop: The e-stop signal read at every tick (a shared one when another process
             raises it); a local one when None.
-        clock: Monotonic clock.
+        timebase: The loop's clock and how it waits: the machine's, or virtual time
+            (:class:`~control_core.runtime.timebase.VirtualTime`; give the actuator the
+            same clock).
         on_finish: Called from the loop thread with the outcome and reason.
         on_loop_end: Called from the loop thread after the last tick and the final zero
             torque, before the actuator is stopped (which may take a while: a bus
@@ -91,11 +93,13 @@ class SessionRunner(LoopCore, CommandMethods):
         sample_queue: SampleSink | None = None,
         event_queue: EventSink | None = None,
         estop: EstopSignal | None = None,
-        clock: Callable[[], float] = time.monotonic,
+        timebase: TimeBase = REAL_TIME,
         on_finish: Callable[[Outcome, str], None] | None = None,
         on_loop_end: Callable[[], None] | None = None,
     ) -> None:
-        super().__init__(actuator, config, sample_queue=sample_queue, event_queue=event_queue, estop=estop, clock=clock)
+        super().__init__(
+            actuator, config, sample_queue=sample_queue, event_queue=event_queue, estop=estop, timebase=timebase
+        )
         self._on_finish = on_finish
         self._on_loop_end = on_loop_end
         self._safety_limits = config.safety

@@ -41,7 +41,7 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Built from a copy, so that the build leaves nothing in the tree.
     source = tmp_path_factory.mktemp("source") / "tree"
     skip = shutil.ignore_patterns(
-        ".git", ".venv", "build", "out", "test-output", "*.egg-info", ".*_cache", "__pycache__"
+        ".git", ".venv", ".uv-tool", "build", "out", "test-output", "*.egg-info", ".*_cache", "__pycache__"
     )
     shutil.copytree(REPO_ROOT, source, ignore=skip)
     out = tmp_path_factory.mktemp("wheel")

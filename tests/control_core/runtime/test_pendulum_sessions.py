@@ -3,17 +3,17 @@
 Phases and trials in the record, the release at exactly zero torque, the same indices
 the offline simulator gives, the spastic wearer's lower R2, and the endings: a stop
 during the release takes the safe stop, a stop during the lift the wind-down, an
-e-stop the short safe stop. The loop runs in real time (about 5 s per trial here).
+e-stop the short safe stop. The loop runs on virtual time (``tests.support.virtual_loop``):
+a stop or e-stop lands at the same tick of the same phase in every run.
 """
 
 from __future__ import annotations
 
-import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
-from control_core.actuators.registry import create_actuator
 from control_core.contract import EventKind, Outcome, SampleFlag
 from control_core.pendulum.indices import pendulum_indices
 from control_core.pendulum.marking import phases_from_flags
@@ -22,9 +22,11 @@ from control_core.pendulum.protocol import PendulumPhase, PendulumProtocol
 from control_core.pendulum.recorded import pendulum_trials
 from control_core.planner import RunPlan
 from control_core.runtime.runner import SessionRunner
+from control_core.runtime.timebase import VirtualTime
 from control_core.subject import subject_preset
 from control_core.validation import ParameterError
-from tests.support.runtime import STALL_TOLERANT_SAFETY, RunOutput, assert_safe_stop, collect
+from tests.support.runtime import RunOutput, assert_safe_stop, collect
+from tests.support.virtual_loop import runner_for, when
 
 SUBJECT = subject_preset("A")
 QUICK = PendulumProtocol(
@@ -39,18 +41,18 @@ QUICK = PendulumProtocol(
 
 
 def _plan(protocol: PendulumProtocol = QUICK, wearer: str = "relaxed") -> RunPlan:
-    return plan_pendulum(SUBJECT, protocol, safety=STALL_TOLERANT_SAFETY, backend="sim", wearer=wearer)
+    return plan_pendulum(SUBJECT, protocol, backend="sim", wearer=wearer)
 
 
-def _runner(plan: RunPlan) -> SessionRunner:
+def _runner(plan: RunPlan, clock: VirtualTime | None = None) -> SessionRunner:
     assert plan.initial_angle_rad is not None
-    actuator = create_actuator(
-        "sim",
-        plant=SUBJECT.plant(),
+    return runner_for(
+        plan.run_config,
+        SUBJECT.plant(),
         initial_angle_rad=plan.initial_angle_rad,
         torque_limit_nm=plan.run_config.torque_limit_nm,
+        time=clock,
     )
-    return SessionRunner(actuator, plan.run_config)
 
 
 def _columns(out: RunOutput) -> dict[str, np.ndarray]:
@@ -59,11 +61,13 @@ def _columns(out: RunOutput) -> dict[str, np.ndarray]:
     return cols
 
 
-def _wait_for_phase(runner: SessionRunner, phase: PendulumPhase, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while getattr(runner.exercise, "phase", None) is not phase:
-        assert time.monotonic() < deadline, f"phase {phase.name} not reached"
-        time.sleep(0.002)
+def _in_phase(runner: SessionRunner, phase: PendulumPhase) -> Callable[[], bool]:
+    return lambda: getattr(runner.exercise, "phase", None) is phase
+
+
+def _since(clock: VirtualTime, seconds: float, action: Callable[[], None]) -> Callable[[], None]:
+    """``action``, ``seconds`` of virtual time from now."""
+    return lambda: clock.at(clock.elapsed_s + seconds, action)
 
 
 def test_two_trials_run_end_to_end_with_phases_trials_and_a_free_release() -> None:
@@ -117,11 +121,12 @@ def test_a_spastic_wearer_brakes_the_swing_and_lowers_r2() -> None:
 
 
 def test_a_stop_during_the_release_takes_the_safe_stop() -> None:
-    runner = _runner(_plan())
+    clock = VirtualTime()
+    runner = _runner(_plan(), clock)
+    when(
+        clock, _in_phase(runner, PendulumPhase.RELEASE), _since(clock, 0.15, lambda: runner.stop("stopped by operator"))
+    )
     runner.start()
-    _wait_for_phase(runner, PendulumPhase.RELEASE)
-    time.sleep(0.15)
-    runner.stop("stopped by operator")
     out = collect(runner, 30)
     assert out.end.data["status"] == Outcome.STOPPED
     assert "during a free swing" in out.end.reason
@@ -133,21 +138,20 @@ def test_a_stop_during_the_release_takes_the_safe_stop() -> None:
 
 
 def test_an_estop_during_the_release_is_the_short_safe_stop() -> None:
-    runner = _runner(_plan())
+    clock = VirtualTime()
+    runner = _runner(_plan(), clock)
+    when(clock, _in_phase(runner, PendulumPhase.RELEASE), lambda: runner.estop("e-stop (test)"))
     runner.start()
-    _wait_for_phase(runner, PendulumPhase.RELEASE)
-    runner.estop("e-stop (test)")
     out = collect(runner, 30)
     assert out.end.data["status"] == Outcome.ESTOPPED
     assert_safe_stop(out, "e-stop (test)")
 
 
 def test_a_stop_during_the_lift_winds_down_without_a_jolt() -> None:
-    runner = _runner(_plan())
+    clock = VirtualTime()
+    runner = _runner(_plan(), clock)
+    when(clock, _in_phase(runner, PendulumPhase.LIFT), _since(clock, 0.3, lambda: runner.stop("stopped by operator")))
     runner.start()
-    _wait_for_phase(runner, PendulumPhase.LIFT)
-    time.sleep(0.3)
-    runner.stop("stopped by operator")
     out = collect(runner, 30)
     assert out.end.data["status"] == Outcome.STOPPED, out.end.reason
     s = out.samples

@@ -3,8 +3,12 @@
 Each fault is injected for real (a NaN reaching the plant, a wearer pushing the leg out
 of its range, a stalled tick, an e-stop) and must end in the supervisor's safe stop:
 torque ramped to damping and then to zero within ``SafetyLimits.safe_stop_duration_s``
-of the trip (plus a few ticks of slack for a shared machine), torque never above the
-limit, the reason recorded in the END event.
+of the trip, torque never above the limit, the reason recorded in the END event.
+
+The loop's logic runs on virtual time (``tests.support.virtual_loop``): a command, a
+stall or a fault lands at an exact tick and the outcome is the same in every run. The
+few tests of what only the wall clock shows (the loop's rate in real time, an e-stop's
+latency) are marked ``realtime``.
 """
 
 from __future__ import annotations
@@ -16,20 +20,22 @@ import time
 import numpy as np
 import pytest
 
-from control_core.actuators.base import ActuatorReading
-from control_core.actuators.sim import SimulatedLeg
 from control_core.contract import EXERCISE_EXCLUDED, EventKind, Outcome, SampleFlag
 from control_core.plant import resting_angle_rad
 from control_core.runtime.runner import StartRefusedError
+from control_core.runtime.timebase import VirtualTime
 from control_core.safety import SafetyLimits
 from control_core.subject import subject_preset
 from control_core.trajectories import Hold, Sine
 from control_core.wearer import EmgBurst, WearerParams
-from tests.support.runtime import SLACK_TICKS, assert_safe_stop, assert_wound_down, collect, make_runner, tolerant
+from tests.support.runtime import SLACK_TICKS, assert_safe_stop, assert_wound_down, collect, make_runner
+from tests.support.virtual_loop import FaultScript, run_virtual, runner_for, virtual_runner
 
 TORQUE_LIMIT_NM = 18.0
 
 
+@pytest.mark.realtime
+@pytest.mark.flaky(reruns=1)
 def test_tracks_a_sine_in_real_time_and_completes() -> None:
     runner = make_runner(trajectory=Sine(duration_s=3.0))
     t0 = time.monotonic()
@@ -52,7 +58,7 @@ def test_tracks_a_sine_in_real_time_and_completes() -> None:
 
 
 def test_fade_in_starts_from_the_measured_angle() -> None:
-    runner = make_runner(trajectory=Sine(duration_s=1.5), initial_angle_rad=-1.2)
+    runner = virtual_runner(trajectory=Sine(duration_s=1.5), initial_angle_rad=-1.2)
     runner.start()
     out = collect(runner)
     s = out.samples
@@ -71,16 +77,33 @@ def test_start_refused_outside_range_of_motion() -> None:
 def test_operator_stop_ends_as_stopped_through_the_wind_down() -> None:
     # The leg starts hanging relaxed, where the wind-down brings it back before the release.
     rest = resting_angle_rad(subject_preset("A").plant())
-    runner = make_runner(trajectory=Hold(angle_rad=-0.6, duration_s=30.0), initial_angle_rad=rest)
+    clock = VirtualTime()
+    runner = virtual_runner(trajectory=Hold(angle_rad=-0.6, duration_s=30.0), initial_angle_rad=rest, time=clock)
+    clock.at(1.2, lambda: runner.stop("therapist pressed stop"))
     runner.start()
-    time.sleep(1.2)
-    runner.stop("therapist pressed stop")
     out = collect(runner)
+    assert out.events_of(EventKind.STOP)[0].tick == 1200
     assert out.end.data["status"] == Outcome.STOPPED
     assert [e.kind for e in out.events].count(EventKind.WIND_DOWN) == 1
     assert_wound_down(out, "therapist pressed stop", rest_rad=rest, speed_bound_rad_s=0.1)
 
 
+def test_estop_acts_at_the_next_tick_and_ends_within_the_short_safe_stop() -> None:
+    clock = VirtualTime()
+    runner = virtual_runner(trajectory=Hold(angle_rad=-0.5, duration_s=30.0), time=clock)
+    clock.at(1.2, lambda: runner.estop())
+    runner.start()
+    out = collect(runner)
+    assert out.end.data["status"] == Outcome.ESTOPPED
+    (estop,) = out.events_of(EventKind.ESTOP)
+    assert estop.tick == 1200
+    limits = runner.config.safety
+    assert out.end.tick - estop.tick <= round(limits.safe_stop_duration_s(estop=True) / 0.001) + 1
+    assert_safe_stop(out, "e-stop", trip_tick=1200)
+
+
+@pytest.mark.realtime
+@pytest.mark.flaky(reruns=1)
 def test_estop_acts_at_the_next_tick_and_ends_quickly() -> None:
     runner = make_runner(trajectory=Hold(angle_rad=-0.5, duration_s=30.0))
     runner.start()
@@ -100,20 +123,20 @@ def test_estop_acts_at_the_next_tick_and_ends_quickly() -> None:
 
 
 def test_estop_is_idempotent() -> None:
-    runner = make_runner(trajectory=Hold(angle_rad=-0.5, duration_s=30.0))
+    clock = VirtualTime()
+    runner = virtual_runner(trajectory=Hold(angle_rad=-0.5, duration_s=30.0), time=clock)
+    for k in range(5):
+        clock.at(0.3 + 0.0004 * k, lambda: runner.estop())
     runner.start()
-    time.sleep(0.3)
-    for _ in range(5):
-        runner.estop()
     out = collect(runner)
     assert len(out.events_of(EventKind.ESTOP)) == 1
 
 
 def test_forced_nan_in_the_plant_trips_on_the_tick_it_appears() -> None:
-    runner = make_runner(trajectory=Hold(angle_rad=-0.8, duration_s=30.0))
+    clock = VirtualTime()
+    runner = virtual_runner(trajectory=Hold(angle_rad=-0.8, duration_s=30.0), time=clock)
+    clock.at(1.1, lambda: runner.actuator.set_wearer_torque(math.nan))  # the leg's state becomes NaN
     runner.start()
-    time.sleep(1.1)
-    runner.actuator.set_wearer_torque(math.nan)  # the simulated leg's state becomes NaN
     out = collect(runner)
     s = out.samples
     first_nan = int(np.flatnonzero(~np.isfinite(s["q_rad"]))[0])
@@ -125,8 +148,8 @@ def test_wearer_pushing_the_leg_past_its_range_trips_the_range_check() -> None:
     push = WearerParams(
         bursts=(EmgBurst(centre_s=2.0, width_s=2.0, amplitude_mv=0.05),), emg_max_mv=0.05, max_torque_nm=45.0
     )
-    safety = tolerant(tracking_error_limit_rad=3.0, velocity_limit_rad_s=30.0)
-    runner = make_runner(
+    safety = SafetyLimits(tracking_error_limit_rad=3.0, velocity_limit_rad_s=30.0)
+    runner = virtual_runner(
         trajectory=Hold(angle_rad=-0.2, duration_s=30.0), safety=safety, wearer=push, initial_angle_rad=-0.3
     )
     runner.start()
@@ -138,8 +161,8 @@ def test_wearer_pushing_the_leg_past_its_range_trips_the_range_check() -> None:
 
 
 def test_tracking_error_limit_trips() -> None:
-    safety = tolerant(tracking_error_limit_rad=0.1)
-    runner = make_runner(
+    safety = SafetyLimits(tracking_error_limit_rad=0.1)
+    runner = virtual_runner(
         trajectory=Sine(amplitude_rad=0.6, duration_s=10.0), safety=safety, controller="psmc", fade_in_s=0.1
     )
     runner.start()
@@ -147,99 +170,61 @@ def test_tracking_error_limit_trips() -> None:
     assert_safe_stop(out, "tracking error")
 
 
-class StallingLeg(SimulatedLeg):
-    """A simulated leg whose read blocks once for ``stall_s`` (a stalled tick)."""
-
-    def __init__(self, *args: object, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        self.stall = threading.Event()
-        self.stall_s = 0.05
-
-    def _read(self) -> ActuatorReading:
-        if self.stall.is_set():
-            self.stall.clear()
-            time.sleep(self.stall_s)
-        return super()._read()
+# Held up for 5.5 ms in tick 1100 (after its deadline): tick 1101 starts 4.5 ms after its
+# own deadline, so 4 deadlines are skipped.
+@pytest.mark.parametrize(("stall_s", "missed"), [(0.0055, 4), (0.0095, 8)])
+def test_a_stall_below_the_missed_deadline_limit_is_ridden_through(stall_s: float, missed: int) -> None:
+    out = run_virtual(trajectory=Hold(angle_rad=-0.8, duration_s=3.0), script=FaultScript(stalls={1100: stall_s}))
+    assert out.end.data["status"] == Outcome.COMPLETED, out.end.reason
+    s = out.samples
+    late = np.flatnonzero(s["flags"].astype(int) & SampleFlag.LATE_TICK)
+    assert late.tolist() == [1101]
+    # The session time follows the schedule: the skipped deadlines are a jump in t.
+    assert s["t_s"][1101] - s["t_s"][1100] == pytest.approx((missed + 1) * 0.001, abs=1e-4)
+    assert out.end.data["timing"]["worst_missed_streak"] == missed
 
 
 def test_stalled_tick_trips_the_missed_deadline_check() -> None:
-    # The default missed-deadline limit (10 in a row): this is the test of that check. A
-    # machine stall may trip it before the injection; that run proves nothing about the
-    # injected stall, so the test runs again (its precondition: still running when the
-    # stall is injected).
-    for _attempt in range(5):
-        leg = StallingLeg(subject_preset("A").plant(), initial_angle_rad=-0.8)
-        runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=SafetyLimits())
-        runner.start()
-        time.sleep(1.1)
-        injected_tick = runner.snapshot()["tick"]
-        if not runner.supervisor.tripped:
-            break
-        runner.stop()
-        collect(runner)
-    else:
-        pytest.fail("the machine stalled the loop before every injection")
-    leg.stall.set()
-    out = collect(runner)
-    # The first late tick after the injection (the machine may have had others before).
+    # The default missed-deadline limit (10 in a row): 48 ms held up in tick 1100.
+    out = run_virtual(trajectory=Hold(angle_rad=-0.8, duration_s=30.0), script=FaultScript(stalls={1100: 0.048}))
     late = np.flatnonzero(out.samples["flags"].astype(int) & SampleFlag.LATE_TICK)
-    late = late[late >= injected_tick]
-    assert len(late) > 0
-    assert_safe_stop(out, "deadlines missed", trip_tick=int(late[0]))
-    assert out.end.data["timing"]["worst_missed_streak"] >= 40
-
-
-class SilentLeg(SimulatedLeg):
-    """A simulated leg whose feedback stops being fresh when told to (a dead encoder)."""
-
-    def __init__(self, *args: object, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        self.silent = threading.Event()
-
-    def _read(self) -> ActuatorReading:
-        reading = super()._read()
-        if self.silent.is_set():
-            return ActuatorReading(reading.angle_rad, reading.velocity_rad_s, reading.torque_nm, 0.0, fresh=False)
-        return reading
+    assert late.tolist() == [1101]
+    assert_safe_stop(out, "deadlines missed", trip_tick=1101)
+    assert out.end.data["timing"]["worst_missed_streak"] >= 47
 
 
 def test_stale_feedback_trips_after_the_timeout() -> None:
-    leg = SilentLeg(subject_preset("A").plant(), initial_angle_rad=-0.8)
-    safety = tolerant(feedback_timeout_s=0.02)
-    runner = make_runner(actuator=leg, trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=safety)
-    runner.start()
-    time.sleep(1.1)
-    leg.silent.set()
-    out = collect(runner)
+    safety = SafetyLimits(feedback_timeout_s=0.02)
+    out = run_virtual(
+        trajectory=Hold(angle_rad=-0.8, duration_s=30.0), safety=safety, script=FaultScript(silent={1100: 10_000})
+    )
     stale = np.flatnonzero(out.samples["flags"].astype(int) & SampleFlag.STALE_FEEDBACK)
-    first_stale = int(stale[0])
-    assert_safe_stop(out, "feedback stale", trip_tick=first_stale + 20 + 5)
+    assert int(stale[0]) == 1100
+    assert_safe_stop(out, "feedback stale", trip_tick=1100 + 21)
+    first_stop = int(np.flatnonzero(out.samples["flags"].astype(int) & SampleFlag.SAFE_STOP)[0])
+    assert first_stop >= 1100 + 19
 
 
 def test_torque_never_exceeds_the_limit_even_with_huge_gains() -> None:
     from dataclasses import replace
 
     from control_core.controllers import GainLimits, controller_preset
-    from control_core.runtime.runner import RunConfig, SessionRunner
+    from control_core.runtime.runner import RunConfig
 
     params = replace(
         controller_preset("pid"), kp=1e6, kd=1e3, torque_limit_nm=1e9, gain_limits=GainLimits(kp_max=1e7, kd_max=1e4)
     )
-    leg = SimulatedLeg(subject_preset("A").plant(), initial_angle_rad=-0.8, torque_limit_nm=12.0)
-    runner = SessionRunner(
-        leg, RunConfig(controller=params, trajectory=Sine(duration_s=1.0), safety=tolerant(velocity_limit_rad_s=50))
-    )
+    config = RunConfig(controller=params, trajectory=Sine(duration_s=1.0), safety=SafetyLimits(velocity_limit_rad_s=50))
+    runner = runner_for(config, subject_preset("A").plant(), initial_angle_rad=-0.8, torque_limit_nm=12.0)
     runner.start()
     out = collect(runner)
     assert np.max(np.abs(out.samples["tau_nm"])) <= 12.0 + 1e-9
 
 
 def test_full_sample_queue_is_counted_not_waited_on() -> None:
-    runner = make_runner(trajectory=Sine(duration_s=1.0), sample_queue_size=100)
-    t0 = time.monotonic()
+    runner = virtual_runner(trajectory=Sine(duration_s=1.0), sample_queue_size=100)
     runner.start()
-    assert runner.join(5.0)
-    assert time.monotonic() - t0 < 3.0
+    assert runner.join(30.0)
     out = collect(runner)
     assert runner.dropped_samples > 500
     assert out.end.data["dropped_samples"] == runner.dropped_samples
@@ -249,21 +234,31 @@ def test_full_sample_queue_is_counted_not_waited_on() -> None:
 def test_new_limits_take_effect_and_are_recorded() -> None:
     from control_core.controllers import GainLimits
 
-    runner = make_runner(trajectory=Sine(duration_s=30.0))
+    clock = VirtualTime()
+    runner = virtual_runner(trajectory=Sine(duration_s=30.0), time=clock)
+    given: list[float] = []
+    snaps: list[dict[str, object]] = []
+
+    def change() -> None:
+        runner.update_gain_limits(GainLimits(kp_min=50, kp_max=310))
+        runner.update_safety_limits(SafetyLimits(tracking_error_limit_rad=0.7))
+        # The limits last given, before the loop has taken them: a second change in the
+        # same tick merges onto this one, not onto the limits it replaces.
+        given.append(runner.safety_limits.tracking_error_limit_rad)
+
+    def look_and_stop() -> None:
+        snaps.append(runner.snapshot())
+        runner.stop()
+
+    clock.at(1.2, change)
+    clock.at(1.7, look_and_stop)
     runner.start()
-    time.sleep(1.2)
-    runner.update_gain_limits(GainLimits(kp_min=50, kp_max=310))
-    runner.update_safety_limits(tolerant(tracking_error_limit_rad=0.7))
-    # The limits last given, before the loop has taken them: a second change in the same
-    # tick merges onto this one, not onto the limits it replaces.
-    assert runner.safety_limits.tracking_error_limit_rad == 0.7
-    time.sleep(0.5)
-    snap = runner.snapshot()
-    runner.stop()
     out = collect(runner)
+    assert given == [0.7]
+    snap = snaps[0]
     changed = out.events_of(EventKind.LIMITS_CHANGED)
     assert len(changed) == 2
-    assert snap["kp"] <= 310 + 1e-9
+    assert float(snap["kp"]) <= 310 + 1e-9  # type: ignore[arg-type]
     assert runner.supervisor.limits.tracking_error_limit_rad == 0.7
 
 
