@@ -48,7 +48,7 @@ check: $(DEV_STAMP)
 # event loop on the main thread, which later asyncio.run() calls would trip over.
 test: check
 	bash .ci/install-system-packages.sh
-	$(VENV)/bin/pytest -m "not browser" --ignore=tests/browser -n $(TEST_WORKERS)
+	$(VENV)/bin/pytest -m "not browser" --ignore=tests/browser -n $(TEST_WORKERS) --dist loadfile
 	$(VENV)/bin/pytest -m browser tests/browser
 
 # Re-resolve every dependency to its newest allowed version, install it and rewrite the

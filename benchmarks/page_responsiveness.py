@@ -11,9 +11,11 @@ Input delay: the time from a click's or key's event time to the moment the page'
 handler runs (``performance.now() - event.timeStamp``), over clicks on the live card and
 keys pressed on the page. E-STOP: from the Escape key's event time to the e-stop
 listener's answer, as the page records it (``performance.measure("estop")``), one
-session per press. Also the sessions' missed loop deadlines.
+session per press. Also the sessions' missed loop deadlines, and the page's load time
+(navigation to ``data-ready``, on a page that is already cached by the server).
 
-Targets: input delay p95 < 50 ms, E-STOP p95 < 100 ms in the loaded phase.
+Targets: input delay p95 < 50 ms, E-STOP p95 < 100 ms in the loaded phase; the page
+ready within a second in the baseline phase.
 
 Usage: ``python benchmarks/page_responsiveness.py [--presses 10] [--inputs 80]``; the
 last line of the output is a JSON object.
@@ -44,6 +46,7 @@ CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 TARGET_INPUT_P95_MS = 50.0
 TARGET_ESTOP_P95_MS = 100.0
+TARGET_READY_MS = 1000.0
 SAFETY = {"max_missed_streak": 250, "feedback_timeout_s": 0.25}
 TRACK_INPUT = """() => {
   window.__delays = [];
@@ -150,14 +153,25 @@ def estop_latencies(page: Page, http: httpx.Client, subject_id: int, presses: in
     return latencies, missed
 
 
+READY_OBSERVER = """new MutationObserver((_, obs) => {
+     if (document.documentElement?.dataset.ready) { window.__readyAt = performance.now(); obs.disconnect(); }
+   }).observe(document, {attributes: true, subtree: true, attributeFilter: ["data-ready"]});"""
+"""Notes when the page sets ``data-ready`` (navigation to ready is the page's load time)."""
+
+
 def phase(http: httpx.Client, subject_id: int, *, view: bool, hogs: int, presses: int, inputs: int) -> dict[str, Any]:
     with cpu_hogs(hogs), sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         context = browser.new_context(base_url=str(http.base_url), viewport={"width": 1440, "height": 900})
         page = context.new_page()
         page.add_init_script(f"localStorage.setItem('orthosis_3d_view', '{'on' if view else 'off'}')")
+        page.add_init_script(READY_OBSERVER)
         page.goto("/#/run")
         page.wait_for_selector("html[data-ready]", timeout=60_000)
+        ready_ms = float(
+            page.evaluate("() => (window.__readyAt ?? performance.now())")
+            - page.evaluate("() => performance.getEntriesByType('navigation')[0].startTime")
+        )
         if view:
             page.wait_for_selector("#viser-frame[data-loaded]", state="attached", timeout=60_000)
         sid = start_session(http, subject_id)
@@ -171,6 +185,7 @@ def phase(http: httpx.Client, subject_id: int, *, view: bool, hogs: int, presses
         "view": view,
         "cpu_hogs": hogs,
         "viewer_clients": clients,
+        "ready_ms": round(ready_ms, 1),
         "input_delay_ms": summary(delays),
         "estop_ms": summary(latencies),
         "missed_ticks_per_session": missed,
@@ -204,15 +219,24 @@ def main() -> int:
     for name, res in (("baseline", baseline), ("loaded", loaded)):
         d, e = res["input_delay_ms"], res["estop_ms"]
         print(
-            f"{name:9} 3D view {'on ' if res['view'] else 'off'} hogs {res['cpu_hogs']}: input delay p50 {d['p50']} "
+            f"{name:9} 3D view {'on ' if res['view'] else 'off'} hogs {res['cpu_hogs']}: ready {res['ready_ms']} ms; "
+            f"input delay p50 {d['p50']} "
             f"p95 {d['p95']} max {d['max']} ms (n={d['n']}); E-STOP p50 {e['p50']} p95 {e['p95']} max {e['max']} ms "
             f"(n={e['n']}); missed ticks per session {res['missed_ticks_per_session']}"
         )
-    met = loaded["input_delay_ms"]["p95"] < TARGET_INPUT_P95_MS and loaded["estop_ms"]["p95"] < TARGET_ESTOP_P95_MS
+    met = (
+        loaded["input_delay_ms"]["p95"] < TARGET_INPUT_P95_MS
+        and loaded["estop_ms"]["p95"] < TARGET_ESTOP_P95_MS
+        and baseline["ready_ms"] < TARGET_READY_MS
+    )
     out = {
         "baseline": baseline,
         "loaded": loaded,
-        "targets_ms": {"input_delay_p95": TARGET_INPUT_P95_MS, "estop_p95": TARGET_ESTOP_P95_MS},
+        "targets_ms": {
+            "input_delay_p95": TARGET_INPUT_P95_MS,
+            "estop_p95": TARGET_ESTOP_P95_MS,
+            "ready_on_a_calm_machine": TARGET_READY_MS,
+        },
         "targets_met": met,
     }
     print(json.dumps(out))

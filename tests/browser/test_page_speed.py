@@ -1,16 +1,13 @@
-"""Static assets compressed and cacheable; the page ready within a second on loopback."""
+"""Static assets compressed and cacheable.
+
+The page's load time is a figure, measured by ``benchmarks/page_responsiveness.py``.
+"""
 
 from __future__ import annotations
 
-import os
-import time
 from typing import TYPE_CHECKING
 
-import httpx
 import pytest
-from playwright.sync_api import Browser, Page
-
-from tests.browser.conftest import ConsoleLog, open_page
 
 if TYPE_CHECKING:
     from tests.browser.conftest import App
@@ -35,44 +32,3 @@ def test_assets_are_compressed_and_cacheable(app: App, path: str) -> None:
     assert etag
     again = app.http.get(path, headers={"Accept-Encoding": "gzip", "If-None-Match": etag})
     assert again.status_code == 304
-
-
-def calm() -> str | None:
-    """Why the machine is too busy for a timing test, or None when it is calm."""
-    load_1m = os.getloadavg()[0]
-    if load_1m > 1.5:
-        return f"load average {load_1m:.1f} (a page-speed figure needs a calm machine)"
-    t0 = time.perf_counter()
-    x = 0
-    for i in range(300_000):
-        x += i
-    spent_s = time.perf_counter() - t0
-    if spent_s > 0.05:
-        return f"a 300 000-step loop took {1000 * spent_s:.0f} ms (the CPU is shared)"
-    return None
-
-
-def test_the_page_is_ready_within_a_second(browser: Browser, app: App, console: ConsoleLog) -> None:
-    busy = calm()
-    if busy:
-        pytest.skip(busy)
-    httpx.get(f"{app.base_url}/api/health")  # the server is warm
-    with open_page(browser, app.base_url, console) as page:
-        first = ready_ms(page)
-    with open_page(browser, app.base_url, console) as page:
-        second = ready_ms(page)
-    assert min(first, second) < 1000, (first, second)
-
-
-def ready_ms(page: Page) -> float:
-    """Milliseconds from the start of navigation until the page set ``data-ready``."""
-    page.add_init_script(
-        """new MutationObserver((_, obs) => {
-             if (document.documentElement?.dataset.ready) { window.__readyAt = performance.now(); obs.disconnect(); }
-           }).observe(document, {attributes: true, subtree: true, attributeFilter: ["data-ready"]});"""
-    )
-    page.goto("/#/run")
-    page.wait_for_selector("html[data-ready]", timeout=30_000)
-    at = page.evaluate("() => window.__readyAt ?? performance.now()")
-    nav = page.evaluate("() => performance.getEntriesByType('navigation')[0].startTime")
-    return float(at - nav)

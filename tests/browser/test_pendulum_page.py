@@ -30,9 +30,6 @@ def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Pag
     status = page.get_by_test_id("pd-status")
     expect(status).to_contain_text("running", timeout=10_000)
     expect(status).not_to_contain_text("running", timeout=40_000)
-    text = status.inner_text()
-    if "deadlines missed" in text or "feedback stale" in text:
-        pytest.skip(f"the machine stalled the loop: {text}")
     expect(status).to_contain_text("completed")
     r2 = float(page.get_by_test_id("pd-r2-1").inner_text())
     assert 1.3 < r2 < 1.5

@@ -104,8 +104,6 @@ def test_the_leg_is_identified_from_the_session_and_accepted(
     page.get_by_test_id("sid-start").click()
     expect(status).to_have_attribute("data-state", re.compile("done|refused|failed"), timeout=60_000)
     text = status.inner_text()
-    if "not evenly sampled" in text:
-        pytest.skip(f"the machine stalled the loop: {text}")
     assert status.get_attribute("data-state") == "done", text
     expect(status).to_contain_text("scale from the tracking session")
     # The simulated leg is the patient's current model: the identified values match it.

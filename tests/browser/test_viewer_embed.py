@@ -42,43 +42,59 @@ def start_hold(page: Page, app: App, subject: dict) -> int:
     return int(r.json()["id"])
 
 
+PONG_SCRIPT = """() => { window.addEventListener("message", (e) => {
+    if (e.data === "orthosis-ping") e.source.postMessage("orthosis-pong", "*"); }); }"""
+"""Makes the view answer a ping from the page: an unanswered ping means its thread is busy."""
+
+PING_SCRIPT = """async ([wantBusy, waitMs]) => {
+  const frame = document.querySelector("#viser-frame").contentWindow;
+  const deadline = Date.now() + 20000;
+  while (Date.now() < deadline) {
+    const answered = await new Promise((resolve) => {
+      const on = (e) => {
+        if (e.data === "orthosis-pong") { window.removeEventListener("message", on); resolve(true); }
+      };
+      window.addEventListener("message", on);
+      frame.postMessage("orthosis-ping", "*");
+      setTimeout(() => { window.removeEventListener("message", on); resolve(false); }, waitMs);
+    });
+    if (answered !== wantBusy) return true;
+    await new Promise((r) => setTimeout(r, 50));
+  }
+  return false;
+}"""
+"""Waits (up to 20 s) until the view is busy (a ping unanswered for ``waitMs``) or idle (answered within it)."""
+
+
 def test_a_busy_3d_view_does_not_hold_up_the_page_or_estop(page: Page, app: App) -> None:
     with_3d_view(page)
     subject = app.create_subject(code())
     open_run(page, subject)
     frame = viser_frame(page)
-    late_ms = []
-    for _attempt in range(3):
-        sid = start_hold(page, app, subject)
-        # The view's script runs a long task (as loading or rendering in software does).
-        # Its start is only known afterwards: the view's messages wait for its task to end.
-        frame.evaluate(
-            f"""() => {{ setTimeout(() => {{
-                  window.__busyStart = Date.now();
-                  const t = Date.now(); while (Date.now() - t < {BUSY_MS}) {{}}
-                  window.__busyEnd = Date.now();
-                }}, 50); }}"""
-        )
-        page.wait_for_timeout(300)
-        # The page answers and E-STOP goes out while the view is still busy.
-        page_now = page.evaluate("() => Date.now()")
-        page.get_by_test_id("estop").click()
-        app_state = app.wait_idle(5.0)
-        answered_at = page.evaluate("() => Date.now()")
-        frame.wait_for_function("() => window.__busyEnd !== undefined", timeout=30_000)
-        busy_start, busy_end = frame.evaluate(
-            "() => { const s = [window.__busyStart, window.__busyEnd]; delete window.__busyEnd; return s; }"
-        )
-        assert app_state["state"] == "estopped"
-        assert app.session(sid)["status"] == "estopped"
-        if busy_start > page_now:
-            # The view was still busy with its own work when the task was due: try again.
-            late_ms.append(busy_start - page_now)
-            continue
-        assert page_now < busy_end - 1000, (page_now, busy_end)
-        assert answered_at < busy_end, (answered_at, busy_end)
-        return
-    pytest.skip(f"the view's long task started late in every attempt ({late_ms} ms after the page was asked)")
+    frame.evaluate(PONG_SCRIPT)
+    sid = start_hold(page, app, subject)
+    # The view idle first (its own loading and drawing done), then made busy with a long
+    # task (as rendering in software is); the page waits until the view stops answering.
+    assert page.evaluate(PING_SCRIPT, [False, 100]), "the 3D view never became idle"
+    frame.evaluate(
+        f"""() => {{ setTimeout(() => {{
+              window.__busyStart = Date.now();
+              const t = Date.now(); while (Date.now() - t < {BUSY_MS}) {{}}
+              window.__busyEnd = Date.now();
+            }}, 0); }}"""
+    )
+    assert page.evaluate(PING_SCRIPT, [True, 500]), "the 3D view never became busy"
+    # The page answers and E-STOP goes out while the view is still busy.
+    page_now = page.evaluate("() => Date.now()")
+    page.get_by_test_id("estop").click()
+    app_state = app.wait_idle(5.0)
+    answered_at = page.evaluate("() => Date.now()")
+    frame.wait_for_function("() => window.__busyEnd !== undefined", timeout=30_000)
+    busy_start, busy_end = frame.evaluate("() => [window.__busyStart, window.__busyEnd]")
+    assert app_state["state"] == "estopped"
+    assert app.session(sid)["status"] == "estopped"
+    assert busy_start <= page_now < busy_end - 1000, (busy_start, page_now, busy_end)
+    assert answered_at < busy_end, (answered_at, busy_end)
 
 
 def test_escape_in_the_3d_view_is_estop(page: Page, app: App) -> None:

@@ -314,8 +314,8 @@ def test_the_torque_fade_in_is_chosen_per_session_and_recorded(client: httpx.Cli
     session = start(client, subject_id, trajectory=hold, authority_fade_s=0.5)
     wait_state(client, ("idle", "faulted"), timeout_s=20.0)
     info = client.get(f"/api/sessions/{session['id']}").json()
-    if info["status"] == "faulted" and any(w in info["reason"] for w in ("missed", "stale", "late")):
-        pytest.skip(f"the machine stalled the loop: {info['reason']}")
+    # The session runs with the stall-tolerant limits: only a stall of a quarter second
+    # could end it early, and that is a failure, not a skip.
     assert info["status"] == "completed", info["reason"]
     assert info["config"]["authority_fade_s"] == 0.5
     window = client.get(f"/api/sessions/{session['id']}/samples", params={"t0": 0.0, "t1": 0.8}).json()

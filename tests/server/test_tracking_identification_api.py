@@ -5,6 +5,10 @@ a real SQLite file. A short sine session of a subject whose model is known (58 k
 1.72 m: the paper's subject A) is identified, refused while it runs and when e-stopped,
 accepted into a new model version; stored sessions that cannot be identified (too
 short, saturated torque) end ``refused`` with the core's reason.
+
+The session that is identified is run by the real loop on virtual time and stored in
+the server's database: what is tested is the identification over REST, and its input
+is then the same on every machine (how a stall's gap is filled is the loop's tests').
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import pytest
 from control_core.contract import SampleFlag
 from control_core.controllers import controller_preset
 from control_core.identification import rows_from_simulation
+from control_core.planner import plan_run
 from control_core.simulate import simulate
 from control_core.subject import subject_preset
 from control_core.trajectories import FadeIn, Sine
@@ -27,12 +32,11 @@ from server.settings import Settings
 from server.testing import ServerThread
 from sessions.store import SessionStore
 from tests.support.api_client import wait_identified, wait_idle
-from tests.support.runtime import STALL_TOLERANT_SAFETY
+from tests.support.runtime import STALL_TOLERANT_SAFETY, collect
+from tests.support.virtual_loop import runner_for
 
 TRUTH = subject_preset("A").plant().paper_symbols()
 SINE = {"kind": "sine", "centre_rad": -0.8, "amplitude_rad": 0.5, "period_s": 1.5, "duration_s": 3.0}
-LONGEST_FILLED_GAP_S = 0.0105
-"""Gaps of skipped deadlines up to 10 periods are filled in before the fit."""
 
 
 @pytest.fixture(scope="module")
@@ -63,14 +67,21 @@ def start_session(client: httpx.Client, subject_id: int, trajectory: dict[str, A
 
 
 @pytest.fixture(scope="module")
-def tracked(client: httpx.Client, subject_id: int) -> int:
-    """A finished sine session of the subject on the simulated leg."""
-    sid = start_session(client, subject_id, SINE)
-    wait_idle(client)
-    session = client.get(f"/api/sessions/{sid}").json()
-    if session["status"] != "completed":
-        pytest.skip(f"the session ended {session['status']} ({session['reason']}): the machine stalled the loop")
-    return sid
+def tracked(srv: ServerThread, subject_id: int) -> int:
+    """A finished sine session of the subject on the simulated leg (the loop on virtual time)."""
+    subject = subject_preset("A")
+    sine = Sine(**{k: v for k, v in SINE.items() if k != "kind"})
+    plan = plan_run(subject, controller_preset("pid"), sine)
+    assert plan.initial_angle_rad is not None
+    runner = runner_for(plan.run_config, subject.plant(), initial_angle_rad=plan.initial_angle_rad)
+    runner.start()
+    out = collect(runner)
+    assert out.end.data["status"] == "completed", out.end.reason
+    rows = [
+        tuple(int(v) if i in (0, 11) else float(v) for i, v in enumerate(row))
+        for row in zip(*out.samples.values(), strict=True)
+    ]
+    return stored_tracking(srv, subject_id, rows)
 
 
 def stored_tracking(srv: ServerThread, subject_id: int, rows: list[tuple[Any, ...]]) -> int:
@@ -87,9 +98,7 @@ def stored_tracking(srv: ServerThread, subject_id: int, rows: list[tuple[Any, ..
 
 def test_a_tracking_session_is_identified_and_accepted(client: httpx.Client, subject_id: int, tracked: int) -> None:
     samples = client.get(f"/api/sessions/{tracked}/samples", params={"t0": 0, "t1": 60}).json()
-    longest_gap_s = float(np.max(np.diff(samples["t_s"])))
-    if longest_gap_s > LONGEST_FILLED_GAP_S:
-        pytest.skip(f"the loop stalled for {1000 * longest_gap_s:.0f} ms (busy machine): unevenly sampled")
+    assert float(np.max(np.diff(samples["t_s"]))) == pytest.approx(0.001)
     r = client.post(f"/api/sessions/{tracked}/identifications")
     assert r.status_code == 202, r.text
     started = r.json()

@@ -140,7 +140,14 @@ def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(tmp_path: P
     import sys
     import time
 
-    text = SMALL.replace("cases = 6", "cases = 40").replace("chunk_size = 2", "chunk_size = 4")
+    # Ten chunks of some 0.1 s each. The sweep is paused (SIGSTOP) as soon as its first
+    # chunk is on disk, interrupted while paused, then let go: the interrupt lands while
+    # chunks remain, on any machine, instead of racing the sweep's end.
+    text = (
+        SMALL.replace("cases = 6", "cases = 40")
+        .replace("chunk_size = 2", "chunk_size = 4")
+        .replace("tracking_duration_s = 1.0", "tracking_duration_s = 4.0")
+    )
     cfg = tmp_path / "sweep.toml"
     cfg.write_text(text, encoding="utf-8")
     out = tmp_path / "out"
@@ -148,16 +155,21 @@ def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(tmp_path: P
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        deadline = time.monotonic() + 60.0
-        while not list((out / "cases").glob("*.parquet")) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        deadline = time.monotonic() + 120.0
+        while not list((out / "cases").glob("*.parquet")):
+            assert time.monotonic() < deadline and proc.poll() is None, "no chunk was written"
+            time.sleep(0.001)
+        proc.send_signal(signal.SIGSTOP)
+        paused_with = len(list((out / "cases").glob("*.parquet")))
         proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGCONT)
         _, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
     kept = len(list((out / "cases").glob("*.parquet")))
     assert proc.returncode == 130
     assert f"interrupted: {kept} of 10 chunks kept" in err and "--resume" in err
+    assert paused_with < 10, "every chunk was written within a millisecond"
     assert 1 <= kept < 10
     assert subprocess.run([*argv, "--resume"], env=env, capture_output=True, timeout=120).returncode == 0
     assert_same_rows(pq.read_table(out / "cases"), run_sweep(parse_config(text), tmp_path / "full").table)

@@ -25,7 +25,7 @@ from sessions import SessionStore
 from sessions.clinic.connection import connect
 from sessions.clinic.schema import migrate_pg
 from sessions.clinic.uploader import ClinicUploader
-from tests.support.clinic import record_sessions, wait_for
+from tests.support.clinic import record_sessions, uploads_held_after_the_first, wait_for
 from tests.support.postgres import USER, PgCluster
 from tests.support.servers import start_server, stop
 
@@ -110,40 +110,44 @@ def pending(up: ClinicUploader) -> int:
 def test_clinic_server_gone_mid_upload(
     how: str, uploader: ClinicUploader, pg_cluster: PgCluster, clinic_url: str, device_db: Path
 ) -> None:
-    uploader.start()
-    wait_for(lambda: clinic_sessions(clinic_url) >= 1, what="the first upload")
-    if how == "stop":
-        pg_cluster.stop("fast")
-    else:
-        kill_postgres(pg_cluster)
-    try:
-        if pending(uploader) == 0:
-            pytest.skip("every session was uploaded before the server could be stopped (machine too fast)")
-        wait_for(lambda: uploader.status.state == "offline", what="the offline state")
-        assert uploader.status.last_error and pending(uploader) > 0
-        time.sleep(1.5)  # rounds fail meanwhile
-        assert uploader.status.state == "offline"
-    finally:
-        pg_cluster.start()
+    with uploads_held_after_the_first(clinic_url):
+        uploader.start()
+        wait_for(lambda: clinic_sessions(clinic_url) >= 1, what="the first upload")
+        if how == "stop":
+            pg_cluster.stop("fast")
+        else:
+            kill_postgres(pg_cluster)
+        try:
+            _offline_while_down(uploader)
+        finally:
+            pg_cluster.start()
     wait_for(lambda: pending(uploader) == 0 and uploader.status.state == "idle", timeout_s=120, what="the resume")
     assert (uploader.status.last_success_at or 0) > (uploader.status.last_error_at or 0)
     uploader.stop()
     assert_clinic_matches(device_db, clinic_url)
 
 
+def _offline_while_down(uploader: ClinicUploader) -> None:
+    """The uploader says it is offline, with sessions still queued, while the server is down."""
+    wait_for(lambda: uploader.status.state == "offline", what="the offline state")
+    assert uploader.status.last_error and pending(uploader) > 0
+    time.sleep(1.5)  # rounds fail meanwhile
+    assert uploader.status.state == "offline"
+
+
 def test_device_server_killed_mid_upload(device_db: Path, clinic_url: str) -> None:
-    proc, url = start_server(device_db, "--clinic", clinic_url, new_session=True)
-    try:
-        wait_for(lambda: clinic_sessions(clinic_url) >= 1, what="the first upload")
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(30)
-        done = clinic_sessions(clinic_url)
-        if done >= N_SESSIONS:
-            pytest.skip("every session was uploaded before the kill (machine too fast)")
-    finally:
-        with contextlib.suppress(ProcessLookupError):
+    with uploads_held_after_the_first(clinic_url):
+        proc, url = start_server(device_db, "--clinic", clinic_url, new_session=True)
+        try:
+            wait_for(lambda: clinic_sessions(clinic_url) >= 1, what="the first upload")
             os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate()
+            proc.wait(30)
+            done = clinic_sessions(clinic_url)
+            assert done == 1, "the second upload was not held"
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
     proc, url = start_server(device_db, "--clinic", clinic_url)
     try:
         status = wait_for(
