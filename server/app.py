@@ -73,7 +73,7 @@ from server.routes import (
 from server.service import ControlService
 from server.settings import Settings
 from server.static import PrecompressedFile, page_files
-from server.supervision import RecorderWatch
+from server.supervision import EstopWatch, RecorderWatch
 from server.sweeps import SweepService, sweeps_root
 from server.telemetry import TelemetryHub
 from server.viewer import LegViewer
@@ -224,11 +224,14 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     hub.start()
     watch.start()
     listener = await start_estop_listener(app, estop_line)
+    estop_watch = EstopWatch(listener)
+    estop_watch.start()
     log.info("orthosis server ready (db %s, backend %s)", settings.db_path, settings.backend)
     try:
         yield
     finally:
         log.info("shutting down")
+        await estop_watch.stop()
         await asyncio.to_thread(listener.stop)
         await watch.stop()
         await hub.stop()

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 from urllib.parse import parse_qs, urlsplit
 
-from server.origin_policy import HostOriginPolicy
+from server.origin_policy import HostOriginPolicy, origin_malformed
 from server.ratelimit import FailedAuthLimiter
 from server.tokens import COOKIE_NAME, token_matches
 
@@ -46,6 +46,9 @@ MAX_PENDING = 64
 """Connections waiting for their request at once (the oldest is dropped beyond)."""
 
 PATH = "/api/estop"
+
+TURN_S = 0.1
+"""Longest wait of one turn of the listener's loop (its heartbeat's period at most)."""
 
 REASON = "e-stop (operator, e-stop port)"
 """The reason recorded for a stop from this listener (the app's route records "e-stop (operator)")."""
@@ -82,11 +85,19 @@ class ParsedRequest:
 
 
 def parse_head(head: bytes) -> ParsedRequest | None:
-    """The request line and headers of ``head`` (up to the blank line); None when malformed."""
+    """The request line and headers of ``head`` (up to the blank line); None when malformed.
+
+    Never raises: any head that cannot be read as HTTP/1.x (a target ``urlsplit``
+    refuses, such as ``//[x``, a control character, a header without a name) is None.
+    """
     try:
-        text = head.decode("latin-1")
-    except UnicodeDecodeError:  # pragma: no cover - latin-1 decodes every byte
+        return _parse_head(head)
+    except ValueError:
         return None
+
+
+def _parse_head(head: bytes) -> ParsedRequest | None:
+    text = head.decode("latin-1")
     lines = text.split("\r\n")
     parts = lines[0].split(" ")
     if len(parts) != 3 or not parts[2].startswith("HTTP/1."):
@@ -99,6 +110,8 @@ def parse_head(head: bytes) -> ParsedRequest | None:
         if not sep or not name or name != name.strip():
             return None
         headers[name.lower()] = value.strip()
+    if any(ord(c) < 0x21 or ord(c) > 0x7E for c in parts[0] + parts[1]):
+        return None
     target = urlsplit(parts[1])
     return ParsedRequest(parts[0].upper(), target.path, parse_qs(target.query), headers)
 
@@ -136,6 +149,11 @@ class EstopListener:
         limiter: Back-off on wrong tokens (shared with the app), or None.
         request_timeout_s: Longest time a connection may take to send its request head.
         clock: Wall clock stamped into ``accepted_wall_time``.
+        heartbeat: Called at every turn of the listener's loop (at least every
+            :data:`TURN_S`): how a supervisor knows it is not hung.
+
+    No input ends the loop: a request that cannot be parsed or checked gets a 400 and
+    its connection is closed; a failure in one turn is logged and the next turn runs.
     """
 
     def __init__(
@@ -149,6 +167,7 @@ class EstopListener:
         limiter: FailedAuthLimiter | None = None,
         request_timeout_s: float = 2.0,
         clock: Callable[[], float] = time.time,
+        heartbeat: Callable[[], None] | None = None,
     ) -> None:
         self.target = target
         self.host = host
@@ -159,7 +178,10 @@ class EstopListener:
         self.limiter = limiter
         self.request_timeout_s = request_timeout_s
         self._clock = clock
+        self._heartbeat = heartbeat
         self.accepted = 0
+        self.failures = 0
+        """Turns or requests that raised (each logged; the loop went on)."""
         self.refused = 0
         self._sock: socket.socket | None = None
         self._wake_r, self._wake_w = socket.socketpair()
@@ -213,18 +235,26 @@ class EstopListener:
         pending: dict[int, _Pending] = {}
         try:
             while not self._stopping.is_set():
-                for key, _ in selector.select(timeout=0.25):
-                    if key.fileobj is self._sock:
-                        self._accept(selector, pending)
-                    elif key.fileobj is not self._wake_r:
-                        self._readable(selector, pending, key.data)
-                self._expire(selector, pending)
-        except Exception:  # the listener must never die silently
-            log.exception("e-stop listener failed")
+                try:
+                    self._turn(selector, pending)
+                except Exception:  # one bad turn must not end the listener
+                    self.failures += 1
+                    log.exception("e-stop listener: a turn failed; going on")
+                    time.sleep(0.01)  # a failure that repeats must not spin the CPU
         finally:
             for item in list(pending.values()):
                 self._close(selector, pending, item)
             selector.close()
+
+    def _turn(self, selector: selectors.BaseSelector, pending: dict[int, _Pending]) -> None:
+        if self._heartbeat is not None:
+            self._heartbeat()
+        for key, _ in selector.select(timeout=TURN_S):
+            if key.fileobj is self._sock:
+                self._accept(selector, pending)
+            elif key.fileobj is not self._wake_r:
+                self._readable(selector, pending, key.data)
+        self._expire(selector, pending)
 
     def _accept(self, selector: selectors.BaseSelector, pending: dict[int, _Pending]) -> None:
         assert self._sock is not None
@@ -262,12 +292,7 @@ class EstopListener:
             if len(item.buffer) > MAX_HEAD_BYTES:
                 self._reply(selector, pending, item, 431, {"detail": "request head too large"})
             return
-        request = parse_head(bytes(item.buffer[:end]))
-        if request is None:
-            self._reply(selector, pending, item, 400, {"detail": "malformed request"})
-            return
-        status, body, headers = self.handle(request, item.address)
-        self._reply(selector, pending, item, status, body, headers)
+        self._reply(selector, pending, item, *self.answer(bytes(item.buffer[:end]), item.address))
 
     def _expire(self, selector: selectors.BaseSelector, pending: dict[int, _Pending]) -> None:
         now = time.monotonic()
@@ -296,12 +321,28 @@ class EstopListener:
 
     # ----- one request ---------------------------------------------------------------
 
+    def answer(self, head: bytes, client: str) -> tuple[int, dict[str, Any] | None, dict[str, str]]:
+        """The answer to one request head (without its blank line); never raises.
+
+        A head that cannot be parsed, or whose checks fail on it, is a 400.
+        """
+        try:
+            request = parse_head(head)
+            if request is not None:
+                return self.handle(request, client)
+        except Exception:  # a check that could not read the request: refuse it, go on
+            self.failures += 1
+            log.exception("e-stop listener: a request could not be checked")
+        return self._refuse(400, "malformed request")
+
     def handle(self, request: ParsedRequest, client: str) -> tuple[int, dict[str, Any] | None, dict[str, str]]:
         """The answer to one request: status, JSON body (or None) and extra headers."""
         host = request.headers.get("host")
         origin = request.headers.get("origin")
         if not self.policy.host_allowed(host):
             return self._refuse(400, "the Host header does not name this server")
+        if origin_malformed(origin):
+            return self._refuse(400, "the Origin header is malformed")
         cors = self._cors(origin, host)
         if request.path != PATH:
             return self._refuse(404, f"only POST {PATH} is served on this port", cors)

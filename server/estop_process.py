@@ -15,25 +15,68 @@ last session started and the state ``"requested"`` (it does not know whether tha
 session still runs; ``GET /api/status`` does). It ends when the server stops it, or
 when the server process dies (its end of the pipe closes).
 
+**Supervision.** The listener's loop stamps a heartbeat in shared memory at every turn
+(at least every 0.1 s). :meth:`EstopProcess.check` (called by the server's
+:class:`~server.supervision.EstopWatch` ten times a second) restarts the process on
+the same port when it has died or its heartbeat is older than :data:`HUNG_AFTER_S`, and
+counts it: ``GET /api/health`` says how the listener is and how often it was restarted,
+and the page shows it.
+
 Concurrency: :meth:`EstopProcess.start` and :meth:`EstopProcess.stop` from one thread.
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import multiprocessing
 import multiprocessing.connection
 import os
 import signal
+import time
+from dataclasses import dataclass
 from multiprocessing.process import BaseProcess
+from multiprocessing.sharedctypes import Synchronized
 
 from control_core.runtime.commands import EstopLine
 from server.estop_listener import EstopListener
 from server.origin_policy import HostOriginPolicy
 from server.ratelimit import FailedAuthLimiter
 
+log = logging.getLogger("orthosis.server")
+
 NICE = -10
 """Scheduling niceness of the listener's process (when the OS allows it)."""
+
+HUNG_AFTER_S = 0.6
+"""A listener whose heartbeat is older than this is taken for hung, killed and restarted."""
+
+
+@dataclass
+class ListenerHealth:
+    """How the e-stop listener is, as ``GET /api/health`` tells it.
+
+    Attributes:
+        state: ``up`` (answering), ``restarting`` (found dead or hung, a new one being
+            started) or ``down`` (it could not be restarted: only the app's own
+            ``POST /api/estop`` stops then).
+        restarts: Times it was found dead or hung and restarted.
+        last_problem: What was found the last time (None: never).
+        last_problem_at: When (wall time, seconds).
+    """
+
+    state: str = "up"
+    restarts: int = 0
+    last_problem: str | None = None
+    last_problem_at: float | None = None
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "state": self.state,
+            "restarts": self.restarts,
+            "last_problem": self.last_problem,
+            "last_problem_at": self.last_problem_at,
+        }
 
 
 class _LineTarget:
@@ -56,6 +99,7 @@ def estop_process_main(
     port: int,
     policy: HostOriginPolicy,
     token: str | None,
+    heartbeat: Synchronized[float],
     conn: multiprocessing.connection.Connection,
 ) -> None:
     """Entry point of the listener's process (see the module docstring)."""
@@ -63,8 +107,18 @@ def estop_process_main(
         signal.signal(signum, signal.SIG_IGN)
     with contextlib.suppress(OSError):
         os.nice(NICE)
+
+    def beat() -> None:
+        heartbeat.value = time.monotonic()
+
     listener = EstopListener(
-        _LineTarget(line), host=host, port=port, policy=policy, token=token, limiter=FailedAuthLimiter()
+        _LineTarget(line),
+        host=host,
+        port=port,
+        policy=policy,
+        token=token,
+        limiter=FailedAuthLimiter(),
+        heartbeat=beat,
     )
     try:
         bound = listener.start()
@@ -90,10 +144,14 @@ class EstopProcess:
 
     def __init__(self, line: EstopLine, *, host: str, port: int, policy: HostOriginPolicy, token: str | None) -> None:
         self.line = line
-        self._args = (line, host, port, policy, token)
+        self._host, self._policy, self._token = host, policy, token
+        self._requested_port = port
         self.port: int | None = None
         self._process: BaseProcess | None = None
         self._conn: multiprocessing.connection.Connection | None = None
+        self._ctx = multiprocessing.get_context("spawn")
+        self._heartbeat: Synchronized[float] = self._ctx.Value("d", 0.0)
+        self.health = ListenerHealth()
 
     def start(self, timeout_s: float = 30.0) -> int:
         """Spawn the process and wait until it listens; returns its port.
@@ -101,9 +159,12 @@ class EstopProcess:
         Raises:
             OSError: The port cannot be bound, or the process did not start in time.
         """
-        ctx = multiprocessing.get_context("spawn")
+        ctx = self._ctx
         ours, theirs = ctx.Pipe()
-        process = ctx.Process(target=estop_process_main, name="orthosis-estop", args=(*self._args, theirs), daemon=True)
+        port = self.port if self.port is not None else self._requested_port  # a restart keeps the port
+        args = (self.line, self._host, port, self._policy, self._token, self._heartbeat, theirs)
+        self._heartbeat.value = time.monotonic()
+        process = ctx.Process(target=estop_process_main, name="orthosis-estop", args=args, daemon=True)
         process.start()
         theirs.close()
         self._process, self._conn = process, ours
@@ -121,6 +182,54 @@ class EstopProcess:
     def alive(self) -> bool:
         """True while the process runs."""
         return self._process is not None and self._process.is_alive()
+
+    def heartbeat_age_s(self) -> float:
+        """Seconds since the listener's loop last turned."""
+        return time.monotonic() - float(self._heartbeat.value)
+
+    def problem(self) -> str | None:
+        """What is wrong with the listener (dead, hung), or None."""
+        if self._process is None:
+            return None  # not started, or stopped on purpose
+        if not self._process.is_alive():
+            return f"the e-stop listener's process ended (exit code {self._process.exitcode})"
+        age_s = self.heartbeat_age_s()
+        if age_s > HUNG_AFTER_S:
+            return f"the e-stop listener did not turn for {age_s:.1f} s (hung)"
+        return None
+
+    def check(self) -> bool:
+        """Restart the listener when it is dead or hung; True when it is up (blocking: run in a thread)."""
+        problem = self.problem()
+        if problem is None:
+            if self._process is not None:
+                self.health.state = "up"
+            return True
+        log.error("%s: restarting it on port %s", problem, self.port)
+        self.health.state = "restarting"
+        self.health.restarts += 1
+        self.health.last_problem = problem
+        self.health.last_problem_at = time.time()
+        self._kill()
+        try:
+            self.start()
+        except OSError as exc:
+            log.error("the e-stop listener could not be restarted: %s", exc)
+            self.health.state = "down"
+            self.health.last_problem = f"{problem}; the restart failed: {exc}"
+            return False
+        self.health.state = "up"
+        return True
+
+    def _kill(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        if self._process is not None:
+            if self._process.is_alive():
+                self._process.kill()
+            self._process.join(2.0)
+            self._process = None
 
     def stop(self) -> None:
         """Stop the process (safe to call twice)."""

@@ -20,7 +20,8 @@ _WILDCARDS = frozenset({"0.0.0.0", "::", ""})
 def split_host(value: str) -> tuple[str, int | None] | None:
     """``(name, port)`` of a ``Host`` header (``name`` lower-case, IPv6 without brackets); None if malformed."""
     value = value.strip().lower()
-    if not value or any(c in value for c in "/@?#\\ "):
+    # ASCII only: "²".isdigit() is True, and int("²") raises.
+    if not value or not value.isascii() or any(c in value for c in "/@?#\\ "):
         return None
     if value.startswith("["):
         end = value.find("]")
@@ -35,6 +36,23 @@ def split_host(value: str) -> tuple[str, int | None] | None:
     if port_text and not (port_text.isdigit() and 0 < int(port_text) < 65536):
         return None
     return name.rstrip("."), int(port_text) if port_text else None
+
+
+def origin_malformed(origin: str | None) -> bool:
+    """True when an ``Origin`` header is present but not ``scheme://host[:port]`` (or ``null``)."""
+    if origin is None:
+        return False
+    value = origin.strip().rstrip("/").lower()
+    if value == "null":
+        return False
+    if not value.isascii() or any(ord(c) < 0x21 for c in value):
+        return True
+    try:
+        parts = urlsplit(value)
+        _ = parts.port
+    except ValueError:
+        return True
+    return not (parts.scheme and parts.hostname) or bool(parts.path or parts.query or parts.fragment)
 
 
 def _is_ip(name: str) -> bool:
@@ -92,8 +110,10 @@ class HostOriginPolicy:
         origin = origin.strip().rstrip("/").lower()
         if origin in self.cors_origins:
             return True
-        parts = urlsplit(origin)
-        try:
+        if not origin.isascii():
+            return False
+        try:  # urlsplit raises on "http://[x" (an unclosed IPv6 bracket), .port on a bad port
+            parts = urlsplit(origin)
             origin_port = parts.port or (443 if parts.scheme == "https" else 80)
         except ValueError:
             return False

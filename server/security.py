@@ -21,7 +21,7 @@ from starlette.datastructures import Headers
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from server.origin_policy import UNSAFE_METHODS, HostOriginPolicy, split_host
+from server.origin_policy import UNSAFE_METHODS, HostOriginPolicy, origin_malformed, split_host
 
 __all__ = ["UNSAFE_METHODS", "HostOriginMiddleware", "HostOriginPolicy", "split_host"]
 
@@ -43,6 +43,8 @@ class HostOriginMiddleware:
         problem: tuple[int, str] | None = None
         if not self.policy.host_allowed(host):
             problem = (400, "the Host header does not name this server")
+        elif origin_malformed(headers.get("origin")):
+            problem = (400, "the Origin header is malformed")
         elif (kind == "websocket" or scope["method"] in UNSAFE_METHODS) and not self.policy.origin_allowed(
             headers.get("origin"), host
         ):

@@ -34,6 +34,8 @@ async def health(request: Request, settings: SettingsDep) -> dict[str, object]:
     whether this server only shows the history.
 
     ``estop_port``: the port of the e-stop listener (``POST /api/estop`` there too);
+    ``estop_listener``: how it is (``up``, ``restarting``, ``down``), how often it was
+    found dead or hung and restarted, and why the last time;
     ``view_port``: the port the page embeds the 3D view from (null without the view).
     """
     listener = getattr(request.app.state, "estop_listener", None)
@@ -44,6 +46,7 @@ async def health(request: Request, settings: SettingsDep) -> dict[str, object]:
         "token_required": bool(settings.token),
         "read_only": settings.read_only,
         "estop_port": None if listener is None else listener.port,
+        "estop_listener": None if listener is None else listener.health.as_dict(),
         "view_port": None if view is None else view.port,
     }
 

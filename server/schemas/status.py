@@ -9,12 +9,22 @@ from pydantic import BaseModel, Field
 ServiceState = Literal["idle", "running", "stopping", "faulted", "estopped"]
 
 
+class EstopListenerOut(BaseModel):
+    """How the e-stop listener is (see ``server.estop_process.ListenerHealth``)."""
+
+    state: Literal["up", "restarting", "down"]
+    restarts: int = Field(description="Times it was found dead or hung and restarted")
+    last_problem: str | None = None
+    last_problem_at: float | None = Field(None, description="When, in wall time (s)")
+
+
 class HealthOut(BaseModel):
     """``GET /api/health``."""
 
     ok: bool
     version: str
     estop_port: int | None = Field(None, description="Port of the e-stop listener (POST /api/estop there too)")
+    estop_listener: EstopListenerOut | None = None
     token_required: bool = False
     read_only: bool = False
     view_port: int | None = Field(None, description="Port the page embeds the 3D view from (its own origin)")
