@@ -162,7 +162,7 @@ export function urgentPost(path) {
   });
 }
 
-// ---- E-STOP: the listener on its own port and thread, else the app's route ----
+// ---- E-STOP: the listener on its own port and process, and the app's route ----
 let estopListenerUrl = null; // from /api/health's estop_port
 
 /** Learn where the e-stop listener is (call once at start; the page works without it). */
@@ -178,23 +178,44 @@ export async function learnEstopUrl() {
   }
 }
 
+export const ESTOP_LISTENER_TIMEOUT_MS = 300;
+
 /**
- * E-STOP: POST to the e-stop listener, which answers even while the app is busy
- * parsing other requests; the app's own /api/estop when the listener cannot be reached
- * or refuses. Returns the response of whichever answered.
+ * E-STOP on both paths at once: the e-stop listener (a port and a process of its own,
+ * which answer while the app is busy; given up after ESTOP_LISTENER_TIMEOUT_MS, so a
+ * dead or hung listener never holds the stop) and the app's own /api/estop. Resolves
+ * with the first answer that accepts the stop (2xx), else with the last answer;
+ * rejects when neither path answered.
  */
 export function urgentEstop() {
-  if (!estopListenerUrl) return urgentPost("/api/estop");
-  return fetch(estopListenerUrl, {
-    method: "POST",
-    headers: authHeaders(),
-    credentials: "include",
-    mode: "cors",
-    keepalive: true,
-    cache: "no-store",
-  })
-    .then((res) => (res.ok ? res : urgentPost("/api/estop")))
-    .catch(() => urgentPost("/api/estop"));
+  const paths = [urgentPost("/api/estop")];
+  if (estopListenerUrl) {
+    const abort = new AbortController();
+    const timer = setTimeout(() => abort.abort(), ESTOP_LISTENER_TIMEOUT_MS);
+    paths.push(
+      fetch(estopListenerUrl, {
+        method: "POST",
+        headers: authHeaders(),
+        credentials: "include",
+        mode: "cors",
+        cache: "no-store",
+        signal: abort.signal,
+      }).finally(() => clearTimeout(timer)),
+    );
+  }
+  return new Promise((resolve, reject) => {
+    let left = paths.length;
+    let last = null;
+    for (const path of paths) {
+      path
+        .then((res) => (res.ok ? resolve(res) : (last = res)))
+        .catch(() => {})
+        .finally(() => {
+          left -= 1;
+          if (left === 0) (last ? resolve(last) : reject(new Error("E-STOP reached neither path")));
+        });
+    }
+  });
 }
 
 /** Build a query string from an object, skipping empty values. */

@@ -72,6 +72,9 @@ const ROUTES = {
 
 // ------------------------------------------------------------------ E-STOP
 let estopAttempts = 0;
+let estopConfirmed = true;
+let estopAlarmTimer = null;
+const ESTOP_CONFIRM_MS = 1000; // no confirmation within this: the full-screen alarm
 
 function estop(source, event = null) {
   const btn = $("#btn-estop");
@@ -80,7 +83,33 @@ function estop(source, event = null) {
   const session = status.state?.session_id ?? null;
   notify(`E-STOP sent (${source}).`, { kind: "fault", sticky: true, session });
   estopAttempts = 0;
-  sendEstop(source, event ? event.timeStamp : performance.now(), session);
+  estopConfirmed = false;
+  const pressedAt = event ? event.timeStamp : performance.now();
+  clearTimeout(estopAlarmTimer);
+  estopAlarmTimer = setTimeout(() => {
+    if (!estopConfirmed) showEstopAlarm();
+  }, ESTOP_CONFIRM_MS);
+  sendEstop(source, pressedAt, session);
+}
+
+/** Full screen: the stop was not confirmed; the therapist must use the hardware stop. */
+function showEstopAlarm() {
+  const alarm = $("#estop-alarm");
+  $("#estop-alarm-text").textContent =
+    "The server has not confirmed the E-STOP. Use the hardware stop on the orthosis now.";
+  alarm.dataset.state = "unconfirmed";
+  alarm.hidden = false;
+  $("#estop-alarm-dismiss").focus();
+}
+
+function estopWasConfirmed(ms) {
+  estopConfirmed = true;
+  clearTimeout(estopAlarmTimer);
+  const alarm = $("#estop-alarm");
+  if (!alarm.hidden) {
+    $("#estop-alarm-text").textContent = `The server confirmed the E-STOP ${Math.round(ms)} ms after it was pressed.`;
+    alarm.dataset.state = "confirmed";
+  }
 }
 
 // Fire-and-forget, outside the request queue; retried if the request did not get through.
@@ -91,6 +120,7 @@ function sendEstop(source, pressedAt, session) {
       // Measured by benchmarks/page_responsiveness.py: press -> the server's answer.
       performance.measure("estop", { start: pressedAt, end: performance.now() });
       if (res.ok) {
+        estopWasConfirmed(performance.now() - pressedAt);
         estopUnreachable = false;
         notify(`E-STOP sent (${source}) — accepted by the server.`, { kind: "fault", session });
       } else if (res.status >= 500 && estopAttempts < 10) setTimeout(() => sendEstop(source, pressedAt, session), 100);
@@ -107,6 +137,31 @@ function sendEstop(source, pressedAt, session) {
     });
 }
 
+// The e-stop listener's health: a restart (found dead or hung) is told, once each.
+let listenerRestartsSeen = null;
+
+async function checkEstopListener() {
+  let health;
+  try {
+    health = await get("/api/health");
+  } catch {
+    return; // the connection banner tells of a lost server
+  }
+  const listener = health.estop_listener;
+  if (!listener) return;
+  const box = $("#estop-port-banner");
+  if (listener.state !== "up") {
+    box.textContent = `The e-stop port is ${listener.state} (${listener.last_problem}). E-STOP still goes through the main port.`;
+    box.hidden = false;
+  } else if (listenerRestartsSeen !== null && listener.restarts > listenerRestartsSeen) {
+    box.textContent = `The e-stop port was restarted at ${new Date().toLocaleTimeString()} (${listener.last_problem}); it answers again.`;
+    box.hidden = false;
+  } else if (box.hidden === false && listener.restarts === listenerRestartsSeen) {
+    box.hidden = true;
+  }
+  listenerRestartsSeen = listener.restarts;
+}
+
 function estopKeyHandler(ev) {
   if (ev.key === ESTOP_KEY && !ev.repeat) {
     ev.preventDefault();
@@ -116,6 +171,7 @@ function estopKeyHandler(ev) {
 
 function bindEstop() {
   $("#btn-estop").addEventListener("click", (ev) => estop("button", ev));
+  $("#estop-alarm-dismiss").addEventListener("click", () => ($("#estop-alarm").hidden = true));
   // Capture phase on window: no other handler can swallow the key first.
   window.addEventListener("keydown", estopKeyHandler, { capture: true });
   // A 3D view served from this page's own origin (a server without a view port): listen inside it.
@@ -327,6 +383,8 @@ async function init() {
   setTokenPrompt(tokenPrompt);
   bindEstop();
   learnEstopUrl();
+  checkEstopListener();
+  setInterval(checkEstopListener, 5000);
   $("#btn-start").addEventListener("click", start);
   $("#btn-stop").addEventListener("click", stop);
   $("#btn-patient-view").addEventListener("click", togglePatientView);

@@ -69,6 +69,12 @@ class App:
     http: httpx.Client
     log_path: Path
     token: str | None = None
+    pid: int | None = None
+    """The server's process id (its process group's too)."""
+
+    def server_pid(self) -> int:
+        assert self.pid is not None
+        return self.pid
 
     def create_subject(self, code: str, mass: float = 64.0, height: float = 1.76) -> dict:
         r = self.http.post("/api/subjects", json={"code": code, "body_mass_kg": mass, "height_m": height})
@@ -160,7 +166,8 @@ class ServerProcess:
                 raise RuntimeError(f"orthosis serve did not answer /api/health:\n{self.log_path.read_text()}")
             time.sleep(0.1)
         token = self.extra[self.extra.index("--token") + 1] if "--token" in self.extra else None
-        return App(base_url=str(self.http.base_url).rstrip("/"), http=self.http, log_path=self.log_path, token=token)
+        base_url = str(self.http.base_url).rstrip("/")
+        return App(base_url=base_url, http=self.http, log_path=self.log_path, token=token, pid=proc.pid)
 
     def kill(self) -> None:
         """End the server at once (SIGKILL to its process group: no clean shutdown)."""

@@ -1,0 +1,101 @@
+"""E-STOP never waits on one path: a hung e-stop listener, and a server that answers on neither path.
+
+The page sends E-STOP to the e-stop listener (given up after 300 ms) and to the app's
+own ``/api/estop`` at once; when neither confirms within a second it covers the page
+with an alarm telling the therapist to use the hardware stop.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from playwright.sync_api import Browser, Page, expect
+
+from tests.browser.conftest import App, ConsoleLog, open_page, run_app
+from tests.browser.helpers import code, open_run, wait_running, without_3d_view
+from tests.support.processes import pid_listening_on
+from tests.support.runtime import STALL_TOLERANT_SAFETY
+
+pytestmark = pytest.mark.browser
+
+
+@pytest.fixture
+def own_app(tmp_path: Path) -> Iterator[App]:
+    """An app of this test's own (its processes are stopped and continued here)."""
+    with run_app(tmp_path, "--no-viewer") as running:
+        yield running
+
+
+def estop_port(app: App) -> int:
+    port = app.http.get("/api/health").json()["estop_port"]
+    assert isinstance(port, int)
+    return port
+
+
+def start_hold(app: App, page: Page) -> int:
+    subject = app.create_subject(code())
+    open_run(page, subject)
+    body = {
+        "subject_id": subject["id"],
+        "trajectory": {"kind": "hold", "duration_s": 30},
+        "safety": STALL_TOLERANT_SAFETY,
+    }
+    r = app.http.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    wait_running(page)
+    return int(r.json()["id"])
+
+
+def test_estop_is_confirmed_through_the_main_port_while_the_listener_hangs(
+    browser: Browser, own_app: App, console: ConsoleLog
+) -> None:
+    console.allow("e-stop|estop|ERR_|Failed to fetch|abort")
+    with open_page(browser, own_app.base_url, console) as page:
+        without_3d_view(page)
+        sid = start_hold(own_app, page)
+        listener = pid_listening_on(estop_port(own_app))
+        os.kill(listener, signal.SIGSTOP)  # the port accepts connections and never answers
+        try:
+            pressed = time.monotonic()
+            page.get_by_test_id("estop").click()
+            expect(page.get_by_test_id("notice")).to_contain_text("accepted by the server", timeout=2_000)
+            confirmed_s = time.monotonic() - pressed
+            expect(page.get_by_test_id("estop-alarm")).to_be_hidden()
+        finally:
+            os.kill(listener, signal.SIGCONT)
+        assert confirmed_s < 1.0, confirmed_s
+        deadline = time.monotonic() + 10
+        while own_app.session(sid)["status"] == "running":
+            assert time.monotonic() < deadline, "the session was not stopped"
+            time.sleep(0.05)
+        assert own_app.session(sid)["status"] == "estopped"
+
+
+def test_an_estop_that_neither_path_confirms_raises_the_full_screen_alarm(
+    browser: Browser, own_app: App, console: ConsoleLog
+) -> None:
+    console.allow(".")  # every request fails while the server is stopped
+    with open_page(browser, own_app.base_url, console) as page:
+        without_3d_view(page)
+        open_run(page)
+        server = own_app.server_pid()
+        os.killpg(server, signal.SIGSTOP)  # the server and its listener: neither answers
+        try:
+            page.get_by_test_id("estop").click()
+            alarm = page.get_by_test_id("estop-alarm")
+            expect(alarm).to_be_visible(timeout=1_800)
+            expect(page.get_by_test_id("estop-alarm-text")).to_contain_text("hardware stop")
+            # The E-STOP button stays usable above the alarm.
+            assert page.get_by_test_id("estop").is_enabled()
+            page.get_by_test_id("estop").click(timeout=2_000)
+        finally:
+            os.killpg(server, signal.SIGCONT)
+        # Once the server answers, the alarm says so; it is dismissed by hand.
+        expect(page.get_by_test_id("estop-alarm-text")).to_contain_text("confirmed", timeout=15_000)
+        page.get_by_test_id("estop-alarm-dismiss").click()
+        expect(page.get_by_test_id("estop-alarm")).to_be_hidden()
