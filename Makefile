@@ -12,6 +12,7 @@ DEMO_STAMP := $(VENV)/.demo-stamp
 DEV_STAMP := $(VENV)/.dev-stamp
 # Parallel test processes (pytest-xdist); the browser tests run in one process of their own.
 TEST_WORKERS ?= 3
+BROWSER_WORKERS ?= 2
 
 export UV_PROJECT_ENVIRONMENT := $(VENV)
 export UV_PYTHON_DOWNLOADS := never
@@ -49,7 +50,7 @@ check: $(DEV_STAMP)
 test: check
 	bash .ci/install-system-packages.sh
 	$(VENV)/bin/pytest -m "not browser" --ignore=tests/browser -n $(TEST_WORKERS) --dist loadfile
-	$(VENV)/bin/pytest -m browser tests/browser
+	$(VENV)/bin/pytest -m browser tests/browser -n $(BROWSER_WORKERS) --dist loadfile
 
 # Re-resolve every dependency to its newest allowed version, install it and rewrite the
 # list of third-party software; commit uv.lock and docs/third-party.md together.
