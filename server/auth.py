@@ -53,7 +53,11 @@ def connection_allowed(conn: HTTPConnection) -> bool:
 
 
 def client_address(conn: HTTPConnection) -> str:
-    """The client's address (the key of its failed-attempt bucket)."""
+    """The client's address (the key of its failed-attempt bucket).
+
+    The peer's address: uvicorn runs without proxy headers (``server.connections``), so
+    an ``X-Forwarded-For`` a client sends cannot give it a bucket of its own.
+    """
     return conn.client.host if conn.client is not None else "unknown"
 
 
@@ -75,6 +79,10 @@ async def require_token(conn: HTTPConnection) -> None:
     if not settings.token:
         return
     presented = presented_token(conn)
+    # The right token is compared first and never refused, whatever others guessed
+    # from the same address (on loopback every local client shares 127.0.0.1).
+    if token_matches(settings.token, presented):
+        return
     limiter = auth_limiter(conn)
     if presented is not None and limiter is not None:
         wait_s = limiter.retry_after_s(client_address(conn))
@@ -82,9 +90,6 @@ async def require_token(conn: HTTPConnection) -> None:
             if conn.scope["type"] == "websocket":
                 raise WebSocketException(code=status.WS_1008_POLICY_VIOLATION, reason="too many wrong tokens")
             raise too_many(wait_s)
-    if token_matches(settings.token, presented):
-        return
-    if presented is not None and limiter is not None:
         limiter.failed(client_address(conn))
     if conn.scope["type"] == "websocket":
         raise WebSocketException(code=status.WS_1008_POLICY_VIOLATION, reason="token required")

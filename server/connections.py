@@ -112,6 +112,9 @@ def uvicorn_options(*, header_timeout_s: float = HEADER_TIMEOUT_S) -> dict[str, 
         "limit_concurrency": MAX_CONNECTIONS,
         "h11_max_incomplete_event_size": MAX_HEADER_BYTES,
         "ws_max_size": WS_MAX_MESSAGE_BYTES,
+        # X-Forwarded-For is not trusted (uvicorn trusts it from 127.0.0.1 by default): a
+        # local client could otherwise pick the address its wrong tokens are counted on.
+        "proxy_headers": False,
     }
     protocol = guarded_http_protocol(header_timeout_s)
     if protocol is not None:

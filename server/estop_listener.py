@@ -367,8 +367,8 @@ class EstopListener:
     ) -> tuple[int, dict[str, Any], dict[str, str]]:
         """401, or 429 while the client must wait after too many wrong tokens.
 
-        The right token is compared first and always stops: an e-stop is never refused
-        to a client that has it, whatever others guessed from the same address.
+        Called only for a wrong or missing token: the right token is compared first and
+        always stops, whatever others guessed from the same address.
         """
         if presented and self.limiter is not None:
             wait_s = self.limiter.retry_after_s(client)

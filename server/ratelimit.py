@@ -2,15 +2,14 @@
 
 Every wrong token (a failed ``POST /api/login``, or a request that presents a token
 that does not match) takes one token from its client's bucket; the bucket refills at
-``refill_per_s``. While a client's bucket is empty, its logins and its requests that
-present a token answer **429** with ``Retry-After`` (seconds) before the token is
-compared, right or wrong (so a guesser learns nothing while it waits). Requests that
+``refill_per_s``. The right token is compared first and is never refused. While a
+client's bucket is empty, its wrong tokens answer **429** with ``Retry-After``
+(seconds) instead of 401, so a guesser learns nothing while it waits. Requests that
 present no token are not counted (a page asks for the token after its first 401).
 
-On loopback every local client shares the address 127.0.0.1, hence one bucket: a local
-attacker guessing the token also delays the therapist's next login by the same
-``Retry-After`` (never the e-stop, which needs no login when no token is set and is
-never rate limited for a right token).
+The client is the peer address (proxy headers are not trusted). On loopback every
+local client shares 127.0.0.1, hence one bucket: a local guesser slows only other wrong
+tokens, never a request, a login or an e-stop with the right one.
 
 Concurrency: thread-safe (the e-stop listener's thread uses it too).
 """

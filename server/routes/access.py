@@ -55,16 +55,17 @@ async def health(request: Request, settings: SettingsDep) -> dict[str, object]:
 async def login(body: LoginBody, request: Request, response: Response, settings: SettingsDep) -> LoginOut:
     """Check the token and set it as an HttpOnly cookie (for the page, its WebSockets, /viser/).
 
-    429 with ``Retry-After`` after too many wrong tokens from the client's address.
+    429 with ``Retry-After`` after too many wrong tokens from the client's address (the
+    right token is never refused).
     """
     if not settings.token:
         return LoginOut(ok=True, token_required=False)
-    limiter = auth_limiter(request)
-    wait_s = limiter.retry_after_s(client_address(request)) if limiter is not None else 0
-    if wait_s:
-        raise too_many(wait_s)
-    if not token_matches(settings.token, body.token):
+    if not token_matches(settings.token, body.token):  # the right token is never refused
+        limiter = auth_limiter(request)
         if limiter is not None:
+            wait_s = limiter.retry_after_s(client_address(request))
+            if wait_s:
+                raise too_many(wait_s)
             limiter.failed(client_address(request))
         raise HTTPException(status_code=status.HTTP_401_UNAUTHORIZED, detail="wrong token")
     response.set_cookie(COOKIE_NAME, body.token, httponly=True, samesite="strict", path="/")

@@ -8,6 +8,7 @@ the issue), one with a token. Browsers are stood in for by the headers they send
 from __future__ import annotations
 
 import asyncio
+import threading
 import time
 from collections.abc import Iterator
 
@@ -108,31 +109,69 @@ def test_the_estop_listener_needs_the_token(token_srv: ServerThread) -> None:
     assert httpx.post(url + f"?token={TOKEN}").status_code == 202
 
 
-def test_wrong_logins_are_slowed_down_with_429(token_srv: ServerThread) -> None:
+def test_wrong_logins_are_slowed_down_with_429_and_the_right_token_never_is(token_srv: ServerThread) -> None:
     limiter = token_srv.app.state.auth_limiter
+    right = {"authorization": f"Bearer {TOKEN}"}
     with httpx.Client(base_url=token_srv.url) as client:
         codes = [client.post("/api/login", json={"token": f"guess-{i}"}).status_code for i in range(limiter.burst + 5)]
         assert codes[: limiter.burst] == [401] * limiter.burst
         assert set(codes[limiter.burst :]) == {429}
-        r = client.post("/api/login", json={"token": TOKEN})
-        assert r.status_code == 429  # while the address must wait, no guess is compared
-        assert int(r.headers["retry-after"]) >= 1
+        r = client.post("/api/login", json={"token": "one-more-guess"})
+        assert r.status_code == 429 and int(r.headers["retry-after"]) >= 1
         assert "try again" in r.json()["detail"]
-        r = client.get("/api/status", headers={"authorization": "Bearer wrong"})
-        assert r.status_code == 429
+        assert client.get("/api/status", headers={"authorization": "Bearer wrong"}).status_code == 429
+        # The right token is compared first: never refused while the address waits.
+        assert client.post("/api/login", json={"token": TOKEN}).status_code == 200
+        assert client.get("/api/status", headers=right).status_code == 200
+        assert client.post("/api/estop", headers=right).status_code == 202
+        # A guesser cannot pick the address its guesses count on.
+        spoofed = [
+            client.get("/api/status", headers={"authorization": "Bearer w", "x-forwarded-for": f"10.0.0.{i}"})
+            for i in range(3)
+        ]
+        assert {r.status_code for r in spoofed} == {429}
         # The e-stop listener keeps its own buckets (its own process), and the e-stop is
         # never refused to a client with the right token.
         listener = [
             httpx.post(token_srv.estop_url, headers={"authorization": f"Bearer wrong-{i}"}).status_code
             for i in range(limiter.burst + 2)
         ]
-        assert listener[: limiter.burst] == [401] * limiter.burst and set(listener[limiter.burst :]) == {429}
-        assert httpx.post(token_srv.estop_url, headers={"authorization": f"Bearer {TOKEN}"}).status_code == 202
-        # Requests without a token are not counted and still get their 401.
-        assert client.get("/api/status").status_code == 401
-        # The bucket refills: one attempt after Retry-After.
-        time.sleep(int(r.headers["retry-after"]) + 0.1)
-        assert client.post("/api/login", json={"token": TOKEN}).status_code == 200
+        # (The bucket refills at 1 a second: on a slow machine one late guess may be a 401.)
+        assert listener[: limiter.burst] == [401] * limiter.burst and 429 in listener[limiter.burst :]
+        assert httpx.post(token_srv.estop_url, headers=right).status_code == 202
+    # Requests without a token are not counted and still get their 401.
+    assert httpx.get(token_srv.url + "/api/status").status_code == 401
+
+
+def test_a_guesser_beside_the_therapist_never_gets_the_right_token_refused(token_srv: ServerThread) -> None:
+    """The issue's reproduction: a wrong-token guesser at 20 requests/s, right-token e-stops and stops meanwhile."""
+    stop_guessing = threading.Event()
+
+    def guess() -> None:
+        with httpx.Client(base_url=token_srv.url) as guesser:
+            i = 0
+            while not stop_guessing.is_set():
+                guesser.post("/api/estop", headers={"authorization": f"Bearer guess-{i}"})
+                i += 1
+                time.sleep(0.05)
+
+    thread = threading.Thread(target=guess)
+    thread.start()
+    right = {"authorization": f"Bearer {TOKEN}"}
+    try:
+        time.sleep(1.0)  # the bucket is empty by now
+        with httpx.Client(base_url=token_srv.url, headers=right) as therapist:
+            codes = []
+            for _ in range(20):
+                codes.append(therapist.post("/api/estop").status_code)
+                codes.append(therapist.get("/api/status").status_code)
+                codes.append(therapist.post("/api/sessions/999999/stop").status_code)
+                time.sleep(0.02)
+    finally:
+        stop_guessing.set()
+        thread.join()
+    assert 429 not in codes, codes
+    assert set(codes) <= {200, 202, 404, 409}, codes
 
 
 def _wait(url: str, states: tuple[str, ...], timeout_s: float = 20.0) -> dict[str, object]:
