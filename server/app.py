@@ -52,6 +52,7 @@ from server.errors import install_error_handlers
 from server.hardening import harden, policy_of, start_estop_listener
 from server.hardware import HardwareService, adopt_profile_options
 from server.identification import IdentificationService
+from server.pdf_jobs import PdfJobs
 from server.progress import progress_series
 from server.responses import OPEN, PROTECTED
 from server.routes import (
@@ -213,6 +214,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     watch = RecorderWatch(service)
     app.state.hardware = HardwareService(service)
     app.state.identification = await asyncio.to_thread(IdentificationService, store)
+    app.state.pdfs = PdfJobs()  # reports in worker processes of their own (server/pdf_jobs.py)
     app.state.sweeps = SweepService(sweeps_root(settings.db_path))  # workers of their own; see server/sweeps.py
     app.state.progress_sources.append(partial(progress_series, store))  # the pendulum test's measures
     app.state.store = store
@@ -237,6 +239,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         await hub.stop()
         await asyncio.to_thread(service.shutdown, settings.shutdown_timeout_s)
         app.state.identification.shutdown()
+        await asyncio.to_thread(app.state.pdfs.shutdown)
         await asyncio.to_thread(app.state.sweeps.shutdown)
         if uploader is not None:
             await asyncio.to_thread(uploader.stop)

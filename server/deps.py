@@ -13,6 +13,7 @@ from fastapi import Depends
 from starlette.requests import HTTPConnection
 
 from server.identification import IdentificationService
+from server.pdf_jobs import PdfJobs
 from server.service import ControlService
 from server.settings import Settings
 from server.telemetry import TelemetryHub
@@ -44,8 +45,15 @@ async def get_identification(conn: HTTPConnection) -> IdentificationService:
     return conn.app.state.identification  # type: ignore[no-any-return]
 
 
+async def get_pdfs(conn: HTTPConnection) -> PdfJobs:
+    """The app's PDF workers (``server.pdf_jobs``)."""
+    pdfs: PdfJobs = conn.app.state.pdfs
+    return pdfs
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
 ServiceDep = Annotated[ControlService, Depends(get_service)]
 HubDep = Annotated[TelemetryHub, Depends(get_hub)]
 IdentificationDep = Annotated[IdentificationService, Depends(get_identification)]
+PdfDep = Annotated[PdfJobs, Depends(get_pdfs)]

@@ -45,6 +45,19 @@ class UnavailableError(Exception):
     """The server cannot do this now (read-only history mode...): answers 503."""
 
 
+class BusyError(Exception):
+    """Too much of this kind of work is queued: answers 429 with ``Retry-After``.
+
+    Args:
+        detail: What is busy, in words.
+        retry_after_s: Whole seconds after which a retry may be taken.
+    """
+
+    def __init__(self, detail: str, retry_after_s: int = 2) -> None:
+        super().__init__(detail)
+        self.retry_after_s = retry_after_s
+
+
 def field_error(
     loc: Sequence[str | int], msg: str, value: Any = None, kind: str = "value_error"
 ) -> RequestValidationError:
@@ -88,6 +101,11 @@ async def _conflict(_: Request, exc: Exception) -> JSONResponse:
 
 async def _unavailable(_: Request, exc: Exception) -> JSONResponse:
     return _json(503, str(exc))
+
+
+async def _busy(_: Request, exc: Exception) -> JSONResponse:
+    wait_s = exc.retry_after_s if isinstance(exc, BusyError) else 2
+    return JSONResponse(status_code=429, content={"detail": str(exc)}, headers={"Retry-After": str(wait_s)})
 
 
 async def _invalid_value(_: Request, exc: Exception) -> JSONResponse:
@@ -140,6 +158,7 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(SubjectHasSessionsError, _conflict)
     app.add_exception_handler(ConflictError, _conflict)
     app.add_exception_handler(UnavailableError, _unavailable)
+    app.add_exception_handler(BusyError, _busy)
     app.add_exception_handler(ReadOnlyStoreError, _unavailable)
     app.add_exception_handler(ClinicUnavailableError, _unavailable)
     app.add_exception_handler(InvalidValueError, _invalid_value)

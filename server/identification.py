@@ -30,6 +30,7 @@ from __future__ import annotations
 import importlib.util
 import logging
 import math
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
@@ -38,7 +39,7 @@ from typing import Any
 from control_core.identification.errors import IdentificationError
 from control_core.runtime.config import PENDULUM_KIND
 from server.build import subject_params
-from server.errors import ConflictError, UnavailableError, field_error
+from server.errors import BusyError, ConflictError, UnavailableError, field_error
 from server.schemas.pendulum import IdentifyBody, TrackingIdentifyBody
 from sessions.errors import StoreError
 from sessions.models import SessionInfo
@@ -87,6 +88,10 @@ def load_record(store: Store, info: SessionInfo) -> PendulumRecord:
     return PendulumRecord(info.config, dict(samples.columns))
 
 
+MAX_QUEUED = 4
+"""Identifications queued or running at once (each is seconds to minutes of CPU)."""
+
+
 class IdentificationService:
     """Starts identifications, runs them on a worker thread, accepts their results.
 
@@ -94,9 +99,13 @@ class IdentificationService:
         store: The session store.
     """
 
-    def __init__(self, store: Store) -> None:
+    def __init__(self, store: Store, *, max_queued: int = MAX_QUEUED) -> None:
         self.store = store
+        self.max_queued = max_queued
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="identify")
+        self._pending: set[int] = set()
+        """Sessions with an identification queued or running (one each at most)."""
+        self._pending_lock = threading.Lock()
         failed = store.fail_unfinished_identifications()
         if failed:
             log.warning("%d identification(s) left running by a previous process marked failed", failed)
@@ -126,11 +135,9 @@ class IdentificationService:
         except IdentificationError as exc:
             raise field_error(("body",), str(exc)) from None
         options = {"source": "pendulum", **body.model_dump()}
-        run = self.store.start_identification(session_id, options)
         base = self._base_overrides(info)
         job = partial(analyse, record, scale=body.scale, reflex=body.reflex, trials=body.trials, base_overrides=base)
-        self._pool.submit(self._run, run.id, job)
-        return run
+        return self._queue(session_id, options, job)
 
     def start_tracking(self, session_id: int, body: TrackingIdentifyBody) -> IdentificationRecord:
         """Start the identification of a finished tracking session alone (it runs in the background).
@@ -149,9 +156,39 @@ class IdentificationService:
             raise UnavailableError("identification needs scipy: install the 'identify' extra")
         base = self._base_overrides(info)
         options = {"source": TRACKING_SOURCE, "scale": "tracking session", **body.model_dump()}
-        run = self.store.start_identification(session_id, options)
-        self._pool.submit(self._run, run.id, partial(self._tracking_job, info, body.actuator_delay_ticks, base))
+        return self._queue(session_id, options, partial(self._tracking_job, info, body.actuator_delay_ticks, base))
+
+    def _queue(
+        self, session_id: int, options: dict[str, Any], job: Callable[[], dict[str, Any]]
+    ) -> IdentificationRecord:
+        """Record the run and queue its job: one per session, :attr:`max_queued` in all.
+
+        Raises:
+            BusyError: The session has one queued or running, or the queue is full (429).
+        """
+        with self._pending_lock:
+            if session_id in self._pending:
+                raise BusyError(f"an identification of session {session_id} is already queued or running", 5)
+            if len(self._pending) >= self.max_queued:
+                raise BusyError(f"{self.max_queued} identifications are queued or running; try again shortly", 10)
+            self._pending.add(session_id)
+        try:
+            run = self.store.start_identification(session_id, options)
+            self._pool.submit(self._run_then_release, session_id, run.id, job)
+        except BaseException:
+            self._release(session_id)
+            raise
         return run
+
+    def _release(self, session_id: int) -> None:
+        with self._pending_lock:
+            self._pending.discard(session_id)
+
+    def _run_then_release(self, session_id: int, run_id: int, job: Callable[[], dict[str, Any]]) -> None:
+        try:
+            self._run(run_id, job)
+        finally:
+            self._release(session_id)
 
     def _tracking_job(self, info: SessionInfo, delay_ticks: int, base: dict[str, Any]) -> dict[str, Any]:
         """Read the session's samples and fit (on the worker: a long session takes a while to read)."""

@@ -21,7 +21,7 @@ from starlette.requests import Request
 from starlette.routing import Match, Mount
 
 _DESCRIPTIONS = {
-    400: "The Host header does not name this server",
+    400: "The Host or Origin header is malformed, or Host does not name this server",
     401: "A valid token is required",
     403: "A request from another site (Origin) may not change anything here",
     404: "No such subject, session or path",
@@ -29,7 +29,7 @@ _DESCRIPTIONS = {
     409: "Conflicts with the current state (a session runs, a code is taken, ...)",
     413: "The request body is larger than the limit",
     422: "A field is refused; loc names it",
-    429: "Too many wrong tokens from this address; see Retry-After",
+    429: "Too many wrong tokens from this address, or too much of this work queued; see Retry-After",
     503: "The database cannot be written now (read-only history mode, locked, I/O error)",
     507: "The database's disk is full; nothing was written",
 }

@@ -277,6 +277,14 @@ class ControlService:
         if a is not None and a.recorder.failed.is_set() and a.runner.state == LoopState.RUNNING:
             a.runner.fault(f"recorder failed: {a.recorder.error}")
 
+    def stop_if_running(self, session_id: int, reason: str = "stopped by operator") -> str | None:
+        """Ask the session to stop when it is the running one (never blocks); None otherwise."""
+        active = self._active
+        if active is None or active.id != session_id or active.runner.finished.is_set():
+            return None
+        active.runner.stop(reason)
+        return "stopping"
+
     def stop(self, session_id: int, reason: str = "stopped by operator") -> str:
         """Ask the running session to stop safely; returns the state after the request.
 

@@ -54,7 +54,7 @@ def get_trials(
     "/pendulum-tests/{session_id}/identifications",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=IdentificationOut,
-    responses=answers(*WRITE, 404, 409, 503, 507),
+    responses=answers(*WRITE, 404, 409, 429, 503, 507),
     dependencies=[Depends(require_writable)],
 )
 def identify(session_id: SessionId, body: IdentifyBody, identification: IdentificationDep) -> dict[str, Any]:

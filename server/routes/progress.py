@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
+import asyncio
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import Response
 
 from server.convert import subject_out
-from server.deps import StoreDep
+from server.deps import PdfDep, StoreDep
 from server.responses import answers
 from server.routes.sessions import parse_time
 from server.schemas.common import MAX_ID
 from sessions.progress import ExtraSeries, ExtraSeriesSource, progress_answer
-from sessions.reports.progress_pdf import progress_figure
-from sessions.reports.session_pdf import figure_pdf
+from sessions.reports.progress_pdf import progress_pdf
 from sessions.store import Store
 
 router = APIRouter(prefix="/api/subjects", tags=["progress"])
@@ -49,18 +49,19 @@ def get_progress(
 @router.get(
     "/{subject_id}/progress.pdf",
     response_class=Response,
-    responses={**answers(404, 422, 503), 200: {"content": {"application/pdf": {}}}},
+    responses={**answers(404, 422, 429, 503), 200: {"content": {"application/pdf": {}}}},
 )
-def get_progress_report(
+async def get_progress_report(
     subject_id: SubjectId,
     request: Request,
     store: StoreDep,
+    pdfs: PdfDep,
     since: str | None = None,
     until: str | None = None,
 ) -> Response:
-    """The progress report over ``[since, until)`` (PDF)."""
-    answer = _answer(request, store, subject_id, since, until)
-    pdf = figure_pdf(progress_figure(answer, since=since, until=until))
+    """The progress report over ``[since, until)`` (PDF); 429 with ``Retry-After`` while PDFs are queued."""
+    answer = await asyncio.to_thread(_answer, request, store, subject_id, since, until)
+    pdf = await pdfs.render(progress_pdf, answer, since, until)
     name = f"progress-{answer['subject']['code']}.pdf"
     return Response(
         pdf, media_type="application/pdf", headers={"Content-Disposition": f'attachment; filename="{name}"'}

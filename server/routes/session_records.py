@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
+import asyncio
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Path
 from fastapi.responses import Response
 
 from server.convert import event_out, session_out
-from server.deps import ServiceDep, StoreDep
+from server.deps import PdfDep, ServiceDep, StoreDep
 from server.errors import ConflictError
 from server.responses import WRITE, answers
 from server.safe_errors import require_room_to_record, require_writable
 from server.schemas.common import MAX_ID
 from server.schemas.records import ConfigLine, NotesBody, NotesOut
 from server.schemas.sessions import SessionOut, SessionStart
-from sessions.reports.session_pdf import figure_pdf, session_figure
+from sessions.reports.session_pdf import session_pdf
+from sessions.store import Store
 from sessions.wording import config_lines
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
@@ -56,19 +58,28 @@ def get_configuration(session_id: SessionId, store: StoreDep) -> list[dict[str, 
 @router.get(
     "/{session_id}/report.pdf",
     response_class=Response,
-    responses={**answers(404, 422, 503), 200: {"content": {"application/pdf": {}}}},
+    responses={**answers(404, 422, 429, 503), 200: {"content": {"application/pdf": {}}}},
 )
-def get_report(session_id: SessionId, store: StoreDep) -> Response:
-    """The one-page session report (PDF): patient, protocol, outcome, summary, plots, notes, events."""
+async def get_report(session_id: SessionId, store: StoreDep, pdfs: PdfDep) -> Response:
+    """The one-page session report (PDF): patient, protocol, outcome, summary, plots, notes, events.
+
+    Rendered in a worker process (``server.pdf_jobs``); 429 with ``Retry-After`` while as
+    many PDFs as the server makes at once are queued.
+    """
+    inputs = await asyncio.to_thread(_report_inputs, store, session_id)
+    pdf = await pdfs.render(session_pdf, *inputs)
+    name = f"session-{session_id}-report.pdf"
+    return Response(
+        pdf, media_type="application/pdf", headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    )
+
+
+def _report_inputs(store: Store, session_id: int) -> tuple[Any, ...]:
     q = store.queries
     info = q.get_session(session_id)
     events = [event_out(e) for e in q.list_events(session_id)]
     samples = q.get_samples_decimated(session_id, REPORT_POINTS).columns
-    fig = session_figure(info, q.get_notes(session_id), events, samples, q.session_metrics(session_id))
-    name = f"session-{session_id}-report.pdf"
-    return Response(
-        figure_pdf(fig), media_type="application/pdf", headers={"Content-Disposition": f'attachment; filename="{name}"'}
-    )
+    return info, q.get_notes(session_id), events, samples, q.session_metrics(session_id)
 
 
 @router.post(

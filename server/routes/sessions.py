@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import pathlib
 import time
 from collections.abc import Iterator
@@ -101,10 +102,18 @@ def get_session(session_id: SessionId, store: StoreDep) -> dict[str, Any]:
     response_model=StopAnswer,
     responses=answers(*WRITE, 404, 409, 503),
 )
-def stop_session(session_id: SessionId, service: ServiceDep) -> StopAnswer:
-    """Stop the running session through the safe stop (409 when it is not running)."""
+async def stop_session(session_id: SessionId, service: ServiceDep) -> StopAnswer:
+    """Stop the running session through the safe stop (409 when it is not running).
+
+    Answered on the event loop, never behind the route threads (PDFs, history reads):
+    the running session's stop is one command to its loop. Only the refusal of another
+    session reads the store, in a thread.
+    """
     accepted_wall_time = time.time()
-    return StopAnswer(id=session_id, state=service.stop(session_id), accepted_wall_time=accepted_wall_time)
+    state = service.stop_if_running(session_id)
+    if state is None:
+        state = await asyncio.to_thread(service.stop, session_id)
+    return StopAnswer(id=session_id, state=state, accepted_wall_time=accepted_wall_time)
 
 
 @router.patch(

@@ -26,7 +26,7 @@ SessionId = Annotated[int, Path(ge=1, le=MAX_ID)]
     "/{session_id}/identifications",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=IdentificationOut,
-    responses=answers(*WRITE, 404, 409, 503, 507),
+    responses=answers(*WRITE, 404, 409, 429, 503, 507),
     dependencies=[Depends(require_writable)],
 )
 def identify_tracking_session(

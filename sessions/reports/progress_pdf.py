@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from datetime import datetime
 from typing import TYPE_CHECKING, Any
 
-from sessions.reports.session_pdf import A4_IN
+from sessions.reports.session_pdf import A4_IN, figure_pdf
 from sessions.wording import ENDINGS, EXERCISES, SIDES
 
 if TYPE_CHECKING:
@@ -104,3 +104,8 @@ def _table(fig: Figure, points: Sequence[dict[str, Any]], *, y: float) -> None:
         fig.text(0.06, y, line, fontsize=7.5, family="DejaVu Sans Mono", va="top")
     if len(points) > len(shown):
         fig.text(0.06, y - 0.0145, f"(the {len(shown)} latest of {len(points)} sessions)", fontsize=7.5, va="top")
+
+
+def progress_pdf(answer: dict[str, Any], since: str | None = None, until: str | None = None) -> bytes:
+    """The progress report as PDF bytes (:func:`progress_figure`, rendered): for a worker process."""
+    return figure_pdf(progress_figure(answer, since=since, until=until))

@@ -142,3 +142,14 @@ def figure_pdf(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="pdf")
     return buf.getvalue()
+
+
+def session_pdf(
+    info: SessionInfo,
+    notes: SessionNotes,
+    events: Sequence[dict[str, Any]],
+    samples: dict[str, np.ndarray],
+    metrics: SessionMetrics,
+) -> bytes:
+    """The session report as PDF bytes (:func:`session_figure`, rendered): for a worker process."""
+    return figure_pdf(session_figure(info, notes, events, samples, metrics))

@@ -111,13 +111,25 @@ def _decode(frame: bytes) -> list[dict[str, Any]]:
     return list(msgspec.msgpack.decode(inner)["messages"])
 
 
+HELD_RAD = -0.6
+
+
 async def _watch_knee(url: str, client: httpx.Client, seconds: float) -> list[tuple[float, float]]:
-    """(status q_rad, knee angle the relayed view last set) while the session holds its angle."""
+    """(status q_rad, knee angle the relayed view last set) while the session holds its angle.
+
+    Pairs are taken once the relayed knee has reached the held angle: the view sends at
+    its own rate, and on a busy machine it reaches the hold a while after the loop.
+    """
     viewer_angle = math.nan
     pairs: list[tuple[float, float]] = []
+    give_up_at = time.monotonic() + 10.0
     async with websockets.connect(url, subprotocols=[VISER_PROTOCOL], additional_headers=AUTH, max_size=None) as ws:
         t0 = time.monotonic()
         while time.monotonic() - t0 < seconds:
+            if not abs(viewer_angle - HELD_RAD) < 0.05:
+                t0 = time.monotonic()  # not there yet: the watch starts when it is
+                if time.monotonic() > give_up_at:
+                    break
             try:
                 frame = await asyncio.wait_for(ws.recv(), 0.2)
             except TimeoutError:
@@ -138,12 +150,12 @@ def test_the_knee_the_view_shows_follows_the_status(srv: ServerThread, client: h
     rest = viewer.shown_knee_angle_rad()
     body = {
         "subject_id": sid,
-        "trajectory": {"kind": "hold", "angle_rad": -0.6, "duration_s": 3.0},
+        "trajectory": {"kind": "hold", "angle_rad": HELD_RAD, "duration_s": 12.0},
         "safety": STALL_TOLERANT_SAFETY,
         "fade_in_s": 1.0,
     }
     assert client.post("/api/sessions", json=body).status_code == 201
-    pairs = asyncio.run(_watch_knee(srv.ws_url + "/viser", client, 2.8))
+    pairs = asyncio.run(_watch_knee(srv.ws_url + "/viser", client, 1.5))
     assert len(pairs) >= 5
     for status_q, relayed_q in pairs:
         assert abs(relayed_q - status_q) < 0.05, (relayed_q, status_q)
