@@ -4,7 +4,7 @@
 // plotly.js (4.8 MB, from the installed plotly package at /vendor/plotly.min.js) is loaded
 // after the page is ready (`loadPlotly`), never before: parsing it would hold up the page.
 
-import { RAD2DEG } from "./util.js";
+import { plotText, RAD2DEG } from "./util.js";
 
 const CONFIG = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["select2d", "lasso2d"] };
 const FONT = { family: "system-ui, sans-serif", size: 12 };
@@ -93,7 +93,7 @@ function errorOf(s) {
 function traces(s, { label, dash, colors }) {
   const t = s.t_s || [];
   const mk = (y, name, axis, color, extra = {}) => ({
-    x: t, y, name: `${label}${name}`, type: "scatter", mode: "lines", yaxis: axis,
+    x: t, y, name: plotText(`${label}${name}`), type: "scatter", mode: "lines", yaxis: axis,
     line: { color, width: 1.4, dash }, legendgroup: label, ...extra,
   });
   return [
@@ -144,10 +144,10 @@ export async function drawSession(node, main, compare, { mainId, compareId, rang
 /** Small plot of values over dates (progress): `series` = [{name, x (ISO dates), y}]. */
 export async function drawSeries(node, series, title) {
   if (!(await loadPlotly())) return missing(node);
-  const data = series.map((s) => ({ x: s.x, y: s.y, name: s.name, type: "scatter", mode: "lines+markers", connectgaps: true }));
+  const data = series.map((s) => ({ x: s.x, y: s.y, name: plotText(s.name), type: "scatter", mode: "lines+markers", connectgaps: true }));
   const layout = {
     font: FONT,
-    title: { text: title, font: { size: 13 }, x: 0, xanchor: "left" },
+    title: { text: plotText(title), font: { size: 13 }, x: 0, xanchor: "left" },
     margin: { l: 50, r: 10, t: 34, b: 40 },
     xaxis: { type: "date" },
     showlegend: series.length > 1,

@@ -8,7 +8,7 @@
 import { ApiError, del, get, post } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { plotlyReady } from "./plots.js";
-import { $, $$, el, fmt } from "./util.js";
+import { $, $$, el, fmt, plotText } from "./util.js";
 
 const POLL_MS = 500;
 const LAWS = { pid: "PID", apid: "APID", psmc: "PSMC", apsmc: "APSMC" };
@@ -330,7 +330,7 @@ class PopulationView {
       for (const pop of values.populations) {
         for (const law of values.laws) {
           const x = (m.values[pop]?.[law] || []).filter((v) => v !== null);
-          traces.push({ type: "histogram", x, name: several ? `${pop} ${LAWS[law]}` : LAWS[law], opacity: 0.55, marker: { color: COLOURS[law] } });
+          traces.push({ type: "histogram", x, name: plotText(several ? `${pop} ${LAWS[law]}` : LAWS[law]), opacity: 0.55, marker: { color: COLOURS[law] } });
         }
       }
       const layout = { barmode: "overlay", margin: { l: 50, r: 10, t: 10, b: 45 }, xaxis: { title: { text: m.label } }, yaxis: { title: { text: "cases" } } };

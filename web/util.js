@@ -21,6 +21,14 @@ export function el(tag, attrs = {}, ...children) {
   return node;
 }
 
+/**
+ * Text for a Plotly label (trace name, title, legend): Plotly reads a small HTML subset
+ * there (links, bold, colours), so user text is escaped and shown as it was typed.
+ */
+export function plotText(s) {
+  return String(s ?? "").replace(/&/g, "&amp;").replace(/</g, "&lt;").replace(/>/g, "&gt;");
+}
+
 export function isNum(x) {
   return typeof x === "number" && Number.isFinite(x);
 }

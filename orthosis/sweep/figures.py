@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 from orthosis.reproduce.experiments import PAPER_TABLE_II
 from orthosis.sweep.analysis import Frame, frame
 from orthosis.sweep.config import SweepConfig
+from sessions.reports.literal_text import literal_text
 
 LABELS = {"pid": "PID", "apid": "APID", "psmc": "PSMC", "apsmc": "APSMC"}
 COLOURS = {"pid": "tab:blue", "apid": "tab:orange", "psmc": "tab:green", "apsmc": "tab:red"}
@@ -110,6 +111,7 @@ def _sobol(summary: dict[str, Any], path: Path) -> str | None:
     return _save(fig, path)
 
 
+@literal_text
 def make_figures(config: SweepConfig, table: pa.Table, summary: dict[str, Any], out: Path) -> list[str]:
     """Draw the sweep's figures into ``out``; returns their file names."""
     f = frame(config, table)

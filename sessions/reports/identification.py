@@ -16,6 +16,7 @@ import numpy.typing as npt
 
 from control_core.pendulum.indices import PendulumIndices
 from control_core.plant import PlantParams
+from sessions.reports.literal_text import literal_text
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -33,6 +34,7 @@ _SYMBOL_FIELD = {
 }
 
 
+@literal_text
 def plot_fit(
     result: IdentificationResult,
     releases: Sequence[Segment],

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from datetime import datetime
 from typing import TYPE_CHECKING, Any
 
+from sessions.reports.literal_text import literal_text
 from sessions.reports.session_pdf import A4_IN, figure_pdf
 from sessions.wording import ENDINGS, EXERCISES, SIDES
 
@@ -27,6 +28,7 @@ PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
 TABLE_ROWS = 14
 
 
+@literal_text
 def progress_figure(answer: dict[str, Any], *, since: str | None = None, until: str | None = None) -> Figure:
     """The report's page: header, the four panels (and the extra measures), the sessions' table."""
     from matplotlib.figure import Figure

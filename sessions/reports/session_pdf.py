@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sessions.models import SessionInfo, SessionMetrics, SessionNotes
+from sessions.reports.literal_text import literal_text
 from sessions.wording import (
     angle_words,
     config_lines,
@@ -68,6 +69,7 @@ def summary_lines(info: SessionInfo, metrics: SessionMetrics) -> list[str]:
     return lines
 
 
+@literal_text
 def session_figure(
     info: SessionInfo,
     notes: SessionNotes,

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import pytest
 from playwright.sync_api import Page, expect
 
+from sessions.export import read_metadata
 from tests.browser.helpers import code, open_run, wait_running, without_3d_view
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
@@ -60,12 +61,11 @@ def test_the_csv_has_the_error_and_its_metadata(page: Page, app: App, recorded: 
     for row in rows:
         assert float(row["error_rad"]) == pytest.approx(float(row["q_des_rad"]) - float(row["q_rad"]), abs=1e-6)
     text = "\n".join(meta)
-    assert f"# session: {recorded['id']}" in text
-    assert f"# patient: {recorded['subject_code']}" in text
-    assert "# outcome: completed" in text
-    assert "# control law: apsmc" in text
-    limits = next(line for line in meta if line.startswith("# safety limits: "))
-    assert json.loads(limits.removeprefix("# safety limits: "))["tracking_error_limit_rad"] > 0
+    assert f'# session: "{recorded["id"]}"' in text
+    assert f'# patient: "{recorded["subject_code"]}"' in text
+    assert '# outcome: "completed"' in text
+    assert '# control law: "apsmc"' in text
+    assert json.loads(read_metadata(meta)["safety limits"])["tracking_error_limit_rad"] > 0
 
 
 def test_the_live_card_names_the_patient_and_the_exercise(page: Page, app: App, screenshots: Path) -> None:

@@ -119,8 +119,8 @@ def test_the_bedside_workflow(page: Page, app: App, screenshots: Path) -> None:
     with page.expect_download() as dl:
         page.get_by_test_id("csv-link").click()
     lines = Path(dl.value.path() or "").read_text().splitlines()
-    assert f"# patient: {patient}" in lines and "# outcome: estopped" in lines
-    assert "# note: Stopped: the patient felt a pull behind the knee." in lines
+    assert f'# patient: "{patient}"' in lines and '# outcome: "estopped"' in lines
+    assert '# note: "Stopped: the patient felt a pull behind the knee."' in lines
     header = next(line for line in lines if not line.startswith("#")).split(",")
     assert header[-1] == "error_rad"
 

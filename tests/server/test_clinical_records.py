@@ -15,6 +15,7 @@ import pytest
 
 from server.settings import Settings
 from server.testing import ServerThread
+from sessions.export import read_metadata
 from tests.support.api_client import wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
@@ -177,7 +178,7 @@ def test_the_progress_report_reads_back(client: httpx.Client, patient: dict[str,
 def test_the_csv_carries_the_error_and_its_metadata(client: httpx.Client, patient: dict[str, Any]) -> None:
     sid = client.get(f"/api/subjects/{patient['id']}").json()["last_session"]["id"]
     lines = client.get(f"/api/sessions/{sid}/export.csv").text.splitlines()
-    meta = {k: v for k, _, v in (line[2:].partition(": ") for line in lines if line.startswith("# "))}
+    meta = read_metadata(lines)
     assert meta["patient"] == "P-R01" and meta["outcome"] == "completed" and meta["protocol"] == "Swing 2 s"
     assert json.loads(meta["safety limits"])["max_missed_streak"] == STALL_TOLERANT_SAFETY["max_missed_streak"]
     body = "\n".join(line for line in lines if not line.startswith("#"))
