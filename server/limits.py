@@ -75,6 +75,8 @@ def _float(token: str) -> float | _Bad:
     value = float(token)
     if value in (float("inf"), float("-inf")):
         return _Bad(token, "must be a finite number (it overflows a 64-bit float)")
+    if value == 0.0 and any(c in "123456789" for c in token.lower().partition("e")[0]):
+        return _Bad(token, "must be a number a 64-bit float can hold (it underflows to 0)")
     return value
 
 

@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import tomllib
+import unicodedata
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,12 @@ SWEEP_KEYS: dict[str, object] = {
 """Keys of the ``[sweep]`` table and their defaults."""
 POPULATION_KEYS: tuple[str, ...] = ("around", "plant", "spread", "limits", "parameters")
 """Keys of a ``[subjects.<name>]`` table."""
+
+MAX_NAME_CHARS = 40
+"""Longest name of a population (it labels the charts)."""
+
+MIN_DURATION_S = 0.1
+"""Shortest run of a test (a hundred ticks)."""
 SUBJECT_LIMITS: tuple[str, ...] = ("rom_min_rad", "rom_max_rad", "velocity_limit_rad_s", "torque_limit_nm")
 """Keys of a population's ``limits`` (the patient's, instead of the subject preset's)."""
 
@@ -161,8 +168,8 @@ def _sweep_table(table: Any) -> dict[str, Any]:
             raise ParameterError(f"sweep.{key}", f"must be true or false, got {out[key]!r}")
     for test in TESTS:
         value = out[f"{test}_duration_s"]
-        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value <= 600:
-            raise ParameterError(f"sweep.{test}_duration_s", f"must be within (0, 600] s, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not MIN_DURATION_S <= value <= 600:
+            raise ParameterError(f"sweep.{test}_duration_s", f"must be within [{MIN_DURATION_S}, 600] s, got {value!r}")
     if "safety" in out["tests"] and out["safety_duration_s"] <= 2.5:
         raise ParameterError("sweep.safety_duration_s", "must last past the safety step's switch at 2.5 s")
     return out
@@ -172,6 +179,8 @@ def _population(
     name: str, table: Any, known: dict[str, Any], preset: str, common: dict[str, Distribution]
 ) -> Population:
     where = f"subjects.{name}"
+    if not name.strip() or len(name) > MAX_NAME_CHARS or any(unicodedata.category(c) in ("Cc", "Cs") for c in name):
+        raise ParameterError(where, f"a population's name must be 1 to {MAX_NAME_CHARS} characters of text")
     if not isinstance(table, dict):
         raise ParameterError(where, "must be a table with 'around' or 'plant'")
     unknown = sorted(set(table) - set(POPULATION_KEYS))

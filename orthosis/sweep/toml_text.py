@@ -16,8 +16,19 @@ from control_core.validation import ParameterError
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
+def _string(where: str, text: str) -> str:
+    """A TOML basic string: JSON's escapes, with characters beyond U+FFFF written as they are.
+
+    (``json.dumps`` writes an emoji as a surrogate pair, which TOML does not accept, and
+    leaves DEL unescaped, which TOML requires escaped.)
+    """
+    if any(0xD800 <= ord(c) <= 0xDFFF for c in text):
+        raise ParameterError(where, "must be text (it holds a lone surrogate)")
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
 def _key(key: str) -> str:
-    return key if _BARE_KEY.match(key) else json.dumps(key)
+    return key if _BARE_KEY.match(key) else _string(key, key)
 
 
 def _value(where: str, value: Any) -> str:
@@ -30,7 +41,7 @@ def _value(where: str, value: Any) -> str:
             raise ParameterError(where, f"must be a finite number, got {value!r}")
         return repr(value)
     if isinstance(value, str):
-        return json.dumps(value)
+        return _string(where, value)
     if isinstance(value, list):
         return "[" + ", ".join(_value(f"{where}.{i}", v) for i, v in enumerate(value)) + "]"
     if isinstance(value, dict):

@@ -25,11 +25,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import re
 
 import httpx
 import websockets
 from fastapi import APIRouter, Request, WebSocket, WebSocketDisconnect
-from fastapi.responses import RedirectResponse, Response
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
@@ -58,9 +59,15 @@ async def viser_root() -> RedirectResponse:
     return RedirectResponse("/viser/", status_code=307)
 
 
+_RELAYED_PATH = re.compile(r"[A-Za-z0-9._~/-]{0,512}")
+"""The paths of viser's files (its page, scripts, fonts): anything else is not relayed."""
+
+
 @router.get("/viser/{path:path}", include_in_schema=False)
 async def viser_http(path: str, request: Request) -> Response:
-    """Relay a GET to viser's HTTP server."""
+    """Relay a GET to viser's HTTP server (400 in JSON for a path no file of viser's can have)."""
+    if not _RELAYED_PATH.fullmatch(path) or ".." in path.split("/"):
+        return JSONResponse({"detail": "no such file of the 3D view"}, status_code=400)
     port = _viser_port(request)
     if port is None:
         return Response("the 3D view is disabled", status_code=503, media_type="text/plain")
@@ -69,7 +76,7 @@ async def viser_http(path: str, request: Request) -> Response:
         upstream = await client.get(
             f"http://127.0.0.1:{port}/{path}", params=request.query_params, headers=_gate_headers(request)
         )
-    except httpx.HTTPError as exc:
+    except (httpx.HTTPError, httpx.InvalidURL) as exc:
         log.warning("viser relay: %s", exc)
         return Response("the 3D view is not reachable", status_code=502, media_type="text/plain")
     headers = {k: v for k, v in upstream.headers.items() if k.lower() not in _HOP_HEADERS}

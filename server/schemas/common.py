@@ -36,17 +36,18 @@ def is_number_type(annotation: Any) -> bool:
 
 
 class Body(BaseModel):
-    """Base of request bodies: unknown fields are refused, booleans are not numbers."""
+    """Base of request bodies: unknown fields are refused, booleans and text are not numbers."""
 
     model_config = ConfigDict(extra="forbid")
 
     @field_validator("*", mode="before")
     @classmethod
     def _refuse_bool_for_number(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, bool) and info.field_name is not None:
+        if isinstance(value, bool | str) and info.field_name is not None:
             field = cls.model_fields.get(info.field_name)
             if field is not None and is_number_type(field.annotation):
-                raise ValueError("must be a number, not a boolean")
+                kind = "a boolean" if isinstance(value, bool) else "text"
+                raise ValueError(f"must be a number, not {kind}")
         return value
 
 

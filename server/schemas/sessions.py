@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, field_validator
 
+from control_core.actuators.registry import backend_names
 from control_core.controllers import ControllerKind, ControllerPreset
 from control_core.trajectories import TrajectoryKind
 from control_core.wearer import WearerPreset
@@ -105,6 +106,14 @@ class SessionSettings(Body):
     authority_fade_s: Finite = Field(
         0.25, ge=0.01, le=5, description="Blend of the law's torque from 0 to full at the start (s)"
     )
+
+    @field_validator("backend")
+    @classmethod
+    def _known_backend(cls, value: str | None) -> str | None:
+        """A backend this software has (checked when a protocol is saved, not only when it runs)."""
+        if value is not None and value not in backend_names():
+            raise ValueError(f"must be one of {', '.join(backend_names())}")
+        return value
 
 
 class SessionStart(SessionSettings):
