@@ -11,6 +11,9 @@ from server.deps import HubDep, ServiceDep
 
 router = APIRouter(tags=["telemetry"])
 
+MAX_CLIENTS = 32
+"""Telemetry sockets at once (each costs the server a message at 50 Hz); beyond: refused (1013, try later)."""
+
 
 async def _wait_closed(ws: WebSocket) -> None:
     """Read (and ignore) what the client sends until it closes."""
@@ -24,8 +27,12 @@ async def _wait_closed(ws: WebSocket) -> None:
 async def telemetry(ws: WebSocket, hub: HubDep, service: ServiceDep) -> None:
     """JSON messages ``{"type": "state", ...}`` (50 Hz) and ``{"type": "timing", ...}`` (1 Hz).
 
-    The token is checked before the handshake is accepted (router dependency).
+    The token is checked before the handshake is accepted (router dependency). Beyond
+    :data:`MAX_CLIENTS` sockets the handshake is refused (close code 1013: try again later).
     """
+    if hub.subscribers >= MAX_CLIENTS:
+        await ws.close(code=1013, reason="too many telemetry clients")
+        return
     await ws.accept()
     q = hub.subscribe()
     closed = asyncio.ensure_future(_wait_closed(ws))
