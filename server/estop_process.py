@@ -33,6 +33,7 @@ import multiprocessing
 import multiprocessing.connection
 import os
 import signal
+import threading
 import time
 from dataclasses import dataclass
 from multiprocessing.process import BaseProcess
@@ -46,9 +47,16 @@ from server.ratelimit import FailedAuthLimiter
 log = logging.getLogger("orthosis.server")
 
 NICE = -10
-"""Scheduling niceness of the listener's process (when the OS allows it)."""
+"""Scheduling niceness of the listener's process when real-time priority is not granted."""
 
-HUNG_AFTER_S = 0.6
+REALTIME_PRIORITY = 40
+"""SCHED_FIFO priority asked for the listener's process (below the control loop's 50).
+
+Its loop sleeps in ``select`` and answers in microseconds, so it takes the CPU only to
+answer; beside CPU-bound programs at normal priority (and a test run's processes) it
+otherwise went unscheduled for up to a second."""
+
+HUNG_AFTER_S = 1.0
 """A listener whose heartbeat is older than this is taken for hung, killed and restarted."""
 
 
@@ -105,8 +113,11 @@ def estop_process_main(
     """Entry point of the listener's process (see the module docstring)."""
     for signum in (signal.SIGINT, signal.SIGTERM):  # the server stops it, last
         signal.signal(signum, signal.SIG_IGN)
-    with contextlib.suppress(OSError):
-        os.nice(NICE)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+    except (OSError, AttributeError):
+        with contextlib.suppress(OSError):
+            os.nice(NICE)
 
     def beat() -> None:
         heartbeat.value = time.monotonic()
@@ -152,6 +163,8 @@ class EstopProcess:
         self._ctx = multiprocessing.get_context("spawn")
         self._heartbeat: Synchronized[float] = self._ctx.Value("d", 0.0)
         self.health = ListenerHealth()
+        self._lock = threading.Lock()  # a check and a stop never overlap
+        self._stopped = False
 
     def start(self, timeout_s: float = 30.0) -> int:
         """Spawn the process and wait until it listens; returns its port.
@@ -169,11 +182,11 @@ class EstopProcess:
         theirs.close()
         self._process, self._conn = process, ours
         if not ours.poll(timeout_s):
-            self.stop()
+            self._stop()
             raise OSError("the e-stop listener's process did not start in time")
         kind, value = ours.recv()
         if kind != "port":
-            self.stop()
+            self._stop()
             raise OSError(str(value))
         self.port = int(value)
         return self.port
@@ -200,6 +213,12 @@ class EstopProcess:
 
     def check(self) -> bool:
         """Restart the listener when it is dead or hung; True when it is up (blocking: run in a thread)."""
+        with self._lock:
+            if self._stopped:
+                return False
+            return self._check()
+
+    def _check(self) -> bool:
         problem = self.problem()
         if problem is None:
             if self._process is not None:
@@ -232,7 +251,12 @@ class EstopProcess:
             self._process = None
 
     def stop(self) -> None:
-        """Stop the process (safe to call twice)."""
+        """Stop the process for good (safe to call twice)."""
+        with self._lock:
+            self._stopped = True
+            self._stop()
+
+    def _stop(self) -> None:
         if self._conn is not None:
             with contextlib.suppress(OSError):
                 self._conn.send("stop")

@@ -3,9 +3,10 @@
 Rendering a report (matplotlib) is a second of Python per page. In a thread of the
 server it held one of the route threads and took turns with the event loop for the
 interpreter lock: with sixteen reports asked for at once, Stop answered after 5.45 s.
-So :class:`PdfJobs` renders in a small pool of worker processes (``spawn``, at the
-lowest CPU priority a process may take, ``nice`` 19: beside a session, the control
-process goes first), :data:`PDF_WORKERS` at once, and admits at most
+So :class:`PdfJobs` renders in a small pool of worker processes (``spawn``, ``nice``
+:data:`PDF_NICE`: below the server and the control process, but not so low that a
+machine busy with other programs never gets the report done; at ``nice`` 19 beside two
+CPU-bound programs a report took over 30 s), :data:`PDF_WORKERS` at once, and admits at most
 :data:`PDF_WAITING` more to wait; a request beyond answers 429 with ``Retry-After`` at
 once (:class:`~server.errors.BusyError`) instead of queueing.
 
@@ -37,11 +38,14 @@ PDF_WAITING = 2
 
 RETRY_AFTER_S = 2
 
+PDF_NICE = 5
+"""Niceness of the PDF workers (the server's is 0)."""
 
-def _lowest_priority() -> None:
-    """Worker start-up: below every other process of the machine's users."""
+
+def _lower_priority() -> None:
+    """Worker start-up: a little below the server."""
     with contextlib.suppress(OSError, AttributeError):
-        os.nice(19)
+        os.nice(PDF_NICE)
 
 
 class PdfJobs:
@@ -64,7 +68,7 @@ class PdfJobs:
         with self._lock:
             if self._pool is None:
                 ctx = multiprocessing.get_context("spawn")
-                self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_lowest_priority)
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_lower_priority)
             return self._pool
 
     async def render(self, make: Callable[..., bytes], *args: Any) -> bytes:

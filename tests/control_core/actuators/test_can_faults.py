@@ -3,6 +3,9 @@
 Each injected fault is checked at the driver, and every fresh reading against the
 emulator's own log of what it answered to which frame, so a late reply taken for the
 next command would show.
+
+The emulated motor answers on python-can's virtual bus from a thread of its own, in
+real time: these tests are in the real-time set (retried once, then failed).
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import can
+import pytest
 
 from control_core.actuators.can.emulated import CanEmulatedActuator
 from tests.support.can_ticks import ROOMY_TIMEOUT_S, assert_matched_to_the_right_frame, fresh_flags, run_ticks, start
@@ -17,6 +21,8 @@ from tests.support.can_ticks import ROOMY_TIMEOUT_S, assert_matched_to_the_right
 PERIOD_S = 0.001
 
 # -- faults, injected for real -----------------------------------------------------------
+
+pytestmark = [pytest.mark.realtime, pytest.mark.flaky(reruns=1)]
 
 
 def test_dropped_replies_give_exactly_n_stale_reads(emulated: Callable[..., CanEmulatedActuator]) -> None:

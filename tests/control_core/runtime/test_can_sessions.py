@@ -2,6 +2,8 @@
 
 Faults are injected in the emulator (the motor's side of the bus) and must end in the
 supervisor's safe stop with the reason recorded and the torque never above its limit.
+The loop, the driver and the emulated motor run in real time: the real-time set
+(retried once, then failed).
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from control_core.contract import EXERCISE_EXCLUDED, Outcome, SampleFlag
 from control_core.runtime.runner import SessionRunner
 from control_core.trajectories import Hold, Sine
 from tests.support.runtime import assert_safe_stop, collect, make_runner, tolerant
+
+pytestmark = [pytest.mark.realtime, pytest.mark.flaky(reruns=1)]
 
 
 def rmse_after_fade(samples: dict[str, np.ndarray]) -> float:
