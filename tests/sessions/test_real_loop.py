@@ -1,4 +1,8 @@
-"""The recorder fed by the real control loop (both runners) on the simulated leg."""
+"""The recorder fed by the real control loop (both runners) on the simulated leg.
+
+The long session (30 s of a sine) runs on virtual time: what it tests is the summary
+and the wind-down the recorder keeps, not the machine's pacing.
+"""
 
 from __future__ import annotations
 
@@ -21,8 +25,11 @@ from control_core.wind_down import WindDownParams
 from sessions import Recorder, SessionStore
 from sessions.status import SessionStatus
 from tests.support.runtime import tolerant
+from tests.support.virtual_loop import runner_for
 
 
+@pytest.mark.realtime
+@pytest.mark.flaky(reruns=1)
 @pytest.mark.parametrize("where", ["thread", "process"])
 def test_real_loop_loses_no_tick_and_summary_matches(tmp_path: Path, where: str) -> None:
     store = SessionStore(tmp_path / "s.sqlite3")
@@ -71,15 +78,11 @@ def test_a_completed_30_s_sine_is_summarised_over_the_exercise_only(tmp_path: Pa
     cfg = RunConfig(
         controller=controller_preset("apsmc"),
         trajectory=Sine(duration_s=30.0),
-        safety=tolerant(),
         wind_down=WindDownParams(rest_angle_rad=rest),
     )
     sid = store.create_session(subject.id, {}, controller="apsmc", trajectory_kind="sine", backend="sim")
-    samples: queue.Queue[Any] = queue.Queue(maxsize=60000)
-    events: queue.Queue[Any] = queue.Queue()
-    act = create_actuator("sim", plant=plant, initial_angle_rad=rest)
-    runner = SessionRunner(act, cfg, sample_queue=samples, event_queue=events)
-    recorder = Recorder(store, sid, samples, events)
+    runner = runner_for(cfg, plant, initial_angle_rad=rest)
+    recorder = Recorder(store, sid, runner.samples, runner.events)
     recorder.start()
     runner.start()
     assert runner.join(60.0)

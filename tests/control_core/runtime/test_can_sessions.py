@@ -18,6 +18,7 @@ from control_core.contract import EXERCISE_EXCLUDED, Outcome, SampleFlag
 from control_core.runtime.runner import SessionRunner
 from control_core.trajectories import Hold, Sine
 from tests.support.runtime import assert_safe_stop, collect, make_runner, tolerant
+from tests.support.virtual_loop import run_virtual
 
 pytestmark = [pytest.mark.realtime, pytest.mark.flaky(reruns=1)]
 
@@ -29,24 +30,26 @@ def rmse_after_fade(samples: dict[str, np.ndarray]) -> float:
 
 
 def test_can_emulated_tracks_the_sine_like_the_sim_backend() -> None:
-    results = {}
-    for backend in ("sim", "can-emulated"):
-        # Host noise (missed ticks, replies later than the window) leaves the emulated leg,
-        # which moves on the wall clock, uncontrolled meanwhile, and each stale reading
-        # is followed by a derivative kick: 60 missed ticks and 20 stale reads in 4 s were
-        # seen to double the RMSE. The least disturbed of up to five runs is compared.
-        runs = []
-        for _attempt in range(5):
-            runner = make_runner(backend=backend, trajectory=Sine(duration_s=4.0))
-            runner.start()
-            out = collect(runner)
-            assert out.end.data["status"] == Outcome.COMPLETED, out.end.reason
-            stale = int(((out.samples["flags"].astype(int) & SampleFlag.STALE_FEEDBACK) != 0).sum())
-            disturbance = out.end.data["timing"]["missed_ticks"] + stale
-            runs.append((disturbance, rmse_after_fade(out.samples)))
-            if disturbance <= 5:
-                break
-        results[backend] = min(runs)[1]
+    # The simulated leg on virtual time: the reference, undisturbed by construction.
+    reference = run_virtual(trajectory=Sine(duration_s=4.0))
+    assert reference.end.data["status"] == Outcome.COMPLETED, reference.end.reason
+    results = {"sim": rmse_after_fade(reference.samples)}
+    # Host noise (missed ticks, replies later than the window) leaves the emulated leg,
+    # which moves on the wall clock, uncontrolled meanwhile, and each stale reading is
+    # followed by a derivative kick: 60 missed ticks and 20 stale reads in 4 s were seen
+    # to double the RMSE. The least disturbed of up to three runs is compared.
+    runs = []
+    for _attempt in range(3):
+        runner = make_runner(backend="can-emulated", trajectory=Sine(duration_s=4.0))
+        runner.start()
+        out = collect(runner)
+        assert out.end.data["status"] == Outcome.COMPLETED, out.end.reason
+        stale = int(((out.samples["flags"].astype(int) & SampleFlag.STALE_FEEDBACK) != 0).sum())
+        disturbance = out.end.data["timing"]["missed_ticks"] + stale
+        runs.append((disturbance, rmse_after_fade(out.samples)))
+        if disturbance <= 5:
+            break
+    results["can-emulated"] = min(runs)[1]
     # The emulated motor replies with the state when the command arrived (one tick
     # older than the simulated leg's reading) and over a real bus: close, not equal.
     assert results["can-emulated"] == pytest.approx(results["sim"], rel=0.5)
