@@ -33,16 +33,28 @@ ROOT = Path(__file__).resolve().parent.parent
 TOKEN = "fuzz-token-0123456789"
 
 
-def run_fuzz(url: str, *, max_examples: int, workers: int, seed: int, report_dir: Path) -> dict[str, Any]:
-    """Run ``st run --checks all`` against the server at ``url``; counts from its JSON report."""
+def run_fuzz(
+    url: str, *, max_examples: int, workers: int, seed: int, report_dir: Path, token: str | None = TOKEN
+) -> dict[str, Any]:
+    """Run ``st run --checks all`` against the server at ``url``; counts from its JSON report.
+
+    ``token``: the server's token, sent with every request (None: a server without one).
+    """
     report = report_dir / "report.ndjson"
-    env = {**os.environ, "SCHEMATHESIS_HOOKS": "fuzz_hooks", "ORTHOSIS_FUZZ_URL": url, "ORTHOSIS_FUZZ_TOKEN": TOKEN}
+    env = {
+        **os.environ,
+        "SCHEMATHESIS_HOOKS": "fuzz_hooks",
+        "ORTHOSIS_FUZZ_URL": url,
+        "ORTHOSIS_FUZZ_TOKEN": token or "",
+    }
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "benchmarks"), str(ROOT), env.get("PYTHONPATH", "")])
     st = Path(sys.executable).with_name("st")
     config = ROOT / "benchmarks" / "schemathesis.toml"
     cmd = [str(st), "--config-file", str(config), "run", f"{url}/openapi.json", "--checks", "all"]
     cmd += ["--max-examples", str(max_examples)]
-    cmd += ["--workers", str(workers), "--seed", str(seed), "-H", f"Authorization: Bearer {TOKEN}"]
+    cmd += ["--workers", str(workers), "--seed", str(seed)]
+    if token is not None:
+        cmd += ["-H", f"Authorization: Bearer {token}"]
     cmd += ["--report", "ndjson", "--report-ndjson-path", str(report), "--continue-on-failure", "--no-color"]
     cmd += ["--request-timeout", "30", "--suppress-health-check", "all"]
     started = time.monotonic()
@@ -86,22 +98,36 @@ def main() -> int:
     parser.add_argument("--max-examples", type=int, default=300)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--no-token", action="store_true", help="fuzz a server without a token (loopback mode)")
     args = parser.parse_args()
+    token = None if args.no_token else TOKEN
     sys.path.insert(0, str(ROOT))
     from server.ratelimit import FailedAuthLimiter
     from server.settings import Settings
     from server.testing import ServerThread
 
     with tempfile.TemporaryDirectory() as tmp:
-        settings = Settings(db_path=Path(tmp) / "fuzz.sqlite3", token=TOKEN, viewer=False, demo_subjects=True)
+        settings = Settings(db_path=Path(tmp) / "fuzz.sqlite3", token=token, viewer=False, demo_subjects=True)
         with ServerThread(settings.with_updates(loop_in_process=False)) as srv:
             srv.app.state.auth_limiter = FailedAuthLimiter(burst=10**9)
             result = run_fuzz(
-                srv.url, max_examples=args.max_examples, workers=args.workers, seed=args.seed, report_dir=Path(tmp)
+                srv.url,
+                max_examples=args.max_examples,
+                workers=args.workers,
+                seed=args.seed,
+                report_dir=Path(tmp),
+                token=token,
             )
     output = result.pop("output")
     print(output[-6000:])
-    summary = {"benchmark": "fuzz_api", "checks": "all", "max_examples": args.max_examples, **result}
+    summary = {
+        "benchmark": "fuzz_api",
+        "checks": "all",
+        "token": token is not None,
+        "seed": args.seed,
+        "max_examples": args.max_examples,
+        **result,
+    }
     summary["met"] = summary["requests"] >= 5000 and not summary["failures"] and summary["exit_code"] == 0
     print(json.dumps(summary))
     return 0 if summary["met"] else 1

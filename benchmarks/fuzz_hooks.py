@@ -19,5 +19,6 @@ import schemathesis
 def after_call(context: Any, case: Any, response: Any) -> None:
     """E-stop a session the fuzz just started."""
     if case.method.upper() == "POST" and case.path == "/api/sessions" and response.status_code == 201:
-        headers = {"Authorization": f"Bearer {os.environ['ORTHOSIS_FUZZ_TOKEN']}"}
+        token = os.environ.get("ORTHOSIS_FUZZ_TOKEN")
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
         requests.post(os.environ["ORTHOSIS_FUZZ_URL"] + "/api/estop", headers=headers, timeout=10)
