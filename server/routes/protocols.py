@@ -100,14 +100,21 @@ def delete_protocol(protocol_id: ProtocolId, store: StoreDep) -> None:
     "/{protocol_id}/start",
     status_code=status.HTTP_201_CREATED,
     response_model=SessionOut,
-    responses=answers(*WRITE, 404, 409, 503, 507),
+    responses=answers(*WRITE, 404, 409, 422, 503, 507),
     dependencies=[Depends(require_room_to_record)],
 )
 def start_protocol(
     protocol_id: ProtocolId, body: ProtocolStart, store: StoreDep, service: ServiceDep
 ) -> dict[str, Any]:
-    """Start a session of this protocol for a patient (as ``POST /api/sessions`` with its settings)."""
+    """Start a session of this protocol for a patient (as ``POST /api/sessions`` with its settings).
+
+    404 when the protocol does not exist; 422 at ``subject_id`` when the patient does not.
+    """
     protocol = store.queries.get_protocol(protocol_id)
+    try:
+        store.queries.get_subject(body.subject_id)
+    except NotFoundError:
+        raise field_error(("body", "subject_id"), f"no patient with id {body.subject_id}") from None
     try:
         start = SessionStart.model_validate({**protocol.settings, "subject_id": body.subject_id})
     except ValidationError as exc:

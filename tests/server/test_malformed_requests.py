@@ -121,3 +121,13 @@ def test_a_population_named_with_an_emoji_or_markup_is_text() -> None:
         doc = {"sweep": {"cases": 2}, "subjects": {name: {"around": "A"}}}
         config = parse_config(dumps(doc))
         assert [p.name for p in config.populations] == [name]
+
+
+def test_a_protocol_started_for_a_missing_patient_names_the_field(client: httpx.Client) -> None:
+    r = client.post("/api/protocols", json={"name": "for nobody"})
+    assert r.status_code == 201, r.text
+    pid = r.json()["id"]
+    assert ["body", "subject_id"] in loc_of(
+        client.post(f"/api/protocols/{pid}/start", json={"subject_id": 3269382219636})
+    )
+    assert client.post("/api/protocols/999999/start", json={"subject_id": 1}).status_code == 404
