@@ -119,6 +119,9 @@ def main() -> int:
                 token=token,
             )
     output = result.pop("output")
+    errors_at = output.find("= ERRORS =")
+    if errors_at >= 0:  # network errors and the like: shown whole, before the summary
+        print(output[errors_at : errors_at + 4000])
     print(output[-6000:])
     summary = {
         "benchmark": "fuzz_api",
