@@ -153,10 +153,13 @@ async function checkEstopListener() {
   if (listener.state !== "up") {
     box.textContent = `The e-stop port is ${listener.state} (${listener.last_problem}). E-STOP still goes through the main port.`;
     box.hidden = false;
-  } else if (listenerRestartsSeen !== null && listener.restarts > listenerRestartsSeen) {
+    return; // told again, as restarted, once it is up
+  }
+  if (listenerRestartsSeen !== null && listener.restarts > listenerRestartsSeen) {
     box.textContent = `The e-stop port was restarted at ${new Date().toLocaleTimeString()} (${listener.last_problem}); it answers again.`;
     box.hidden = false;
-  } else if (box.hidden === false && listener.restarts === listenerRestartsSeen) {
+    setTimeout(() => (box.hidden = true), 30000);
+  } else if (listenerRestartsSeen === listener.restarts && /is (restarting|down)/.test(box.textContent)) {
     box.hidden = true;
   }
   listenerRestartsSeen = listener.restarts;

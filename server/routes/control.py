@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict
-from typing import Annotated, Any
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
 from fastapi import APIRouter, Query, Request, status
@@ -72,6 +72,7 @@ class PreviewQuery(TrajectoryBody):
     """Query of the preview: a trajectory, optionally a subject, and the number of points."""
 
     model_config = ConfigDict(extra="ignore")
+    numbers_from_text: ClassVar[bool] = True
 
     subject_id: int | None = Field(None, ge=1, le=MAX_ID)
     points: int = Field(500, ge=2, le=20000)

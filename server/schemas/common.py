@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import types
 import typing
-from typing import Annotated, Any
+from typing import Annotated, Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
@@ -40,10 +40,14 @@ class Body(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
+    numbers_from_text: ClassVar[bool] = False
+    """True for a model of query parameters (they arrive as text): text is then read as a number."""
+
     @field_validator("*", mode="before")
     @classmethod
     def _refuse_bool_for_number(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, bool | str) and info.field_name is not None:
+        refused = bool if cls.numbers_from_text else bool | str
+        if isinstance(value, refused) and info.field_name is not None:
             field = cls.model_fields.get(info.field_name)
             if field is not None and is_number_type(field.annotation):
                 kind = "a boolean" if isinstance(value, bool) else "text"

@@ -99,3 +99,16 @@ def test_an_estop_that_neither_path_confirms_raises_the_full_screen_alarm(
         expect(page.get_by_test_id("estop-alarm-text")).to_contain_text("confirmed", timeout=15_000)
         page.get_by_test_id("estop-alarm-dismiss").click()
         expect(page.get_by_test_id("estop-alarm")).to_be_hidden()
+
+
+def test_a_restarted_estop_port_is_told_on_the_page(browser: Browser, own_app: App, console: ConsoleLog) -> None:
+    with open_page(browser, own_app.base_url, console) as page:
+        without_3d_view(page)
+        open_run(page)
+        page.wait_for_timeout(500)  # the page has read the listener's health once
+        os.kill(pid_listening_on(estop_port(own_app)), signal.SIGKILL)
+        banner = page.get_by_test_id("estop-port-banner")
+        expect(banner).to_be_visible(timeout=15_000)
+        expect(banner).to_contain_text("restarted")
+        health = own_app.http.get("/api/health").json()["estop_listener"]
+        assert health["state"] == "up" and health["restarts"] == 1
