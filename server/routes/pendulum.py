@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Path, Query, status
+from fastapi import APIRouter, Depends, Query, status
 
 from server.convert import session_out, subject_out
 from server.deps import IdentificationDep, ServiceDep, StoreDep
@@ -12,15 +12,15 @@ from server.identification import load_record, pendulum_session
 from server.progress import model_versions, passive_dynamics
 from server.responses import WRITE, answers
 from server.safe_errors import require_room_to_record, require_writable
-from server.schemas.common import MAX_ID
+from server.schemas.common import PathId
 from server.schemas.pendulum import IdentificationOut, IdentifyBody, PendulumStart, SubjectModelOut
 from server.schemas.sessions import SessionOut
 from sessions.reports.pendulum import trial_summaries
 
 router = APIRouter(prefix="/api", tags=["pendulum"])
 
-SessionId = Annotated[int, Path(ge=1, le=MAX_ID)]
-Id = Annotated[int, Path(ge=1, le=MAX_ID)]
+SessionId = PathId
+Id = PathId
 
 
 @router.post(

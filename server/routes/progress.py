@@ -5,21 +5,21 @@ from __future__ import annotations
 import asyncio
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query, Request
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 
 from server.convert import subject_out
 from server.deps import PdfDep, StoreDep
 from server.responses import answers
 from server.routes.sessions import parse_time
-from server.schemas.common import MAX_ID
+from server.schemas.common import PathId
 from sessions.progress import ExtraSeries, ExtraSeriesSource, progress_answer
 from sessions.reports.progress_pdf import progress_pdf
 from sessions.store import Store
 
 router = APIRouter(prefix="/api/subjects", tags=["progress"])
 
-SubjectId = Annotated[int, Path(ge=1, le=MAX_ID)]
+SubjectId = PathId
 
 
 def _answer(request: Request, store: Store, subject_id: int, since: str | None, until: str | None) -> dict[str, Any]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Path, Query, status
+from fastapi import APIRouter, Depends, Query, status
 from pydantic import ValidationError
 
 from server.convert import session_out
@@ -12,7 +12,7 @@ from server.deps import ServiceDep, StoreDep
 from server.errors import ConflictError, field_error
 from server.responses import WRITE, answers
 from server.safe_errors import require_room_to_record, require_writable
-from server.schemas.common import MAX_ID
+from server.schemas.common import MAX_ID, PathId
 from server.schemas.records import ProtocolCreate, ProtocolOut, ProtocolPatch, ProtocolStart
 from server.schemas.sessions import SessionOut, SessionStart
 from sessions.errors import NotFoundError
@@ -20,7 +20,7 @@ from sessions.store import Store
 
 router = APIRouter(prefix="/api/protocols", tags=["protocols"])
 
-ProtocolId = Annotated[int, Path(ge=1, le=MAX_ID)]
+ProtocolId = PathId
 WRITES = [Depends(require_writable)]
 
 

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import asyncio
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Depends, Path
+from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
 from server.convert import event_out, session_out
@@ -13,7 +13,7 @@ from server.deps import PdfDep, ServiceDep, StoreDep
 from server.errors import ConflictError
 from server.responses import WRITE, answers
 from server.safe_errors import require_room_to_record, require_writable
-from server.schemas.common import MAX_ID
+from server.schemas.common import PathId
 from server.schemas.records import ConfigLine, NotesBody, NotesOut
 from server.schemas.sessions import SessionOut, SessionStart
 from sessions.reports.session_pdf import session_pdf
@@ -22,7 +22,7 @@ from sessions.wording import config_lines
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
-SessionId = Annotated[int, Path(ge=1, le=MAX_ID)]
+SessionId = PathId
 REPORT_POINTS = 1500
 
 

@@ -8,7 +8,7 @@ import time
 from collections.abc import Iterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Path, Query, status
+from fastapi import APIRouter, Depends, Query, status
 from fastapi.responses import FileResponse, StreamingResponse
 
 from server.convert import event_out, session_out
@@ -18,7 +18,7 @@ from server.json_stream import columns_response
 from server.responses import WRITE, answers
 from server.safe_errors import require_room_to_record, require_writable
 from server.schemas.clinic import UUID_PATTERN
-from server.schemas.common import MAX_ID
+from server.schemas.common import MAX_ID, PathId
 from server.schemas.sessions import LimitsPatch, SessionList, SessionOut, SessionStart, StopAnswer
 from sessions.errors import NotFoundError
 from sessions.export import csv_header, csv_metadata, csv_rows
@@ -28,7 +28,7 @@ from sessions.storage.values import to_db_time
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
-SessionId = Annotated[int, Path(ge=1, le=MAX_ID)]
+SessionId = PathId
 MAX_UNIX_S = 253_402_300_799.0
 """9999-12-31T23:59:59Z: the latest time a history filter may name."""
 MAX_SESSION_S = 1e9

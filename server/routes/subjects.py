@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Path, Query, status
+from fastapi import APIRouter, Depends, Query, status
 
 from server.build import subject_params
 from server.convert import subject_out
@@ -12,14 +12,14 @@ from server.deps import StoreDep
 from server.errors import ConflictError
 from server.responses import WRITE, answers
 from server.safe_errors import require_writable
-from server.schemas.common import MAX_ID, set_fields
+from server.schemas.common import MAX_ID, PathId, set_fields
 from server.schemas.subjects import SubjectCreate, SubjectOut, SubjectPatch
 from sessions.errors import NotFoundError, StoreError, SubjectHasSessionsError
 from sessions.read_only import ReadOnlyStoreError
 
 router = APIRouter(prefix="/api/subjects", tags=["subjects"])
 
-SubjectId = Annotated[int, Path(ge=1, le=MAX_ID)]
+SubjectId = PathId
 WRITES = [Depends(require_writable)]
 
 

@@ -2,22 +2,22 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Depends, Path, Request, status
+from fastapi import APIRouter, Depends, Request, status
 from fastapi.responses import FileResponse
 
 from server.deps import StoreDep
 from server.responses import WRITE, answers
 from server.safe_errors import require_writable
-from server.schemas.common import MAX_ID
+from server.schemas.common import PathId
 from server.schemas.sweeps import SweepBody, SweepOut
 from server.sweep_request import check_sweep
 from server.sweeps import SweepService, missing_modules, require_extra
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 
-SweepId = Annotated[int, Path(ge=1, le=MAX_ID)]
+SweepId = PathId
 
 
 def _sweeps(request: Request) -> SweepService:

@@ -7,19 +7,19 @@ started and listed per session is here.
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Depends, Path, status
+from fastapi import APIRouter, Depends, status
 
 from server.deps import IdentificationDep, StoreDep
 from server.responses import WRITE, answers
 from server.safe_errors import require_writable
-from server.schemas.common import MAX_ID
+from server.schemas.common import PathId
 from server.schemas.pendulum import IdentificationOut, TrackingIdentifyBody
 
 router = APIRouter(prefix="/api/sessions", tags=["identification"])
 
-SessionId = Annotated[int, Path(ge=1, le=MAX_ID)]
+SessionId = PathId
 
 
 @router.post(

@@ -13,7 +13,8 @@ import types
 import typing
 from typing import Annotated, Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from fastapi import Path
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationInfo, field_validator
 
 MAX_ID = 2**53 - 1
 """Largest id, offset or count a request may carry: within SQLite's INTEGER, and exact as a
@@ -24,6 +25,17 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 Id = Annotated[int, Field(ge=1, le=MAX_ID)]
 """A row id in a request body (1 .. 2^53 - 1)."""
+
+
+def _digits_only(value: Any) -> Any:
+    """A path's id as it is written: ASCII digits only (pydantic would read " 6" or a tab and 6 as 6)."""
+    if isinstance(value, str) and not (value.isascii() and value.isdigit()):
+        raise ValueError("must be a whole number written in digits")
+    return value
+
+
+PathId = Annotated[int, BeforeValidator(_digits_only), Path(ge=1, le=MAX_ID)]
+"""A row id in a path (1 .. 2^53 - 1, digits only): every route's ``{session_id}``, ``{subject_id}``..."""
 
 
 def is_number_type(annotation: Any) -> bool:

@@ -131,3 +131,11 @@ def test_a_protocol_started_for_a_missing_patient_names_the_field(client: httpx.
         client.post(f"/api/protocols/{pid}/start", json={"subject_id": 3269382219636})
     )
     assert client.post("/api/protocols/999999/start", json={"subject_id": 1}).status_code == 404
+
+
+@pytest.mark.parametrize(
+    "path", ["/api/sessions/%096/export.csv", "/api/sessions/%206", "/api/subjects/1%20", "/api/sessions/%D9%A1"]
+)
+def test_a_path_id_is_digits_only(client: httpx.Client, path: str) -> None:
+    r = client.get(path)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][0] == "path", r.text
