@@ -3,11 +3,11 @@
 Rendering a report (matplotlib) is a second of Python per page. In a thread of the
 server it held one of the route threads and took turns with the event loop for the
 interpreter lock: with sixteen reports asked for at once, Stop answered after 5.45 s.
-So :class:`PdfJobs` renders in a small pool of worker processes (``spawn``, ``nice``
-:data:`PDF_NICE`: below the server and the control process, but not so low that a
-machine busy with other programs never gets the report done; at ``nice`` 19 beside two
-CPU-bound programs a report took over 30 s), :data:`PDF_WORKERS` at once, and admits at most
-:data:`PDF_WAITING` more to wait; a request beyond answers 429 with ``Retry-After`` at
+So :class:`PdfJobs` renders in a small pool of worker processes (``spawn``, at the
+server's own priority: at ``nice`` 19, and even 5, a report beside two CPU-bound
+programs and a test run took over 14 s), the first one started and warmed up
+(matplotlib imported) as the server starts, so the first report does not wait for it;
+:data:`PDF_WORKERS` at once, and admits at most :data:`PDF_WAITING` more to wait; a request beyond answers 429 with ``Retry-After`` at
 once (:class:`~server.errors.BusyError`) instead of queueing.
 
 The functions run there are the report modules' own (``sessions.reports``), given plain
@@ -22,7 +22,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import multiprocessing
-import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -38,14 +37,15 @@ PDF_WAITING = 2
 
 RETRY_AFTER_S = 2
 
-PDF_NICE = 5
-"""Niceness of the PDF workers (the server's is 0)."""
+
+def _import_the_reports() -> None:
+    """Worker start-up: the report modules (and matplotlib) loaded before the first job."""
+    import sessions.reports.progress_pdf
+    import sessions.reports.session_pdf  # noqa: F401
 
 
-def _lower_priority() -> None:
-    """Worker start-up: a little below the server."""
-    with contextlib.suppress(OSError, AttributeError):
-        os.nice(PDF_NICE)
+def _ready() -> bool:
+    return True
 
 
 class PdfJobs:
@@ -68,7 +68,7 @@ class PdfJobs:
         with self._lock:
             if self._pool is None:
                 ctx = multiprocessing.get_context("spawn")
-                self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_lower_priority)
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_import_the_reports)
             return self._pool
 
     async def render(self, make: Callable[..., bytes], *args: Any) -> bytes:
@@ -89,6 +89,14 @@ class PdfJobs:
         finally:
             with self._lock:
                 self.admitted -= 1
+
+    def warm_up(self) -> None:
+        """Start one worker and let it load the report modules (blocking: run in a thread).
+
+        The other starts when two reports are asked for at once.
+        """
+        with contextlib.suppress(Exception):  # a worker that failed to start is started again on use
+            self._executor().submit(_ready).result(timeout=120)
 
     def shutdown(self) -> None:
         """Stop the workers (their jobs are cancelled)."""
