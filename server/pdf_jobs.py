@@ -7,8 +7,9 @@ So :class:`PdfJobs` renders in a small pool of worker processes (``spawn``, at t
 server's own priority: at ``nice`` 19, and even 5, a report beside two CPU-bound
 programs and a test run took over 14 s), the first one started and warmed up
 (matplotlib imported) as the server starts, so the first report does not wait for it;
-:data:`PDF_WORKERS` at once, and admits at most :data:`PDF_WAITING` more to wait; a request beyond answers 429 with ``Retry-After`` at
-once (:class:`~server.errors.BusyError`) instead of queueing.
+:data:`PDF_WORKERS` at once, and admits at most :data:`PDF_WAITING` more to wait; a
+request beyond answers 429 with ``Retry-After`` at once
+(:class:`~server.errors.BusyError`) instead of queueing.
 
 The functions run there are the report modules' own (``sessions.reports``), given plain
 data (records, dicts, arrays): nothing of the server crosses to the worker.
