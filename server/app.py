@@ -28,7 +28,6 @@ to ask for the token); ``/vendor/plotly.min.js`` is served from the installed
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import importlib.util
 import logging
 import sys
@@ -216,7 +215,6 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.hardware = HardwareService(service)
     app.state.identification = await asyncio.to_thread(IdentificationService, store)
     app.state.pdfs = PdfJobs()  # reports in worker processes of their own (server/pdf_jobs.py)
-    pdf_warm_up = asyncio.ensure_future(asyncio.to_thread(app.state.pdfs.warm_up))
     app.state.sweeps = SweepService(sweeps_root(settings.db_path))  # workers of their own; see server/sweeps.py
     app.state.progress_sources.append(partial(progress_series, store))  # the pendulum test's measures
     app.state.store = store
@@ -241,8 +239,6 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         await hub.stop()
         await asyncio.to_thread(service.shutdown, settings.shutdown_timeout_s)
         app.state.identification.shutdown()
-        with contextlib.suppress(Exception):
-            await asyncio.wait_for(pdf_warm_up, 30)
         await asyncio.to_thread(app.state.pdfs.shutdown)
         await asyncio.to_thread(app.state.sweeps.shutdown)
         if uploader is not None:

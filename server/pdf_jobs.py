@@ -5,8 +5,8 @@ server it held one of the route threads and took turns with the event loop for t
 interpreter lock: with sixteen reports asked for at once, Stop answered after 5.45 s.
 So :class:`PdfJobs` renders in a small pool of worker processes (``spawn``, at the
 server's own priority: at ``nice`` 19, and even 5, a report beside two CPU-bound
-programs and a test run took over 14 s), the first one started and warmed up
-(matplotlib imported) as the server starts, so the first report does not wait for it;
+programs and a test run took over 14 s), started on the first report (each loads
+matplotlib once, as it starts);
 :data:`PDF_WORKERS` at once, and admits at most :data:`PDF_WAITING` more to wait; a
 request beyond answers 429 with ``Retry-After`` at once
 (:class:`~server.errors.BusyError`) instead of queueing.
@@ -22,10 +22,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ctypes
+import ctypes.util
 import multiprocessing
+import os
+import signal
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from server.errors import BusyError
@@ -38,9 +43,21 @@ PDF_WAITING = 2
 
 RETRY_AFTER_S = 2
 
+PR_SET_PDEATHSIG = 1
+"""prctl(2) option: the signal a process gets when its parent ends."""
 
-def _import_the_reports() -> None:
-    """Worker start-up: the report modules (and matplotlib) loaded before the first job."""
+
+def _start_worker() -> None:
+    """Worker start-up: ended with the server, and the report modules (and matplotlib) loaded before the first job.
+
+    A worker whose server died without shutting the pool down (killed) would stay behind:
+    Linux sends it SIGTERM when its parent ends (``PR_SET_PDEATHSIG``).
+    """
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() == 1:  # the server ended before the call: end now
+            os._exit(0)
     import sessions.reports.progress_pdf
     import sessions.reports.session_pdf  # noqa: F401
 
@@ -69,7 +86,7 @@ class PdfJobs:
         with self._lock:
             if self._pool is None:
                 ctx = multiprocessing.get_context("spawn")
-                self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_import_the_reports)
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_start_worker)
             return self._pool
 
     async def render(self, make: Callable[..., bytes], *args: Any) -> bytes:
@@ -85,8 +102,11 @@ class PdfJobs:
                 )
             self.admitted += 1
         try:
-            pool = self._executor()
-            return await asyncio.get_running_loop().run_in_executor(pool, make, *args)
+            try:
+                return await asyncio.get_running_loop().run_in_executor(self._executor(), make, *args)
+            except BrokenProcessPool:  # a worker died (killed): a new pool, once
+                self._discard_pool()
+                return await asyncio.get_running_loop().run_in_executor(self._executor(), make, *args)
         finally:
             with self._lock:
                 self.admitted -= 1
@@ -98,6 +118,12 @@ class PdfJobs:
         """
         with contextlib.suppress(Exception):  # a worker that failed to start is started again on use
             self._executor().submit(_ready).result(timeout=120)
+
+    def _discard_pool(self) -> None:
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
 
     def shutdown(self) -> None:
         """Stop the workers (their jobs are cancelled)."""

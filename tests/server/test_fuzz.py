@@ -27,7 +27,7 @@ def srv(tmp_path: Path) -> Iterator[ServerThread]:
         yield server
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(600)  # beside two CPU-bound programs and the rest of the suite it took over 240 s
 def test_the_fuzz_finds_no_server_error_and_no_schema_violation(srv: ServerThread, tmp_path: Path) -> None:
     result = run_fuzz(srv.url, max_examples=10, workers=1, seed=11, report_dir=tmp_path)
     assert result["failures"] == {}, result["output"][-4000:]
