@@ -62,10 +62,6 @@ def _start_worker() -> None:
     import sessions.reports.session_pdf  # noqa: F401
 
 
-def _ready() -> bool:
-    return True
-
-
 class PdfJobs:
     """Renders PDFs in worker processes: ``workers`` at once, ``waiting`` more queued.
 
@@ -110,14 +106,6 @@ class PdfJobs:
         finally:
             with self._lock:
                 self.admitted -= 1
-
-    def warm_up(self) -> None:
-        """Start one worker and let it load the report modules (blocking: run in a thread).
-
-        The other starts when two reports are asked for at once.
-        """
-        with contextlib.suppress(Exception):  # a worker that failed to start is started again on use
-            self._executor().submit(_ready).result(timeout=120)
 
     def _discard_pool(self) -> None:
         with self._lock:
