@@ -6,7 +6,7 @@ import re
 import time
 import uuid
 
-from playwright.sync_api import Frame, Locator, Page, expect
+from playwright.sync_api import Frame, Locator, Page, Response, expect
 
 from tests.support.runtime import MACHINE_STALL_STREAK
 
@@ -102,3 +102,22 @@ def estop_not_covered(page: Page) -> list[str]:
           return bad;
         }"""
     )
+
+
+ESTOP_REASONS = ("e-stop (operator, e-stop port)", "e-stop (operator)")
+"""The page sends E-STOP to the e-stop port and the main port at once: whichever reaches the loop first names it."""
+
+
+def listener_answers(page: Page) -> list[int]:
+    """The statuses of the e-stop listener's answers to this page, as they come (collect before pressing)."""
+    statuses: list[int] = []
+
+    def seen(response: Response) -> None:
+        if response.url.endswith("/api/estop") and response.request.method == "POST" and ":" in response.url[8:]:
+            port = response.url.split("/")[2].rsplit(":", 1)[-1]
+            page_port = page.url.split("/")[2].rsplit(":", 1)[-1]
+            if port != page_port:
+                statuses.append(response.status)
+
+    page.on("response", seen)
+    return statuses

@@ -10,7 +10,9 @@ import pytest
 from playwright.sync_api import Page, Route, expect
 
 from tests.browser.helpers import (
+    ESTOP_REASONS,
     code,
+    listener_answers,
     open_advanced,
     open_run,
     tolerate_machine_stalls,
@@ -93,6 +95,7 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     page.screenshot(path=str(screenshots / "02-live.png"))
 
     # E-STOP by click: the session ends e-stopped with the reason.
+    from_listener = listener_answers(page)
     page.get_by_test_id("estop").click()
     expect(page.get_by_test_id("notice")).to_contain_text("E-STOP sent (button) — accepted by the server")
     banner = page.get_by_test_id("fault-banner")
@@ -102,7 +105,8 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     expect(page.get_by_test_id("last-session")).to_have_attribute("data-ending", "estopped")
     session = app.session(sid)
     assert session["status"] == "estopped"
-    assert session["reason"] == "e-stop (operator, e-stop port)"  # through the e-stop listener
+    assert session["reason"] in ESTOP_REASONS
+    assert 202 in from_listener  # the e-stop listener was asked, and answered
     page.screenshot(path=str(screenshots / "03-estop-click.png"))
 
 
@@ -130,6 +134,7 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     # The key works while the embedded 3D view (the viser client) has the focus.
     page.locator("#viser-frame").click(position={"x": 80, "y": 200})
     assert page.evaluate("() => document.activeElement.id") == "viser-frame"
+    from_listener = listener_answers(page)
     page.keyboard.press("Escape")
     banner = page.get_by_test_id("fault-banner")
     expect(banner).to_be_visible()
@@ -137,7 +142,9 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     page.screenshot(path=str(screenshots / "04-estop-key.png"))
     session = app.session(sid)
     assert session["status"] == "estopped", session
-    assert session["reason"] == "e-stop (operator, e-stop port)"  # through the e-stop listener
+    assert session["reason"] in ESTOP_REASONS
+    expect(page.get_by_test_id("notice")).to_contain_text("accepted by the server")
+    assert 202 in from_listener  # the e-stop listener was asked, and answered
     # Let the held requests through (unroute continues them).
     page.unroute(re.compile(r"/api/trajectories/preview"))
 

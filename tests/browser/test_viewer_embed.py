@@ -17,7 +17,15 @@ import pytest
 from matplotlib import image as mpimg
 from playwright.sync_api import Page, expect
 
-from tests.browser.helpers import code, open_run, viser_frame, wait_running, with_3d_view
+from tests.browser.helpers import (
+    ESTOP_REASONS,
+    code,
+    listener_answers,
+    open_run,
+    viser_frame,
+    wait_running,
+    with_3d_view,
+)
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 if TYPE_CHECKING:
@@ -104,10 +112,13 @@ def test_escape_in_the_3d_view_is_estop(page: Page, app: App) -> None:
     viser_frame(page)
     sid = start_hold(page, app, subject)
     page.locator("#viser-frame").click(position={"x": 60, "y": 200})
+    from_listener = listener_answers(page)
     page.keyboard.press("Escape")
     expect(page.get_by_test_id("fault-banner")).to_contain_text(re.compile("e-stop", re.I))
     assert app.wait_idle(5.0)["state"] == "estopped"
-    assert app.session(sid)["reason"] == "e-stop (operator, e-stop port)"
+    assert app.session(sid)["reason"] in ESTOP_REASONS
+    expect(page.get_by_test_id("notice")).to_contain_text("accepted by the server")
+    assert 202 in from_listener
 
 
 def skin_pixels(shot: bytes) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
