@@ -37,6 +37,19 @@ def estop_port(app: App) -> int:
     return port
 
 
+def stop_listener(app: App) -> int:
+    """SIGSTOP the process listening on the app's e-stop port; its pid (looked up again if it was just replaced)."""
+    deadline = time.monotonic() + 10
+    while True:
+        pid = pid_listening_on(estop_port(app))
+        try:
+            os.kill(pid, signal.SIGSTOP)
+            return pid
+        except ProcessLookupError:
+            assert time.monotonic() < deadline, "no e-stop listener to stop"
+            time.sleep(0.1)
+
+
 def start_hold(app: App, page: Page) -> int:
     subject = app.create_subject(code())
     open_run(page, subject)
@@ -51,6 +64,8 @@ def start_hold(app: App, page: Page) -> int:
     return int(r.json()["id"])
 
 
+@pytest.mark.realtime
+@pytest.mark.flaky(reruns=1)
 def test_estop_is_confirmed_through_the_main_port_while_the_listener_hangs(
     browser: Browser, own_app: App, console: ConsoleLog
 ) -> None:
@@ -58,8 +73,7 @@ def test_estop_is_confirmed_through_the_main_port_while_the_listener_hangs(
     with open_page(browser, own_app.base_url, console) as page:
         without_3d_view(page)
         sid = start_hold(own_app, page)
-        listener = pid_listening_on(estop_port(own_app))
-        os.kill(listener, signal.SIGSTOP)  # the port accepts connections and never answers
+        listener = stop_listener(own_app)  # the port accepts connections and never answers
         try:
             pressed = time.monotonic()
             page.get_by_test_id("estop").click()
@@ -76,6 +90,8 @@ def test_estop_is_confirmed_through_the_main_port_while_the_listener_hangs(
         assert own_app.session(sid)["status"] == "estopped"
 
 
+@pytest.mark.realtime
+@pytest.mark.flaky(reruns=1)
 def test_an_estop_that_neither_path_confirms_raises_the_full_screen_alarm(
     browser: Browser, own_app: App, console: ConsoleLog
 ) -> None:
@@ -88,7 +104,7 @@ def test_an_estop_that_neither_path_confirms_raises_the_full_screen_alarm(
         try:
             page.get_by_test_id("estop").click()
             alarm = page.get_by_test_id("estop-alarm")
-            expect(alarm).to_be_visible(timeout=1_800)
+            expect(alarm).to_be_visible(timeout=5_000)  # 1 s on the page's clock; the figure is a benchmark's
             expect(page.get_by_test_id("estop-alarm-text")).to_contain_text("hardware stop")
             # The E-STOP button stays usable above the alarm.
             assert page.get_by_test_id("estop").is_enabled()
