@@ -35,7 +35,7 @@ import os
 import signal
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from multiprocessing.process import BaseProcess
 from multiprocessing.sharedctypes import Synchronized
 
@@ -79,12 +79,7 @@ class ListenerHealth:
     last_problem_at: float | None = None
 
     def as_dict(self) -> dict[str, object]:
-        return {
-            "state": self.state,
-            "restarts": self.restarts,
-            "last_problem": self.last_problem,
-            "last_problem_at": self.last_problem_at,
-        }
+        return asdict(self)
 
 
 class _LineTarget:

@@ -9,6 +9,7 @@ mutated heads to the real port).
 from __future__ import annotations
 
 import os
+import random
 import signal
 import socket
 import time
@@ -75,7 +76,7 @@ def test_each_head_that_killed_the_listener_gets_a_400_and_the_next_estop_is_acc
 
 def test_a_flood_of_mutated_heads_leaves_the_listener_answering(srv: ServerThread) -> None:
     port = estop_port(srv)
-    rng = __import__("random").Random(20)
+    rng = random.Random(20)
     for _ in range(300):
         head = bytearray(VALID[:-4])
         for _ in range(rng.randint(1, 6)):
@@ -92,8 +93,18 @@ def test_a_flood_of_mutated_heads_leaves_the_listener_answering(srv: ServerThrea
     assert raw(port, VALID).startswith(b"HTTP/1.1 202 ")
 
 
+class _Idle:
+    """A target with no session: what the listener stops when nothing runs."""
+
+    def estop(self, reason: str = "") -> int | None:
+        return None
+
+    def state(self) -> str:
+        return "idle"
+
+
 LISTENER = EstopListener(
-    type("Idle", (), {"estop": lambda self, reason="": None, "state": lambda self: "idle"})(),
+    _Idle(),
     host="127.0.0.1",
     port=0,
     policy=HostOriginPolicy.build("127.0.0.1", 8000),
