@@ -107,15 +107,12 @@ class PdfJobs:
             with self._lock:
                 self.admitted -= 1
 
-    def _discard_pool(self) -> None:
+    def _discard_pool(self, *, wait: bool = False) -> None:
         with self._lock:
             pool, self._pool = self._pool, None
         if pool is not None:
-            pool.shutdown(wait=False, cancel_futures=True)
+            pool.shutdown(wait=wait, cancel_futures=True)
 
     def shutdown(self) -> None:
         """Stop the workers (their jobs are cancelled)."""
-        with self._lock:
-            pool, self._pool = self._pool, None
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+        self._discard_pool(wait=True)
