@@ -56,10 +56,33 @@ def wait_until_healthy(proc: subprocess.Popen[Any], url: str, timeout_s: float =
 
 
 def free_port() -> int:
-    """A TCP port free on 127.0.0.1 right now."""
+    """A TCP port free on 127.0.0.1 right now, and the one after it too.
+
+    A server given only ``--port`` puts its e-stop listener on the next port, so both
+    must be free (another test's server may hold the next one). Another process can
+    still take either before the server binds: :func:`port_in_use` tells that refusal
+    apart, so a test can start again on other ports.
+    """
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = int(s.getsockname()[1])
+        if port < 65535 and _bindable(port + 1):
+            return port
+
+
+def _bindable(port: int) -> bool:
     with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def port_in_use(output: str) -> bool:
+    """Whether a server's output is its refusal to start on a port another process took."""
+    return "is in use" in output
 
 
 class ServerThread:

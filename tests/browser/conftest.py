@@ -11,7 +11,6 @@ import contextlib
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -23,6 +22,7 @@ import httpx
 import pytest
 from playwright.sync_api import Browser, ConsoleMessage, Page, Playwright, sync_playwright
 
+from server.testing import free_port, port_in_use
 from tests.support import REPO_ROOT
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
@@ -53,12 +53,6 @@ IGNORED_CONSOLE = [
 def _orthosis() -> str:
     exe = Path(sys.executable).with_name("orthosis")
     return str(exe) if exe.exists() else str(REPO / ".venv" / "bin" / "orthosis")
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -130,9 +124,17 @@ class ServerProcess:
     def __init__(self, tmp: Path, *extra: str) -> None:
         self.tmp = tmp
         self.extra = extra
-        self.port, self.viser_port, self.estop_port = _free_port(), _free_port(), _free_port()
         self.log_path = tmp / "server.log"
         self.proc: subprocess.Popen[bytes] | None = None
+        self.started = False
+        self._port_retries = 0
+        self._choose_ports()
+
+    def _choose_ports(self) -> None:
+        """Free loopback ports for the server, its 3D view and its e-stop listener (kept across restarts)."""
+        self.port, self.viser_port, self.estop_port = free_port(), free_port(), free_port()
+        if hasattr(self, "http"):
+            self.http.close()
         self.http = httpx.Client(base_url=f"http://127.0.0.1:{self.port}", timeout=10.0)
 
     def start(self) -> App:
@@ -158,13 +160,20 @@ class ServerProcess:
         deadline = time.monotonic() + 60.0
         while True:
             if proc.poll() is not None:
-                raise RuntimeError(f"orthosis serve exited with {proc.returncode}:\n{self.log_path.read_text()}")
+                log_text = self.log_path.read_text()
+                if not self.started and port_in_use(log_text) and self._port_retries < 3:
+                    # Another process took a port between choosing it and binding it.
+                    self._port_retries += 1
+                    self._choose_ports()
+                    return self.start()
+                raise RuntimeError(f"orthosis serve exited with {proc.returncode}:\n{log_text}")
             with contextlib.suppress(httpx.HTTPError):
                 if self.http.get("/api/health").status_code == 200:
                     break
             if time.monotonic() > deadline:
                 raise RuntimeError(f"orthosis serve did not answer /api/health:\n{self.log_path.read_text()}")
             time.sleep(0.1)
+        self.started = True
         token = self.extra[self.extra.index("--token") + 1] if "--token" in self.extra else None
         base_url = str(self.http.base_url).rstrip("/")
         return App(base_url=base_url, http=self.http, log_path=self.log_path, token=token, pid=proc.pid)

@@ -77,6 +77,7 @@ def test_a_signal_during_a_session_closes_it_as_stopped(tmp_path: Path, sig: sig
     db = tmp_path / "orthosis.sqlite3"
     port = free_port()
     cmd = [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--db", str(db), "--viser-port", "0"]
+    cmd += ["--estop-port", "0"]
     proc = subprocess.Popen(
         cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
     )

@@ -6,32 +6,59 @@ import subprocess
 import sys
 from pathlib import Path
 
-from server.testing import clean_env, free_port, wait_until_healthy
+from server.testing import clean_env, free_port, port_in_use, wait_until_healthy
 from tests.support import REPO_ROOT
 
 
 def serve_command(db: Path, port: int, *extra: str) -> list[str]:
-    """``python -m orthosis serve`` on ``port`` with ``db``, no 3D view."""
-    return [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--db", str(db), "--no-viewer", *extra]
+    """``python -m orthosis serve`` on ``port`` with ``db``, no 3D view.
+
+    The e-stop listener takes a port the system chooses unless ``extra`` names one.
+    """
+    estop = [] if "--estop-port" in extra else ["--estop-port", "0"]
+    return [
+        sys.executable,
+        "-m",
+        "orthosis",
+        "serve",
+        "--port",
+        str(port),
+        "--db",
+        str(db),
+        "--no-viewer",
+        *estop,
+        *extra,
+    ]
 
 
 def start_server(
     db: Path, *extra: str, port: int | None = None, new_session: bool = False
 ) -> tuple[subprocess.Popen[str], str]:
-    """Start a server process and wait until it answers; the process and its URL."""
-    port = port or free_port()
-    proc = subprocess.Popen(
-        serve_command(db, port, *extra),
-        cwd=REPO_ROOT,
-        env=clean_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=new_session,
-    )
-    url = f"http://127.0.0.1:{port}"
-    wait_healthy(proc, url)
-    return proc, url
+    """Start a server process and wait until it answers; the process and its URL.
+
+    When the free port chosen was taken by another process before the server bound it,
+    the server is started again on another (up to three times, only without ``port``).
+    """
+    for attempt in range(3):
+        chosen = port or free_port()
+        proc = subprocess.Popen(
+            serve_command(db, chosen, *extra),
+            cwd=REPO_ROOT,
+            env=clean_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=new_session,
+        )
+        url = f"http://127.0.0.1:{chosen}"
+        try:
+            wait_healthy(proc, url)
+        except AssertionError as exc:
+            if port is None and attempt < 2 and port_in_use(str(exc)):
+                continue
+            raise
+        return proc, url
+    raise AssertionError("unreachable")
 
 
 def wait_healthy(proc: subprocess.Popen[str], url: str, timeout_s: float = 30.0) -> None:
