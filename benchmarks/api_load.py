@@ -191,7 +191,7 @@ def _loaded_session(
             "subject_id": subject["id"],
             "trajectory": {"kind": "sine", "duration_s": args.seconds + 30},
             # Keep the session alive through stalls so they are counted, not fatal.
-            "safety": {"max_missed_streak": 1000},
+            "safety": {"max_stall_s": 1.0},
         }
         session = c.post("/api/sessions", json=body).json()
         time.sleep(1.0)

@@ -59,7 +59,7 @@ def run_session(backend: str, seconds: float, gap_ms: float) -> dict[str, Any]:
     config = RunConfig(
         controller=controller_preset("apsmc"),
         trajectory=Sine(duration_s=seconds),
-        safety=SafetyLimits(max_missed_streak=250, feedback_timeout_s=0.25),
+        safety=SafetyLimits(max_stall_s=0.25, feedback_timeout_s=0.25),
         wind_down=WindDownParams(rest_angle_rad=rest),
     )
     samples: queue.Queue[Any] = queue.Queue(maxsize=200_000)

@@ -53,7 +53,7 @@ ROOT = Path(__file__).resolve().parent.parent
 TOKEN = "estop-attack-benchmark-token"
 AUTH = {"authorization": f"Bearer {TOKEN}"}
 HOLD = {"kind": "hold", "angle_rad": -1.0, "duration_s": 600}
-TOLERANT = {"max_missed_streak": 250, "feedback_timeout_s": 0.25}
+TOLERANT = {"max_stall_s": 0.25, "feedback_timeout_s": 0.25}
 ATTACKS = ("none", "fuzz", "guesser", "dribble", "sockets", "pdfs", "identify")
 VALID_HEAD = b"POST /api/estop HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer wrong\r\n"
 

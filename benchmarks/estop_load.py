@@ -47,7 +47,7 @@ from server.testing import clean_env, wait_until_healthy
 
 ROOT = Path(__file__).resolve().parent.parent
 HOLD = {"kind": "hold", "angle_rad": -1.0, "duration_s": 600}
-TOLERANT = {"max_missed_streak": 250, "feedback_timeout_s": 0.25}
+TOLERANT = {"max_stall_s": 0.25, "feedback_timeout_s": 0.25}
 
 
 # ----- the loads, each in a process of its own ------------------------------------------

@@ -47,7 +47,7 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-un
 TARGET_INPUT_P95_MS = 50.0
 TARGET_ESTOP_P95_MS = 100.0
 TARGET_READY_MS = 1000.0
-SAFETY = {"max_missed_streak": 250, "feedback_timeout_s": 0.25}
+SAFETY = {"max_stall_s": 0.25, "feedback_timeout_s": 0.25}
 TRACK_INPUT = """() => {
   window.__delays = [];
   const note = (ev) => window.__delays.push(performance.now() - ev.timeStamp);

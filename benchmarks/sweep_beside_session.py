@@ -66,7 +66,7 @@ def run_session(c: httpx.Client, subject_id: int, seconds: float) -> dict[str, A
         "subject_id": subject_id,
         "controller": {"kind": "apsmc", "preset": "default"},
         "trajectory": {"kind": "sine", "duration_s": seconds},
-        "safety": {"max_missed_streak": 1000},  # a stall is counted, not fatal
+        "safety": {"max_stall_s": 1.0},  # a stall is counted, not fatal
     }
     r = c.post("/api/sessions", json=body)
     r.raise_for_status()

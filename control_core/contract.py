@@ -113,7 +113,8 @@ class SampleFlag(enum.IntFlag):
     WIND_DOWN = 1 << 8
     """The exercise is over: the leg is brought to rest and the torque released."""
     TORQUE_RAMP = 1 << 9
-    """The law's torque authority is below one (fading in at the start, released at the end)."""
+    """The torque written is ramped: the law's authority below one (fading in at the start, released
+    at the end), or brought back from the held command to the law's after a ridden stall."""
     HELD_OUTPUT = 1 << 10
     """The reading was stale: the law was not stepped and its last output was held."""
 
@@ -174,6 +175,9 @@ class EventKind(enum.StrEnum):
     WIND_DOWN = "wind_down"
     """The exercise is over (completed or stopped): the leg is being brought to rest."""
     QUEUE_OVERFLOW = "queue_overflow"
+    STALL = "stall"
+    """The loop stalled and rode it through (within what the leg allows); ``data``:
+    ``stall_ms`` (how long the motor held its command beyond a period), ``budget_ms``."""
     PROTOCOL_PHASE = "protocol_phase"
     """A protocol with phases (the pendulum test) entered a phase; ``data``: ``trial`` (1-based), ``phase``."""
     END = "end"

@@ -25,7 +25,7 @@ from control_core.actuators.registry import SIMULATED_BACKENDS, backend_names
 from control_core.controllers import ControllerParams, GainLimits, controller_preset
 from control_core.plant import resting_angle_rad
 from control_core.runtime.config import RunConfig
-from control_core.safety import SafetyLimits
+from control_core.safety import SafetyLimits, held_command_acceleration_rad_s2
 from control_core.subject import SubjectParams
 from control_core.trajectories import (
     TRAJECTORY_KINDS,
@@ -126,8 +126,19 @@ def merge_gain_limits(base: GainLimits, changes: Mapping[str, float] | None) -> 
 
 
 def default_safety(subject: SubjectParams) -> SafetyLimits:
-    """The supervisor defaults with the subject's range of motion."""
-    return SafetyLimits(rom_min_rad=subject.rom_min_rad, rom_max_rad=subject.rom_max_rad)
+    """The supervisor defaults with the subject's range of motion and the stall budget of their leg."""
+    plant = subject.plant()
+    acceleration = held_command_acceleration_rad_s2(
+        inertia_kgm2=plant.inertia_kgm2,
+        torque_limit_nm=subject.torque_limit_nm,
+        gravity_torque_nm=plant.gravity_torque_nm,
+        coulomb_nm=plant.coulomb_nm,
+        stiffness_nm_rad=plant.stiffness_nm_rad,
+        rom_span_rad=subject.rom_max_rad - subject.rom_min_rad,
+    )
+    return SafetyLimits(
+        rom_min_rad=subject.rom_min_rad, rom_max_rad=subject.rom_max_rad, stall_acceleration_rad_s2=acceleration
+    )
 
 
 def merge_safety(base: SafetyLimits, changes: Mapping[str, Any] | None, subject: SubjectParams) -> SafetyLimits:

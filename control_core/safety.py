@@ -3,7 +3,22 @@
 Checks, every tick (:meth:`SafetySupervisor.check`): range of motion with a margin,
 joint velocity, tracking error, feedback missing or stale for longer than
 ``feedback_timeout_s``, non-finite numbers (angle, velocity, target, controller
-torque, gains), a motor error code, a streak of missed deadlines, e-stop.
+torque, gains), a motor error code, a stall of the loop longer than the leg allows,
+e-stop.
+
+**Stalls.** When the computer stalls the loop, the motor keeps its last command until
+the next one (an AK motor holds it; so does the simulated leg). What a stall may cost
+is physical, so its limit is derived from the leg's state at the last command
+(:meth:`SafetyLimits.stall_budget_s`): under a held command the knee accelerates at
+most ``stall_acceleration_rad_s2`` (the torque limit, gravity, friction and stiffness
+over the inertia: :func:`held_command_acceleration_rad_s2`), so a stall is tolerable
+while, from the measured angle and speed, the knee can neither exceed the velocity
+limit nor leave the range of motion and its margin before the next command; never
+longer than ``max_stall_s``. A stall within that budget is ridden through (the loop
+resynchronises on its schedule and records it); a longer one starts the safe stop
+with a reason a therapist can act on. A leg that does not move between commands (the
+simulated leg stepped one period per command) is given ``max_stall_s``. The loop's own
+stall does not count as the motor's silence: the feedback age leaves it out.
 
 Any trip starts the same safe stop (:meth:`SafetySupervisor.safe_stop_torque`):
 
@@ -42,6 +57,48 @@ def exceeding(value: float, limit: float, digits: int) -> str:
     return repr(value)
 
 
+MAX_STALL_LIMIT_S = 1.0
+"""Largest ``max_stall_s`` accepted: beyond it a stall is a hang (the parent's watchdog)."""
+STALL_EVENT_S = 0.003
+"""Ridden stalls from this long are recorded as events (shorter ones: the sample's flag)."""
+STALL_RECOVERY_MAX_S = 0.2
+"""Longest the torque after a ridden stall is slew-limited (then the law's own torque)."""
+MAX_STALL_EVENTS = 100
+"""At most this many stall events per session; the session's end counts all of them."""
+
+
+def held_command_acceleration_rad_s2(
+    *,
+    inertia_kgm2: float,
+    torque_limit_nm: float,
+    gravity_torque_nm: float,
+    coulomb_nm: float,
+    stiffness_nm_rad: float,
+    rom_span_rad: float,
+) -> float:
+    """Largest angular acceleration of the knee while the motor holds a command.
+
+    The held command is at most the torque limit; gravity, Coulomb friction and the
+    passive stiffness across the whole range of motion add their largest values, all in
+    the same direction (viscous friction only slows the knee). A wearer's own torque is
+    not modelled: :attr:`SafetyLimits.velocity_limit_rad_s` and the range checks stay on
+    every tick.
+    """
+    require_positive("inertia_kgm2", inertia_kgm2)
+    torque_nm = abs(torque_limit_nm) + abs(gravity_torque_nm) + abs(coulomb_nm) + abs(stiffness_nm_rad) * rom_span_rad
+    return torque_nm / inertia_kgm2
+
+
+def busy_reason(stall_s: float, budget_s: float, load: tuple[float, int] | None) -> str:
+    """The ending of a session whose loop stalled beyond what the leg allows, in words."""
+    machine = f" (load average {load[0]:.1f} on {load[1]} cores)" if load is not None else ""
+    return (
+        f"the computer was too busy{machine} to control the motor safely: it paused the control for "
+        f"{1000 * stall_s:.0f} ms where the leg allowed {1000 * budget_s:.0f} ms; the leg was brought to rest; "
+        "close other programs and start again"
+    )
+
+
 @dataclass(frozen=True, slots=True)
 class SafetyLimits:
     """Limits the supervisor enforces.
@@ -51,8 +108,13 @@ class SafetyLimits:
         rom_margin_rad: Tolerance beyond the range before tripping.
         velocity_limit_rad_s: Largest measured joint speed.
         tracking_error_limit_rad: Largest |q_des - q|.
-        feedback_timeout_s: Longest time without fresh feedback.
-        max_missed_streak: Deadlines missed in a row that trip the supervisor.
+        feedback_timeout_s: Longest time without fresh feedback (the loop's own stalls
+            left out).
+        max_stall_s: Longest stall of the loop ridden through, whatever the leg's state.
+        stall_acceleration_rad_s2: Largest angular acceleration of the knee under a held
+            command (see the module docstring); the planner derives it from the subject.
+        stall_recovery_nm_s: After a ridden stall, how fast the torque written may move
+            from the held command to the law's (so nothing jolts), until it reaches it.
         damping_nm_s_rad: D of the damping-only command.
         damping_torque_max_nm: Bound of the damping command.
         ramp_s: Duration of each ramp of the safe stop.
@@ -67,7 +129,9 @@ class SafetyLimits:
     velocity_limit_rad_s: float = 8.0
     tracking_error_limit_rad: float = 0.8
     feedback_timeout_s: float = 0.01
-    max_missed_streak: int = 10
+    max_stall_s: float = 0.05
+    stall_acceleration_rad_s2: float = 100.0
+    stall_recovery_nm_s: float = 500.0
     damping_nm_s_rad: float = 2.0
     damping_torque_max_nm: float = 5.0
     ramp_s: float = 0.02
@@ -82,14 +146,39 @@ class SafetyLimits:
         require_positive("velocity_limit_rad_s", self.velocity_limit_rad_s)
         require_positive("tracking_error_limit_rad", self.tracking_error_limit_rad)
         require_positive("feedback_timeout_s", self.feedback_timeout_s)
-        if not isinstance(self.max_missed_streak, int) or self.max_missed_streak < 1:
-            raise ParameterError("max_missed_streak", f"must be a positive integer, got {self.max_missed_streak!r}")
+        require_positive("max_stall_s", self.max_stall_s)
+        if self.max_stall_s > MAX_STALL_LIMIT_S:
+            raise ParameterError("max_stall_s", f"must be at most {MAX_STALL_LIMIT_S} s, got {self.max_stall_s!r}")
+        require_positive("stall_acceleration_rad_s2", self.stall_acceleration_rad_s2)
+        require_positive("stall_recovery_nm_s", self.stall_recovery_nm_s)
         require_non_negative("damping_nm_s_rad", self.damping_nm_s_rad)
         require_non_negative("damping_torque_max_nm", self.damping_torque_max_nm)
         require_positive("ramp_s", self.ramp_s)
         require_non_negative("damping_s", self.damping_s)
         require_non_negative("estop_damping_s", self.estop_damping_s)
         require_positive("estop_ramp_s", self.estop_ramp_s)
+
+    def stall_budget_s(self, angle_rad: float, velocity_rad_s: float) -> float:
+        """The longest stall the leg tolerates from this state (see the module docstring).
+
+        The knee starts at ``angle_rad`` and ``velocity_rad_s`` and accelerates at most
+        ``stall_acceleration_rad_s2`` either way; the budget is the time until it could
+        reach the velocity limit or the range of motion's edge plus its margin, capped at
+        ``max_stall_s``. Zero when the state is not known (non-finite) or already beyond.
+        """
+        if not (math.isfinite(angle_rad) and math.isfinite(velocity_rad_s)):
+            return 0.0
+        a = self.stall_acceleration_rad_s2
+        speed = abs(velocity_rad_s)
+        budget = min(self.max_stall_s, (self.velocity_limit_rad_s - speed) / a)
+        upper = self.rom_max_rad + self.rom_margin_rad - angle_rad
+        lower = angle_rad - (self.rom_min_rad - self.rom_margin_rad)
+        for room, toward in ((upper, max(velocity_rad_s, 0.0)), (lower, max(-velocity_rad_s, 0.0))):
+            if room <= 0.0:
+                return 0.0
+            # toward * s + a s^2 / 2 = room
+            budget = min(budget, (math.sqrt(toward * toward + 2.0 * a * room) - toward) / a)
+        return max(budget, 0.0)
 
     def safe_stop_duration_s(self, estop: bool = False) -> float:
         """Time from a trip to zero torque (the motor leaves active mode at the next tick)."""
@@ -108,13 +197,28 @@ class SafetySupervisor:
     Args:
         limits: The limits to enforce.
         fault_name: Names a motor error code (the actuator backend's own codes).
+        leg_moves_in_stall: The leg moves while the loop stalls (a motor, a leg on the
+            wall clock); False: it waits for the next command (given ``max_stall_s``).
+        machine_load: The machine's load average and core count, for the reason of a
+            stall trip (read only then); None: not known.
 
     Concurrency: used by the control loop thread only.
     """
 
-    def __init__(self, limits: SafetyLimits, *, fault_name: Callable[[int], str] = lambda code: f"code {code}") -> None:
+    def __init__(
+        self,
+        limits: SafetyLimits,
+        *,
+        fault_name: Callable[[int], str] = lambda code: f"code {code}",
+        leg_moves_in_stall: bool = True,
+        machine_load: Callable[[], tuple[float, int] | None] = lambda: None,
+    ) -> None:
         self.limits = limits
         self._fault_name = fault_name
+        self._leg_moves_in_stall = leg_moves_in_stall
+        self._machine_load = machine_load
+        self.stall_budget_s = limits.max_stall_s
+        """The longest stall the leg tolerates from the state at the last check."""
         self.tripped = False
         self.reason = ""
         self.estop = False
@@ -144,20 +248,29 @@ class SafetySupervisor:
         q_des_rad: float,
         torque_nm: float,
         gains_sum: float,
-        missed_streak: int,
+        stall_s: float = 0.0,
         *,
         reading_time_s: float | None = None,
     ) -> str | None:
         """Run every check; return the first failing one's reason (None when all pass).
 
+        ``stall_s`` is how much longer than a period the loop took since the last check
+        (0 when it kept its deadlines); it is compared with :attr:`stall_budget_s`, the
+        budget of the state at the last check, which is then renewed from this reading.
+
         ``reading_time_s`` is when the reading was taken (``time.monotonic()``, as
         ``ActuatorReading.timestamp_s``); the feedback's age is counted from the last
         fresh reading's time, so an old reading counts as stale even when it is the
         newest one (the first reading of a session, taken when the motor was enabled).
+        The stall is left out of that age: the motor cannot answer a command not sent.
         """
         lim = self.limits
         if fresh or self._last_fresh_s is None:
             self._last_fresh_s = now_s if reading_time_s is None else min(reading_time_s, now_s)
+        if stall_s > 0.0:
+            if stall_s > self.stall_budget_s:
+                return busy_reason(stall_s, self.stall_budget_s, self._machine_load())
+            self._last_fresh_s = min(self._last_fresh_s + stall_s, now_s)
         if now_s - self._last_fresh_s > lim.feedback_timeout_s:
             return f"feedback stale for {1000 * (now_s - self._last_fresh_s):.1f} ms"
         if not (math.isfinite(angle_rad) and math.isfinite(velocity_rad_s)):
@@ -178,8 +291,9 @@ class SafetySupervisor:
         if abs(error) > lim.tracking_error_limit_rad:
             shown = exceeding(error, lim.tracking_error_limit_rad, 3)
             return f"tracking error {shown} rad above the limit {lim.tracking_error_limit_rad} rad"
-        if missed_streak >= lim.max_missed_streak:
-            return f"{missed_streak} deadlines missed in a row (limit {lim.max_missed_streak})"
+        self.stall_budget_s = (
+            lim.stall_budget_s(angle_rad, velocity_rad_s) if self._leg_moves_in_stall else lim.max_stall_s
+        )
         return None
 
     def trip(self, reason: str, now_s: float, last_torque_nm: float, *, estop: bool = False) -> bool:

@@ -107,6 +107,13 @@ def event_text(kind: str, reason: str, data: Mapping[str, Any]) -> str:
         rest = data.get("rest_angle_rad")
         to = f" to {angle_words(rest)}" if isinstance(rest, (int, float)) else ""
         return f"Exercise over: bringing the leg to rest{to}."
+    if kind == "stall":
+        stall, budget = data.get("stall_ms"), data.get("budget_ms")
+        if isinstance(stall, (int, float)) and isinstance(budget, (int, float)):
+            return (
+                f"The computer paused the control for {stall:.0f} ms (the leg allowed {budget:.0f} ms); it carried on."
+            )
+        return "The computer paused the control briefly; it carried on."
     if kind == "queue_overflow":
         return "Some samples could not be recorded (the recorder fell behind)."
     if kind == "recorder_error":

@@ -74,7 +74,7 @@ export class PendulumView {
           el(
             "div",
             { class: "grid3" },
-            field("pd-max_missed_streak", "Deadlines missed in a row that trip", numberInput("pd-max_missed_streak", "", 1)),
+            field("pd-max_stall_s", "Longest computer stall ridden through (s)", numberInput("pd-max_stall_s", "")),
             field("pd-feedback_timeout_s", "Feedback timeout (s)", numberInput("pd-feedback_timeout_s", "")),
             field("pd-tracking_error_limit_rad", "Tracking error limit (rad)", numberInput("pd-tracking_error_limit_rad", "")),
           ),
@@ -145,7 +145,7 @@ export class PendulumView {
       if (v !== "") body[name] = Number(v);
     }
     const safety = {};
-    for (const name of ["max_missed_streak", "feedback_timeout_s", "tracking_error_limit_rad"]) {
+    for (const name of ["max_stall_s", "feedback_timeout_s", "tracking_error_limit_rad"]) {
       const v = $(`#pd-${name}`).value;
       if (v !== "") safety[name] = Number(v);
     }

@@ -124,7 +124,7 @@ const LABELS = {
   velocity_limit_rad_s: "Velocity limit (rad/s)",
   tracking_error_limit_rad: "Tracking error limit (rad)",
   feedback_timeout_s: "Feedback timeout (s)",
-  max_missed_streak: "Max missed ticks in a row",
+  max_stall_s: "Longest computer stall ridden through (s)",
   damping_nm_s_rad: "Safe-stop damping (N·m·s/rad)",
   damping_torque_max_nm: "Safe-stop damping torque max (N·m)",
   ramp_s: "Safe-stop ramp (s)",

@@ -12,8 +12,9 @@ the shutdown. The steps of a tick:
    the exercise is over;
 4. the simulated wearer's torque (EMG-driven, plus the stretch reflex on the measured
    velocity), on simulated legs only;
-5. flag bits; the supervisor's checks, the exercise's end, the wind-down's end; the
-   safe stop's torque once tripped;
+5. flag bits; the supervisor's checks (a stall since the last tick among them: ridden
+   through and recorded when the leg allows it), the exercise's end, the wind-down's
+   end; the safe stop's torque once tripped;
 6. the write (clamped by the actuator) and the sample.
 
 Used by the loop thread only.
@@ -37,8 +38,14 @@ from control_core.runtime.interface import LoopState
 from control_core.runtime.pendulum_exercise import PendulumExercise
 from control_core.runtime.sample_clock import SampleClock
 from control_core.runtime.timebase import TimeBase
-from control_core.runtime.timing import DeadlinePacer
-from control_core.safety import SafetyLimits, SafetySupervisor
+from control_core.runtime.timing import DeadlinePacer, machine_load
+from control_core.safety import (
+    MAX_STALL_EVENTS,
+    STALL_EVENT_S,
+    STALL_RECOVERY_MAX_S,
+    SafetyLimits,
+    SafetySupervisor,
+)
 from control_core.trajectories import min_jerk_shape
 from control_core.validation import ParameterError
 from control_core.wearer import WearerState, wearer_step
@@ -69,6 +76,7 @@ class TickMemory:
 
     __slots__ = (
         "clock",
+        "commanded_at",
         "ending",
         "ending_authority0",
         "ending_t0",
@@ -77,6 +85,7 @@ class TickMemory:
         "last_tau",
         "now",
         "overflowing",
+        "recovering_until",
         "rstate",
         "t",
         "tick",
@@ -88,6 +97,8 @@ class TickMemory:
         self.tick = 0
         self.t = 0.0
         self.now = 0.0
+        self.commanded_at = math.nan
+        self.recovering_until = -math.inf
         self.last_tau = 0.0
         self.last_authority = 0.0
         self.gain_limit_active = 0
@@ -130,7 +141,12 @@ class LoopCore:
         self._clock = timebase.now
         self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
         self.pacer = DeadlinePacer(config.period_s, clock=timebase.now, sleep=timebase.sleep, spin_s=timebase.spin_s)
-        self.supervisor = SafetySupervisor(config.safety, fault_name=actuator.fault_name)
+        self.supervisor = SafetySupervisor(
+            config.safety,
+            fault_name=actuator.fault_name,
+            leg_moves_in_stall=actuator.samples_on_wall_clock,
+            machine_load=machine_load,
+        )
         self.exercise = make_exercise(config)
         self._state = LoopState.IDLE
         self._snapshot: Sample | None = None
@@ -139,6 +155,8 @@ class LoopCore:
         self.outcome: Outcome | None = None
         self.reason = ""
         self.dropped_samples = 0
+        self.stalls_ridden = 0
+        self.worst_stall_s = 0.0
         self.start_angle_rad = math.nan
 
     def _emit(self, kind: str, tick: int, t_s: float, reason: str = "", **data: Any) -> None:
@@ -304,6 +322,8 @@ class LoopCore:
         torque_nm = x.torque_nm
         if not sup.tripped:
             out = x.out
+            stall_s = self._stall_s(loop)
+            budget_s = sup.stall_budget_s
             reason = sup.check(
                 loop.now,
                 reading.angle_rad,
@@ -313,9 +333,11 @@ class LoopCore:
                 x.q_des_rad,
                 torque_nm,
                 out.kp + out.ki + out.kd,
-                self.pacer.last_missed,
+                stall_s,
                 reading_time_s=reading.timestamp_s,
             )
+            if stall_s > 0.0 and reason is None:
+                self._ridden(loop, stall_s, budget_s)
             if reason is not None:
                 self._trip(loop, reason, Outcome.FAULTED, EventKind.SAFETY_TRIP)
             elif loop.ending is None and x.finished:
@@ -323,9 +345,48 @@ class LoopCore:
             elif loop.ending is not None and loop.t - loop.ending_t0 >= loop.ending.duration_s:
                 return 0.0, True
         if not sup.tripped:
-            return torque_nm, False
+            return self._recover(loop, torque_nm), False
         self._state = LoopState.STOPPING
         return sup.safe_stop_torque(loop.now, reading.velocity_rad_s)
+
+    def _stall_s(self, loop: TickMemory) -> float:
+        """How much longer than a period the motor has held its last command, now (0 within two periods).
+
+        Measured when the next command is decided, so a stall anywhere since the last
+        write counts: between two ticks, or inside this one before its checks.
+        """
+        held_s = self._clock() - loop.commanded_at
+        period = self.config.period_s
+        return held_s - period if held_s > 2.0 * period else 0.0
+
+    def _recover(self, loop: TickMemory, torque_nm: float) -> float:
+        """After a ridden stall: the torque moved from the last written toward ``torque_nm`` at a bounded rate.
+
+        Ends when it reaches the law's torque, or ``STALL_RECOVERY_MAX_S`` after the stall.
+        """
+        if loop.now >= loop.recovering_until:
+            return torque_nm
+        step = self.supervisor.limits.stall_recovery_nm_s * self.config.period_s
+        last = loop.last_tau
+        if abs(torque_nm - last) <= step:
+            loop.recovering_until = -math.inf
+            return torque_nm
+        return last + step if torque_nm > last else last - step
+
+    def _ridden(self, loop: TickMemory, stall_s: float, budget_s: float) -> None:
+        """Count a stall ridden through; an event for a long one (up to ``MAX_STALL_EVENTS``)."""
+        loop.recovering_until = loop.now + STALL_RECOVERY_MAX_S
+        self.stalls_ridden += 1
+        self.worst_stall_s = max(self.worst_stall_s, stall_s)
+        if stall_s >= STALL_EVENT_S and self.stalls_ridden <= MAX_STALL_EVENTS:
+            self._emit(
+                EventKind.STALL,
+                loop.tick,
+                loop.t,
+                f"the loop stalled {1000 * stall_s:.1f} ms (the leg allowed {1000 * budget_s:.1f} ms): ridden through",
+                stall_ms=round(1000 * stall_s, 2),
+                budget_ms=round(1000 * budget_s, 2),
+            )
 
     def _write(self, loop: TickMemory, torque_nm: float) -> float:
         try:
@@ -358,8 +419,11 @@ class LoopCore:
         torque, done = self._supervise(loop, reading, x)
         if self.supervisor.tripped:
             flags |= SampleFlag.SAFE_STOP
+        elif torque != x.torque_nm and not done:
+            flags |= SampleFlag.TORQUE_RAMP  # brought back to the law's torque after a stall
         sent = self._write(loop, torque)
         loop.last_tau, loop.last_authority = sent, x.authority
+        loop.commanded_at = self._clock()
         q, qd, out = reading.angle_rad, reading.velocity_rad_s, x.out
         sample: Sample = (
             loop.tick,

@@ -289,6 +289,8 @@ class SessionRunner(LoopCore, CommandMethods):
             status=str(self.outcome),
             timing=timing,
             dropped_samples=self.dropped_samples,
+            stalls_ridden=self.stalls_ridden,
+            worst_stall_ms=round(1000 * self.worst_stall_s, 2),
             ticks=ticks,
         )
         self.finished.set()

@@ -53,6 +53,14 @@ def freeze_heap() -> float:
     return time.perf_counter() - started
 
 
+def machine_load() -> tuple[float, int] | None:
+    """The machine's 1-minute load average and its number of cores (None where not known)."""
+    try:
+        return os.getloadavg()[0], os.cpu_count() or 1
+    except OSError:
+        return None
+
+
 def request_realtime_priority(priority: int = 50) -> bool:
     """Ask for SCHED_FIFO for the calling thread; True when the OS granted it."""
     if not hasattr(os, "sched_setscheduler"):

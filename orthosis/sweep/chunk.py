@@ -104,7 +104,7 @@ def _case(config: SweepConfig, pop: Population, law: str, test: str, v: dict[str
     safety = None
     if config.supervisor:
         rom = SafetyLimits(rom_min_rad=pop.subject.rom_min_rad, rom_max_rad=pop.subject.rom_max_rad)
-        safety = dataclasses.replace(rom, **config.limits)  # type: ignore[arg-type]
+        safety = dataclasses.replace(rom, **config.limits)
     return BatchCase(
         plant, ctrl, traj,
         encoder=EncoderParams(int(v["encoder.counts_per_rev"]), v["encoder.velocity_cutoff_hz"]),

@@ -85,7 +85,7 @@ class SafetyBody(Body):
     velocity_limit_rad_s: Finite | None = Field(None, ge=0.01, le=30)
     tracking_error_limit_rad: Finite | None = Field(None, ge=0.001, le=math.pi)
     feedback_timeout_s: Finite | None = Field(None, ge=0.001, le=1)
-    max_missed_streak: int | None = Field(None, ge=1, le=1000)
+    max_stall_s: Finite | None = Field(None, ge=0.001, le=1)
     damping_nm_s_rad: Finite | None = Field(None, ge=0, le=50)
     damping_torque_max_nm: Finite | None = Field(None, ge=0, le=50)
     ramp_s: Finite | None = Field(None, ge=0.001, le=2)

@@ -8,7 +8,7 @@ import uuid
 
 from playwright.sync_api import Frame, Locator, Page, Response, expect
 
-from tests.support.runtime import MACHINE_STALL_STREAK
+from tests.support.runtime import MACHINE_STALL_S
 
 
 def code() -> str:
@@ -75,7 +75,7 @@ def tolerate_machine_stalls(page: Page) -> None:
     # Opened from a script: a precondition of the test, not what it looks at.
     page.locator("#advanced").evaluate("d => { d.open = true; }")
     page.locator("#safety-details").evaluate("d => { d.open = true; }")
-    page.locator('[data-path="safety.max_missed_streak"]').fill(str(MACHINE_STALL_STREAK))
+    page.locator('[data-path="safety.max_stall_s"]').fill(str(MACHINE_STALL_S))
 
 
 def wait_running(page: Page) -> int:

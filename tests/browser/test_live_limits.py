@@ -18,7 +18,7 @@ from tests.browser.helpers import (
     wait_running,
     without_3d_view,
 )
-from tests.support.runtime import MACHINE_STALL_STREAK
+from tests.support.runtime import MACHINE_STALL_S
 
 if TYPE_CHECKING:
     from tests.browser.conftest import App, ConsoleLog
@@ -67,7 +67,7 @@ def test_limits_of_the_running_session_change_from_the_live_panel(
     kp_max = limits_input(page, "gain_limits.kp_max")
     expect(tracking).to_have_value("0.8")
     expect(kp_max).to_have_value("1000")
-    expect(limits_input(page, "safety.max_missed_streak")).to_have_value(str(MACHINE_STALL_STREAK))
+    expect(limits_input(page, "safety.max_stall_s")).to_have_value(str(MACHINE_STALL_S))
     apply = page.get_by_test_id("apply-limits")
     expect(apply).to_be_disabled()  # nothing edited yet
 
@@ -88,7 +88,7 @@ def test_limits_of_the_running_session_change_from_the_live_panel(
     safety = next(e["data"]["safety"] for e in events if "safety" in e["data"])
     gains = next(e["data"]["gain_limits"] for e in events if "gain_limits" in e["data"])
     assert safety["tracking_error_limit_rad"] == 0.7
-    assert safety["max_missed_streak"] == MACHINE_STALL_STREAK  # the others stay
+    assert safety["max_stall_s"] == MACHINE_STALL_S  # the others stay
     assert gains["kp_max"] == 900
     assert gains["kp_min"] == 50
     assert app.http.get("/api/status").json()["state"] == "running"

@@ -23,7 +23,7 @@ def check(sup: SafetySupervisor, **changes: float | bool | int) -> str | None:
         "q_des_rad": -0.8,
         "torque_nm": 2.0,
         "gains_sum": 300.0,
-        "missed_streak": 0,
+        "stall_s": 0.0,
     }
     values.update(changes)
     return sup.check(**values)  # type: ignore[arg-type]
@@ -51,7 +51,7 @@ def test_a_quiet_tick_passes() -> None:
         ({"velocity_rad_s": math.inf}, "non-finite feedback"),
         ({"torque_nm": math.nan}, "non-finite controller values"),
         ({"gains_sum": math.inf}, "non-finite controller values"),
-        ({"missed_streak": 10}, "10 deadlines missed in a row"),
+        ({"stall_s": 0.051}, "the computer was too busy"),
     ],
 )
 def test_each_check_trips_with_its_reason(changes: dict[str, float], reason: str) -> None:
@@ -126,8 +126,11 @@ def test_limits_are_validated_naming_the_field() -> None:
         SafetyLimits(rom_min_rad=0.1, rom_max_rad=0.0)
     assert err.value.field == "rom_min_rad"
     with pytest.raises(ParameterError) as err:
-        SafetyLimits(max_missed_streak=0)
-    assert err.value.field == "max_missed_streak"
+        SafetyLimits(max_stall_s=0)
+    assert err.value.field == "max_stall_s"
+    with pytest.raises(ParameterError) as err:
+        SafetyLimits(max_stall_s=5.0)
+    assert err.value.field == "max_stall_s"
     with pytest.raises(ParameterError) as err:
         SafetyLimits(feedback_timeout_s=-1)
     assert err.value.field == "feedback_timeout_s"

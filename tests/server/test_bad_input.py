@@ -89,7 +89,7 @@ def test_booleans_are_not_numbers(client: httpx.Client) -> None:
         "body",
         "body_mass_kg",
     ]
-    nested = {"subject_id": 1, "trajectory": {"amplitude_rad": False}, "safety": {"max_missed_streak": True}}
+    nested = {"subject_id": 1, "trajectory": {"amplitude_rad": False}, "safety": {"max_stall_s": True}}
     assert the_field(client.post("/api/sessions", json=nested)) == ["body", "trajectory", "amplitude_rad"]
     assert all(s["code"] not in ("BOOL", "B2") for s in client.get("/api/subjects").json())
 

@@ -180,7 +180,7 @@ def test_the_csv_carries_the_error_and_its_metadata(client: httpx.Client, patien
     lines = client.get(f"/api/sessions/{sid}/export.csv").text.splitlines()
     meta = read_metadata(lines)
     assert meta["patient"] == "P-R01" and meta["outcome"] == "completed" and meta["protocol"] == "Swing 2 s"
-    assert json.loads(meta["safety limits"])["max_missed_streak"] == STALL_TOLERANT_SAFETY["max_missed_streak"]
+    assert json.loads(meta["safety limits"])["max_stall_s"] == STALL_TOLERANT_SAFETY["max_stall_s"]
     body = "\n".join(line for line in lines if not line.startswith("#"))
     data = np.genfromtxt(io.StringIO(body), delimiter=",", names=True)
     assert data.dtype.names is not None and data.dtype.names[-1] == "error_rad"

@@ -19,15 +19,16 @@ from control_core.subject import subject_preset
 from control_core.trajectories import BaseTrajectory, Sine
 from control_core.wind_down import WindDownParams
 
-MACHINE_STALL_STREAK = 250
-"""Missed-deadline limit for tests that do not test that check.
+MACHINE_STALL_S = 0.25
+"""Longest stall ridden through (``max_stall_s``) for tests that do not test that check.
 
-The machines these tests run on (shared 2-vCPU VMs) freeze now and then for up to about
-100 ms: ``benchmarks/loop_jitter.py`` measures such stalls even in a bare loop that does
-no work. The supervisor then trips (rightly) with "N deadlines missed in a row". Tests of
-tracking, commands, other faults and the API use this limit so a machine stall does not
-decide their outcome; the missed-deadline check itself is tested with the default limit
-(``test_stalled_tick_trips_the_missed_deadline_check``).
+The machines these tests run on (shared 2-vCPU VMs, three test processes and browsers
+at once) freeze now and then for up to about 100 ms: ``benchmarks/loop_jitter.py``
+measures such stalls even in a bare loop that does no work. Tests of tracking, commands,
+other faults and the API use this limit so a machine stall does not decide their
+outcome; the leg's own budget (:meth:`SafetyLimits.stall_budget_s`) still applies to a
+leg that moves while the loop stalls, and the stall policy itself is tested on virtual
+time with the default limits (``tests/control_core/runtime/test_stall_policy.py``).
 """
 
 MACHINE_STALL_FEEDBACK_TIMEOUT_S = 0.25
@@ -42,7 +43,7 @@ the CAN fault tests).
 
 
 STALL_TOLERANT_SAFETY: dict[str, float] = {
-    "max_missed_streak": MACHINE_STALL_STREAK,
+    "max_stall_s": MACHINE_STALL_S,
     "feedback_timeout_s": MACHINE_STALL_FEEDBACK_TIMEOUT_S,
 }
 """The same tolerance as the ``safety`` part of a session request (REST, page)."""

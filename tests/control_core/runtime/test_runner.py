@@ -173,7 +173,7 @@ def test_tracking_error_limit_trips() -> None:
 # Held up for 5.5 ms in tick 1100 (after its deadline): tick 1101 starts 4.5 ms after its
 # own deadline, so 4 deadlines are skipped.
 @pytest.mark.parametrize(("stall_s", "missed"), [(0.0055, 4), (0.0095, 8)])
-def test_a_stall_below_the_missed_deadline_limit_is_ridden_through(stall_s: float, missed: int) -> None:
+def test_a_short_stall_is_ridden_through(stall_s: float, missed: int) -> None:
     out = run_virtual(trajectory=Hold(angle_rad=-0.8, duration_s=3.0), script=FaultScript(stalls={1100: stall_s}))
     assert out.end.data["status"] == Outcome.COMPLETED, out.end.reason
     s = out.samples
@@ -184,13 +184,13 @@ def test_a_stall_below_the_missed_deadline_limit_is_ridden_through(stall_s: floa
     assert out.end.data["timing"]["worst_missed_streak"] == missed
 
 
-def test_stalled_tick_trips_the_missed_deadline_check() -> None:
-    # The default missed-deadline limit (10 in a row): 48 ms held up in tick 1100.
-    out = run_virtual(trajectory=Hold(angle_rad=-0.8, duration_s=30.0), script=FaultScript(stalls={1100: 0.048}))
+def test_a_stall_beyond_what_the_leg_allows_trips_in_words() -> None:
+    # 100 ms held up in tick 1100: beyond the longest stall ridden through (50 ms).
+    out = run_virtual(trajectory=Hold(angle_rad=-0.8, duration_s=30.0), script=FaultScript(stalls={1100: 0.1}))
     late = np.flatnonzero(out.samples["flags"].astype(int) & SampleFlag.LATE_TICK)
     assert late.tolist() == [1101]
-    assert_safe_stop(out, "deadlines missed", trip_tick=1101)
-    assert out.end.data["timing"]["worst_missed_streak"] >= 47
+    assert_safe_stop(out, "the computer was too busy", trip_tick=1100)
+    assert out.end.data["timing"]["worst_missed_streak"] >= 99
 
 
 def test_stale_feedback_trips_after_the_timeout() -> None:
