@@ -14,6 +14,13 @@ at zero; the actuator is being stopped), ``done`` (outcome, reason).
 
 If the parent dies, the child sees the command pipe close and e-stops.
 
+**Nothing on the loop's path waits for another thread.** The loop thread's events (and
+its end) go into a queue in memory (``queue.SimpleQueue``: no lock a preempted thread
+could hold); the process' main thread, which also forwards commands and reports timing,
+writes them to the pipe within ``COMMAND_POLL_S``. That thread runs at SCHED_FIFO
+``HELPER_PRIORITY`` (below the loop's) when the loop asks for real-time priority, so a
+busy machine cannot deschedule it while it holds the interpreter lock the loop needs.
+
 SIGINT and SIGTERM are ignored here: sent to a whole process group (Ctrl+C in a
 terminal, a service manager's stop), they are meant for the server, which then stops the
 session in order. The parent starts this process with both blocked, so they cannot kill
@@ -25,6 +32,7 @@ from __future__ import annotations
 import contextlib
 import enum
 import multiprocessing.connection
+import queue
 import signal
 import threading
 import time
@@ -36,11 +44,15 @@ from control_core.runtime.config import RunConfig
 from control_core.runtime.interface import StartRefusedError
 from control_core.runtime.ring import SampleRing
 from control_core.runtime.runner import SessionRunner
+from control_core.runtime.timing import request_realtime_priority
 
 TIMING_EVERY_S = 0.5
 """Interval of the child's timing reports."""
 
-COMMAND_POLL_S = 0.05
+COMMAND_POLL_S = 0.01
+"""How often the main thread looks for commands and forwards the loop's events."""
+HELPER_PRIORITY = 10
+"""SCHED_FIFO priority of the control process' main thread (the loop's is 50)."""
 
 PARENT_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 """Signals the control process leaves to its parent (see the module docstring)."""
@@ -58,16 +70,38 @@ class ChildMessage(enum.StrEnum):
 
 
 class _PipeEvents:
-    """The child's side of the events pipe; ``put`` as the loop expects of a queue."""
+    """The child's side of the events pipe; ``put`` as the loop expects of a queue.
+
+    ``put`` and ``post`` (the loop thread) only queue the message; :meth:`flush` (the
+    main thread) writes what is queued, in order, before anything it sends itself.
+    """
 
     def __init__(self, conn: multiprocessing.connection.Connection) -> None:
         self._conn = conn
         self._lock = threading.Lock()
+        self._queued: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
 
     def put(self, item: Event, /) -> None:
-        self.send(ChildMessage.EVENT, item)
+        self._queued.put((ChildMessage.EVENT, item))
+
+    def post(self, kind: ChildMessage, *args: Any) -> None:
+        """Queue a message from the loop thread (never blocks)."""
+        self._queued.put((kind, *args))
+
+    def flush(self) -> None:
+        """Write the queued messages to the pipe (the main thread)."""
+        with self._lock:
+            while True:
+                try:
+                    message = self._queued.get_nowait()
+                except queue.Empty:
+                    return
+                with contextlib.suppress(OSError):
+                    self._conn.send(message)
 
     def send(self, kind: ChildMessage, *args: Any) -> None:
+        """Write a message of the main thread's own, after what the loop queued."""
+        self.flush()
         with self._lock, contextlib.suppress(OSError):
             self._conn.send((kind, *args))
 
@@ -99,7 +133,7 @@ def control_process_main(
         sample_queue=ring.writer(),
         event_queue=out,
         estop=estop,
-        on_loop_end=lambda: out.send(ChildMessage.LOOP_ENDED),
+        on_loop_end=lambda: out.post(ChildMessage.LOOP_ENDED),
     )
     try:
         angle_rad = runner.start()
@@ -107,6 +141,8 @@ def control_process_main(
         out.send(ChildMessage.REFUSED, str(exc))
         return
     out.send(ChildMessage.STARTED, angle_rad)
+    if config.realtime_priority:
+        request_realtime_priority(HELPER_PRIORITY)
     _serve_commands(runner, commands, out)
     runner.join(10.0)
     out.send(ChildMessage.TIMING, runner.timing().as_dict())
@@ -125,6 +161,7 @@ def _serve_commands(runner: SessionRunner, commands: multiprocessing.connection.
             runner.estop("lost the connection to the server process")
             runner.join(5.0)
             return
+        out.flush()
         now = time.monotonic()
         if now >= next_timing:
             out.send(ChildMessage.TIMING, runner.timing().as_dict())
