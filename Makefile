@@ -10,7 +10,7 @@ UV := $(UV_TOOL)/bin/uv
 PY := $(VENV)/bin/python
 DEMO_STAMP := $(VENV)/.demo-stamp
 DEV_STAMP := $(VENV)/.dev-stamp
-# Parallel test processes (pytest-xdist); the browser tests run in one process of their own.
+# Parallel test processes (pytest-xdist); the browser tests run in a pytest process of their own.
 TEST_WORKERS ?= 3
 BROWSER_WORKERS ?= 2
 
@@ -50,7 +50,8 @@ check: $(DEV_STAMP)
 test: check
 	bash .ci/install-system-packages.sh
 	$(VENV)/bin/pytest -m "not browser" --ignore=tests/browser -n $(TEST_WORKERS) --dist loadfile
-	$(VENV)/bin/pytest -m browser tests/browser -n $(BROWSER_WORKERS) --dist loadfile
+	$(VENV)/bin/pytest -m "browser and not alone" tests/browser -n $(BROWSER_WORKERS) --dist loadfile
+	$(VENV)/bin/pytest -m "browser and alone" tests/browser -n 0
 
 # Re-resolve every dependency to its newest allowed version, install it and rewrite the
 # list of third-party software; commit uv.lock and docs/third-party.md together.

@@ -7,6 +7,7 @@ with an alarm telling the therapist to use the hardware stop.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import time
@@ -65,6 +66,7 @@ def start_hold(app: App, page: Page) -> int:
 
 
 @pytest.mark.realtime
+@pytest.mark.alone
 @pytest.mark.flaky(reruns=1)
 def test_estop_is_confirmed_through_the_main_port_while_the_listener_hangs(
     browser: Browser, own_app: App, console: ConsoleLog
@@ -73,6 +75,9 @@ def test_estop_is_confirmed_through_the_main_port_while_the_listener_hangs(
     with open_page(browser, own_app.base_url, console) as page:
         without_3d_view(page)
         sid = start_hold(own_app, page)
+        # plotly.js (4.8 MB) is evaluated after the page is ready and holds the page's thread
+        # for 0.7-1.8 s, the press with it; this test is about the listener, so it waits.
+        page.wait_for_function("() => window.Plotly !== undefined", timeout=30_000)
         listener = stop_listener(own_app)  # the port accepts connections and never answers
         try:
             pressed = time.monotonic()
@@ -81,7 +86,9 @@ def test_estop_is_confirmed_through_the_main_port_while_the_listener_hangs(
             confirmed_s = time.monotonic() - pressed
             expect(page.get_by_test_id("estop-alarm")).to_be_hidden()
         finally:
-            os.kill(listener, signal.SIGCONT)
+            # The server replaces a listener hung for over a second: it may be gone already.
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(listener, signal.SIGCONT)
         assert confirmed_s < 1.0, confirmed_s
         deadline = time.monotonic() + 10
         while own_app.session(sid)["status"] == "running":
@@ -91,6 +98,7 @@ def test_estop_is_confirmed_through_the_main_port_while_the_listener_hangs(
 
 
 @pytest.mark.realtime
+@pytest.mark.alone
 @pytest.mark.flaky(reruns=1)
 def test_an_estop_that_neither_path_confirms_raises_the_full_screen_alarm(
     browser: Browser, own_app: App, console: ConsoleLog

@@ -110,6 +110,7 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     page.screenshot(path=str(screenshots / "03-estop-click.png"))
 
 
+@pytest.mark.alone
 def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App, screenshots: Path) -> None:
     with_3d_view(page)
     subject = app.create_subject(code())

@@ -87,6 +87,7 @@ def test_an_unreachable_estop_message_clears_when_the_page_reconnects(
     expect(notice).not_to_contain_text("could not reach the server")
 
 
+@pytest.mark.alone
 def test_the_3d_view_reconnects_after_a_restart(rpage: Page, live_app: App, server: ServerProcess) -> None:
     page = rpage
     with_3d_view(page)

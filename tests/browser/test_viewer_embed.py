@@ -31,7 +31,7 @@ from tests.support.runtime import STALL_TOLERANT_SAFETY
 if TYPE_CHECKING:
     from tests.browser.conftest import App
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.alone]
 
 BUSY_MS = 4000
 
@@ -83,7 +83,7 @@ def test_a_busy_3d_view_does_not_hold_up_the_page_or_estop(page: Page, app: App)
     sid = start_hold(page, app, subject)
     # The view idle first (its own loading and drawing done), then made busy with a long
     # task (as rendering in software is); the page waits until the view stops answering.
-    assert page.evaluate(PING_SCRIPT, [False, 100]), "the 3D view never became idle"
+    assert page.evaluate(PING_SCRIPT, [False, 250]), "the 3D view never became idle"
     frame.evaluate(
         f"""() => {{ setTimeout(() => {{
               window.__busyStart = Date.now();
@@ -92,17 +92,26 @@ def test_a_busy_3d_view_does_not_hold_up_the_page_or_estop(page: Page, app: App)
             }}, 0); }}"""
     )
     assert page.evaluate(PING_SCRIPT, [True, 500]), "the 3D view never became busy"
+    # One more ping, timed by the page: its answer comes only once the view's thread is free
+    # again, so an answer after the stop's confirmation shows the view did not answer the
+    # whole time (whether its own drawing or the task kept it busy).
+    page_now = page.evaluate(
+        """() => { window.__pongAt = undefined;
+            window.addEventListener("message", (e) => {
+              if (e.data === "orthosis-pong" && window.__pongAt === undefined) window.__pongAt = Date.now(); });
+            document.querySelector("#viser-frame").contentWindow.postMessage("orthosis-ping", "*");
+            return Date.now(); }"""
+    )
     # The page answers and E-STOP goes out while the view is still busy.
-    page_now = page.evaluate("() => Date.now()")
     page.get_by_test_id("estop").click()
     app_state = app.wait_idle(5.0)
     answered_at = page.evaluate("() => Date.now()")
+    page.wait_for_function("() => window.__pongAt !== undefined", timeout=30_000)
+    pong_at = page.evaluate("() => window.__pongAt")
     frame.wait_for_function("() => window.__busyEnd !== undefined", timeout=30_000)
-    busy_start, busy_end = frame.evaluate("() => [window.__busyStart, window.__busyEnd]")
     assert app_state["state"] == "estopped"
     assert app.session(sid)["status"] == "estopped"
-    assert busy_start <= page_now < busy_end - 1000, (busy_start, page_now, busy_end)
-    assert answered_at < busy_end, (answered_at, busy_end)
+    assert page_now <= answered_at < pong_at, (page_now, answered_at, pong_at)
 
 
 def test_escape_in_the_3d_view_is_estop(page: Page, app: App) -> None:
@@ -143,7 +152,7 @@ def test_the_view_is_framed_on_the_leg_with_its_panel_folded(page: Page, app: Ap
     # machine that takes seconds, so the test waits for the leg to be drawn.
     deadline = time.monotonic() + 30
     while True:
-        shot = page.locator("#viser-frame").screenshot(path=str(screenshots / "23-3d-view.png"))
+        shot = page.locator("#viser-frame").screenshot(path=str(screenshots / "23-3d-view.png"), timeout=30_000)
         rows, cols, (height, width) = skin_pixels(shot)
         if len(rows) > 300 or time.monotonic() > deadline:
             break
