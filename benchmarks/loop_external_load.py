@@ -1,0 +1,246 @@
+"""The control loop through the real server beside other programs, and the machine's own reference.
+
+A bedside computer runs other programs beside the session. For each load below (all of
+them processes of their own, never threads of the server), this benchmark runs:
+
+- the **bare loop**: a single-threaded Python loop in a process of its own at SCHED_FIFO
+  50 (sleep, then spin to an absolute deadline: the control loop's pacer, no work), for
+  ``--seconds``: what the machine allows a Python loop under that load;
+- ``--sessions`` sessions of ``--seconds`` through ``orthosis serve --backend sim`` with
+  the **default** safety limits (a stall the leg does not allow ends the session), one
+  after the other, each read back from the record: its outcome, worst lateness, worst
+  missed streak, ridden stalls.
+
+Loads (``--loads``):
+
+- ``cpu2``, ``cpu6``: 2 or 6 CPU-bound programs at normal priority;
+- ``mixed``: 6 CPU-bound programs, two programs that keep starting short Python
+  processes, one that writes and fsyncs 32 MiB files (an update beside the session);
+- ``chromium``: Debian's chromium (headless, software WebGL) drawing the therapist's
+  page with the 3D view on, during the sessions and the bare loop alike.
+
+Everything talks to loopback only and ends by itself. Prints one line per load and, as
+the last line, a JSON object with every session's figures and, per load, the faulted
+count, the worst lateness, the worst streak and the ratio of the product's worst lateness
+to the bare loop's. Targets on a 2-core machine: no faulted session, worst lateness
+within 3x of the bare loop's, worst missed streak at most 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+REPO = Path(__file__).resolve().parents[1]
+CHROMIUM = "/usr/bin/chromium"
+
+BARE_LOOP = """
+import json, os, sys, time
+seconds = float(sys.argv[1])
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+    fifo = True
+except OSError:
+    fifo = False
+period = 0.001
+clock = time.monotonic
+start = clock()
+deadline = start
+worst = 0.0
+streak = 0
+ticks = 0
+while deadline - start < seconds:
+    remaining = deadline - clock() - 0.0002
+    if remaining > 0:
+        time.sleep(remaining)
+    now = clock()
+    while now < deadline:
+        now = clock()
+    late = now - deadline
+    missed = int(late // period)
+    worst = max(worst, late)
+    streak = max(streak, missed)
+    deadline += (missed + 1) * period
+    ticks += 1
+print(json.dumps({"lateness_max_ms": 1000 * worst, "worst_missed_streak": streak, "ticks": ticks, "fifo": fifo}))
+"""
+
+STARTER = "import subprocess, sys\nwhile True:\n    subprocess.run([sys.executable, '-c', 'import json, decimal'])\n"
+
+WRITER = """
+import os, sys
+path = sys.argv[1]
+block = os.urandom(1 << 20)
+while True:
+    with open(path, "wb") as f:
+        for _ in range(32):
+            f.write(block)
+        f.flush()
+        os.fsync(f.fileno())
+    os.unlink(path)
+"""
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextlib.contextmanager
+def server(folder: Path) -> Iterator[tuple[httpx.Client, int]]:
+    """``orthosis serve --backend sim`` on free loopback ports; a client and the viewer's port."""
+    port, viser = free_port(), free_port()
+    exe = Path(sys.executable).with_name("orthosis")
+    cmd = [str(exe), "serve", "--port", str(port), "--viser-port", str(viser), "--estop-port", "0"]
+    cmd += ["--db", str(folder / "b.sqlite3"), "--backend", "sim"]
+    with (folder / "server.log").open("wb") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            with contextlib.suppress(httpx.HTTPError):
+                if http.get("/api/health").status_code == 200:
+                    break
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError((folder / "server.log").read_text())
+            time.sleep(0.1)
+        yield http, viser
+    finally:
+        http.close()
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+@contextlib.contextmanager
+def external_load(kind: str, folder: Path, base_url: str) -> Iterator[None]:
+    """The programs of load ``kind``, ended afterwards."""
+    procs: list[subprocess.Popen[bytes]] = []
+    browser: Any = None
+    playwright: Any = None
+    hogs = {"cpu2": 2, "cpu6": 6, "mixed": 6}.get(kind, 0)
+    try:
+        procs += [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
+        if kind == "mixed":
+            procs += [subprocess.Popen([sys.executable, "-c", STARTER]) for _ in range(2)]
+            procs.append(subprocess.Popen([sys.executable, "-c", WRITER, str(folder / "update.bin")]))
+        if kind == "chromium":
+            from playwright.sync_api import sync_playwright
+
+            playwright = sync_playwright().start()
+            args = ["--use-gl=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
+            browser = playwright.chromium.launch(executable_path=CHROMIUM, headless=True, args=args)
+            page = browser.new_page(base_url=base_url, viewport={"width": 1440, "height": 900})
+            page.add_init_script("localStorage.setItem('orthosis_3d_view', 'on')")
+            page.goto("/#/run")
+        time.sleep(1.0)
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+        if browser is not None:
+            browser.close()
+        if playwright is not None:
+            playwright.stop()
+
+
+def bare_loop(seconds: float) -> dict[str, Any]:
+    done = subprocess.run(
+        [sys.executable, "-c", BARE_LOOP, str(seconds)], capture_output=True, text=True, timeout=seconds + 60
+    )
+    result: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    return result
+
+
+def one_session(http: httpx.Client, subject_id: int, seconds: float) -> dict[str, Any]:
+    body = {"subject_id": subject_id, "trajectory": {"kind": "sine", "duration_s": seconds}}
+    r = http.post("/api/sessions", json=body)
+    r.raise_for_status()
+    sid = int(r.json()["id"])
+    deadline = time.monotonic() + seconds + 60
+    while True:
+        info = http.get(f"/api/sessions/{sid}").json()
+        if info["status"] not in ("running", "stopping", "starting"):
+            break
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"session {sid} did not end")
+        time.sleep(0.25)
+    while http.get("/api/status").json()["state"] in ("running", "stopping"):
+        time.sleep(0.1)
+    timing = info["summary"]["timing"]
+    end = [e for e in http.get(f"/api/sessions/{sid}/events").json() if e["kind"] == "end"]
+    data = end[-1]["data"] if end else {}
+    return {
+        "id": sid,
+        "status": info["status"],
+        "reason": info["reason"],
+        "lateness_max_ms": round(float(timing.get("lateness_max_us", 0.0)) / 1000, 2),
+        "worst_missed_streak": int(timing.get("worst_missed_streak", 0)),
+        "stalls_ridden": data.get("stalls_ridden"),
+        "worst_stall_ms": data.get("worst_stall_ms"),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--loads", default="cpu2,cpu6,mixed,chromium", help="comma-separated (see the docstring)")
+    parser.add_argument("--sessions", type=int, default=20, help="sessions per load (default 20)")
+    parser.add_argument("--seconds", type=float, default=30.0, help="length of each session (default 30 s)")
+    opts = parser.parse_args()
+    loads = [k.strip() for k in opts.loads.split(",") if k.strip()]
+    unknown = sorted(set(loads) - {"cpu2", "cpu6", "mixed", "chromium"})
+    if unknown:
+        parser.error(f"--loads: unknown load {unknown[0]!r}")
+    results: dict[str, Any] = {"sessions_per_load": opts.sessions, "session_s": opts.seconds, "loads": {}}
+    with tempfile.TemporaryDirectory() as tmp, server(Path(tmp)) as (http, _viser):
+        created = http.post("/api/subjects", json={"code": "LOAD1", "body_mass_kg": 70, "height_m": 1.75})
+        created.raise_for_status()
+        subject = created.json()
+        for kind in loads:
+            with external_load(kind, Path(tmp), str(http.base_url)):
+                bare = bare_loop(opts.seconds)
+                sessions = [one_session(http, subject["id"], opts.seconds) for _ in range(opts.sessions)]
+            worst = max(s["lateness_max_ms"] for s in sessions)
+            faulted = [s for s in sessions if s["status"] != "completed"]
+            summary = {
+                "bare": bare,
+                "sessions": sessions,
+                "faulted": len(faulted),
+                "worst_lateness_ms": worst,
+                "worst_missed_streak": max(s["worst_missed_streak"] for s in sessions),
+                "ratio_to_bare": round(worst / bare["lateness_max_ms"], 2) if bare["lateness_max_ms"] > 0 else None,
+            }
+            results["loads"][kind] = summary
+            print(
+                f"{kind:8} bare {bare['lateness_max_ms']:.2f} ms (streak {bare['worst_missed_streak']}); "
+                f"sessions: {len(faulted)}/{len(sessions)} faulted, worst {worst:.2f} ms "
+                f"(x{summary['ratio_to_bare']}), streak {summary['worst_missed_streak']}",
+                flush=True,
+            )
+            for s in faulted:
+                print(f"         session {s['id']} {s['status']}: {s['reason']}", flush=True)
+    print(json.dumps(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
