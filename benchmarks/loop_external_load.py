@@ -43,6 +43,8 @@ from typing import Any
 
 import httpx
 
+from server.testing import clean_env, free_port, wait_until_healthy
+
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
 
@@ -93,34 +95,19 @@ while True:
 """
 
 
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextlib.contextmanager
-def server(folder: Path) -> Iterator[tuple[httpx.Client, int]]:
-    """``orthosis serve --backend sim`` on free loopback ports; a client and the viewer's port."""
-    port, viser = free_port(), free_port()
+def server(folder: Path) -> Iterator[httpx.Client]:
+    """``orthosis serve --backend sim`` on free loopback ports; a client on it."""
+    port = free_port()
     exe = Path(sys.executable).with_name("orthosis")
-    cmd = [str(exe), "serve", "--port", str(port), "--viser-port", str(viser), "--estop-port", "0"]
+    cmd = [str(exe), "serve", "--port", str(port), "--viser-port", str(free_port()), "--estop-port", "0"]
     cmd += ["--db", str(folder / "b.sqlite3"), "--backend", "sim"]
     with (folder / "server.log").open("wb") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=clean_env(), start_new_session=True)
     http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0)
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            with contextlib.suppress(httpx.HTTPError):
-                if http.get("/api/health").status_code == 200:
-                    break
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError((folder / "server.log").read_text())
-            time.sleep(0.1)
-        yield http, viser
+        wait_until_healthy(proc, str(http.base_url).rstrip("/"), timeout_s=60.0)
+        yield http
     finally:
         http.close()
         os.killpg(proc.pid, signal.SIGTERM)
@@ -211,7 +198,7 @@ def main() -> int:
     if unknown:
         parser.error(f"--loads: unknown load {unknown[0]!r}")
     results: dict[str, Any] = {"sessions_per_load": opts.sessions, "session_s": opts.seconds, "loads": {}}
-    with tempfile.TemporaryDirectory() as tmp, server(Path(tmp)) as (http, _viser):
+    with tempfile.TemporaryDirectory() as tmp, server(Path(tmp)) as http:
         created = http.post("/api/subjects", json={"code": "LOAD1", "body_mass_kg": 70, "height_m": 1.75})
         created.raise_for_status()
         subject = created.json()
