@@ -125,8 +125,10 @@ async def _watch_knee(url: str, client: httpx.Client, seconds: float) -> list[tu
     give_up_at = time.monotonic() + 10.0
     async with websockets.connect(url, subprotocols=[VISER_PROTOCOL], additional_headers=AUTH, max_size=None) as ws:
         t0 = time.monotonic()
+        reached = False
         while time.monotonic() - t0 < seconds:
-            if not abs(viewer_angle - HELD_RAD) < 0.05:
+            reached = reached or abs(viewer_angle - HELD_RAD) < 0.05
+            if not reached:
                 t0 = time.monotonic()  # not there yet: the watch starts when it is
                 if time.monotonic() > give_up_at:
                     break
@@ -139,7 +141,7 @@ async def _watch_knee(url: str, client: httpx.Client, seconds: float) -> list[tu
                 if m.get("type") == "SetOrientationMessage" and m.get("name") == "/leg/knee":
                     viewer_angle = knee_angle_rad(tuple(m["wxyz"]))
             status = await asyncio.to_thread(lambda: client.get("/api/status").json())
-            if status["state"] == "running" and (status["t_s"] or 0.0) > 1.8:
+            if reached and status["state"] == "running" and (status["t_s"] or 0.0) > 1.8:
                 pairs.append((status["q_rad"], viewer_angle))
     return pairs
 

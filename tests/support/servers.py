@@ -66,7 +66,8 @@ def wait_healthy(proc: subprocess.Popen[str], url: str, timeout_s: float = 30.0)
     try:
         wait_until_healthy(proc, url, timeout_s)
     except RuntimeError as exc:
-        output = proc.communicate()[0] if proc.poll() is not None else ""
+        proc.kill()  # still starting, or exited: its output says which step it was in
+        output = proc.communicate(timeout=30)[0]
         raise AssertionError(f"{exc}: {output}") from None
 
 
