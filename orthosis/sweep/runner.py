@@ -8,8 +8,11 @@ dataset once every chunk is there.
 
 from __future__ import annotations
 
+import contextlib
 import json
-from collections.abc import Callable
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,14 +52,46 @@ class SweepResult:
     chunks_run: int
 
 
+@contextlib.contextmanager
+def _interrupt_between_chunks() -> Iterator[threading.Event]:
+    """Ctrl+C while chunks run in this process: an event the chunk loop acts on.
+
+    Python's own SIGINT handler raises KeyboardInterrupt wherever the main thread is, and
+    a library running at that moment may take it for its own (the sweep then ended 0,
+    its Ctrl+C lost). This handler only notes the press; the loop stops after the chunk
+    it is in, whose rows are then on disk. A second press raises at once. Only in the
+    main thread with Python's default handler in place; elsewhere nothing changes.
+    """
+    pressed = threading.Event()
+    if threading.current_thread() is not threading.main_thread() or (
+        signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield pressed
+        return
+
+    def note(_signum: int, _frame: object) -> None:
+        if pressed.is_set():
+            raise KeyboardInterrupt
+        pressed.set()
+
+    signal.signal(signal.SIGINT, note)
+    try:
+        yield pressed
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _run_local(
     config: SweepConfig, out: Path, todo: list[int], done: int, progress: Progress | None, backend: str
 ) -> None:
-    for chunk in todo:
-        store.write_chunk(out, chunk, run_chunk(config, chunk, backend=backend))
-        done += 1
-        if progress is not None:
-            progress(done, config.n_chunks, f"chunk {chunk}")
+    with _interrupt_between_chunks() as interrupted:
+        for chunk in todo:
+            store.write_chunk(out, chunk, run_chunk(config, chunk, backend=backend))
+            done += 1
+            if progress is not None:
+                progress(done, config.n_chunks, f"chunk {chunk}")
+            if interrupted.is_set():
+                raise KeyboardInterrupt
 
 
 def _run_dask(
