@@ -19,6 +19,18 @@ Loads (``--loads``):
 - ``chromium``: Debian's chromium (headless, software WebGL) drawing the therapist's
   page with the 3D view on, during the sessions and the bare loop alike.
 
+With ``--trace DIR``, the first session of each load runs under ``perf sched record``
+(Debian's ``linux-perf``; needs root) and each time the loop thread was off its CPU for
+more than 1.5 ms (a tick at least half a period late) is put down to one cause:
+
+- ``own_process``: another thread of the control process woke it: the loop had waited for
+  something that thread held (the interpreter lock, a lock), and the load had taken that
+  thread's CPU;
+- ``hypervisor``: for most of the excess, the guest CPU ran nothing at all (every task on
+  it was accounted less run time than the wall clock gave: the host took the virtual
+  CPU away, which no program in the guest can prevent);
+- ``other``: neither.
+
 Everything talks to loopback only and ends by itself. Prints one line per load and, as
 the last line, a JSON object with every session's figures and, per load, the faulted
 count, the worst lateness, the worst streak and the ratio of the product's worst lateness
@@ -32,6 +44,8 @@ import argparse
 import contextlib
 import json
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -187,12 +201,100 @@ def one_session(http: httpx.Client, subject_id: int, seconds: float) -> dict[str
     }
 
 
+OFF_CPU_LATE_S = 0.0015
+"""A loop-thread absence counted as a stall by ``--trace``: a tick at least half a period late."""
+
+SCHED_LINE = re.compile(r"^\s*(\d+)/(\d+)\s+\[(\d+)\]\s+([\d.]+):\s+(\S+):\s+(.*)$")
+SWITCH = re.compile(r"prev_pid=(\d+) prev_prio=(\d+) prev_state=(\S+) ==> .*next_pid=(\d+) next_prio=(\d+)")
+WAKING = re.compile(r"pid=(\d+) prio=(\d+)")
+RUNTIME = re.compile(r"pid=(\d+) runtime=(\d+)")
+LOOP_KERNEL_PRIO = 49
+"""The kernel's prio for SCHED_FIFO 50, the loop thread's priority."""
+
+
+def stolen_s() -> float:
+    """CPU time the host has taken from this virtual machine's CPUs since boot (``steal`` in /proc/stat)."""
+    with open("/proc/stat") as f:
+        fields = f.readline().split()
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+
+
+def record_sched(path: Path, seconds: float) -> subprocess.Popen[bytes]:
+    """``perf sched record`` of the whole machine for ``seconds``, into ``path``."""
+    cmd = ["perf", "sched", "record", "-a", "-o", str(path), "--", "sleep", f"{seconds:.1f}"]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def classify_stalls(perf_data: Path) -> dict[str, Any]:
+    """The loop thread's absences over ``OFF_CPU_LATE_S`` in a ``perf sched`` recording, by cause."""
+    text = subprocess.run(
+        ["perf", "script", "-i", str(perf_data), "-F", "pid,tid,cpu,time,event,trace"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    events = []
+    for line in text.splitlines():
+        m = SCHED_LINE.match(line)
+        if m:
+            events.append((int(m[1]), int(m[2]), int(m[3]), float(m[4]), m[5], m[6]))
+    # The loop thread: SCHED_FIFO 50, not a process's first thread (the kernel's watchdogs are).
+    loop_tid = pid = -1
+    for ev_pid, tid, _, _, kind, rest in events:
+        s = SWITCH.search(rest) if kind == "sched:sched_switch" else None
+        if s and int(s[2]) == LOOP_KERNEL_PRIO and int(s[1]) == tid and tid != ev_pid:
+            loop_tid, pid = tid, ev_pid
+            break
+    if loop_tid < 0:
+        raise RuntimeError(f"no SCHED_FIFO 50 loop thread in {perf_data}")
+    # Each absence: the run time the kernel accounted to any task on the loop's CPU in it.
+    off: tuple[float, int] | None = None
+    waker: int | None = None
+    accounted_s = 0.0
+    counts = {"own_process": 0, "hypervisor": 0, "other": 0}
+    worst: dict[str, float] = dict.fromkeys(counts, 0.0)
+    for ev_pid, tid, cpu, t, kind, rest in events:
+        if kind == "sched:sched_stat_runtime":
+            r = RUNTIME.search(rest)
+            if r and off is not None and cpu == off[1]:
+                accounted_s += int(r[2]) * 1e-9
+        elif kind == "sched:sched_waking":
+            w = WAKING.search(rest)
+            if w and int(w[1]) == loop_tid:
+                waker = tid if ev_pid == pid else None
+        elif kind == "sched:sched_switch" and (s := SWITCH.search(rest)):
+            if int(s[1]) == loop_tid:
+                off, waker, accounted_s = (t, cpu), None, 0.0
+            elif int(s[4]) == loop_tid and off is not None:
+                gap = t - off[0]
+                if gap > OFF_CPU_LATE_S:
+                    if waker is not None:
+                        cause = "own_process"
+                    elif gap - accounted_s >= 0.5 * (gap - 0.001):
+                        cause = "hypervisor"
+                    else:
+                        cause = "other"
+                    counts[cause] += 1
+                    worst[cause] = max(worst[cause], round(1000 * gap, 2))
+                off = None
+    span = events[-1][3] - events[0][3] if events else 0.0
+    return {
+        "traced_s": round(span, 1),
+        "absences_over_ms": 1000 * OFF_CPU_LATE_S,
+        "by_cause": counts,
+        "worst_ms_by_cause": worst,
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--loads", default="cpu2,cpu6,mixed,chromium", help="comma-separated (see the docstring)")
     parser.add_argument("--sessions", type=int, default=20, help="sessions per load (default 20)")
     parser.add_argument("--seconds", type=float, default=30.0, help="length of each session (default 30 s)")
+    parser.add_argument("--trace", type=Path, help="trace each load's first session with perf sched into this folder")
     opts = parser.parse_args()
+    if opts.trace is not None and shutil.which("perf") is None:
+        parser.error("--trace: perf not found (Debian's linux-perf: apt-get install linux-perf)")
     loads = [k.strip() for k in opts.loads.split(",") if k.strip()]
     unknown = sorted(set(loads) - {"cpu2", "cpu6", "mixed", "chromium"})
     if unknown:
@@ -204,8 +306,22 @@ def main() -> int:
         subject = created.json()
         for kind in loads:
             with external_load(kind, Path(tmp), str(http.base_url)):
+                stolen = stolen_s()
                 bare = bare_loop(opts.seconds)
-                sessions = [one_session(http, subject["id"], opts.seconds) for _ in range(opts.sessions)]
+                bare["cpu_stolen_s"] = round(stolen_s() - stolen, 2)
+                sessions = []
+                for n in range(opts.sessions):
+                    recording = None
+                    if opts.trace is not None and n == 0:
+                        opts.trace.mkdir(parents=True, exist_ok=True)
+                        recording = record_sched(opts.trace / f"{kind}.perf.data", opts.seconds)
+                        time.sleep(0.5)
+                    stolen = stolen_s()
+                    sessions.append(one_session(http, subject["id"], opts.seconds))
+                    sessions[-1]["cpu_stolen_s"] = round(stolen_s() - stolen, 2)
+                    if recording is not None:
+                        recording.wait(timeout=60)
+                        sessions[-1]["trace"] = classify_stalls(opts.trace / f"{kind}.perf.data")
             worst = max(s["lateness_max_ms"] for s in sessions)
             faulted = [s for s in sessions if s["status"] != "completed"]
             summary = {
@@ -225,6 +341,13 @@ def main() -> int:
             )
             for s in faulted:
                 print(f"         session {s['id']} {s['status']}: {s['reason']}", flush=True)
+            if "trace" in sessions[0]:
+                t = sessions[0]["trace"]
+                print(
+                    f"         traced session: absences over 1.5 ms by cause {t['by_cause']}, "
+                    f"worst ms {t['worst_ms_by_cause']}",
+                    flush=True,
+                )
     print(json.dumps(results))
     return 0
 
