@@ -15,7 +15,7 @@ import { LiveLimitsView } from "./limits.js";
 import { StatusView, Telemetry } from "./live.js";
 import { PendulumView } from "./pendulum.js";
 import { PatientsView } from "./patients.js";
-import { loadPlotly } from "./plots.js";
+import { loadPlotly, setSessionLive } from "./plots.js";
 import { ProgressView } from "./progress.js";
 import { RunView } from "./run.js";
 import { SessionView } from "./session.js";
@@ -255,6 +255,7 @@ function onState(msg) {
     loadSession(msg.session_id);
   }
   if (prev && msg.session_id !== prev.session_id && RUNNING.has(msg.state)) clearNoticeOfOtherSessions(msg.session_id);
+  setSessionLive(RUNNING.has(msg.state));
   status.update(msg);
   liveLimits.track(msg);
   const was = prev && RUNNING.has(prev.state);
@@ -411,10 +412,11 @@ async function init() {
   startClinicIndicator();
   document.documentElement.dataset.ready = "true";
   performance.mark("orthosis-ready");
-  // After the page is ready: the plot library, then the 3D view (each loads on its own).
+  // After the page is ready: the plot library (once no session is live), then the 3D view.
   loadPlotly();
   try {
     const [health, st] = await Promise.all([get("/api/health"), get("/api/status")]);
+    if (!lastState) setSessionLive(RUNNING.has(st.state));
     viewer.init(health, st);
   } catch {
     viewer.init(null, null);

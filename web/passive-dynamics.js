@@ -3,7 +3,7 @@
 // versions of the subject's model with their provenance (GET /api/subjects/{id}/models).
 
 import { get } from "./api.js";
-import { plotlyReady } from "./plots.js";
+import { loadPlotly } from "./plots.js";
 import { el, fmt, fmtDate } from "./util.js";
 
 const SERIES = [
@@ -26,8 +26,8 @@ export function progressCard() {
   );
 }
 
-function drawSeries(node, series) {
-  if (!plotlyReady()) {
+async function drawSeries(node, series) {
+  if (!(await loadPlotly())) {
     node.textContent = "Plot library not available.";
     return;
   }

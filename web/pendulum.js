@@ -7,7 +7,7 @@
 
 import { ApiError, get, post } from "./api.js";
 import { acceptable, acceptIdentification, fitSummary, parameterTable, waitForIdentification } from "./identification.js";
-import { plotlyReady } from "./plots.js";
+import { loadPlotly } from "./plots.js";
 import { progressCard, showProgress } from "./passive-dynamics.js";
 import { $, el, fmt } from "./util.js";
 
@@ -205,9 +205,9 @@ export class PendulumView {
     if (runs.length) this.showIdentification(runs[runs.length - 1]);
   }
 
-  draw() {
+  async draw() {
     const node = $("#pd-plot");
-    if (!plotlyReady()) {
+    if (!(await loadPlotly())) {
       node.textContent = "Plot library not available.";
       return;
     }

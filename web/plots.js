@@ -3,32 +3,56 @@
 //
 // plotly.js (4.8 MB, from the installed plotly package at /vendor/plotly.min.js) is loaded
 // after the page is ready (`loadPlotly`), never before: parsing it would hold up the page.
+// Evaluating it holds the page's thread for 0.7-1.8 s, in which a press on E-STOP (or its
+// key) is not handled, so it is never loaded while a session may be moving the leg: only
+// once the page knows that none is (`setSessionLive(false)`), and plots asked for meanwhile
+// are drawn when the session has ended.
 
 import { plotText, RAD2DEG } from "./util.js";
 
 const CONFIG = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["select2d", "lasso2d"] };
 const FONT = { family: "system-ui, sans-serif", size: 12 };
 let loading = null;
+let sessionLive = null; // null: not known yet (treated as live)
+let whenNoSession = [];
 
 export function plotlyReady() {
   return typeof window.Plotly !== "undefined";
 }
 
-/** Load plotly.js once (a classic script tag); resolves true when it is there. */
+/** Whether a session is running or stopping; plotly.js waits while it is (or while unknown). */
+export function setSessionLive(live) {
+  sessionLive = Boolean(live);
+  if (!sessionLive) {
+    const waiting = whenNoSession;
+    whenNoSession = [];
+    waiting.forEach((resolve) => resolve());
+  }
+}
+
+function noSessionLive() {
+  if (sessionLive === false) return Promise.resolve();
+  return new Promise((resolve) => whenNoSession.push(resolve));
+}
+
+/** Load plotly.js once (a classic script tag) when no session is live; resolves true when it is there. */
 export function loadPlotly() {
   if (plotlyReady()) return Promise.resolve(true);
   if (!loading) {
-    loading = new Promise((resolve) => {
-      const tag = document.createElement("script");
-      tag.src = "/vendor/plotly.min.js";
-      tag.async = true;
-      tag.onload = () => resolve(plotlyReady());
-      tag.onerror = () => {
-        loading = null;
-        resolve(false);
-      };
-      document.head.append(tag);
-    });
+    loading = noSessionLive().then(
+      () =>
+        new Promise((resolve) => {
+          const tag = document.createElement("script");
+          tag.src = "/vendor/plotly.min.js";
+          tag.async = true;
+          tag.onload = () => resolve(plotlyReady());
+          tag.onerror = () => {
+            loading = null;
+            resolve(false);
+          };
+          document.head.append(tag);
+        }),
+    );
   }
   return loading;
 }

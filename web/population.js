@@ -7,7 +7,7 @@
 
 import { ApiError, del, get, post } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
-import { plotlyReady } from "./plots.js";
+import { loadPlotly } from "./plots.js";
 import { $, $$, el, fmt, plotText } from "./util.js";
 
 const POLL_MS = 500;
@@ -315,13 +315,14 @@ class PopulationView {
       el("tbody", {}, ...rows));
   }
 
-  histograms(values) {
+  async histograms(values) {
+    const ready = await loadPlotly();
     const box = $("#pop-hists", this.root);
     box.replaceChildren();
     for (const [metric, m] of Object.entries(values.metrics || {})) {
       const node = el("div", { class: "plot", style: "height: 260px", "data-testid": `pop-hist-${metric}`, role: "img", "aria-label": `Histogram of ${m.label} per law` });
       box.append(node);
-      if (!plotlyReady()) {
+      if (!ready) {
         node.textContent = "Plot library not available (the server should serve /vendor/plotly.min.js).";
         continue;
       }

@@ -136,3 +136,48 @@ def test_a_restarted_estop_port_is_told_on_the_page(browser: Browser, own_app: A
         expect(banner).to_contain_text("restarted")
         health = own_app.http.get("/api/health").json()["estop_listener"]
         assert health["state"] == "up" and health["restarts"] == 1
+
+
+LONG_TASKS = """
+window.__longTasksMs = [];
+new PerformanceObserver((list) => {
+  for (const entry of list.getEntries()) window.__longTasksMs.push(entry.duration);
+}).observe({ type: "longtask", buffered: true });
+"""
+
+
+@pytest.mark.realtime
+@pytest.mark.alone
+@pytest.mark.flaky(reruns=1)
+def test_a_page_opened_during_a_session_answers_estop_without_the_plot_library_in_the_way(
+    browser: Browser, own_app: App, console: ConsoleLog
+) -> None:
+    """plotly.js held a freshly loaded page's thread 0.7-1.8 s, E-STOP with it; it now waits for the session's end."""
+    subject = own_app.create_subject(code())
+    body = {
+        "subject_id": subject["id"],
+        "trajectory": {"kind": "hold", "duration_s": 30},
+        "safety": STALL_TOLERANT_SAFETY,
+    }
+    r = own_app.http.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    sid = int(r.json()["id"])
+    with open_page(browser, own_app.base_url, console) as page:
+        without_3d_view(page)
+        page.add_init_script(LONG_TASKS)
+        page.goto("/#/run")  # a refresh during the session
+        page.wait_for_selector("html[data-ready]")
+        wait_running(page)
+        page.wait_for_timeout(3_000)  # plotly.js used to arrive and run in this time
+        assert page.evaluate("typeof window.Plotly") == "undefined"
+        longest_ms = max(page.evaluate("window.__longTasksMs"), default=0.0)
+        assert longest_ms < 500, f"the page's thread was held {longest_ms:.0f} ms"
+        page.get_by_test_id("estop").click(timeout=1_000)
+        expect(page.get_by_test_id("fault-banner")).to_be_visible(timeout=2_000)
+        deadline = time.monotonic() + 10
+        while own_app.session(sid)["status"] == "running":
+            assert time.monotonic() < deadline, "the session was not stopped"
+            time.sleep(0.05)
+        assert own_app.session(sid)["status"] == "estopped"
+        # Once no session is live, the plots' library loads.
+        page.wait_for_function("() => window.Plotly !== undefined", timeout=30_000)
