@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from orthosis.reproduce.csv_text import _MAX_CHARS, _TIE_MARGIN, PRECISION
+from orthosis.reproduce.csv_number_format import MAX_CHARS, PRECISION, TIE_MARGIN
 
 _POW10 = np.array([10.0**k for k in range(23)])
 """Powers of ten that are exact in a double."""
@@ -41,7 +41,7 @@ def _scaled(a: float) -> tuple[int, int, bool]:
         return 0, 0, False
     d = math.floor(y)
     f = y - d
-    if abs(f - 0.5) < _TIE_MARGIN:
+    if abs(f - 0.5) < TIE_MARGIN:
         return 0, 0, False
     digits = int(d) + (1 if f > 0.5 else 0)
     if digits == int(_HIGH):
@@ -121,7 +121,7 @@ def _value(out: np.ndarray, pos: int, x: float, dg: np.ndarray) -> tuple[int, bo
 def format_table(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CSV bytes of ``t`` (rows, columns); returns ``(buffer, row ends, rows left to Python)``."""
     n, m = t.shape
-    out = np.empty(n * m * _MAX_CHARS, dtype=np.uint8)
+    out = np.empty(n * m * MAX_CHARS, dtype=np.uint8)
     ends = np.empty(n, dtype=np.int64)
     python_rows = np.zeros(n, dtype=np.bool_)
     dg = np.empty(PRECISION, dtype=np.uint8)

@@ -16,14 +16,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-PRECISION = 10
-"""Significant digits of every value (``%.10g``)."""
-
-_TIE_MARGIN = 1e-5
-"""Distance from .5 below which the scaled value's rounding is left to Python (about 5 ulp at 1e10)."""
-
-_MAX_CHARS = 18
-"""Longest text of one value plus its separator: ``-1.234567891e-100,``."""
+from orthosis.reproduce.csv_number_format import PRECISION
 
 
 def format_rows_python(data: npt.NDArray[np.float64]) -> bytes:

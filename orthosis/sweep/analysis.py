@@ -11,31 +11,13 @@ import math
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 import pyarrow as pa
 
 from control_core.batch import REASON_NAMES
+from orthosis.sweep.claims import evaluate_claims, table_ii_conditions
 from orthosis.sweep.config import SweepConfig
-
-FloatArray = npt.NDArray[np.float64]
-Frame = dict[tuple[str, str], dict[str, np.ndarray]]
-"""(population, law) -> column -> values ordered by case index."""
-
-
-def frame(config: SweepConfig, table: pa.Table) -> Frame:
-    """The dataset split by population and law, each part ordered by case."""
-    subject = np.asarray(table.column("subject").to_pylist())
-    law = np.asarray(table.column("law").to_pylist())
-    case = table.column("case").to_numpy()
-    numeric = [n for n in table.column_names if n not in ("subject", "law")]
-    cols = {n: table.column(n).to_numpy(zero_copy_only=False) for n in numeric}
-    out: Frame = {}
-    for pop in config.populations:
-        for kind in config.laws:
-            rows = np.flatnonzero((subject == pop.name) & (law == kind))
-            rows = rows[np.argsort(case[rows], kind="stable")]
-            out[(pop.name, kind)] = {n: np.asarray(v[rows]) for n, v in cols.items()}
-    return out
+from orthosis.sweep.frame import Frame, beats, frame
+from orthosis.sweep.sensitivity import sobol_indices
 
 
 def _stats(values: np.ndarray) -> dict[str, float | None]:
@@ -75,13 +57,6 @@ def _law_summary(config: SweepConfig, cols: dict[str, np.ndarray]) -> dict[str, 
     return out
 
 
-def beats(f: Frame, pop: str, a: str, b: str, test: str = "tracking") -> np.ndarray:
-    """Per case: law ``a`` tracks better than ``b`` (a tripped run loses to one that did not trip)."""
-    ra, rb = f[(pop, a)][f"{test}.rmse_rad"], f[(pop, b)][f"{test}.rmse_rad"]
-    ta, tb = f[(pop, a)][f"{test}.tripped"].astype(bool), f[(pop, b)][f"{test}.tripped"].astype(bool)
-    return np.asarray((~ta & tb) | ((ta == tb) & (ra < rb)))
-
-
 def p_beats(config: SweepConfig, f: Frame) -> dict[str, dict[str, float | None]]:
     """P(APSMC beats PSMC) and P(APID beats PID) per population (None when a law is missing)."""
     out: dict[str, dict[str, float | None]] = {}
@@ -96,8 +71,6 @@ def p_beats(config: SweepConfig, f: Frame) -> dict[str, dict[str, float | None]]
 
 def summarise(config: SweepConfig, table: pa.Table) -> dict[str, Any]:
     """Everything the report shows, as plain JSON types."""
-    from orthosis.sweep.claims import evaluate_claims, table_ii_conditions
-    from orthosis.sweep.sensitivity import sobol_indices
 
     f = frame(config, table)
     n_rows = table.num_rows

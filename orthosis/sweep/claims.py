@@ -15,8 +15,8 @@ import numpy as np
 from orthosis.reproduce import claims as paper
 from orthosis.reproduce.experiments import PAPER_TABLE_II
 from orthosis.reproduce.metrics import SAFETY_DEADLINE_S, SMOOTH_OVERSHOOT_RAD
-from orthosis.sweep.analysis import Frame, beats
 from orthosis.sweep.config import SweepConfig
+from orthosis.sweep.frame import Frame, beats
 
 KINDS = ("pid", "apid", "psmc", "apsmc")
 Verdicts = np.ndarray | None

@@ -11,8 +11,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from orthosis.reproduce.experiments import PAPER_TABLE_II
-from orthosis.sweep.analysis import Frame, frame
 from orthosis.sweep.config import SweepConfig
+from orthosis.sweep.frame import Frame, frame
 from sessions.reports.literal_text import literal_text
 
 LABELS = {"pid": "PID", "apid": "APID", "psmc": "PSMC", "apsmc": "APSMC"}

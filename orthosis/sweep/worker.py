@@ -80,7 +80,7 @@ def _finite_list(values: Any) -> list[float | None]:
 
 def histogram_values(config: Any, table: Any) -> dict[str, Any]:
     """Per metric, population and law: every case's value (None where not finite)."""
-    from orthosis.sweep.analysis import frame
+    from orthosis.sweep.frame import frame
 
     f = frame(config, table)
     metrics = {}
