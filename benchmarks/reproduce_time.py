@@ -43,7 +43,7 @@ from pathlib import Path
 t0 = time.perf_counter()
 import orthosis.cli
 t1 = time.perf_counter()
-from orthosis.reproduce.experiments import ReproductionConfig, run_all, run_batch, plan_runs, summarise, write_csv
+from paper.experiments import ReproductionConfig, run_all, run_batch, plan_runs, summarise, write_csv
 cfg = ReproductionConfig()
 import numba
 from control_core.batch import nb_kernel
@@ -57,7 +57,7 @@ for run in runs:
     write_csv(out / f"{run.spec.stem}.csv", run.result)
 t4 = time.perf_counter()
 import numpy as np
-from orthosis.reproduce.experiments import CSV_COLUMNS
+from paper.experiments import CSV_COLUMNS
 for run in runs:
     data = np.column_stack([run.result.series[c] for c in CSV_COLUMNS])
     np.savetxt(out / "p.csv", data, delimiter=",", fmt="%.10g", header=",".join(CSV_COLUMNS), comments="")

@@ -2,8 +2,9 @@
 
 - :mod:`orthosis.cli`: the parser and ``main``; one module per command in
   :mod:`orthosis.commands` (``serve``, ``demo``, ``sessions``, ``reproduce``,
-  ``simulate``);
-- :mod:`orthosis.reproduce`: the paper's experiments in simulation, figures, report.
+  ``simulate``, ``sweep``...);
+- :mod:`orthosis.reproduce`: the paper's reproduction: every experiment of :mod:`paper`
+  run, its figures and its report.
 
 Nothing in ``control_core``, ``sessions`` or ``server`` imports this package.
 """

@@ -4,8 +4,8 @@ The body is the sweep's TOML document as JSON (``sweep``, ``subjects``, ``parame
 ``supervisor``; see docs/sweep.md), with one addition: a population may name a stored
 subject, ``{"subject_id": 3, "spread": 0.2}`` ("this patient +- 20 %"), which becomes
 that subject's plant values and limits. The document is written as TOML and checked by
-the same parser as ``orthosis sweep --config`` (:func:`orthosis.sweep.config.parse_config`),
-then against the memory available (:func:`orthosis.sweep.budget.check_memory`) and the
+the same parser as ``orthosis sweep --config`` (:func:`sweeps.config.parse_config`),
+then against the memory available (:func:`sweeps.budget.check_memory`) and the
 API's own size limit. Every refusal is a 422 whose ``loc`` names the field in the body
 (parameter names keep their dot: ``["body", "parameters", "plant.J", "min"]``).
 """
@@ -81,9 +81,9 @@ def check_sweep(doc: dict[str, Any], store: Store) -> tuple[str, dict[str, Any]]
     Raises:
         RequestValidationError: A field is refused (422 naming it), before anything runs.
     """
-    from orthosis.sweep.budget import check_memory
-    from orthosis.sweep.config import parse_config
-    from orthosis.sweep.toml_text import dumps
+    from sweeps.budget import check_memory
+    from sweeps.config import parse_config
+    from sweeps.toml_text import dumps
 
     resolved = resolve_subjects(doc, store)
     try:

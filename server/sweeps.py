@@ -2,7 +2,7 @@
 
 A sweep never runs in the server's process nor in the control loop's:
 :class:`SweepService` writes the checked configuration to a folder of its own
-(``<database>-sweeps/<id>/sweep.toml``) and starts ``python -m orthosis.sweep.worker``
+(``<database>-sweeps/<id>/sweep.toml``) and starts ``python -m sweeps.worker``
 on it, which lowers its own priority (``SCHED_IDLE``, nice 19) and simulates with
 fewer threads than the machine has cores (one on two cores). One sweep runs at a time;
 sessions start and run while it does. Progress and the outcome are read back from the
@@ -30,9 +30,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from orthosis.sweep.worker import CONFIG_FILE, DATASET_FILE, VALUES_FILE, read_status, write_status
 from server.errors import ConflictError, UnavailableError
 from sessions.errors import NotFoundError
+from sweeps.worker import CONFIG_FILE, DATASET_FILE, VALUES_FILE, read_status, write_status
 
 REQUIRED_MODULES: tuple[str, ...] = ("numba", "scipy", "pyarrow")
 """What a worker imports to run any sweep (the ``sweep`` extra)."""
@@ -166,7 +166,7 @@ class SweepService:
             try:
                 with (folder / "worker.log").open("wb") as log:
                     process = subprocess.Popen(
-                        [sys.executable, "-m", "orthosis.sweep.worker", str(folder)],
+                        [sys.executable, "-m", "sweeps.worker", str(folder)],
                         stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
                         start_new_session=True,  # a Ctrl+C meant for the server reaches it through the server
                     )  # fmt: skip

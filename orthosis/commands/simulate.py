@@ -207,7 +207,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from control_core.trajectories import FadeIn, check_trajectory
     from control_core.validation import require_positive
     from control_core.wearer import WEARER_PRESETS, wearer_reflex
-    from orthosis.reproduce.experiments import write_csv
+    from paper.experiments import write_csv
 
     require_positive("--dt", args.dt)
     subject = _subject(args)

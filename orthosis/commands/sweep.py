@@ -84,10 +84,10 @@ class _Bar:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run the sweep of ``args.config`` into ``args.out``."""
-    from orthosis.sweep import store
-    from orthosis.sweep.budget import check_memory
-    from orthosis.sweep.config import load_config
-    from orthosis.sweep.runner import run_sweep
+    from sweeps import store
+    from sweeps.budget import check_memory
+    from sweeps.config import load_config
+    from sweeps.runner import run_sweep
 
     client = None
     try:

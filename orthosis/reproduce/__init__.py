@@ -4,7 +4,7 @@
 run, the figures and a Markdown report of which claims hold.
 """
 
-from orthosis.reproduce.experiments import PAPER_TABLE_II, ReproductionConfig
 from orthosis.reproduce.run import run_reproduction
+from paper.experiments import PAPER_TABLE_II, ReproductionConfig
 
 __all__ = ["PAPER_TABLE_II", "ReproductionConfig", "run_reproduction"]

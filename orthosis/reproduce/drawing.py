@@ -21,8 +21,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from orthosis.reproduce.experiments import Run
 from orthosis.reproduce.figures import FIGURE_FILES, figure_jobs, make_figures, warm_up
+from paper.experiments import Run
 
 
 def _start_worker() -> None:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from control_core.controllers import CONTROLLER_KINDS
-from orthosis.reproduce.experiments import Run
+from paper.experiments import Run
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

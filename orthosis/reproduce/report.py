@@ -7,9 +7,9 @@ from typing import Any
 
 from control_core.controllers import CONTROLLER_KINDS
 from control_core.plant import EncoderParams
-from orthosis.reproduce.claims import NAMES, Claim
-from orthosis.reproduce.experiments import PAPER_TABLE_II, PRESETS, SUBJECTS
 from orthosis.reproduce.figures import FIGURE_FILES
+from paper.claims import NAMES, Claim
+from paper.experiments import PAPER_TABLE_II, PRESETS, SUBJECTS
 
 TABLE_ORDER: tuple[str, ...] = ("apsmc", "psmc", "apid", "pid")
 """Column order of the paper's Table II."""

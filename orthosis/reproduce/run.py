@@ -7,16 +7,16 @@ from pathlib import Path
 from typing import Any
 
 from control_core.contract import finite_or_none
-from orthosis.reproduce.claims import evaluate_claims
 from orthosis.reproduce.drawing import draw_figures, figure_workers, finish_figures
-from orthosis.reproduce.experiments import (
+from orthosis.reproduce.report import render_report
+from paper.claims import evaluate_claims
+from paper.experiments import (
     ProgressCallback,
     ReproductionConfig,
     run_all,
     summarise,
     write_csv,
 )
-from orthosis.reproduce.report import render_report
 
 REPORT_FILE = "report.md"
 RESULTS_FILE = "results.json"

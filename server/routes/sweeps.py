@@ -29,8 +29,8 @@ def _sweeps(request: Request) -> SweepService:
 def options() -> dict[str, Any]:
     """What a sweep can vary (names, domains, defaults), its laws and tests; 503 without the extra."""
     require_extra()
-    from orthosis.sweep.config import SWEEP_KEYS, TESTS
-    from orthosis.sweep.parameters import defaults, domains
+    from sweeps.config import SWEEP_KEYS, TESTS
+    from sweeps.parameters import defaults, domains
 
     known = {}
     for preset in ("default", "paper"):

@@ -3,7 +3,7 @@
 Every run starts on the trajectory (angle q_d(0), velocity q_d'(0)), as in the
 reproduction. "Reaching" the safety test's target means entering the band
 |q + 0.2| <= 0.05 rad within 3.5 s of the switch and staying there to the end of a
-6 s run (:mod:`orthosis.reproduce.metrics` explains why the band is not zero:
+6 s run (:mod:`paper.metrics` explains why the band is not zero:
 the fixed-gain laws settle about 0.04 rad short of the target against gravity).
 """
 
@@ -17,7 +17,7 @@ from control_core.simulate import SimulationResult, simulate
 from control_core.subject import subject_preset
 from control_core.trajectories import BaseTrajectory, SafetyStep, Sine
 from control_core.wearer import PAPER_DISTURBANCE, RELAXED, WearerParams
-from orthosis.reproduce.metrics import (
+from paper.metrics import (
     SAFETY_DEADLINE_S,
     SAFETY_TOLERANCE_RAD,
     gains_within_limits,

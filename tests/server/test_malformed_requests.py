@@ -17,10 +17,10 @@ from collections.abc import Iterator
 import httpx
 import pytest
 
-from orthosis.sweep.config import parse_config
-from orthosis.sweep.toml_text import dumps
 from server.settings import Settings
 from server.testing import ServerThread
+from sweeps.config import parse_config
+from sweeps.toml_text import dumps
 from tests.support.sweep import SMALL
 
 FORBIDDEN = ("Traceback", "Internal Server Error")

@@ -1,7 +1,7 @@
 """Population sweeps through the REST API, on the real app: checks, a run, downloads, cancel.
 
 One server for the module (simulated leg). Sweeps run in the worker process the server
-starts (``python -m orthosis.sweep.worker``), so these tests also show that a sweep is
+starts (``python -m sweeps.worker``), so these tests also show that a sweep is
 never computed in the server's process and that a session starts while one runs.
 """
 

@@ -25,7 +25,7 @@ import pytest
 from server.testing import free_port
 from tests.support import REPO_ROOT
 
-SOURCE_PACKAGES = ("control_core", "orthosis", "server", "sessions")
+SOURCE_PACKAGES = ("control_core", "orthosis", "paper", "server", "sessions", "sweeps")
 
 
 def _source_packages() -> set[str]:

@@ -195,7 +195,7 @@ def test_both_back_ends_agree_with_every_nonideality_on() -> None:
 
 
 def test_reproduction_runs_are_the_same_with_and_without_the_compiled_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
-    from orthosis.reproduce import experiments
+    from paper import experiments
 
     if not numba_available():
         pytest.skip("no numba")

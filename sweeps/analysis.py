@@ -1,7 +1,7 @@
 """Numbers of a sweep's report: per-law statistics, paired comparisons, trips.
 
 :func:`summarise` turns the dataset into a plain-JSON dictionary; the paper's claims
-(:mod:`orthosis.sweep.claims`) and the Sobol indices (:mod:`orthosis.sweep.sensitivity`)
+(:mod:`sweeps.claims`) and the Sobol indices (:mod:`sweeps.sensitivity`)
 are added to it.
 """
 
@@ -14,10 +14,10 @@ import numpy as np
 import pyarrow as pa
 
 from control_core.batch import REASON_NAMES
-from orthosis.sweep.claims import evaluate_claims, table_ii_conditions
-from orthosis.sweep.config import SweepConfig
-from orthosis.sweep.frame import Frame, beats, frame
-from orthosis.sweep.sensitivity import sobol_indices
+from sweeps.claims import evaluate_claims, table_ii_conditions
+from sweeps.config import SweepConfig
+from sweeps.frame import Frame, beats, frame
+from sweeps.sensitivity import sobol_indices
 
 
 def _stats(values: np.ndarray) -> dict[str, float | None]:

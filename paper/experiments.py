@@ -7,7 +7,7 @@ Experiments (each run for the ``default`` and the ``paper`` controller preset, s
   B, wearer relaxed (paper Figs. 4-6, Table II).
 - ``safety``: the same sine until 2.5 s, then -0.2 rad, all four laws on subject A
   (paper Fig. 8). Run for 6 s so the reach criterion of
-  :mod:`orthosis.reproduce.metrics` (0.05 rad within 3.5 s) can be judged.
+  :mod:`paper.metrics` (0.05 rad within 3.5 s) can be judged.
 - ``disturbance``: the tracking sine with the paper's EMG bursts near 2 s and 3 s
   (:data:`~control_core.wearer.PAPER_DISTURBANCE`), subject A (paper Fig. 7 shows
   APSMC; the other laws are run too, for comparison).
@@ -39,8 +39,8 @@ from control_core.subject import SubjectParams, subject_preset
 from control_core.trajectories import BaseTrajectory, SafetyStep, Sine, check_trajectory
 from control_core.validation import ParameterError, require_positive
 from control_core.wearer import PAPER_DISTURBANCE, RELAXED, WearerParams
-from orthosis.reproduce import metrics
-from orthosis.reproduce.csv_text import format_rows
+from paper import metrics
+from paper.csv_text import format_rows
 
 ProgressCallback = Callable[[int, int, str], None]
 """``progress(done, total, label)``: called after each unit of work."""

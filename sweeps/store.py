@@ -17,7 +17,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from control_core.validation import ParameterError
-from orthosis.sweep.config import SweepConfig
+from sweeps.config import SweepConfig
 
 CASES_DIR = "cases"
 MANIFEST = "manifest.json"

@@ -1,7 +1,7 @@
 """The paper's claims case by case: in what share of a sweep's cases does each hold?
 
 The claims, their sources and thresholds are those of
-:mod:`orthosis.reproduce.claims`; each is checked here on every case (the same
+:mod:`paper.claims`; each is checked here on every case (the same
 device and the same relative patient draw under every population) instead of on the
 two nominal subjects. Differences from the reproduction are said in each check's text.
 """
@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from orthosis.reproduce import claims as paper
-from orthosis.reproduce.experiments import PAPER_TABLE_II
-from orthosis.reproduce.metrics import SAFETY_DEADLINE_S, SMOOTH_OVERSHOOT_RAD
-from orthosis.sweep.config import SweepConfig
-from orthosis.sweep.frame import Frame, beats
+from paper import claims as paper_claims
+from paper.experiments import PAPER_TABLE_II
+from paper.metrics import SAFETY_DEADLINE_S, SMOOTH_OVERSHOOT_RAD
+from sweeps.config import SweepConfig
+from sweeps.frame import Frame, beats
 
 KINDS = ("pid", "apid", "psmc", "apsmc")
 Verdicts = np.ndarray | None
@@ -55,7 +55,7 @@ def _like_pid(config: SweepConfig, f: Frame) -> Verdicts:
     parts = []
     for p in _pops(config):
         ps, pi = _col(f, p, "psmc", "tracking.rmse_rad"), _col(f, p, "pid", "tracking.rmse_rad")
-        parts.append(np.abs(ps - pi) <= paper.LIKE_PID_TOLERANCE * pi)
+        parts.append(np.abs(ps - pi) <= paper_claims.LIKE_PID_TOLERANCE * pi)
     return _all(parts)
 
 
@@ -66,7 +66,9 @@ def _maintains(config: SweepConfig, f: Frame) -> Verdicts:
     ratio = {k: _col(f, pops["B"], k, "tracking.rmse_rad") / _col(f, pops["A"], k, "tracking.rmse_rad")
              for k in ("pid", "psmc", "apsmc")}  # fmt: skip
     return np.asarray(
-        (ratio["apsmc"] <= paper.MAINTAIN_RATIO) & (ratio["pid"] > ratio["apsmc"]) & (ratio["psmc"] > ratio["apsmc"])
+        (ratio["apsmc"] <= paper_claims.MAINTAIN_RATIO)
+        & (ratio["pid"] > ratio["apsmc"])
+        & (ratio["psmc"] > ratio["apsmc"])
     )
 
 
@@ -100,7 +102,7 @@ def magnitude_holds(config: SweepConfig, f: Frame) -> Verdicts:
     parts = []
     for name, code in _paper_pops(config):
         ratio = _rmse_matrix(f, name) / np.asarray([PAPER_TABLE_II[code][k] for k in KINDS])
-        parts.append(np.all(np.maximum(ratio, 1.0 / ratio) <= paper.MAGNITUDE_FACTOR, axis=1))
+        parts.append(np.all(np.maximum(ratio, 1.0 / ratio) <= paper_claims.MAGNITUDE_FACTOR, axis=1))
     return _all(parts)
 
 
@@ -114,7 +116,7 @@ def _gains_visible(config: SweepConfig, f: Frame) -> Verdicts:
             for g in ("kp", "ki", "kd"):
                 initial = _col(f, p, k, f"controller.{g}")
                 change = np.abs(_col(f, p, k, f"tracking.final_{g}") - initial) / np.where(initial > 0, initial, 1.0)
-                parts.append(change >= paper.VISIBLE_GAIN_CHANGE)
+                parts.append(change >= paper_claims.VISIBLE_GAIN_CHANGE)
     return _all(parts)
 
 
@@ -127,7 +129,9 @@ def _disturbance(config: SweepConfig, f: Frame, robust: bool) -> Verdicts:
             name = "disturbance.max_abs_deviation_in_window_rad"
             parts.append(_col(f, p, "apsmc", name) < _col(f, p, "psmc", name))
         else:
-            parts.append(_col(f, p, "apsmc", "disturbance.max_abs_error_in_window_rad") <= paper.DISTURBANCE_ERROR_RAD)
+            parts.append(
+                _col(f, p, "apsmc", "disturbance.max_abs_error_in_window_rad") <= paper_claims.DISTURBANCE_ERROR_RAD
+            )
     return _all(parts)
 
 
@@ -182,7 +186,7 @@ SWEEP_CHECKS: dict[str, tuple[str, Any]] = {
 def evaluate_claims(config: SweepConfig, f: Frame) -> list[dict[str, Any]]:
     """Each paper claim with the share of cases where it holds (None when not evaluable)."""
     out = []
-    for cid, source, statement, _check, _figure, _fn in paper.CLAIMS:
+    for cid, source, statement, _check, _figure, _fn in paper_claims.CLAIMS:
         entry: dict[str, Any] = {"id": cid, "source": source, "statement": statement}
         if cid not in SWEEP_CHECKS:
             entry.update(check="needs runs with other values of H: not part of a sweep case", share=None, cases=0)
@@ -214,8 +218,8 @@ def table_ii_parts(config: SweepConfig, f: Frame) -> dict[str, dict[str, np.ndar
                 row[f"{a.upper()} < {b.upper()}"] = rmse[a] < rmse[b]
         for k in KINDS:
             ratio = rmse[k] / PAPER_TABLE_II[code][k]
-            row[f"{k.upper()} within x{paper.MAGNITUDE_FACTOR:g}"] = (
-                np.maximum(ratio, 1.0 / ratio) <= paper.MAGNITUDE_FACTOR
+            row[f"{k.upper()} within x{paper_claims.MAGNITUDE_FACTOR:g}"] = (
+                np.maximum(ratio, 1.0 / ratio) <= paper_claims.MAGNITUDE_FACTOR
             )
         parts[name] = row
     return parts

@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from orthosis.sweep.claims import table_ii_scores
-from orthosis.sweep.config import SweepConfig
-from orthosis.sweep.frame import Frame
+from sweeps.claims import table_ii_scores
+from sweeps.config import SweepConfig
+from sweeps.frame import Frame
 
 NUM_RESAMPLES = 200
 

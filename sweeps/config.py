@@ -21,8 +21,8 @@ from control_core.controllers import CONTROLLER_KINDS
 from control_core.safety import SafetyLimits
 from control_core.subject import SUBJECT_PRESETS, SubjectParams
 from control_core.validation import ParameterError
-from orthosis.sweep.distributions import Distribution, parse_distribution
-from orthosis.sweep.parameters import PLANT_FIELDS, defaults, domains
+from sweeps.distributions import Distribution, parse_distribution
+from sweeps.parameters import PLANT_FIELDS, defaults, domains
 
 TESTS: tuple[str, ...] = ("tracking", "safety", "disturbance")
 SWEEP_KEYS: dict[str, object] = {

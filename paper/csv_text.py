@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from orthosis.reproduce.csv_number_format import PRECISION
+from paper.csv_number_format import PRECISION
 
 
 def format_rows_python(data: npt.NDArray[np.float64]) -> bytes:
@@ -57,7 +57,7 @@ def _kernel() -> Any:
     """The compiled formatter, or None without numba (compiled once, cached on disk)."""
     if not _COMPILED:
         try:
-            from orthosis.reproduce import csv_kernel
+            from paper import csv_kernel
         except ImportError:
             _COMPILED.append(None)
         else:

@@ -1,9 +1,9 @@
-"""A sweep in a worker process of its own: ``python -m orthosis.sweep.worker DIR``.
+"""A sweep in a worker process of its own: ``python -m sweeps.worker DIR``.
 
 The server starts one for each sweep asked through its API (:mod:`server.sweeps`), so
 that the simulation never runs in the server's process nor in the control loop's. The
 worker first lowers its own priority (``SCHED_IDLE`` where Linux offers it, and nice
-19), reads ``DIR/sweep.toml``, runs :func:`~orthosis.sweep.runner.run_sweep` into
+19), reads ``DIR/sweep.toml``, runs :func:`~sweeps.runner.run_sweep` into
 ``DIR`` and keeps ``DIR/status.json`` up to date (written whole and renamed, so a reader
 never sees half of it):
 
@@ -80,7 +80,7 @@ def _finite_list(values: Any) -> list[float | None]:
 
 def histogram_values(config: Any, table: Any) -> dict[str, Any]:
     """Per metric, population and law: every case's value (None where not finite)."""
-    from orthosis.sweep.frame import frame
+    from sweeps.frame import frame
 
     f = frame(config, table)
     metrics = {}
@@ -121,8 +121,8 @@ def run(folder: Path) -> int:
     try:
         import pyarrow.parquet as pq
 
-        from orthosis.sweep.config import parse_config
-        from orthosis.sweep.runner import run_sweep
+        from sweeps.config import parse_config
+        from sweeps.runner import run_sweep
 
         config = parse_config((folder / CONFIG_FILE).read_text(encoding="utf-8"))
         status["total"] = config.n_chunks
@@ -148,8 +148,8 @@ def run(folder: Path) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m orthosis.sweep.worker DIR``."""
-    parser = argparse.ArgumentParser(prog="python -m orthosis.sweep.worker", description=__doc__.split("\n\n")[0])
+    """``python -m sweeps.worker DIR``."""
+    parser = argparse.ArgumentParser(prog="python -m sweeps.worker", description=__doc__.split("\n\n")[0])
     parser.add_argument("folder", type=Path, help="the sweep's folder (holds sweep.toml)")
     args = parser.parse_args(argv)
     return run(args.folder)

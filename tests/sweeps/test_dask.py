@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from orthosis.cli import main
-from orthosis.sweep import parse_config, run_sweep
-from orthosis.sweep.store import read_dataset
+from sweeps import parse_config, run_sweep
+from sweeps.store import read_dataset
 from tests.support.sweep import SMALL, assert_same_rows
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from orthosis.reproduce.experiments import PAPER_TABLE_II
-from orthosis.sweep.config import SweepConfig
+from paper.experiments import PAPER_TABLE_II
+from sweeps.config import SweepConfig
 
 LABELS = {"pid": "PID", "apid": "APID", "psmc": "PSMC", "apsmc": "APSMC"}
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
-from orthosis.sweep.config import SweepConfig
+from sweeps.config import SweepConfig
 
 Frame = dict[tuple[str, str], dict[str, np.ndarray]]
 """(population, law) -> column -> values ordered by case index."""

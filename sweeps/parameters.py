@@ -13,7 +13,7 @@ import math
 
 from control_core.batch import NONIDEALITY_FIELDS
 from control_core.controllers import GainLimits, controller_preset
-from orthosis.sweep.distributions import Domain
+from sweeps.distributions import Domain
 
 PI = math.pi
 INF = math.inf

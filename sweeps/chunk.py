@@ -20,10 +20,10 @@ from control_core.plant import EncoderParams, PlantParams
 from control_core.safety import SafetyLimits
 from control_core.trajectories import BaseTrajectory, SafetyStep, Sine
 from control_core.wearer import PAPER_DISTURBANCE, RELAXED
-from orthosis.reproduce.experiments import against_motion_wearer, burst_window_s
-from orthosis.sweep.config import TESTS, Population, SweepConfig
-from orthosis.sweep.distributions import FloatArray
-from orthosis.sweep.parameters import PLANT_FIELDS, domains
+from paper.experiments import against_motion_wearer, burst_window_s
+from sweeps.config import TESTS, Population, SweepConfig
+from sweeps.distributions import FloatArray
+from sweeps.parameters import PLANT_FIELDS, domains
 
 Columns = dict[str, Any]
 

@@ -1,7 +1,7 @@
-"""The compiled ``%.10g`` formatter of :mod:`orthosis.reproduce.csv_text` (numba).
+"""The compiled ``%.10g`` formatter of :mod:`paper.csv_text` (numba).
 
 Importing this module needs numba. Every value is written as Python's ``%.10g`` writes
-it, or its row is marked for Python to format (see :mod:`orthosis.reproduce.csv_text`).
+it, or its row is marked for Python to format (see :mod:`paper.csv_text`).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from orthosis.reproduce.csv_number_format import MAX_CHARS, PRECISION, TIE_MARGIN
+from paper.csv_number_format import MAX_CHARS, PRECISION, TIE_MARGIN
 
 _POW10 = np.array([10.0**k for k in range(23)])
 """Powers of ten that are exact in a double."""

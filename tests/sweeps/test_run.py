@@ -13,8 +13,8 @@ from control_core.plant import PlantParams
 from control_core.simulate import simulate
 from control_core.trajectories import Sine
 from orthosis.cli import main
-from orthosis.sweep import parse_config, run_sweep
-from orthosis.sweep.parameters import PLANT_FIELDS
+from sweeps import parse_config, run_sweep
+from sweeps.parameters import PLANT_FIELDS
 from tests.support import REPO_ROOT
 from tests.support.sweep import SMALL, assert_same_rows
 

@@ -6,8 +6,8 @@ import os
 from dataclasses import dataclass
 
 from control_core.validation import ParameterError
-from orthosis.sweep.chunk import TEST_METRICS, TRIP_METRICS
-from orthosis.sweep.config import SweepConfig
+from sweeps.chunk import TEST_METRICS, TRIP_METRICS
+from sweeps.config import SweepConfig
 
 GIB = 1024**3
 USABLE_FRACTION = 0.8

@@ -13,8 +13,8 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from control_core.controllers import CONTROLLER_KINDS
-from orthosis.reproduce.experiments import PAPER_TABLE_II, PRESETS, SUBJECTS
-from orthosis.reproduce.metrics import SMOOTH_OVERSHOOT_RAD
+from paper.experiments import PAPER_TABLE_II, PRESETS, SUBJECTS
+from paper.metrics import SMOOTH_OVERSHOOT_RAD
 
 NAMES = {"pid": "PID", "apid": "APID", "psmc": "PSMC", "apsmc": "APSMC"}
 LIKE_PID_TOLERANCE = 0.10

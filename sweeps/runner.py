@@ -19,10 +19,10 @@ from typing import Any
 
 import pyarrow as pa
 
-from orthosis.sweep import store
-from orthosis.sweep.budget import check_memory
-from orthosis.sweep.chunk import run_chunk
-from orthosis.sweep.config import SweepConfig
+from sweeps import store
+from sweeps.budget import check_memory
+from sweeps.chunk import run_chunk
+from sweeps.config import SweepConfig
 
 Progress = Callable[[int, int, str], None]
 """``progress(done, total, label)`` after each chunk."""
@@ -138,9 +138,9 @@ def run_sweep(
             ``out_dir`` holds another sweep.
         KeyboardInterrupt: Finished chunks stay on disk for ``resume``.
     """
-    from orthosis.sweep.analysis import summarise
-    from orthosis.sweep.figures import make_figures
-    from orthosis.sweep.report import render_report
+    from sweeps.analysis import summarise
+    from sweeps.figures import make_figures
+    from sweeps.report import render_report
 
     check_memory(config)
     out = Path(out_dir)

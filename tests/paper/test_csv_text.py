@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthosis.reproduce.csv_text import format_rows, format_rows_python
+from paper.csv_text import format_rows, format_rows_python
 
 pytest.importorskip("numba")
 

@@ -10,10 +10,10 @@ import pyarrow as pa
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from orthosis.reproduce.experiments import PAPER_TABLE_II
-from orthosis.sweep.config import SweepConfig
-from orthosis.sweep.frame import Frame, frame
+from paper.experiments import PAPER_TABLE_II
 from sessions.reports.literal_text import literal_text
+from sweeps.config import SweepConfig
+from sweeps.frame import Frame, frame
 
 LABELS = {"pid": "PID", "apid": "APID", "psmc": "PSMC", "apsmc": "APSMC"}
 COLOURS = {"pid": "tab:blue", "apid": "tab:orange", "psmc": "tab:green", "apsmc": "tab:red"}

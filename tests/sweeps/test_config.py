@@ -10,9 +10,9 @@ import pytest
 from control_core.subject import subject_preset
 from control_core.validation import ParameterError
 from orthosis.cli import main
-from orthosis.sweep.budget import GIB, check_memory, estimate
-from orthosis.sweep.config import parse_config
-from orthosis.sweep.distributions import Distribution, Domain
+from sweeps.budget import GIB, check_memory, estimate
+from sweeps.config import parse_config
+from sweeps.distributions import Distribution, Domain
 
 HEAD = """
 [sweep]
@@ -201,7 +201,7 @@ def test_a_population_takes_its_patients_limits() -> None:
 def test_a_document_written_as_toml_reads_back_the_same() -> None:
     import tomllib
 
-    from orthosis.sweep.toml_text import dumps
+    from sweeps.toml_text import dumps
 
     doc = {
         "sweep": {"cases": 5, "laws": ["pid", "apsmc"], "supervisor": True, "tracking_duration_s": 1e-05},
