@@ -42,7 +42,7 @@ demo: $(DEMO_STAMP)
 check: $(DEV_STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	$(VENV)/bin/mypy control_core sessions paper sweeps server orthosis benchmarks
+	$(VENV)/bin/mypy control_core sessions paper sweeps server orthosis testbed benchmarks
 	$(PY) .ci/third_party.py --check docs/third-party.md
 
 # The browser tests run in a pytest process of their own: Playwright's sync API keeps an

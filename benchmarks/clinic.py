@@ -2,7 +2,7 @@
 
 Builds ``--devices`` device databases (10 by default), each with ``--sessions``
 recorded sessions (100) of ``--minutes`` (10) of the project's synthetic recorder data
-(:func:`tests.support.synthetic.synthetic_block`, written through the store as a batch
+(:func:`testbed.synthetic.synthetic_block`, written through the store as a batch
 run writes it), on 10 patients shared by every device (created on the first device,
 pulled by the others), so one patient has ``devices * sessions / 10`` sessions from
 every device. A throwaway PostgreSQL cluster (Debian's binaries, fsync on) is started
@@ -56,8 +56,8 @@ from control_core.contract import Event, EventKind  # noqa: E402
 from server.testing import clean_env, free_port, wait_until_healthy  # noqa: E402
 from sessions import SessionStore  # noqa: E402
 from sessions.clinic.uploader import ClinicUploader  # noqa: E402
-from tests.support.postgres import running_cluster  # noqa: E402
-from tests.support.synthetic import synthetic_block  # noqa: E402
+from testbed.postgres import running_cluster  # noqa: E402
+from testbed.synthetic import synthetic_block  # noqa: E402
 
 PATIENTS = 10
 RATE_HZ = 1000

@@ -3,8 +3,8 @@
 Starts the real app under uvicorn on a loopback port (``server.testing.ServerThread``,
 a token, a temporary database with the demo subjects, the loop in a thread of the
 server so that fuzzed starts spawn no process; each one is e-stopped at once by
-``benchmarks/fuzz_hooks.py``), then runs ``st run --checks all`` against it with
-``--max-examples`` per operation (configuration: ``benchmarks/schemathesis.toml``, which
+``testbed/fuzz_hooks.py``), then runs ``st run --checks all`` against it with
+``--max-examples`` per operation (configuration: ``testbed/schemathesis.toml``, which
 says why a 422 of a cross-field check counts as accepting schema-valid data). The
 back-off on wrong tokens is widened for the run (the fuzz sends thousands of wrong
 logins from one address; 429 is tested on its own).
@@ -21,76 +21,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
-from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
-TOKEN = "fuzz-token-0123456789"
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
-
-def run_fuzz(
-    url: str, *, max_examples: int, workers: int, seed: int, report_dir: Path, token: str | None = TOKEN
-) -> dict[str, Any]:
-    """Run ``st run --checks all`` against the server at ``url``; counts from its JSON report.
-
-    ``token``: the server's token, sent with every request (None: a server without one).
-    """
-    report = report_dir / "report.ndjson"
-    env = {
-        **os.environ,
-        "SCHEMATHESIS_HOOKS": "fuzz_hooks",
-        "ORTHOSIS_FUZZ_URL": url,
-        "ORTHOSIS_FUZZ_TOKEN": token or "",
-    }
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "benchmarks"), str(ROOT), env.get("PYTHONPATH", "")])
-    st = Path(sys.executable).with_name("st")
-    config = ROOT / "benchmarks" / "schemathesis.toml"
-    cmd = [str(st), "--config-file", str(config), "run", f"{url}/openapi.json", "--checks", "all"]
-    cmd += ["--max-examples", str(max_examples)]
-    cmd += ["--workers", str(workers), "--seed", str(seed)]
-    if token is not None:
-        cmd += ["-H", f"Authorization: Bearer {token}"]
-    cmd += ["--report", "ndjson", "--report-ndjson-path", str(report), "--continue-on-failure", "--no-color"]
-    cmd += ["--request-timeout", "30", "--suppress-health-check", "all"]
-    started = time.monotonic()
-    # Run in the report's folder: schemathesis keeps a cache of its own in the working folder.
-    done = subprocess.run(cmd, env=env, cwd=report_dir, capture_output=True, text=True, check=False)
-    seconds = time.monotonic() - started
-    return {
-        "exit_code": done.returncode,
-        "seconds": round(seconds, 1),
-        "output": done.stdout + done.stderr,
-        **_count(report),
-    }
-
-
-def _count(report: Path) -> dict[str, Any]:
-    """Requests, operations and failed checks in schemathesis' NDJSON event stream."""
-    requests = 0
-    failures: dict[str, int] = {}
-    operations: set[str] = set()
-    if not report.exists():
-        return {"requests": 0, "operations": 0, "failures": {"no report": 1}}
-    for line in report.read_text().splitlines():
-        finished = json.loads(line).get("ScenarioFinished")
-        if not isinstance(finished, dict):
-            continue
-        recorder = finished.get("recorder") or {}
-        label = recorder.get("label", "")
-        if label and not label.startswith("Stateful"):
-            operations.add(label)
-        requests += len(recorder.get("interactions") or {})
-        for checks in (recorder.get("checks") or {}).values():
-            for check in checks:
-                if check.get("status") == "failure":
-                    key = f"{check['name']}: {label}"
-                    failures[key] = failures.get(key, 0) + 1
-    return {"requests": requests, "operations": len(operations), "failures": failures}
+from testbed.api_fuzz import TOKEN, run_fuzz  # noqa: E402
 
 
 def main() -> int:
@@ -101,7 +40,6 @@ def main() -> int:
     parser.add_argument("--no-token", action="store_true", help="fuzz a server without a token (loopback mode)")
     args = parser.parse_args()
     token = None if args.no_token else TOKEN
-    sys.path.insert(0, str(ROOT))
     from server.ratelimit import FailedAuthLimiter
     from server.settings import Settings
     from server.testing import ServerThread

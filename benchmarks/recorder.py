@@ -1,6 +1,6 @@
 """Benchmark of the session recorder: a 10-minute 1 kHz session as fast as possible.
 
-A producer thread generates 600 000 realistic samples (:mod:`tests.support.synthetic`: a
+A producer thread generates 600 000 realistic samples (:mod:`testbed.synthetic`: a
 sine tracked with a lag, quantised encoder noise, a noisy torque, slowly adapting
 gains, gain-limit episodes) and puts them into a bounded queue; the real
 :class:`sessions.Recorder` drains it into a real SQLite file. Then the two plot
@@ -62,7 +62,7 @@ if str(ROOT) not in sys.path:
 
 from control_core.contract import Event, EventKind  # noqa: E402
 from sessions import Recorder, SessionReader, SessionStore  # noqa: E402
-from tests.support.synthetic import sample_block  # noqa: E402
+from testbed.synthetic import sample_block  # noqa: E402
 
 RATE_HZ = 1000
 PERIOD_S = 1.0 / RATE_HZ

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import settings
 
 from sessions import SessionStore
-from tests.support.postgres import PgCluster, find_bin_dir, running_cluster
+from testbed.postgres import PgCluster, find_bin_dir, running_cluster
 
 settings.register_profile("suite", deadline=None)
 settings.load_profile("suite")

@@ -14,7 +14,7 @@ from orthosis.commands import sessions as sessions_command
 from sessions import SessionStore
 from sessions.paths import default_db_path
 from sessions.status import SessionStatus
-from tests.support.synthetic import sample_block
+from testbed.synthetic import sample_block
 
 
 def main(argv: list[str]) -> int:

@@ -19,9 +19,9 @@ import pytest
 from server.settings import Settings
 from server.testing import ServerThread
 from sessions.store import SessionStore
+from testbed.synthetic import synthetic_block
 from tests.support.api_client import wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY
-from tests.support.synthetic import synthetic_block
 
 LONG_SAMPLES = 120_000  # two minutes at 1 kHz
 

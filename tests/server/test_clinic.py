@@ -17,8 +17,8 @@ import pytest
 from server.settings import Settings
 from server.testing import ServerThread
 from sessions import SessionStore
+from testbed.postgres import PASSWORD, PgCluster
 from tests.support.clinic import record_sessions, wait_for
-from tests.support.postgres import PASSWORD, PgCluster
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 

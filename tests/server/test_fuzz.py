@@ -1,6 +1,6 @@
 """The whole API fuzzed from its own OpenAPI document (schemathesis, ``--checks all``).
 
-A bounded run of ``benchmarks/fuzz_api.py``'s fuzz (the benchmark runs at least 5,000
+A bounded run of the fuzz of ``benchmarks/fuzz_api.py`` (:mod:`testbed.api_fuzz`) (the benchmark runs at least 5,000
 requests) against the real app under uvicorn on a loopback port: no server error, no
 answer outside the documented statuses and schemas, every operation reached.
 """
@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.fuzz_api import TOKEN, run_fuzz
 from server.ratelimit import FailedAuthLimiter
 from server.settings import Settings
 from server.testing import ServerThread
+from testbed.api_fuzz import TOKEN, run_fuzz
 
 
 @pytest.fixture

@@ -23,7 +23,7 @@ from server.settings import Settings
 from server.testing import ServerThread
 from sessions.export import read_metadata
 from sessions.store import SessionStore
-from tests.support.synthetic import synthetic_block
+from testbed.synthetic import synthetic_block
 
 MATH = "$\\foo$"
 PRICE = "price $5 and $6 per session"

@@ -57,6 +57,7 @@ def test_the_wheel_holds_every_package_and_the_page(wheel: Path) -> None:
     assert _source_packages() <= packages, sorted(_source_packages() - packages)
     for page in ("index.html", "app.js", "style.css"):
         assert f"server/web/{page}" in names
+    assert not [n for n in names if n.split("/")[0] in ("testbed", "tests", "benchmarks")]
 
 
 def test_installed_wheel_serves_the_page(wheel: Path, tmp_path: Path) -> None:

@@ -30,7 +30,7 @@ CHILD = textwrap.dedent(
     import queue, sys, time
     from control_core.contract import Event, EventKind
     from sessions import Recorder, SessionStore
-    from tests.support.synthetic import sample_block
+    from testbed.synthetic import sample_block
 
     store = SessionStore(sys.argv[1])
     session_id = store.create_session(None, {"controller": "PID"}, controller="PID")

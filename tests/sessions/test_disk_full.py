@@ -16,8 +16,8 @@ from typing import Any
 from control_core.contract import Event, EventKind
 from sessions import Recorder, SessionStore
 from sessions.status import SessionStatus, StoreEventKind
+from testbed.synthetic import sample_block
 from tests.support.disk import fill, small_disk
-from tests.support.synthetic import sample_block
 
 
 def _record_until_full(store: SessionStore, disk: Path) -> tuple[int, Recorder]:

@@ -20,8 +20,8 @@ from sessions.clinic.reader import ClinicReader
 from sessions.clinic.uploader import ClinicUploader
 from sessions.history import HistoryQueries
 from sessions.storage.layout import samples_to_block
-from tests.support.postgres import PgCluster
-from tests.support.synthetic import sample_block
+from testbed.postgres import PgCluster
+from testbed.synthetic import sample_block
 
 LONG_N = 40_000  # past RAW_DECIMATION_MAX_SAMPLES: plots come from the overview
 SHORT_N = 3_000

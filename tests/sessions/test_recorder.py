@@ -18,7 +18,7 @@ from sessions import Recorder, SessionStore, StoreError
 from sessions.recorder import STOPPED_WITHOUT_END
 from sessions.status import SessionStatus, StoreEventKind
 from sessions.storage.layout import samples_to_block
-from tests.support.synthetic import sample_block
+from testbed.synthetic import sample_block
 
 PERIOD_S = 0.001
 

@@ -24,7 +24,7 @@ from sessions.storage.layout import (
     unpack_chunk,
 )
 from sessions.storage.overview import OVERVIEW_FIELDS
-from tests.support.synthetic import sample_block
+from testbed.synthetic import sample_block
 
 PERIOD_S = 0.001
 

@@ -25,7 +25,7 @@ from sessions.status import SessionStatus
 from sessions.storage.connection import connect_reader
 from sessions.storage.layout import LAYOUT_VERSION, pack_chunk, samples_to_block
 from sessions.storage.migrations import LATEST_VERSION, MIGRATIONS, migrate
-from tests.support.synthetic import sample_block
+from testbed.synthetic import sample_block
 
 
 def count(path: Path, sql: str, params: tuple[object, ...] = ()) -> int:

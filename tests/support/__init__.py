@@ -1,4 +1,4 @@
-"""What the tests share besides fixtures: helpers, synthetic data and the repository's root."""
+"""What the tests share besides fixtures: helpers and the repository's root (with the benchmarks: :mod:`testbed`)."""
 
 from pathlib import Path
 

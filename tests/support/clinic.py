@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, TypeVar
 from control_core.contract import Event, EventKind
 from sessions import SessionStore
 from sessions.clinic.schema import migrate_pg
-from tests.support.synthetic import synthetic_block
+from testbed.synthetic import synthetic_block
 
 if TYPE_CHECKING:
     from sessions.clinic.uploader import ClinicUploader

@@ -25,8 +25,8 @@ from sessions import SessionStore
 from sessions.clinic.connection import connect
 from sessions.clinic.schema import migrate_pg
 from sessions.clinic.uploader import ClinicUploader
+from testbed.postgres import USER, PgCluster
 from tests.support.clinic import record_sessions, uploads_held_after_the_first, wait_for
-from tests.support.postgres import USER, PgCluster
 from tests.support.servers import start_server, stop
 
 N_SESSIONS = 12

@@ -1,4 +1,4 @@
-"""Schemathesis hooks of ``benchmarks/fuzz_api.py`` (loaded through ``SCHEMATHESIS_HOOKS``).
+"""Schemathesis hooks of the API fuzz (:mod:`testbed.api_fuzz`, loaded through ``SCHEMATHESIS_HOOKS``).
 
 A fuzzed ``POST /api/sessions`` that starts a session is e-stopped at once, so the fuzz
 never leaves a session running (later starts answer 409 until it has stopped, which is
