@@ -38,9 +38,11 @@ import httpx
 import numpy as np
 import websockets
 
-from server.testing import clean_env, wait_until_healthy
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # testbed/ is the repository's, not installed
 
-ROOT = Path(__file__).resolve().parent.parent
+from testbed.servers import clean_env, wait_until_healthy  # noqa: E402
 
 
 def free_port() -> int:

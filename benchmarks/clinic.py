@@ -53,10 +53,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from control_core.contract import Event, EventKind  # noqa: E402
-from server.testing import clean_env, free_port, wait_until_healthy  # noqa: E402
 from sessions import SessionStore  # noqa: E402
 from sessions.clinic.uploader import ClinicUploader  # noqa: E402
 from testbed.postgres import running_cluster  # noqa: E402
+from testbed.servers import clean_env, free_port, wait_until_healthy  # noqa: E402
 from testbed.synthetic import synthetic_block  # noqa: E402
 
 PATIENTS = 10

@@ -47,9 +47,12 @@ from typing import Any
 import httpx
 import numpy as np
 
-from server.testing import clean_env, free_port, wait_until_healthy
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # testbed/ is the repository's, not installed
 
-ROOT = Path(__file__).resolve().parent.parent
+from testbed.servers import clean_env, free_port, wait_until_healthy  # noqa: E402
+
 TOKEN = "estop-attack-benchmark-token"
 AUTH = {"authorization": f"Bearer {TOKEN}"}
 HOLD = {"kind": "hold", "angle_rad": -1.0, "duration_s": 600}

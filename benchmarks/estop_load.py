@@ -43,9 +43,12 @@ from typing import Any
 import httpx
 import numpy as np
 
-from server.testing import clean_env, wait_until_healthy
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # testbed/ is the repository's, not installed
 
-ROOT = Path(__file__).resolve().parent.parent
+from testbed.servers import clean_env, wait_until_healthy  # noqa: E402
+
 HOLD = {"kind": "hold", "angle_rad": -1.0, "duration_s": 600}
 TOLERANT = {"max_stall_s": 0.25, "feedback_timeout_s": 0.25}
 

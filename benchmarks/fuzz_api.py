@@ -1,6 +1,6 @@
 """Fuzz the whole API from its OpenAPI document with schemathesis (``--checks all``).
 
-Starts the real app under uvicorn on a loopback port (``server.testing.ServerThread``,
+Starts the real app under uvicorn on a loopback port (``testbed.servers.ServerThread``,
 a token, a temporary database with the demo subjects, the loop in a thread of the
 server so that fuzzed starts spawn no process; each one is e-stopped at once by
 ``testbed/fuzz_hooks.py``), then runs ``st run --checks all`` against it with
@@ -42,7 +42,7 @@ def main() -> int:
     token = None if args.no_token else TOKEN
     from server.ratelimit import FailedAuthLimiter
     from server.settings import Settings
-    from server.testing import ServerThread
+    from testbed.servers import ServerThread
 
     with tempfile.TemporaryDirectory() as tmp:
         settings = Settings(db_path=Path(tmp) / "fuzz.sqlite3", token=token, viewer=False, demo_subjects=True)

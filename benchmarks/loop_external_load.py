@@ -57,9 +57,12 @@ from typing import Any
 
 import httpx
 
-from server.testing import clean_env, free_port, wait_until_healthy
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # testbed/ is the repository's, not installed
 
-REPO = Path(__file__).resolve().parents[1]
+from testbed.servers import clean_env, free_port, wait_until_healthy  # noqa: E402
+
 CHROMIUM = "/usr/bin/chromium"
 
 BARE_LOOP = """

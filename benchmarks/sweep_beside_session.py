@@ -34,9 +34,11 @@ from typing import Any
 
 import httpx
 
-from server.testing import clean_env, free_port, wait_until_healthy
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # testbed/ is the repository's, not installed
 
-ROOT = Path(__file__).resolve().parent.parent
+from testbed.servers import clean_env, free_port, wait_until_healthy  # noqa: E402
 
 SWEEP: dict[str, Any] = {
     "sweep": {"cases": 20000, "chunk_size": 20, "seed": 1},

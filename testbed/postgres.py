@@ -22,7 +22,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from server.testing import free_port
+from testbed.servers import free_port
 
 PASSWORD = "s3cret-Pa55-word"
 USER = "orthosis"

@@ -22,7 +22,7 @@ import httpx
 import pytest
 from playwright.sync_api import Browser, ConsoleMessage, Page, Playwright, sync_playwright
 
-from server.testing import free_port, port_in_use
+from testbed.servers import free_port, port_in_use
 from tests.support import REPO_ROOT
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 

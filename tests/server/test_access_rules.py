@@ -18,7 +18,7 @@ import websockets
 from websockets.exceptions import InvalidStatus
 
 from server.settings import Settings
-from server.testing import ServerThread
+from testbed.servers import ServerThread
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 TOKEN = "a-long-enough-test-token"

@@ -20,7 +20,7 @@ import websockets
 
 from control_core.contract import SAMPLE_FIELDS, SampleFlag
 from server.settings import Settings
-from server.testing import ServerThread
+from testbed.servers import ServerThread
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 SINE = {"kind": "sine", "centre_rad": -0.8, "amplitude_rad": 0.6, "period_s": 1.0, "duration_s": 20}

@@ -17,7 +17,7 @@ import httpx
 import pytest
 
 from server.settings import Settings
-from server.testing import ServerThread
+from testbed.servers import ServerThread
 
 BIG = "9223372036854775808"  # 2^63
 

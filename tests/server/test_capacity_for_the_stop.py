@@ -17,8 +17,8 @@ import httpx
 import pytest
 
 from server.settings import Settings
-from server.testing import ServerThread
 from sessions.store import SessionStore
+from testbed.servers import ServerThread
 from testbed.synthetic import synthetic_block
 from tests.support.api_client import wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY

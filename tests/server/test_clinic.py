@@ -15,9 +15,9 @@ import httpx
 import pytest
 
 from server.settings import Settings
-from server.testing import ServerThread
 from sessions import SessionStore
 from testbed.postgres import PASSWORD, PgCluster
+from testbed.servers import ServerThread
 from tests.support.clinic import record_sessions, wait_for
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
@@ -200,7 +200,7 @@ sys.modules["psycopg"] = None  # import psycopg now raises ImportError
 import httpx
 from pathlib import Path
 from server.settings import Settings
-from server.testing import ServerThread
+from testbed.servers import ServerThread
 with ServerThread(Settings(db_path=Path({str(tmp_path / "db.sqlite3")!r}), viewer=False)) as srv:
     assert httpx.get(srv.url + "/api/clinic").json()["mode"] == "local"
     body = {{"code": "N1", "body_mass_kg": 60, "height_m": 1.7}}

@@ -14,8 +14,8 @@ import pypdfium2
 import pytest
 
 from server.settings import Settings
-from server.testing import ServerThread
 from sessions.export import read_metadata
+from testbed.servers import ServerThread
 from tests.support.api_client import wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 

@@ -19,7 +19,7 @@ from websockets.exceptions import InvalidStatus
 
 from server.routes.telemetry import MAX_CLIENTS
 from server.settings import Settings
-from server.testing import ServerThread
+from testbed.servers import ServerThread
 
 
 @pytest.fixture(scope="module")

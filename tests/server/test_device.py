@@ -17,7 +17,7 @@ import httpx
 import pytest
 
 from server.settings import Settings
-from server.testing import ServerThread
+from testbed.servers import ServerThread
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 HOLD = {"kind": "hold", "angle_rad": -1.2, "duration_s": 1.0}

@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from server.estop_listener import EstopListener, parse_head
 from server.origin_policy import HostOriginPolicy
 from server.settings import Settings
-from server.testing import ServerThread
+from testbed.servers import ServerThread
 
 KILLERS = [
     b"POST //[x/api/estop HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n",

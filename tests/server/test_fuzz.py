@@ -14,8 +14,8 @@ import pytest
 
 from server.ratelimit import FailedAuthLimiter
 from server.settings import Settings
-from server.testing import ServerThread
 from testbed.api_fuzz import TOKEN, run_fuzz
+from testbed.servers import ServerThread
 
 
 @pytest.fixture

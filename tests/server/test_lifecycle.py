@@ -14,8 +14,8 @@ import httpx
 import pytest
 
 from server.settings import Settings, SettingsError, settings_from_env
-from server.testing import free_port
 from sessions.store import SessionStore
+from testbed.servers import free_port
 from tests.support import REPO_ROOT
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
@@ -132,7 +132,7 @@ def test_can_backend_options_reach_the_driver_through_the_server(tmp_path: Path)
     from control_core.actuators.can.emulator import AkMotorEmulator
     from control_core.plant import static_torque_nm
     from control_core.subject import SubjectParams
-    from server.testing import ServerThread
+    from testbed.servers import ServerThread
 
     channel = f"orthosis-test-{uuid.uuid4().hex[:8]}"
     subject = SubjectParams(code="C01", body_mass_kg=70.0, height_m=1.75)

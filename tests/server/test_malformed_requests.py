@@ -18,9 +18,9 @@ import httpx
 import pytest
 
 from server.settings import Settings
-from server.testing import ServerThread
 from sweeps.config import parse_config
 from sweeps.toml_text import dumps
+from testbed.servers import ServerThread
 from tests.support.sweep import SMALL
 
 FORBIDDEN = ("Traceback", "Internal Server Error")

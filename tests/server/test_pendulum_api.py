@@ -23,8 +23,8 @@ from control_core.pendulum.protocol import PendulumPhase, PendulumProtocol
 from control_core.pendulum.simulate import PendulumSimConfig, simulate_pendulum
 from control_core.subject import subject_preset
 from server.settings import Settings
-from server.testing import ServerThread
 from sessions.store import SessionStore
+from testbed.servers import ServerThread
 from tests.support.api_client import wait_identified, wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 

@@ -17,7 +17,7 @@ import httpx
 import pytest
 
 from server.settings import Settings
-from server.testing import ServerThread
+from testbed.servers import ServerThread
 from tests.support.disk import fill, small_disk
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 

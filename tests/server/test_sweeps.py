@@ -20,7 +20,7 @@ import httpx
 import pytest
 
 from server.settings import Settings
-from server.testing import ServerThread, free_port
+from testbed.servers import ServerThread, free_port
 from tests.support import REPO_ROOT
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 from tests.support.servers import clean_env, serve_command, stop, wait_healthy

@@ -20,9 +20,9 @@ from pypdf import PdfReader
 
 from control_core.contract import SAMPLE_FIELDS
 from server.settings import Settings
-from server.testing import ServerThread
 from sessions.export import read_metadata
 from sessions.store import SessionStore
+from testbed.servers import ServerThread
 from testbed.synthetic import synthetic_block
 
 MATH = "$\\foo$"

@@ -29,8 +29,8 @@ from control_core.simulate import simulate
 from control_core.subject import subject_preset
 from control_core.trajectories import FadeIn, Sine
 from server.settings import Settings
-from server.testing import ServerThread
 from sessions.store import SessionStore
+from testbed.servers import ServerThread
 from tests.support.api_client import wait_identified, wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY, collect
 from tests.support.virtual_loop import runner_for

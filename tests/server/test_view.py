@@ -20,9 +20,9 @@ import zstandard
 from websockets.exceptions import InvalidStatus
 
 from server.settings import Settings
-from server.testing import ServerThread
 from server.viewer import LegViewer
 from server.viewer.scene import LEG_NODE_NAMES, knee_angle_rad
+from testbed.servers import ServerThread
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 TOKEN = "test-token-0123"

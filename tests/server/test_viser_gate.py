@@ -17,8 +17,8 @@ import websockets
 from websockets.exceptions import InvalidStatus
 
 from server.settings import Settings
-from server.testing import ServerThread
 from server.viewer.gate import KEY_HEADER
+from testbed.servers import ServerThread
 
 TOKEN = "gate-test-token"
 PROTOCOL = f"viser-v{viser.__version__}"

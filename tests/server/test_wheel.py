@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.testing import free_port
+from testbed.servers import free_port
 from tests.support import REPO_ROOT
 
 SOURCE_PACKAGES = ("control_core", "orthosis", "paper", "server", "sessions", "sweeps")

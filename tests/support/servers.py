@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from server.testing import clean_env, free_port, port_in_use, wait_until_healthy
+from testbed.servers import clean_env, free_port, port_in_use, wait_until_healthy
 from tests.support import REPO_ROOT
 
 
