@@ -23,6 +23,7 @@ from datetime import datetime
 from typing import TYPE_CHECKING, Any, Union
 
 from control_core.actuators.profile import DeviceProfile
+from sessions.clinic.outbox import OutboxWriter
 from sessions.errors import (
     InvalidValueError,
     NotFoundError,
@@ -40,7 +41,6 @@ from sessions.storage.clinical_writes import ClinicalStore
 from sessions.storage.layout import ChunkColumns, unpack_chunk
 from sessions.storage.metrics import metrics_of, write_metrics
 from sessions.storage.model_writes import ModelWriter
-from sessions.storage.outbox import OutboxWriter
 from sessions.storage.sql import (
     NumberedChunk,
     require,

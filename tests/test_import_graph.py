@@ -28,6 +28,9 @@ NEVER_EACH_OTHER = ("tests", "benchmarks")
 
 TOP_LEVEL = (*ALLOWED, *NEVER_EACH_OTHER)
 
+NOT_BELOW = {"sessions.storage": "sessions.clinic"}
+"""Inside a package: storage (SQL, layout, migrations, the merge of shared records) knows nothing of the clinic."""
+
 
 def _modules() -> dict[str, Path]:
     found = {}
@@ -120,6 +123,18 @@ def test_each_layer_imports_only_the_layers_below_it() -> None:
         if m.split(".")[0] in ALLOWED
         and t.split(".")[0] != m.split(".")[0]
         and t.split(".")[0] not in ALLOWED[m.split(".")[0]]
+    ]
+    assert wrong == []
+
+
+def test_storage_imports_nothing_of_the_clinic() -> None:
+    wrong = [
+        f"{m} imports {t}"
+        for m, targets in _graph().items()
+        for low, high in NOT_BELOW.items()
+        if m == low or m.startswith(low + ".")
+        for t in sorted(targets)
+        if t == high or t.startswith(high + ".")
     ]
     assert wrong == []
 

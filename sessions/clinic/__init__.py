@@ -6,7 +6,7 @@ in ``cache`` and ``shared_cache``). Modules: :mod:`~sessions.clinic.connection` 
 :mod:`~sessions.clinic.schema` (numbered migrations), :mod:`~sessions.clinic.reader`
 (the history queries on PostgreSQL), :mod:`~sessions.clinic.replication` (what is
 replicated and by which merge rule), :mod:`~sessions.clinic.upload` and
-:mod:`~sessions.clinic.lww` (one item up; the per-field merge of patients, protocols and
+:mod:`~sessions.storage.lww` (one item up; the per-field merge of patients, protocols and
 session notes), :mod:`~sessions.clinic.cache` and :mod:`~sessions.clinic.shared_cache`
 (the device's copy of what it pulls down),
 :mod:`~sessions.clinic.uploader` (the background uploader of a device's server),

@@ -20,7 +20,7 @@ import sqlite3
 from collections.abc import Callable
 from typing import Any
 
-from sessions.clinic.lww import LwwTable
+from sessions.storage.lww import LwwTable
 from sessions.storage.values import dumps_json
 
 SUBJECT_CURSOR = "subjects_revision"

@@ -12,7 +12,7 @@ Merge rules:
   ignored.
 - ``FIELD_LWW``: edited anywhere; merged per field, the last edit wins, every edit kept
   in the clinic's history table, a taken unique value becomes a conflict
-  (:mod:`sessions.clinic.lww`). Pulled back to every device.
+  (:mod:`sessions.storage.lww`). Pulled back to every device.
 - ``LATEST``: one record per device, the newest replaces the one before (the device's
   profile).
 
@@ -39,8 +39,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from sessions.clinic.lww import Edit, LwwTable, push_edits
 from sessions.clinic.upload import upload_device_profile, upload_session
+from sessions.storage.lww import Edit, LwwTable, push_edits
 from sessions.storage.shared_tables import NOTES, PROTOCOLS, SUBJECTS
 from sessions.storage.values import loads_json
 

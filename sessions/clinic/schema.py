@@ -176,7 +176,7 @@ _MERGED_COLUMNS = """
     conflict_with uuid,
     merged_into uuid
 """
-"""The merge bookkeeping of a field-merged table (:mod:`sessions.clinic.lww`)."""
+"""The merge bookkeeping of a field-merged table (:mod:`sessions.storage.lww`)."""
 
 _HISTORY = """
 CREATE TABLE {name} (

@@ -17,7 +17,7 @@ import sqlite3
 from typing import Any
 
 from sessions.clinic.cache import Apply, apply_records, apply_subjects, newer_fields
-from sessions.clinic.lww import LwwTable
+from sessions.storage.lww import LwwTable
 from sessions.storage.shared_tables import NOTES, PROTOCOLS, SUBJECTS
 from sessions.storage.values import dumps_json
 

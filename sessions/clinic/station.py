@@ -20,7 +20,6 @@ import psycopg
 
 from control_core.actuators.profile import DeviceProfile
 from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
-from sessions.clinic.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
 from sessions.clinic.reader import ClinicReader
 from sessions.clinic.replication import NOTES, PROTOCOLS, SUBJECTS
 from sessions.clinic.schema import migrate_pg
@@ -29,6 +28,7 @@ from sessions.models import SessionNotes, Subject
 from sessions.read_only import ReadOnlyStoreError
 from sessions.storage.checks import check_subject, check_subject_field
 from sessions.storage.clinical_writes import check_notes
+from sessions.storage.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
 from sessions.storage.values import to_db_time, utc_now
 
 STATION_DEVICE = "station"

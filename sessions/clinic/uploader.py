@@ -28,13 +28,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
-from sessions.clinic.lww import LwwTable, pull_changes
 from sessions.clinic.replication import PULLED, REPLICATED, SUBJECTS, Replicated
 from sessions.clinic.schema import migrate_pg
 from sessions.clinic.upload import register_device
 from sessions.reader import SessionReader
 from sessions.storage.checks import installed_version
 from sessions.storage.connection import connect_reader
+from sessions.storage.lww import LwwTable, pull_changes
 from sessions.store import SessionStore
 
 log = logging.getLogger("orthosis.clinic")

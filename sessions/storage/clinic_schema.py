@@ -21,7 +21,7 @@ import json
 import sqlite3
 import uuid
 
-from sessions.clinic.lww import LwwTable
+from sessions.storage.lww import LwwTable
 from sessions.storage.shared_tables import SUBJECT_FIELDS, SUBJECTS
 from sessions.storage.values import dumps_json, to_db_time, utc_now
 

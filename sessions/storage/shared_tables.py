@@ -1,6 +1,6 @@
 """The records every device shares through the clinic, merged field by field: their declarations.
 
-Each is a :class:`~sessions.clinic.lww.LwwTable` (the same names on the device and in the
+Each is a :class:`~sessions.storage.lww.LwwTable` (the same names on the device and in the
 clinic database): the device records its edits in its edits table and queues them
 (:func:`sessions.storage.clinic_schema.record_edits`), the clinic merges them (last edit
 of a field wins) and keeps every edit in its history table, and every device pulls the
@@ -18,7 +18,7 @@ merged records back (:mod:`sessions.clinic.cache`).
 
 from __future__ import annotations
 
-from sessions.clinic.lww import LwwTable
+from sessions.storage.lww import LwwTable
 
 SUBJECT_FIELDS = ("code", "body_mass_kg", "height_m", "plant_overrides", "notes", "affected_side", "diagnosis")
 """The fields of a patient record that are edited and merged one by one."""

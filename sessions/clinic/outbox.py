@@ -5,9 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 from sessions.clinic.cache import cursor_name, read_cursor, write_cursor
-from sessions.clinic.lww import LwwTable
 from sessions.clinic.shared_cache import apply_pulled
 from sessions.storage.database import Database
+from sessions.storage.lww import LwwTable
 
 MAX_ERROR_CHARS = 500
 
