@@ -19,25 +19,11 @@ import pytest
 import websockets
 
 from control_core.contract import SAMPLE_FIELDS, SampleFlag
-from server.settings import Settings
 from testbed.servers import ServerThread
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 SINE = {"kind": "sine", "centre_rad": -0.8, "amplitude_rad": 0.6, "period_s": 1.0, "duration_s": 20}
 """A shared test machine can stall the loop for tens of ms; these tests are about the server."""
-
-
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("api") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=10.0) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")

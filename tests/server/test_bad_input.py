@@ -12,6 +12,7 @@ import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -23,16 +24,8 @@ BIG = "9223372036854775808"  # 2^63
 
 
 @pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("bad") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False, request_timeout_s=1.0)) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=10.0) as c:
-        yield c
+def server_settings() -> dict[str, Any]:
+    return {"viewer": False, "request_timeout_s": 1.0}
 
 
 def post_raw(client: httpx.Client, path: str, text: str) -> httpx.Response:

@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import pytest
 
-from server.settings import Settings
 from sessions.store import SessionStore
 from testbed.servers import ServerThread
 from testbed.synthetic import synthetic_block
@@ -24,19 +22,6 @@ from tests.support.api_client import wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 LONG_SAMPLES = 120_000  # two minutes at 1 kHz
-
-
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("capacity") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=60.0) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")

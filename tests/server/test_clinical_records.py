@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-from collections.abc import Iterator
 from typing import Any
 
 import httpx
@@ -13,21 +12,12 @@ import pypdf
 import pypdfium2
 import pytest
 
-from server.settings import Settings
 from sessions.export import read_metadata
-from testbed.servers import ServerThread
 from tests.support.api_client import wait_idle
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 SINE = {"kind": "sine", "centre_rad": -0.8, "amplitude_rad": 0.5, "period_s": 1.0, "duration_s": 2.0}
 SETTINGS = {"controller": {"kind": "apsmc", "preset": "default"}, "trajectory": SINE, "safety": STALL_TOLERANT_SAFETY}
-
-
-@pytest.fixture(scope="module")
-def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
-    db = tmp_path_factory.mktemp("records") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server, httpx.Client(base_url=server.url, timeout=20) as c:
-        yield c
 
 
 def finished(client: httpx.Client, sid: int) -> dict[str, Any]:

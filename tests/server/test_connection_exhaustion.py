@@ -10,23 +10,13 @@ from __future__ import annotations
 
 import asyncio
 import socket
-from collections.abc import Iterator
 
 import httpx
-import pytest
 import websockets
 from websockets.exceptions import InvalidStatus
 
 from server.routes.telemetry import MAX_CLIENTS
-from server.settings import Settings
 from testbed.servers import ServerThread
-
-
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("exhaust") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server:
-        yield server
 
 
 def test_dribbled_headers_cannot_hold_the_port(srv: ServerThread) -> None:

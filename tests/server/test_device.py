@@ -29,17 +29,8 @@ def trace_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory, trace_dir: Path) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("device") / "orthosis.sqlite3"
-    settings = Settings(db_path=db, viewer=False, backend="can-emulated", can_trace_dir=trace_dir)
-    with ServerThread(settings) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=15.0) as c:
-        yield c
+def server_settings(trace_dir: Path) -> dict[str, Any]:
+    return {"viewer": False, "backend": "can-emulated", "can_trace_dir": trace_dir}
 
 
 @pytest.fixture(scope="module")

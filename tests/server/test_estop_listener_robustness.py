@@ -13,16 +13,13 @@ import random
 import signal
 import socket
 import time
-from collections.abc import Iterator
 
 import httpx
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from server.estop_listener import EstopListener, parse_head
 from server.origin_policy import HostOriginPolicy
-from server.settings import Settings
 from testbed.servers import ServerThread
 
 KILLERS = [
@@ -33,13 +30,6 @@ KILLERS = [
 """Heads that each ended the listener's loop for good (found by fuzzing its parser)."""
 
 VALID = b"POST /api/estop HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"
-
-
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("estop-robust") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server:
-        yield server
 
 
 def raw(port: int, head: bytes, timeout_s: float = 2.0) -> bytes:

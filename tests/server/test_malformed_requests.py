@@ -12,31 +12,16 @@ from __future__ import annotations
 
 import json
 import socket
-from collections.abc import Iterator
 
 import httpx
 import pytest
 
-from server.settings import Settings
 from sweeps.config import parse_config
 from sweeps.toml_text import dumps
 from testbed.servers import ServerThread
 from tests.support.sweep import SMALL
 
 FORBIDDEN = ("Traceback", "Internal Server Error")
-
-
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("malformed") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=30.0) as c:
-        yield c
 
 
 def raw(srv: ServerThread, head: bytes) -> tuple[int, bytes]:

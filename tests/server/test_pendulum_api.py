@@ -40,19 +40,6 @@ QUICK: dict[str, Any] = {
 
 
 @pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("pendulum-api") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=30.0) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
 def subject_id(client: httpx.Client) -> int:
     r = client.post("/api/subjects", json={"code": "P01", "body_mass_kg": 58, "height_m": 1.72})
     assert r.status_code == 201, r.text

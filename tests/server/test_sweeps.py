@@ -12,15 +12,13 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 
-from server.settings import Settings
-from testbed.servers import ServerThread, free_port
+from testbed.servers import free_port
 from tests.support import REPO_ROOT
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 from tests.support.servers import clean_env, serve_command, stop, wait_healthy
@@ -30,19 +28,6 @@ pq = pytest.importorskip("pyarrow.parquet")
 SHORT = {"tracking_duration_s": 1.0, "safety_duration_s": 3.0, "disturbance_duration_s": 3.5}
 LONG = {"cases": 400, "chunk_size": 10, "seed": 2}
 """A sweep that runs for a while (40 chunks), to be cancelled."""
-
-
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("sweeps") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=30.0) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")

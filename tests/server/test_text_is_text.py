@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Iterator
 
 import httpx
 import numpy as np
@@ -19,7 +18,6 @@ import pytest
 from pypdf import PdfReader
 
 from control_core.contract import SAMPLE_FIELDS
-from server.settings import Settings
 from sessions.export import read_metadata
 from sessions.store import SessionStore
 from testbed.servers import ServerThread
@@ -30,19 +28,6 @@ PRICE = "price $5 and $6 per session"
 FORMULA_PROTOCOL = '=HYPERLINK("http://evil.example","click")\n=1+1'
 NOTE = f"{PRICE}; {MATH}\rsecond line\u2028third, =2+2,@SUM(A1)\x85end"
 N_SAMPLES = 3000
-
-
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("text") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=60.0) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")

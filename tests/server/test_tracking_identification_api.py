@@ -14,7 +14,6 @@ is then the same on every machine (how a stall's gap is filled is the loop's tes
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import httpx
@@ -28,7 +27,6 @@ from control_core.planner import plan_run
 from control_core.simulate import simulate
 from control_core.subject import subject_preset
 from control_core.trajectories import FadeIn, Sine
-from server.settings import Settings
 from sessions.store import SessionStore
 from testbed.servers import ServerThread
 from tests.support.api_client import wait_identified, wait_idle
@@ -37,19 +35,6 @@ from tests.support.virtual_loop import runner_for
 
 TRUTH = subject_preset("A").plant().paper_symbols()
 SINE = {"kind": "sine", "centre_rad": -0.8, "amplitude_rad": 0.5, "period_s": 1.5, "duration_s": 3.0}
-
-
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("tracking-id") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, viewer=False)) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=30.0) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")

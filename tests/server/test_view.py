@@ -8,7 +8,6 @@ import logging
 import math
 import socket
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import httpx
@@ -19,7 +18,6 @@ import websockets
 import zstandard
 from websockets.exceptions import InvalidStatus
 
-from server.settings import Settings
 from server.viewer import LegViewer
 from server.viewer.scene import LEG_NODE_NAMES, knee_angle_rad
 from testbed.servers import ServerThread
@@ -31,16 +29,8 @@ VISER_PROTOCOL = f"viser-v{viser.__version__}"
 
 
 @pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("view") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, token=TOKEN, viser_port=0)) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def client(srv: ServerThread) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=srv.url, timeout=10.0, headers=AUTH) as c:
-        yield c
+def server_settings() -> dict[str, Any]:
+    return {"token": TOKEN, "viser_port": 0}
 
 
 def test_token_is_required_everywhere_but_health(srv: ServerThread, client: httpx.Client) -> None:

@@ -8,7 +8,7 @@ would be. Through the app's relay, with the token, the view still works.
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Iterator
+from typing import Any
 
 import httpx
 import pytest
@@ -16,7 +16,6 @@ import viser
 import websockets
 from websockets.exceptions import InvalidStatus
 
-from server.settings import Settings
 from server.viewer.gate import KEY_HEADER
 from testbed.servers import ServerThread
 
@@ -25,10 +24,8 @@ PROTOCOL = f"viser-v{viser.__version__}"
 
 
 @pytest.fixture(scope="module")
-def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerThread]:
-    db = tmp_path_factory.mktemp("gate") / "orthosis.sqlite3"
-    with ServerThread(Settings(db_path=db, token=TOKEN, viser_port=0)) as server:
-        yield server
+def server_settings() -> dict[str, Any]:
+    return {"token": TOKEN, "viser_port": 0}
 
 
 def _viser(srv: ServerThread) -> str:
