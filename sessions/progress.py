@@ -12,12 +12,11 @@ the page's "Passive dynamics" part and in the report.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from typing import Any, TypedDict
 
+from sessions.angles import deg_or_none, flexion_deg
 from sessions.storage.clinical_reads import ProgressEntry
-from sessions.wording import flexion_deg
 
 
 class SeriesPoint(TypedDict):
@@ -59,10 +58,6 @@ SERIES: tuple[tuple[str, str, str, str], ...] = (
 """``(key, label, unit, group)`` of each built-in series (angles in degrees, as plotted)."""
 
 
-def _deg(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(x) else math.degrees(x)
-
-
 def point_of(entry: ProgressEntry) -> dict[str, Any]:
     """One session's point: its record in short, its measures (SI and the plotted degrees), its notes."""
     s, m, n = entry.session, entry.metrics, entry.notes
@@ -79,10 +74,10 @@ def point_of(entry: ProgressEntry) -> dict[str, Any]:
         "duration_s": s.duration_s,
         "rmse_rad": s.summary.rmse_rad,
         **m.to_dict(),
-        "rom_deg": _deg(m.rom_rad),
+        "rom_deg": deg_or_none(m.rom_rad),
         "max_flexion_deg": None if m.q_min_rad is None else flexion_deg(m.q_min_rad),
         "min_flexion_deg": None if m.q_max_rad is None else flexion_deg(m.q_max_rad),
-        "rmse_deg": _deg(s.summary.rmse_rad),
+        "rmse_deg": deg_or_none(s.summary.rmse_rad),
         "peak_torque_nm": m.peak_abs_torque_nm,
         "mean_torque_nm": m.mean_abs_torque_nm,
         "borg_cr10": n.borg_cr10,

@@ -12,6 +12,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from sessions.angles import deg_or_none, flexion_deg
+
 ENDINGS: dict[str, str] = {
     "running": "Running",
     "completed": "Completed",
@@ -40,11 +42,6 @@ EXERCISES: dict[str, str] = {
 SIDES: dict[str, str] = {"left": "left", "right": "right", "both": "both sides", "": "not given"}
 
 
-def flexion_deg(q_rad: float) -> float:
-    """Knee flexion in degrees of the plant's angle ``q_rad``."""
-    return -math.degrees(q_rad)
-
-
 def angle_words(q_rad: float | None) -> str:
     """``"46° flexion"``, ``"3° hyperextension"`` or ``"0° (full extension)"``."""
     if q_rad is None or not math.isfinite(q_rad):
@@ -57,7 +54,8 @@ def angle_words(q_rad: float | None) -> str:
 
 def span_deg(span_rad: float | None) -> str:
     """An angle difference (range, amplitude, error) in degrees."""
-    return "—" if span_rad is None or not math.isfinite(span_rad) else f"{math.degrees(span_rad):.1f}°"
+    deg = deg_or_none(span_rad)
+    return "—" if deg is None else f"{deg:.1f}°"
 
 
 def duration_words(seconds: float | None) -> str:
@@ -181,7 +179,7 @@ def config_lines(config: Mapping[str, Any]) -> list[dict[str, str]]:
         add(
             "Safety", "Range of motion", f"{angle_words(safety['rom_max_rad'])} to {angle_words(safety['rom_min_rad'])}"
         )
-    add("Safety", "Largest speed", _num(_deg(safety.get("velocity_limit_rad_s")), "°/s", 0))
+    add("Safety", "Largest speed", _num(deg_or_none(safety.get("velocity_limit_rad_s")), "°/s", 0))
     add("Safety", "Largest tracking error", span_deg(safety.get("tracking_error_limit_rad")))
     add(
         "Session",
@@ -195,7 +193,3 @@ def config_lines(config: Mapping[str, Any]) -> list[dict[str, str]]:
     if wearer and config.get("backend") == "sim":
         add("Session", "Simulated wearer", wearer.replace("_", " "))
     return out
-
-
-def _deg(value: Any) -> float | None:
-    return math.degrees(value) if isinstance(value, (int, float)) and math.isfinite(value) else None

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sessions.angles import flexion_deg_series
 from sessions.models import SessionInfo, SessionMetrics, SessionNotes
 from sessions.reports.literal_text import literal_text
 from sessions.wording import (
@@ -125,10 +126,8 @@ def _plots(fig: Figure, samples: dict[str, np.ndarray], *, top: float) -> None:
     ax1 = fig.add_axes((0.1, top - height, 0.84, height))
     ax2 = fig.add_axes((0.1, top - 2 * height - 0.045, 0.84, height), sharex=ax1)
     if len(t):
-        ax1.plot(
-            t, -np.degrees(np.asarray(samples["q_des_rad"], dtype=float)), "--", color="0.45", lw=1, label="target"
-        )
-        ax1.plot(t, -np.degrees(np.asarray(samples["q_rad"], dtype=float)), color="#1f5fa8", lw=1.2, label="knee")
+        ax1.plot(t, flexion_deg_series(samples["q_des_rad"]), "--", color="0.45", lw=1, label="target")
+        ax1.plot(t, flexion_deg_series(samples["q_rad"]), color="#1f5fa8", lw=1.2, label="knee")
         ax2.plot(t, np.asarray(samples["tau_nm"], dtype=float), color="#2e7d32", lw=1)
         ax1.legend(loc="upper right", fontsize=7)
     ax1.set_ylabel("flexion (°)", fontsize=8)
