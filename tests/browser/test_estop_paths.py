@@ -51,9 +51,8 @@ def stop_listener(app: App) -> int:
             time.sleep(0.1)
 
 
-def start_hold(app: App, page: Page) -> int:
-    subject = app.create_subject(code())
-    open_run(page, subject)
+def post_hold(app: App, subject: dict) -> int:
+    """Start a 30 s hold for ``subject`` through the API; its session id."""
     body = {
         "subject_id": subject["id"],
         "trajectory": {"kind": "hold", "duration_s": 30},
@@ -61,8 +60,15 @@ def start_hold(app: App, page: Page) -> int:
     }
     r = app.http.post("/api/sessions", json=body)
     assert r.status_code == 201, r.text
-    wait_running(page)
     return int(r.json()["id"])
+
+
+def start_hold(app: App, page: Page) -> int:
+    subject = app.create_subject(code())
+    open_run(page, subject)
+    sid = post_hold(app, subject)
+    wait_running(page)
+    return sid
 
 
 @pytest.mark.realtime
@@ -153,15 +159,7 @@ def test_a_page_opened_during_a_session_answers_estop_without_the_plot_library_i
     browser: Browser, own_app: App, console: ConsoleLog
 ) -> None:
     """plotly.js held a freshly loaded page's thread 0.7-1.8 s, E-STOP with it; it now waits for the session's end."""
-    subject = own_app.create_subject(code())
-    body = {
-        "subject_id": subject["id"],
-        "trajectory": {"kind": "hold", "duration_s": 30},
-        "safety": STALL_TOLERANT_SAFETY,
-    }
-    r = own_app.http.post("/api/sessions", json=body)
-    assert r.status_code == 201, r.text
-    sid = int(r.json()["id"])
+    sid = post_hold(own_app, own_app.create_subject(code()))
     with open_page(browser, own_app.base_url, console) as page:
         without_3d_view(page)
         page.add_init_script(LONG_TASKS)
