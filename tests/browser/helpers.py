@@ -104,6 +104,11 @@ def estop_not_covered(page: Page) -> list[str]:
     )
 
 
+PLOT_TIMEOUT_MS = 30_000
+"""Longest wait for a plot: plotly.js (4.8 MB) is loaded once the page knows no session runs
+and evaluated in 0.7-1.8 s on a quiet machine, several seconds beside busy programs (its
+speed is the page benchmark's figure, not these tests')."""
+
 ESTOP_REASONS = ("e-stop (operator, e-stop port)", "e-stop (operator)")
 """The page sends E-STOP to the e-stop port and the main port at once: whichever reaches the loop first names it."""
 

@@ -10,6 +10,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.browser.helpers import (
+    PLOT_TIMEOUT_MS,
     code,
     without_3d_view,
 )
@@ -57,7 +58,7 @@ def test_history_session_page_zoom_compare_and_csv(page: Page, app: App, screens
     expect(events).to_contain_text("Session started")
     expect(events).to_contain_text("Session ended")
     plot = page.get_by_test_id("session-plot")
-    expect(plot.locator(".main-svg").first).to_be_visible()
+    expect(plot.locator(".main-svg").first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
     resolution = page.get_by_test_id("plot-resolution")
     expect(resolution).to_have_attribute("data-mode", "overview")
     n_traces = page.evaluate("() => document.getElementById('session-plot').data.length")

@@ -8,6 +8,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.browser.conftest import App
+from tests.browser.helpers import PLOT_TIMEOUT_MS
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 pytestmark = pytest.mark.browser
@@ -33,7 +34,7 @@ def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Pag
     expect(status).to_contain_text("completed")
     r2 = float(page.get_by_test_id("pd-r2-1").inner_text())
     assert 1.3 < r2 < 1.5
-    expect(page.get_by_test_id("pd-plot")).to_have_attribute("data-traces", "1")
+    expect(page.get_by_test_id("pd-plot")).to_have_attribute("data-traces", "1", timeout=PLOT_TIMEOUT_MS)
     page.get_by_test_id("pd-identify").click()
     fit = page.get_by_test_id("pd-fit-status")
     expect(fit).to_contain_text("VAF", timeout=60_000)

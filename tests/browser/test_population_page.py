@@ -8,6 +8,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.browser.conftest import App, ConsoleLog
+from tests.browser.helpers import PLOT_TIMEOUT_MS
 
 pytestmark = pytest.mark.browser
 
@@ -31,7 +32,9 @@ def test_a_small_sweep_from_the_page(page: Page, app: App, console: ConsoleLog, 
     expect(pg.get_by_test_id("pop-results")).to_be_visible(timeout=120_000)
     expect(pg.get_by_test_id("pop-progress-text")).to_contain_text("done, 2 of 2 chunks")
     expect(pg.get_by_test_id("pop-answers")).to_contain_text("APSMC beats PSMC in")
-    expect(pg.get_by_test_id("pop-hist-tracking.rmse_rad").locator(".main-svg").first).to_be_visible()
+    expect(pg.get_by_test_id("pop-hist-tracking.rmse_rad").locator(".main-svg").first).to_be_visible(
+        timeout=PLOT_TIMEOUT_MS
+    )
     expect(pg.get_by_test_id("pop-claims")).to_contain_text("Holds in")
     expect(pg.get_by_test_id("pop-files").get_by_role("link", name="report.md")).to_be_visible()
     expect(pg.get_by_test_id("pop-list")).to_contain_text("done")

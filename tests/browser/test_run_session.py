@@ -11,6 +11,7 @@ from playwright.sync_api import Page, Route, expect
 
 from tests.browser.helpers import (
     ESTOP_REASONS,
+    PLOT_TIMEOUT_MS,
     code,
     listener_answers,
     open_advanced,
@@ -71,7 +72,7 @@ def test_create_subject_preview_start_and_estop_by_click(page: Page, app: App, s
     traj_input(page, "duration_s").fill("20")
     tolerate_machine_stalls(page)
     expect(page.get_by_test_id("preview-status")).to_contain_text("stays within the range of motion")
-    expect(page.locator("#preview-plot .main-svg").first).to_be_visible()
+    expect(page.locator("#preview-plot .main-svg").first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
     page.screenshot(path=str(screenshots / "01-run-preview.png"))
 
     before = app.session_total()

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.helpers import code, estop_not_covered, open_run, wait_running, without_3d_view
+from tests.browser.helpers import PLOT_TIMEOUT_MS, code, estop_not_covered, open_run, wait_running, without_3d_view
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 if TYPE_CHECKING:
@@ -35,7 +35,7 @@ def test_plotly_notes_never_cover_estop(page: Page, app: App, width: int, height
     page.set_viewport_size({"width": width, "height": height})
     app.create_subject(code())
     open_run(page)
-    expect(page.locator("#preview-plot .main-svg").first).to_be_visible()
+    expect(page.locator("#preview-plot .main-svg").first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
     page.locator("#preview-plot").scroll_into_view_if_needed()
     drag_zoom(page, "#preview-plot")
     expect(page.locator(".plotly-notifier").first).to_be_attached()

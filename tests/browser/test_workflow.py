@@ -17,7 +17,14 @@ import pypdfium2
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.helpers import code, tolerate_machine_stalls, traj_input, wait_running, without_3d_view
+from tests.browser.helpers import (
+    PLOT_TIMEOUT_MS,
+    code,
+    tolerate_machine_stalls,
+    traj_input,
+    wait_running,
+    without_3d_view,
+)
 
 if TYPE_CHECKING:
     from tests.browser.conftest import App
@@ -130,7 +137,7 @@ def test_the_bedside_workflow(page: Page, app: App, screenshots: Path) -> None:
     table = page.get_by_test_id("progress-table")
     expect(table.locator("tbody tr")).to_have_count(2)
     expect(table).to_contain_text("Gentle swing")
-    expect(page.locator('[data-testid="progress-rom_deg"] .main-svg').first).to_be_visible()
+    expect(page.locator('[data-testid="progress-rom_deg"] .main-svg').first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
     expect(page.get_by_test_id("progress-extra")).to_contain_text("pendulum test")
     page.screenshot(path=str(screenshots / "36-progress.png"), full_page=True)
     with page.expect_download() as dl:
