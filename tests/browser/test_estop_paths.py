@@ -63,6 +63,15 @@ def post_hold(app: App, subject: dict) -> int:
     return int(r.json()["id"])
 
 
+def assert_estopped(app: App, sid: int) -> None:
+    """Wait up to 10 s for session ``sid`` to leave ``running``; it must have ended by E-STOP."""
+    deadline = time.monotonic() + 10
+    while app.session(sid)["status"] == "running":
+        assert time.monotonic() < deadline, "the session was not stopped"
+        time.sleep(0.05)
+    assert app.session(sid)["status"] == "estopped"
+
+
 def start_hold(app: App, page: Page) -> int:
     subject = app.create_subject(code())
     open_run(page, subject)
@@ -96,11 +105,7 @@ def test_estop_is_confirmed_through_the_main_port_while_the_listener_hangs(
             with contextlib.suppress(ProcessLookupError):
                 os.kill(listener, signal.SIGCONT)
         assert confirmed_s < 1.0, confirmed_s
-        deadline = time.monotonic() + 10
-        while own_app.session(sid)["status"] == "running":
-            assert time.monotonic() < deadline, "the session was not stopped"
-            time.sleep(0.05)
-        assert own_app.session(sid)["status"] == "estopped"
+        assert_estopped(own_app, sid)
 
 
 @pytest.mark.realtime
@@ -172,10 +177,6 @@ def test_a_page_opened_during_a_session_answers_estop_without_the_plot_library_i
         assert longest_ms < 500, f"the page's thread was held {longest_ms:.0f} ms"
         page.get_by_test_id("estop").click(timeout=1_000)
         expect(page.get_by_test_id("fault-banner")).to_be_visible(timeout=2_000)
-        deadline = time.monotonic() + 10
-        while own_app.session(sid)["status"] == "running":
-            assert time.monotonic() < deadline, "the session was not stopped"
-            time.sleep(0.05)
-        assert own_app.session(sid)["status"] == "estopped"
+        assert_estopped(own_app, sid)
         # Once no session is live, the plots' library loads.
         page.wait_for_function("() => window.Plotly !== undefined", timeout=30_000)
