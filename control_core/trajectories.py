@@ -151,13 +151,17 @@ class Hold:
 
 
 def min_jerk_shape(tau: float) -> tuple[float, float]:
-    """Minimum-jerk blend s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and ds/dtau on [0, 1]."""
+    """Minimum-jerk blend s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and ds/dtau on [0, 1].
+
+    s never exceeds 1: the polynomial, rounded, does by up to 2e-15 just before tau = 1,
+    and a motion ending on the range's edge would then be taken for leaving it.
+    """
     if tau <= 0.0:
         return 0.0, 0.0
     if tau >= 1.0:
         return 1.0, 0.0
     t2 = tau * tau
-    return t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), 30.0 * t2 * (1.0 - 2.0 * tau + t2)
+    return min(1.0, t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)), 30.0 * t2 * (1.0 - 2.0 * tau + t2)
 
 
 @dataclass(frozen=True, slots=True)

@@ -42,7 +42,7 @@ def min_jerk_shape(tau: float) -> float:
     if tau >= 1.0:
         return 1.0
     t2 = tau * tau
-    return t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
+    return min(1.0, t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2))
 
 
 @njit(cache=True, inline="always")

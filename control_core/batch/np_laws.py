@@ -120,7 +120,7 @@ def min_jerk_shape(tau: FloatArray) -> tuple[FloatArray, FloatArray]:
     t2 = tau * tau
     s = t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
     ds = 30.0 * t2 * (1.0 - 2.0 * tau + t2)
-    s = np.where(tau <= 0.0, 0.0, np.where(tau >= 1.0, 1.0, s))
+    s = np.where(tau <= 0.0, 0.0, np.where(tau >= 1.0, 1.0, np.minimum(s, 1.0)))
     ds = np.where((tau <= 0.0) | (tau >= 1.0), 0.0, ds)
     return s, ds
 

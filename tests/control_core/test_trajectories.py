@@ -193,3 +193,17 @@ def _broken_at(traj: object, exc: TrajectoryLimitError, rom: tuple[float, float]
         return bool(v == exc.value and abs(v) > v_max)
     q = traj.position(exc.t_s)  # type: ignore[attr-defined]
     return bool(q == exc.value and (q < rom[0] if exc.limit == "rom_min" else q > rom[1]))
+
+
+def test_a_minimum_jerk_move_ending_on_the_range_edge_stays_inside_it() -> None:
+    """Found by the property test above: the rounded blend exceeded 1 just before the move's end."""
+    traj = MinimumJerk(
+        start_rad=-0.8,
+        end_rad=-1.1102230246251565e-16,
+        move_time_s=3.0,
+        start_time_s=5.187434690512416,
+        duration_s=20.749738762049663,
+    )
+    assert _dense_check(traj, (-1.5, 0.0), 3.0) is None
+    check_trajectory(traj, -1.5, 0.0, 3.0)
+    assert all(min_jerk_shape(1.0 - k * 2.0**-53)[0] <= 1.0 for k in range(1, 4096))
