@@ -328,6 +328,7 @@ async function onConnection(connected, everConnected) {
     estopUnreachable = false;
     notify(`Connection back at ${new Date().toLocaleTimeString()}: the state shown is the server's again.`, { kind: "warn" });
   }
+  run.reconnected();
   await learnEstopUrl();
   try {
     const [health, st] = await Promise.all([get("/api/health"), get("/api/status")]);

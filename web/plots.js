@@ -35,26 +35,61 @@ function noSessionLive() {
   return new Promise((resolve) => whenNoSession.push(resolve));
 }
 
-/** Load plotly.js once (a classic script tag) when no session is live; resolves true when it is there. */
+const PLOTLY_URL = "/vendor/plotly.min.js";
+const RETRY_MS = 2000;
+
+/** Load plotly.js once (a classic script tag) when no session is live; resolves true when it is there.
+ *
+ * A download cut because the server went away (killed, restarting, the network dropped) is
+ * tried again once the server answers, so the plots asked for meanwhile are drawn after it
+ * comes back; only a server that answers and still does not serve the file gives up.
+ */
 export function loadPlotly() {
   if (plotlyReady()) return Promise.resolve(true);
   if (!loading) {
-    loading = noSessionLive().then(
-      () =>
-        new Promise((resolve) => {
-          const tag = document.createElement("script");
-          tag.src = "/vendor/plotly.min.js";
-          tag.async = true;
-          tag.onload = () => resolve(plotlyReady());
-          tag.onerror = () => {
-            loading = null;
-            resolve(false);
-          };
-          document.head.append(tag);
-        }),
-    );
+    loading = loadUntilAnswered().then((ok) => {
+      if (!ok) loading = null;
+      return ok;
+    });
   }
   return loading;
+}
+
+async function loadUntilAnswered() {
+  let failedWhileServerUp = 0;
+  for (;;) {
+    await noSessionLive();
+    if (await scriptLoads()) return plotlyReady();
+    if (await serverAnswers()) {
+      failedWhileServerUp += 1;
+      if (failedWhileServerUp >= 2) return false;
+    } else {
+      await new Promise((resolve) => setTimeout(resolve, RETRY_MS));
+    }
+  }
+}
+
+function scriptLoads() {
+  return new Promise((resolve) => {
+    const tag = document.createElement("script");
+    tag.src = PLOTLY_URL;
+    tag.async = true;
+    tag.onload = () => resolve(true);
+    tag.onerror = () => {
+      tag.remove();
+      resolve(false);
+    };
+    document.head.append(tag);
+  });
+}
+
+async function serverAnswers() {
+  try {
+    await fetch("/api/health", { cache: "no-store" });
+    return true;
+  } catch {
+    return false;
+  }
 }
 
 const flex = (values) => (values || []).map((v) => (v === null || v === undefined ? null : -v * RAD2DEG));

@@ -48,6 +48,7 @@ export class RunView {
     this.presets = null;
     this.trajValues = {}; // values typed per exercise kind, kept when switching kinds
     this.previewSeq = 0;
+    this.previewLost = false;
     this.previewAbort = null; // the preview request in flight
     this.onSubjectsChanged = () => {};
     this.protocols = new ProtocolPicker({ run: this, notify });
@@ -182,6 +183,11 @@ export class RunView {
 
   schedulePreview = debounce(() => this.preview(), 250);
 
+  /** The connection is back: a preview that had no answer is asked for again. */
+  reconnected() {
+    if (this.previewLost) this.schedulePreview();
+  }
+
   /** Drop the preview in flight (before its patient is deleted: it would ask for a patient that is gone). */
   cancelPreview() {
     this.previewSeq += 1;
@@ -211,11 +217,13 @@ export class RunView {
         status.textContent = "Not a valid exercise: see the fields above.";
       } else {
         status.textContent = `Preview failed: ${err.message}`;
+        this.previewLost = !(err instanceof ApiError); // no answer: drawn again on reconnection
       }
       status.className = "preview-status bad";
       return;
     }
     if (seq !== this.previewSeq) return;
+    this.previewLost = false;
     clearErrors(section);
     const rom = s?.limits ? [s.limits.rom_min_rad, s.limits.rom_max_rad] : [res.rom_min_rad, res.rom_max_rad];
     if (res.ok) {

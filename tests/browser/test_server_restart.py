@@ -8,16 +8,19 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from playwright.sync_api import Browser, Page, expect
+from playwright.sync_api import Browser, Page, Route, expect
 
 from tests.browser.conftest import App, ConsoleLog, ServerProcess, open_page
-from tests.browser.helpers import code, open_run, wait_running, with_3d_view, without_3d_view
+from tests.browser.helpers import PLOT_TIMEOUT_MS, code, open_run, wait_running, with_3d_view, without_3d_view
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 pytestmark = pytest.mark.browser
 
 # The page's requests to a dead server fail, and chromium logs each one.
-DEAD_SERVER = r"ERR_CONNECTION_REFUSED|ERR_EMPTY_RESPONSE|ERR_CONNECTION_RESET|status of 50[23]"
+# ERR_SOCKET_NOT_CONNECTED: a download (plotly.js, 4.8 MB) the killed server was sending.
+DEAD_SERVER = (
+    r"ERR_CONNECTION_REFUSED|ERR_EMPTY_RESPONSE|ERR_CONNECTION_RESET|ERR_SOCKET_NOT_CONNECTED|status of 50[23]"
+)
 
 
 @pytest.fixture(scope="module")
@@ -121,3 +124,57 @@ def test_screens_of_a_lost_connection(rpage: Page, live_app: App, server: Server
     expect(page.get_by_test_id("conn-banner")).to_be_visible(timeout=5_000)
     page.screenshot(path=str(screenshots / "20-connection-lost.png"))
     server.start()
+
+
+def test_a_preview_asked_for_while_the_server_is_away_is_drawn_when_it_is_back(
+    rpage: Page, live_app: App, server: ServerProcess
+) -> None:
+    """The server died before the Run form's preview was answered: it is asked again on reconnection.
+
+    Before, "Preview failed: Failed to fetch" stayed until the therapist pressed "Update preview".
+    """
+    page = rpage
+    without_3d_view(page)
+    page.route("**/api/trajectories/preview*", lambda route: route.abort("connectionrefused"))
+    open_run(page)
+    expect(page.locator("#preview-status")).to_contain_text("Preview failed", timeout=10_000)
+    server.kill()
+    expect(page.get_by_test_id("conn-banner")).to_be_visible(timeout=5_000)
+    page.unroute("**/api/trajectories/preview*")
+    server.start()
+    expect(page.get_by_test_id("conn")).to_have_text("live", timeout=15_000)
+    expect(page.locator("#preview-status")).to_contain_text("stays within", timeout=15_000)
+    expect(page.locator("#preview-plot .main-svg").first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
+
+
+def test_a_plot_library_download_cut_by_a_dying_server_is_tried_again_when_it_is_back(
+    rpage: Page, live_app: App, server: ServerProcess
+) -> None:
+    """The server died while sending plotly.js: the preview waiting for it is drawn once it is back.
+
+    Before, the cut download left "Plot library not available" in the preview for good (a
+    fresh-clone CI run met such a cut download, as ERR_SOCKET_NOT_CONNECTED).
+    """
+    page = rpage
+    without_3d_view(page)
+    held: list[Route] = []
+
+    def hold_the_first(route: Route) -> None:
+        if not held:
+            held.append(route)  # answered below, once the server is dead
+        else:
+            route.continue_()
+
+    page.route("**/vendor/plotly.min.js", hold_the_first)
+    open_run(page)
+    expect(page.locator("#preview-status")).to_contain_text("stays within", timeout=15_000)
+    assert held, "the page never asked for plotly.js"
+    server.kill()
+    held[0].abort("connectionreset")
+    expect(page.get_by_test_id("conn-banner")).to_be_visible(timeout=5_000)
+    page.wait_for_timeout(3_000)  # the page tries again while the server is away
+    expect(page.locator("#preview-plot")).not_to_contain_text("not available")
+    server.start()
+    expect(page.get_by_test_id("conn")).to_have_text("live", timeout=15_000)
+    expect(page.locator("#preview-plot .main-svg").first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
+    expect(page.locator("#preview-plot")).not_to_contain_text("not available")
