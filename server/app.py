@@ -83,7 +83,8 @@ from sessions.clinic.connection import describe
 from sessions.errors import NotFoundError
 from sessions.owner import DatabaseOwner
 from sessions.read_only import ReadOnlyStore
-from sessions.store import SessionStore, Store
+from sessions.store import SessionStore
+from sessions.store_roles import StoreRoles
 
 log = logging.getLogger("orthosis.server")
 
@@ -118,16 +119,10 @@ def _seed_demo_subjects(store: SessionStore) -> None:
             )
 
 
-STATION_REFUSAL = (
-    "this is the clinic's review station: it runs no control loop; sessions are recorded on a device's server"
-)
-READ_ONLY_REFUSAL = "this server shows the history read-only: sessions run on the server that owns it"
-
-
-def _open_station(url: str) -> Store:
+def _open_station(url: str) -> StoreRoles:
     from sessions.clinic.station import StationStore
 
-    return StationStore(url)
+    return StationStore(url).roles()
 
 
 def _start_uploader(store: SessionStore, url: str) -> Any:
@@ -139,16 +134,16 @@ def _start_uploader(store: SessionStore, url: str) -> Any:
     return uploader
 
 
-async def _open_store(settings: Settings) -> tuple[Store, DatabaseOwner | None, Any]:
-    """The server's store (station, read-only view or owned database), its owner lock, the clinic uploader."""
+async def _open_store(settings: Settings) -> tuple[StoreRoles, DatabaseOwner | None, Any]:
+    """The server's store by role (station, read-only view or owned database), its owner lock, the clinic uploader."""
     if settings.store_url is not None:
-        store = await asyncio.to_thread(_open_station, settings.store_url)
+        station = await asyncio.to_thread(_open_station, settings.store_url)
         log.info("clinic station: every device's history from %s; no control loop", describe(settings.store_url))
-        return store, None, None
+        return station, None, None
     if settings.read_only:
-        store = await asyncio.to_thread(ReadOnlyStore, settings.db_path)
+        history = await asyncio.to_thread(ReadOnlyStore, settings.db_path)
         log.warning("read-only history mode: %s is shown, nothing is recorded or changed", settings.db_path)
-        return store, None, None
+        return history.roles(), None, None
     # Only a dead owner's sessions may be marked aborted: take the database first.
     owner = DatabaseOwner(settings.db_path, port=settings.port)
     await asyncio.to_thread(owner.acquire)
@@ -159,22 +154,19 @@ async def _open_store(settings: Settings) -> tuple[Store, DatabaseOwner | None, 
     if settings.demo_subjects:
         await asyncio.to_thread(_seed_demo_subjects, owned)
     uploader = _start_uploader(owned, settings.clinic_url) if settings.clinic_url is not None else None
-    return owned, owner, uploader
+    return StoreRoles.of_owner(owned), owner, uploader
 
 
-async def _build_service(settings: Settings, store: Store, estop_line: EstopLine) -> ControlService:
-    """The control service over ``store``, with the device profile's bus options."""
-    writable = store if isinstance(store, SessionStore) else None
-    can_options = await asyncio.to_thread(adopt_profile_options, writable, settings.bus_options())
+async def _build_service(settings: Settings, roles: StoreRoles, estop_line: EstopLine) -> ControlService:
+    """The control service over the store, with the device profile's bus options."""
+    can_options = await asyncio.to_thread(adopt_profile_options, roles.device_profile, settings.bus_options())
     return ControlService(
-        store,
+        roles,
         settings.backend,
         loop_in_process=settings.loop_in_process,
         can_options=can_options,
-        read_only=settings.read_only or settings.station,
         can_trace_dir=settings.can_trace_dir,
         estop_line=estop_line,
-        refusal=STATION_REFUSAL if settings.station else READ_ONLY_REFUSAL,
     )
 
 
@@ -207,17 +199,19 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     if switch_interval_s is not None:
         # A loop thread in this process must get the GIL back quickly.
         sys.setswitchinterval(switch_interval_s)
-    store, owner, uploader = await _open_store(settings)
+    roles, owner, uploader = await _open_store(settings)
+    store = roles.history
     estop_line = EstopLine()  # pressed by the e-stop listener's process, read by every loop
-    service = await _build_service(settings, store, estop_line)
+    service = await _build_service(settings, roles, estop_line)
     hub = TelemetryHub(service)
     watch = RecorderWatch(service)
     app.state.hardware = HardwareService(service)
-    app.state.identification = await asyncio.to_thread(IdentificationService, store)
+    app.state.identification = await asyncio.to_thread(IdentificationService, roles)
     app.state.pdfs = PdfJobs()  # reports in worker processes of their own (server/pdf_jobs.py)
     app.state.sweeps = SweepService(sweeps_root(settings.db_path))  # workers of their own; see server/sweeps.py
     app.state.progress_sources.append(partial(progress_series, store))  # the pendulum test's measures
     app.state.store = store
+    app.state.roles = roles
     app.state.uploader = uploader
     app.state.service = service
     app.state.hub = hub

@@ -17,7 +17,15 @@ from server.pdf_jobs import PdfJobs
 from server.service import ControlService
 from server.settings import Settings
 from server.telemetry import TelemetryHub
-from sessions.store import Store
+from sessions.store_roles import (
+    DeviceProfileWriter,
+    HistoryStore,
+    NotesWriter,
+    PatientRemover,
+    PatientWriter,
+    ProtocolWriter,
+    StoreRoles,
+)
 
 
 async def get_settings(conn: HTTPConnection) -> Settings:
@@ -25,9 +33,44 @@ async def get_settings(conn: HTTPConnection) -> Settings:
     return conn.app.state.settings  # type: ignore[no-any-return]
 
 
-async def get_store(conn: HTTPConnection) -> Store:
-    """The session store."""
+async def get_store(conn: HTTPConnection) -> HistoryStore:
+    """The store's history (every store has it)."""
     return conn.app.state.store  # type: ignore[no-any-return]
+
+
+def _roles(conn: HTTPConnection) -> StoreRoles:
+    roles: StoreRoles = conn.app.state.roles
+    return roles
+
+
+async def get_patients(conn: HTTPConnection) -> PatientWriter:
+    """Where patients are added and changed (503 with the reason where they are not)."""
+    roles = _roles(conn)
+    return roles.need(roles.patients, "patients")
+
+
+async def get_patient_removal(conn: HTTPConnection) -> PatientRemover:
+    """Where patients are deleted (503 with the reason where they are not)."""
+    roles = _roles(conn)
+    return roles.need(roles.patient_removal, "patient_removal")
+
+
+async def get_notes(conn: HTTPConnection) -> NotesWriter:
+    """Where sessions' notes and ratings are written (503 with the reason where they are not)."""
+    roles = _roles(conn)
+    return roles.need(roles.notes, "notes")
+
+
+async def get_protocols(conn: HTTPConnection) -> ProtocolWriter:
+    """Where protocols are written (503 with the reason where they are not)."""
+    roles = _roles(conn)
+    return roles.need(roles.protocols, "protocols")
+
+
+async def get_device_profile(conn: HTTPConnection) -> DeviceProfileWriter:
+    """Where this device's profile is kept (503 with the reason where it is not)."""
+    roles = _roles(conn)
+    return roles.need(roles.device_profile, "device_profile")
 
 
 async def get_service(conn: HTTPConnection) -> ControlService:
@@ -52,7 +95,12 @@ async def get_pdfs(conn: HTTPConnection) -> PdfJobs:
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
-StoreDep = Annotated[Store, Depends(get_store)]
+StoreDep = Annotated[HistoryStore, Depends(get_store)]
+PatientsDep = Annotated[PatientWriter, Depends(get_patients)]
+PatientRemovalDep = Annotated[PatientRemover, Depends(get_patient_removal)]
+NotesDep = Annotated[NotesWriter, Depends(get_notes)]
+ProtocolsDep = Annotated[ProtocolWriter, Depends(get_protocols)]
+DeviceProfileDep = Annotated[DeviceProfileWriter, Depends(get_device_profile)]
 ServiceDep = Annotated[ControlService, Depends(get_service)]
 HubDep = Annotated[TelemetryHub, Depends(get_hub)]
 IdentificationDep = Annotated[IdentificationService, Depends(get_identification)]

@@ -29,10 +29,10 @@ from sessions.errors import (
     DuplicateSubjectError,
     InvalidValueError,
     NotFoundError,
+    ReadOnlyStoreError,
     StoreError,
     SubjectHasSessionsError,
 )
-from sessions.read_only import ReadOnlyStoreError
 
 log = logging.getLogger("orthosis.server")
 

@@ -22,7 +22,7 @@ from control_core.plant import resting_angle_rad
 from server.errors import ConflictError, UnavailableError
 from server.service import ControlService
 from sessions.storage.values import to_db_time, utc_now
-from sessions.store import SessionStore
+from sessions.store_roles import DeviceProfileWriter
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +55,7 @@ PROFILE_OPTIONS = {"model": "motor_model", "motor_id": "motor_id"}
 """CAN options of the command line that belong to the device profile (option -> profile field)."""
 
 
-def adopt_profile_options(store: SessionStore | None, can_options: dict[str, Any]) -> dict[str, Any]:
+def adopt_profile_options(store: DeviceProfileWriter | None, can_options: dict[str, Any]) -> dict[str, Any]:
     """Move the motor model and id given on the command line into the device profile.
 
     The profile is the one place a session takes its motor from (and records); a model
@@ -150,9 +150,8 @@ class HardwareService:
         """Zero the motor with the leg held at ``pose_rad``; store the new offset in the profile."""
         backend = self._backend()
         self._refuse_while_busy()
-        store = self.service.store
-        if not isinstance(store, SessionStore):
-            raise UnavailableError("this server shows the history read-only")
+        roles = self.service.roles
+        store = roles.need(roles.device_profile, "device_profile")
         profile = self.service.device_profile()
         with self.service.exclusive("zeroing the motor"):
             actuator = create_actuator(backend, **self._actuator_options(profile))

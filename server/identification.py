@@ -47,7 +47,7 @@ from sessions.plant_models import IdentificationRecord, IdentificationStatus, Su
 from sessions.reports.pendulum import PendulumRecord, analyse, out_of_range, precheck
 from sessions.reports.tracking import TRACKING_SOURCE, analyse_tracking
 from sessions.status import SessionStatus
-from sessions.store import SessionStore, Store
+from sessions.store_roles import HistoryStore, IdentificationWriter, StoreRoles
 
 log = logging.getLogger("orthosis.server")
 
@@ -63,7 +63,7 @@ def scipy_available() -> bool:
     return importlib.util.find_spec("scipy") is not None
 
 
-def pendulum_session(store: Store, session_id: int) -> SessionInfo:
+def pendulum_session(store: HistoryStore, session_id: int) -> SessionInfo:
     """The session, which must be a pendulum test (404 when missing, 409 otherwise)."""
     info = store.queries.get_session(session_id)
     if info.config.get("kind") != PENDULUM_KIND:
@@ -71,7 +71,7 @@ def pendulum_session(store: Store, session_id: int) -> SessionInfo:
     return info
 
 
-def tracking_session(store: Store, session_id: int) -> SessionInfo:
+def tracking_session(store: HistoryStore, session_id: int) -> SessionInfo:
     """The session, which must not be a pendulum test (404 when missing, 409 for a test)."""
     info = store.queries.get_session(session_id)
     if info.config.get("kind") == PENDULUM_KIND:
@@ -82,7 +82,7 @@ def tracking_session(store: Store, session_id: int) -> SessionInfo:
     return info
 
 
-def load_record(store: Store, info: SessionInfo) -> PendulumRecord:
+def load_record(store: HistoryStore, info: SessionInfo) -> PendulumRecord:
     """The session's configuration and all its samples."""
     samples = store.queries.get_samples_window(info.id, -math.inf, math.inf)
     return PendulumRecord(info.config, dict(samples.columns))
@@ -96,17 +96,19 @@ class IdentificationService:
     """Starts identifications, runs them on a worker thread, accepts their results.
 
     Args:
-        store: The session store.
+        roles: The server's store, by role (identifications are written where the
+            store fills that role; elsewhere they are refused with its reason).
     """
 
-    def __init__(self, store: Store, *, max_queued: int = MAX_QUEUED) -> None:
-        self.store = store
+    def __init__(self, roles: StoreRoles, *, max_queued: int = MAX_QUEUED) -> None:
+        self.roles = roles
+        self.store = roles.history
         self.max_queued = max_queued
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="identify")
         self._pending: set[int] = set()
         """Sessions with an identification queued or running (one each at most)."""
         self._pending_lock = threading.Lock()
-        failed = store.fail_unfinished_identifications()
+        failed = roles.identifications.fail_unfinished_identifications() if roles.identifications else 0
         if failed:
             log.warning("%d identification(s) left running by a previous process marked failed", failed)
 
@@ -117,7 +119,9 @@ class IdentificationService:
             NotFoundError: No such session.
             ConflictError: Not a pendulum test, still running, e-stopped, faulted or aborted.
             RequestValidationError: The data cannot be identified (``cannot identify: ...``).
-            UnavailableError: scipy is missing, or the store is read-only.
+            UnavailableError: scipy is missing.
+            ReadOnlyStoreError: The store does not take identifications (read-only, the
+                clinic station): its reason.
         """
         info = pendulum_session(self.store, session_id)
         if info.status == SessionStatus.RUNNING:
@@ -127,8 +131,7 @@ class IdentificationService:
             raise ConflictError(f"cannot identify: {why} ({info.reason}); repeat the test")
         if not scipy_available():
             raise UnavailableError("identification needs scipy: install the 'identify' extra")
-        if not isinstance(self.store, SessionStore):
-            raise UnavailableError("this server shows the history read-only")
+        self._writer()
         record = load_record(self.store, info)
         try:
             precheck(record, scale=body.scale, trials=body.trials)
@@ -173,7 +176,7 @@ class IdentificationService:
                 raise BusyError(f"{self.max_queued} identifications are queued or running; try again shortly", 10)
             self._pending.add(session_id)
         try:
-            run = self.store.start_identification(session_id, options)
+            run = self._writer().start_identification(session_id, options)
             self._pool.submit(self._run_then_release, session_id, run.id, job)
         except BaseException:
             self._release(session_id)
@@ -200,18 +203,22 @@ class IdentificationService:
             return {}
         return dict(self.store.queries.get_subject(info.subject_id).plant_overrides)
 
+    def _writer(self) -> IdentificationWriter:
+        """Where identifications are written (raises the store's refusal where they are not)."""
+        return self.roles.need(self.roles.identifications, "identifications")
+
     def _run(self, run_id: int, job: Callable[[], dict[str, Any]]) -> None:
-        assert isinstance(self.store, SessionStore)
+        writer = self._writer()
         try:
             result = job()
         except IdentificationError as exc:
-            self.store.finish_identification(run_id, IdentificationStatus.REFUSED, str(exc))
+            writer.finish_identification(run_id, IdentificationStatus.REFUSED, str(exc))
             return
         except Exception as exc:
             log.exception("identification %d failed", run_id)
-            self.store.finish_identification(run_id, IdentificationStatus.FAILED, f"{type(exc).__name__}: {exc}")
+            writer.finish_identification(run_id, IdentificationStatus.FAILED, f"{type(exc).__name__}: {exc}")
             return
-        self.store.finish_identification(run_id, IdentificationStatus.DONE, result=result)
+        writer.finish_identification(run_id, IdentificationStatus.DONE, result=result)
 
     def accept(self, identification_id: int) -> SubjectModel:
         """Make a done identification the subject's model.
@@ -239,7 +246,7 @@ class IdentificationService:
         kind = "tracking session" if run.options.get("source") == TRACKING_SOURCE else "session"
         provenance = identified_provenance(run.session_id, session.started_at or run.created_at, kind)
         try:
-            return self.store.accept_identification(identification_id, overrides, provenance)
+            return self._writer().accept_identification(identification_id, overrides, provenance)
         except StoreError as exc:
             raise ConflictError(str(exc)) from None
 

@@ -21,13 +21,13 @@ from sessions.progress import ExtraSeries, SeriesPoint
 from sessions.reports.pendulum import trial_summaries
 from sessions.status import SessionStatus
 from sessions.storage.clinical_reads import ProgressEntry
-from sessions.store import Store
+from sessions.store_roles import HistoryStore
 
 MAX_TESTS = 1000
 """Most tests a series holds (the newest)."""
 
 
-def model_versions(store: Store, subject_id: int) -> list[dict[str, Any]]:
+def model_versions(store: HistoryStore, subject_id: int) -> list[dict[str, Any]]:
     """Every model version with its derived plant (None when its values do not form a subject)."""
     subject = store.queries.get_subject(subject_id)
     versions = store.queries.subject_models(subject_id)
@@ -51,7 +51,7 @@ def _chosen(runs: list[IdentificationRecord]) -> IdentificationRecord | None:
     return pool[-1] if pool else None
 
 
-def passive_dynamics(store: Store, subject_id: int) -> dict[str, Any]:
+def passive_dynamics(store: HistoryStore, subject_id: int) -> dict[str, Any]:
     """The series of the module docstring."""
     store.queries.get_subject(subject_id)
     by_session: dict[int, list[IdentificationRecord]] = {}
@@ -107,7 +107,7 @@ PROGRESS_SERIES: tuple[tuple[str, str, str], ...] = (
 
 
 def progress_series(
-    store: Store, _reader: Any, subject_id: int, _entries: Sequence[ProgressEntry]
+    store: HistoryStore, _reader: Any, subject_id: int, _entries: Sequence[ProgressEntry]
 ) -> list[ExtraSeries]:
     """The passive-dynamics measures as series of a patient's progress (an ``ExtraSeriesSource`` given ``store``)."""
     tests = passive_dynamics(store, subject_id)["series"]

@@ -125,7 +125,7 @@ async def require_room_to_record(request: Request) -> None:
             :mod:`sessions.storage.reserve`).
     """
     await require_writable(request)
-    check = getattr(request.app.state.store, "write_problem", None)
-    problem = check() if check is not None else None
+    recording = request.app.state.roles.sessions
+    problem = recording.write_problem() if recording is not None else None
     if problem is not None:
         raise HTTPException(status_code=507, detail=f"cannot start a session: {problem}")

@@ -51,7 +51,7 @@ from server.schemas.pendulum import PendulumStart
 from server.schemas.sessions import LimitsPatch, SessionStart
 from server.session_launch import prepare_runner, session_config
 from sessions.models import SessionInfo
-from sessions.store import SessionStore, Store
+from sessions.store_roles import StoreRoles
 
 log = logging.getLogger("orthosis.server")
 
@@ -63,37 +63,34 @@ class ControlService:
     """Owns at most one running session.
 
     Args:
-        store: The session store (shared with the routes).
+        roles: The server's store, by role (shared with the routes): sessions are
+            started where it fills the ``sessions`` role, refused with its reason elsewhere.
         default_backend: Backend of sessions that do not name one.
         loop_in_process: Run the control loop in a child process of its own
             (:class:`ProcessSessionRunner`, the default) rather than in a thread here.
         can_options: Options of the ``can`` backend (interface, channel, bitrate,
             motor_id, model).
         start_lock_timeout_s: Longest wait for a start already in progress.
-        read_only: The store is a read-only history: starts answer 503.
         can_trace_dir: Write each CAN session's trace there (``session-<id>.asc``).
         estop_line: An e-stop button shared with other processes (the e-stop
             listener's): a press after a start request arrived stops that session.
-        refusal: Why a read-only service refuses to start sessions.
     """
 
     def __init__(
         self,
-        store: Store,
+        roles: StoreRoles,
         default_backend: str,
         *,
         loop_in_process: bool = True,
         can_options: dict[str, Any] | None = None,
         start_lock_timeout_s: float = 10.0,
-        read_only: bool = False,
         can_trace_dir: Path | None = None,
         estop_line: EstopLine | None = None,
-        refusal: str = "this server shows the history read-only: sessions run on the server that owns it",
     ) -> None:
-        self.store = store
-        self.read_only = read_only
-        self.refusal = refusal
-        """Why a read-only service refuses sessions (the 503's text)."""
+        self.roles = roles
+        self.store = roles.history
+        self.read_only = roles.sessions is None
+        """No session can start here (a read-only history, the clinic station)."""
         self.can_trace_dir = can_trace_dir
         self._device_lock = threading.Lock()
         self._device_holder = ""
@@ -146,7 +143,7 @@ class ControlService:
     ) -> SessionInfo:
         """Plan (``plan_for(subject, backend, actuator capacity)``), open the row, start the loop."""
         if self.read_only:
-            raise UnavailableError(self.refusal)
+            raise UnavailableError(self.roles.why("sessions"))
         if not self._start_lock.acquire(timeout=self._lock_timeout_s):
             raise ConflictError("another start is in progress")
         try:
@@ -208,9 +205,7 @@ class ControlService:
     def _launch(
         self, subject_id: int, subject: SubjectParams, plan: RunPlan, options: dict[str, Any], presses_before: int
     ) -> ActiveSession:
-        store = self.store
-        if not isinstance(store, SessionStore):  # read-only: refused in start() already
-            raise UnavailableError("this server shows the history read-only")
+        store = self.roles.need(self.roles.sessions, "sessions")
         cfg = plan.run_config
         model = self.store.queries.current_model(subject_id)
         device = self.device_profile() if plan.backend in HARDWARE_BACKENDS else None

@@ -18,7 +18,7 @@ from control_core.validation import ParameterError
 from server.convert import subject_out
 from server.errors import field_error
 from sessions.errors import NotFoundError
-from sessions.store import Store
+from sessions.store_roles import HistoryStore
 
 MAX_API_CASES = 20_000
 """Most cases per population a sweep asked through the API may have (larger ones: ``orthosis sweep``)."""
@@ -42,7 +42,7 @@ def sweep_loc(field: str) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _stored_subject(name: str, table: dict[str, Any], store: Store) -> dict[str, Any]:
+def _stored_subject(name: str, table: dict[str, Any], store: HistoryStore) -> dict[str, Any]:
     """A population naming ``subject_id``: the subject's plant values and limits in its place."""
     where = ("body", "subjects", name, "subject_id")
     subject_id = table["subject_id"]
@@ -63,7 +63,7 @@ def _stored_subject(name: str, table: dict[str, Any], store: Store) -> dict[str,
     return {"plant": subject["plant"], "limits": {**subject["limits"], **given}, **rest}
 
 
-def resolve_subjects(doc: dict[str, Any], store: Store) -> dict[str, Any]:
+def resolve_subjects(doc: dict[str, Any], store: HistoryStore) -> dict[str, Any]:
     """``doc`` with every ``subject_id`` population replaced by the stored subject's values."""
     subjects = doc.get("subjects")
     if not isinstance(subjects, dict):
@@ -75,7 +75,7 @@ def resolve_subjects(doc: dict[str, Any], store: Store) -> dict[str, Any]:
     return {**doc, "subjects": resolved}
 
 
-def check_sweep(doc: dict[str, Any], store: Store) -> tuple[str, dict[str, Any]]:
+def check_sweep(doc: dict[str, Any], store: HistoryStore) -> tuple[str, dict[str, Any]]:
     """The TOML text of a checked sweep and what its listing shows.
 
     Raises:

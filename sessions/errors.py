@@ -48,3 +48,14 @@ class SchemaError(StoreError):
 
 class InvalidValueError(StoreError, ValueError):
     """An argument is out of its domain (empty subject code, negative mass...)."""
+
+
+READ_ONLY_REFUSAL = "this server shows the history read-only; changes are made on the server that owns it"
+"""Why a store opened read-only refuses every write."""
+
+
+class ReadOnlyStoreError(StoreError):
+    """A write was asked of a store that does not make it (read-only history, the clinic station): why."""
+
+    def __init__(self, why: str = READ_ONLY_REFUSAL) -> None:
+        super().__init__(why)

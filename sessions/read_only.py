@@ -3,7 +3,7 @@
 A server started with ``--read-only`` (while another server owns the database, or to
 browse a copy) opens the file with read-only connections only: no migrations, no
 recorder, and sessions found ``running`` are left alone (their owner may be recording
-them). Every write answers :class:`ReadOnlyStoreError`.
+them). It has no writes (see :mod:`sessions.store_roles`).
 """
 
 from __future__ import annotations
@@ -11,22 +11,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Self
+from typing import Self
 
 from control_core.actuators.profile import DeviceProfile
-from sessions.errors import StoreError
 from sessions.reader import SessionReader
-
-
-class ReadOnlyStoreError(StoreError):
-    """A write was asked of a store opened read-only."""
-
-    def __init__(self) -> None:
-        super().__init__("this server shows the history read-only; changes are made on the server that owns it")
+from sessions.store_roles import StoreRoles
 
 
 class ReadOnlyStore:
-    """The read side of :class:`~sessions.store.SessionStore`; its writes refuse.
+    """The read side of :class:`~sessions.store.SessionStore` (it fills no writing role).
 
     Args:
         path: An existing database at the current schema version.
@@ -51,59 +44,13 @@ class ReadOnlyStore:
         """A new private read-only connection (the caller closes it)."""
         return SessionReader(self.path)
 
-    def mark_unfinished_aborted(self, reason: str = "") -> list[int]:
-        """Nothing: running sessions belong to the owner."""
-        return []
-
-    def create_subject(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def update_subject(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def delete_subject(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def create_session(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def delete_session(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
     def device_profile(self) -> DeviceProfile:
         """The owner's device profile, as stored."""
         return self._reader.device_profile()
 
-    def save_device_profile(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def update_config(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def start_identification(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def finish_identification(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def accept_identification(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def fail_unfinished_identifications(self, *args: Any, **kwargs: Any) -> int:
-        """Nothing: unfinished identifications belong to the owner."""
-        return 0
-
-    def create_protocol(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def update_protocol(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def delete_protocol(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
-
-    def save_notes(self, *args: Any, **kwargs: Any) -> Any:
-        raise ReadOnlyStoreError
+    def roles(self) -> StoreRoles:
+        """The history only: every write is refused."""
+        return StoreRoles.history_only(self)
 
     def close(self) -> None:
         """Close the reader."""

@@ -20,7 +20,7 @@ import sqlite3
 import uuid
 from collections.abc import Iterator
 from datetime import datetime
-from typing import TYPE_CHECKING, Any, Union
+from typing import Any
 
 from control_core.actuators.profile import DeviceProfile
 from sessions.clinic.outbox import OutboxWriter
@@ -30,7 +30,6 @@ from sessions.errors import (
     StoreError,
 )
 from sessions.models import SessionInfo, SessionSummary
-from sessions.read_only import ReadOnlyStore
 from sessions.status import SessionStatus
 from sessions.storage.checks import (
     check_period,
@@ -291,10 +290,4 @@ def _chunks(conn: sqlite3.Connection, session_id: int, period_s: float) -> Itera
             return
 
 
-if TYPE_CHECKING:
-    from sessions.clinic.station import StationStore
-
-Store = Union[SessionStore, ReadOnlyStore, "StationStore"]
-"""The store a server holds: the writer of a database it owns, a read-only view, or the clinic station's."""
-
-__all__ = ["ABORTED_REASON", "NumberedChunk", "SessionStore", "Store"]
+__all__ = ["ABORTED_REASON", "NumberedChunk", "SessionStore"]

@@ -11,6 +11,7 @@ from server.errors import ConflictError, field_error
 from server.responses import WRITE, answers
 from server.schemas.clinic import UUID_PATTERN, ClinicStatusOut, ConflictOut, DeviceOut, ResolveBody, ResolveOut
 from server.settings import Settings
+from sessions.clinic.connection import describe
 from sessions.errors import NotFoundError
 
 router = APIRouter(prefix="/api/clinic", tags=["clinic"])
@@ -34,8 +35,8 @@ def clinic_status(request: Request, store: StoreDep, settings: SettingsDep) -> d
             return uploader.describe(reader)  # type: ignore[no-any-return]
     if settings.station:
         devices = store.queries.list_devices()  # type: ignore[union-attr]
-        return {"configured": True, "mode": "station", "target": store.target, "state": "online",  # type: ignore[union-attr]
-                "devices": len(devices)}  # fmt: skip
+        target = describe(settings.store_url or "")
+        return {"configured": True, "mode": "station", "target": target, "state": "online", "devices": len(devices)}
     return {"configured": False, "mode": "local", "state": "idle"}
 
 

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, Request
 
 from control_core.actuators.can.codec import MOTOR_TABLES
 from server.build import request_errors
-from server.deps import ServiceDep
+from server.deps import DeviceProfileDep, ServiceDep
 from server.errors import ConflictError
 from server.hardware import HardwareService
 from server.responses import WRITE, answers
@@ -41,13 +41,13 @@ def get_device(service: ServiceDep) -> dict[str, Any]:
 
 
 @router.put("", response_model=DeviceOut, responses=answers(*WRITE, 409, 503), dependencies=[Depends(require_writable)])
-def put_device(body: DeviceProfileBody, service: ServiceDep) -> dict[str, Any]:
+def put_device(body: DeviceProfileBody, service: ServiceDep, profiles: DeviceProfileDep) -> dict[str, Any]:
     """Change the profile (refused while a session runs: it uses the profile it started with)."""
     if service.busy:
         raise ConflictError("a session is running: change the profile when it has ended")
     with request_errors("body"):
         profile = service.device_profile().with_changes(**set_fields(body))
-    service.store.save_device_profile(profile)  # a read-only store answers 503
+    profiles.save_device_profile(profile)
     return _device(service)
 
 

@@ -15,14 +15,16 @@ from server.routes.sessions import parse_time
 from server.schemas.common import PathId
 from sessions.progress import ExtraSeries, ExtraSeriesSource, progress_answer
 from sessions.reports.progress_pdf import progress_pdf
-from sessions.store import Store
+from sessions.store_roles import HistoryStore
 
 router = APIRouter(prefix="/api/subjects", tags=["progress"])
 
 SubjectId = PathId
 
 
-def _answer(request: Request, store: Store, subject_id: int, since: str | None, until: str | None) -> dict[str, Any]:
+def _answer(
+    request: Request, store: HistoryStore, subject_id: int, since: str | None, until: str | None
+) -> dict[str, Any]:
     q = store.queries
     entries = q.progress(subject_id, since=parse_time(since, "since"), until=parse_time(until, "until"))
     sources: list[ExtraSeriesSource] = getattr(request.app.state, "progress_sources", [])

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, Query, status
 from pydantic import ValidationError
 
 from server.convert import session_out
-from server.deps import ServiceDep, StoreDep
+from server.deps import ProtocolsDep, ServiceDep, StoreDep
 from server.errors import ConflictError, field_error
 from server.responses import WRITE, answers
 from server.safe_errors import require_room_to_record, require_writable
@@ -16,7 +16,7 @@ from server.schemas.common import MAX_ID, PathId
 from server.schemas.records import ProtocolCreate, ProtocolOut, ProtocolPatch, ProtocolStart
 from server.schemas.sessions import SessionOut, SessionStart
 from sessions.errors import NotFoundError
-from sessions.store import Store
+from sessions.store_roles import HistoryStore
 
 router = APIRouter(prefix="/api/protocols", tags=["protocols"])
 
@@ -30,7 +30,7 @@ def _settings(body: ProtocolCreate | ProtocolPatch) -> dict[str, Any]:
     return body.settings.model_dump(mode="json", exclude_unset=True)
 
 
-def _require_subject(store: Store, subject_id: int | None) -> None:
+def _require_subject(store: HistoryStore, subject_id: int | None) -> None:
     """A 422 at ``subject_id`` when it names no patient (the protocol itself is there)."""
     if subject_id is None:
         return
@@ -47,10 +47,12 @@ def _require_subject(store: Store, subject_id: int | None) -> None:
     responses=answers(*WRITE, 503, 507),
     dependencies=WRITES,
 )
-def create_protocol(body: ProtocolCreate, store: StoreDep) -> dict[str, Any]:
+def create_protocol(body: ProtocolCreate, store: StoreDep, protocols: ProtocolsDep) -> dict[str, Any]:
     """Save a protocol (422 at ``subject_id`` when it names no patient)."""
     _require_subject(store, body.subject_id)
-    record = store.create_protocol(body.name, _settings(body), subject_id=body.subject_id, description=body.description)
+    record = protocols.create_protocol(
+        body.name, _settings(body), subject_id=body.subject_id, description=body.description
+    )
     return record.to_dict()
 
 
@@ -73,7 +75,9 @@ def get_protocol(protocol_id: ProtocolId, store: StoreDep) -> dict[str, Any]:
 @router.patch(
     "/{protocol_id}", response_model=ProtocolOut, responses=answers(*WRITE, 404, 503, 507), dependencies=WRITES
 )
-def patch_protocol(protocol_id: ProtocolId, body: ProtocolPatch, store: StoreDep) -> dict[str, Any]:
+def patch_protocol(
+    protocol_id: ProtocolId, body: ProtocolPatch, store: StoreDep, protocols: ProtocolsDep
+) -> dict[str, Any]:
     """Change some fields (``subject_id: null`` makes it shared). Recorded sessions keep what they ran."""
     given = body.model_fields_set
     _require_subject(store, body.subject_id if "subject_id" in given else None)
@@ -82,7 +86,7 @@ def patch_protocol(protocol_id: ProtocolId, body: ProtocolPatch, store: StoreDep
         changes["subject_id"] = body.subject_id
     if "settings" in given and body.settings is not None:
         changes["settings"] = _settings(body)
-    return store.update_protocol(protocol_id, **changes).to_dict()
+    return protocols.update_protocol(protocol_id, **changes).to_dict()
 
 
 @router.delete(
@@ -91,9 +95,9 @@ def patch_protocol(protocol_id: ProtocolId, body: ProtocolPatch, store: StoreDep
     responses=answers(*WRITE, 404, 503, 507),
     dependencies=WRITES,
 )
-def delete_protocol(protocol_id: ProtocolId, store: StoreDep) -> None:
+def delete_protocol(protocol_id: ProtocolId, protocols: ProtocolsDep) -> None:
     """Delete a protocol; sessions started from it keep their own copy of its settings."""
-    store.delete_protocol(protocol_id)
+    protocols.delete_protocol(protocol_id)
 
 
 @router.post(

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
 from server.convert import event_out, session_out
-from server.deps import PdfDep, ServiceDep, StoreDep
+from server.deps import NotesDep, PdfDep, ServiceDep, StoreDep
 from server.errors import ConflictError
 from server.responses import WRITE, answers
 from server.safe_errors import require_room_to_record, require_writable
@@ -17,7 +17,7 @@ from server.schemas.common import PathId
 from server.schemas.records import ConfigLine, NotesBody, NotesOut
 from server.schemas.sessions import SessionOut, SessionStart
 from sessions.reports.session_pdf import session_pdf
-from sessions.store import Store
+from sessions.store_roles import HistoryStore
 from sessions.wording import config_lines
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
@@ -38,9 +38,9 @@ def get_notes(session_id: SessionId, store: StoreDep) -> dict[str, Any]:
     responses=answers(*WRITE, 404, 503, 507),
     dependencies=[Depends(require_writable)],
 )
-def put_notes(session_id: SessionId, body: NotesBody, store: StoreDep) -> dict[str, Any]:
+def put_notes(session_id: SessionId, body: NotesBody, notes: NotesDep) -> dict[str, Any]:
     """Write the notes and ratings (the whole record; editable at any time, also after the session)."""
-    return store.save_notes(
+    return notes.save_notes(
         session_id,
         note=body.note,
         borg_cr10=body.borg_cr10,
@@ -74,7 +74,7 @@ async def get_report(session_id: SessionId, store: StoreDep, pdfs: PdfDep) -> Re
     )
 
 
-def _report_inputs(store: Store, session_id: int) -> tuple[Any, ...]:
+def _report_inputs(store: HistoryStore, session_id: int) -> tuple[Any, ...]:
     q = store.queries
     info = q.get_session(session_id)
     events = [event_out(e) for e in q.list_events(session_id)]

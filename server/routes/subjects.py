@@ -8,14 +8,13 @@ from fastapi import APIRouter, Depends, Query, status
 
 from server.build import subject_params
 from server.convert import subject_out
-from server.deps import StoreDep
+from server.deps import PatientRemovalDep, PatientsDep, StoreDep
 from server.errors import ConflictError
 from server.responses import WRITE, answers
 from server.safe_errors import require_writable
 from server.schemas.common import MAX_ID, PathId, set_fields
 from server.schemas.subjects import SubjectCreate, SubjectOut, SubjectPatch
-from sessions.errors import NotFoundError, StoreError, SubjectHasSessionsError
-from sessions.read_only import ReadOnlyStoreError
+from sessions.errors import NotFoundError, ReadOnlyStoreError, StoreError, SubjectHasSessionsError
 
 router = APIRouter(prefix="/api/subjects", tags=["subjects"])
 
@@ -30,11 +29,11 @@ WRITES = [Depends(require_writable)]
     responses=answers(*WRITE, 409, 503, 507),
     dependencies=WRITES,
 )
-def create_subject(body: SubjectCreate, store: StoreDep) -> dict[str, Any]:
+def create_subject(body: SubjectCreate, patients: PatientsDep) -> dict[str, Any]:
     """Add a subject (409 when the code is taken; 422 when its parameters do not fit together)."""
     overrides = set_fields(body.plant_overrides)
     subject_params(body.code, body.body_mass_kg, body.height_m, overrides)
-    record = store.create_subject(
+    record = patients.create_subject(
         body.code,
         body_mass_kg=body.body_mass_kg,
         height_m=body.height_m,
@@ -68,7 +67,7 @@ def get_subject(subject_id: SubjectId, store: StoreDep) -> dict[str, Any]:
 @router.patch(
     "/{subject_id}", response_model=SubjectOut, responses=answers(*WRITE, 404, 409, 503, 507), dependencies=WRITES
 )
-def patch_subject(subject_id: SubjectId, body: SubjectPatch, store: StoreDep) -> dict[str, Any]:
+def patch_subject(subject_id: SubjectId, body: SubjectPatch, store: StoreDep, patients: PatientsDep) -> dict[str, Any]:
     """Change some fields; ``plant_overrides`` replaces the whole set of overrides."""
     current = store.queries.get_subject(subject_id)
     changes: dict[str, Any] = {k: v for k, v in body.model_dump(exclude_unset=True).items() if v is not None}
@@ -80,7 +79,7 @@ def patch_subject(subject_id: SubjectId, body: SubjectPatch, store: StoreDep) ->
         changes.get("height_m", current.height_m),
         changes.get("plant_overrides", current.plant_overrides),
     )
-    record = store.update_subject(subject_id, **changes)
+    record = patients.update_subject(subject_id, **changes)
     return subject_out(record, store.queries.last_sessions([subject_id]).get(subject_id))
 
 
@@ -90,10 +89,10 @@ def patch_subject(subject_id: SubjectId, body: SubjectPatch, store: StoreDep) ->
     responses=answers(*WRITE, 404, 409, 503, 507),
     dependencies=WRITES,
 )
-def delete_subject(subject_id: SubjectId, store: StoreDep, cascade: bool = False) -> None:
+def delete_subject(subject_id: SubjectId, removal: PatientRemovalDep, cascade: bool = False) -> None:
     """Delete a subject (409 when it has sessions, unless ``cascade=true``, or one is recording)."""
     try:
-        store.delete_subject(subject_id, cascade=cascade)
+        removal.delete_subject(subject_id, cascade=cascade)
     except (NotFoundError, SubjectHasSessionsError, ReadOnlyStoreError):
         raise
     except StoreError as exc:

@@ -5,9 +5,9 @@ clinic database, with no control loop. Its queries run on read-only connections
 (``default_transaction_read_only``); the only writes it makes are patient records and
 sessions' notes and ratings (created or edited here as edits of the station, merged like
 any device's, and pulled back by the devices) and the resolution of patient conflicts,
-on a connection of their own. Everything else a device's store writes (sessions,
-samples, protocols, the device profile) answers :class:`StationWriteError` (503);
-protocols are shown here, and written on the devices.
+on a connection of their own. It fills no other role (:meth:`StationStore.roles`):
+sessions, samples, protocols and the device profile are written on the devices (503
+here, with the reason); protocols are shown here.
 """
 
 from __future__ import annotations
@@ -25,14 +25,19 @@ from sessions.clinic.replication import NOTES, PROTOCOLS, SUBJECTS
 from sessions.clinic.schema import migrate_pg
 from sessions.errors import NotFoundError
 from sessions.models import SessionNotes, Subject
-from sessions.read_only import ReadOnlyStoreError
 from sessions.storage.checks import check_subject, check_subject_field
 from sessions.storage.clinical_writes import check_notes
 from sessions.storage.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
 from sessions.storage.values import to_db_time, utc_now
+from sessions.store_roles import StoreRoles
 
 STATION_DEVICE = "station"
 """The ``device_id`` of edits made at the station."""
+
+STATION_REFUSAL = (
+    "this is the clinic's review station: it runs no control loop; sessions are recorded on a device's server"
+)
+"""Why the station starts no session."""
 
 _POOL_SIZE = 4
 
@@ -80,13 +85,6 @@ def _move_protocols(conn: Any, from_uuid: str, to_uuid: str) -> None:
     push_edits(conn, PROTOCOLS, edits)
 
 
-class StationWriteError(ReadOnlyStoreError):
-    """A write the station does not make (sessions are recorded on the devices)."""
-
-    def __init__(self, what: str) -> None:
-        super(ReadOnlyStoreError, self).__init__(f"the clinic station shows every device's history; {what}")
-
-
 class _PooledReader(ClinicReader):
     """A reader that goes back to its station's pool when closed."""
 
@@ -112,9 +110,6 @@ class StationStore:
         ClinicUnavailableError: The database cannot be reached.
         SchemaError: Its schema is newer than this software.
     """
-
-    read_only = True
-    station = True
 
     def __init__(self, conninfo: str) -> None:
         self.conninfo = conninfo
@@ -208,56 +203,21 @@ class StationStore:
             self._edit(str(row[0]), changed, spec=NOTES)
         return self._queries.get_notes(session_id)
 
-    # -- what the station does not write -----------------------------------------------
-
-    def delete_subject(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("patients are not deleted here (their sessions stay in the clinic's record)")
-
-    def create_session(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("sessions are recorded and changed on their device")
-
-    def delete_session(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("sessions are recorded and changed on their device")
-
-    def update_config(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("sessions are recorded and changed on their device")
-
-    def save_device_profile(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a device profile is changed on its device")
-
-    def start_identification(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a session is identified on the device that recorded it")
-
-    def finish_identification(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a session is identified on the device that recorded it")
-
-    def accept_identification(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("a session is identified on the device that recorded it")
-
-    def fail_unfinished_identifications(self, *args: Any, **kwargs: Any) -> int:
-        """Nothing: identifications belong to the devices."""
-        return 0
-
-    def create_protocol(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("protocols are written on the devices (the station shows them)")
-
-    def update_protocol(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("protocols are written on the devices (the station shows them)")
-
-    def delete_protocol(self, *args: Any, **kwargs: Any) -> Any:
-        raise StationWriteError("protocols are written on the devices (the station shows them)")
-
     def device_profile(self) -> DeviceProfile:
         """The station has no device: the defaults."""
         return DeviceProfile()
 
-    def mark_unfinished_aborted(self, reason: str = "") -> list[int]:
-        """Nothing: running sessions belong to their devices."""
-        return []
-
-    def write_problem(self) -> str | None:
-        """Nothing is recorded here."""
-        return None
+    def roles(self) -> StoreRoles:
+        """The history, patients' records (not their deletion) and notes; the rest is written on the devices."""
+        on_devices = {
+            "patient_removal": "patients are not deleted here (their sessions stay in the clinic's record)",
+            "device_profile": "a device profile is changed on its device",
+            "identifications": "a session is identified on the device that recorded it",
+            "protocols": "protocols are written on the devices (the station shows them)",
+        }
+        refusals = {role: f"the clinic station shows every device's history; {why}" for role, why in on_devices.items()}
+        refusals["sessions"] = STATION_REFUSAL
+        return StoreRoles(self, patients=self, notes=self, refusals=refusals)
 
     def close(self) -> None:
         """Close the readers."""

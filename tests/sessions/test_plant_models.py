@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from sessions.errors import NotFoundError, StoreError
+from sessions.errors import NotFoundError, ReadOnlyStoreError, StoreError
 from sessions.plant_models import IdentificationStatus
-from sessions.read_only import ReadOnlyStore, ReadOnlyStoreError
+from sessions.read_only import ReadOnlyStore
 from sessions.store import SessionStore
 
 
@@ -59,5 +59,7 @@ def test_models_are_versioned_with_provenance_and_accepting_updates_the_subject(
         assert store.queries.list_identifications(subject_id=subject.id) == []
     with ReadOnlyStore(db) as history:
         assert len(history.queries.subject_models(subject.id)) == 3
-        with pytest.raises(ReadOnlyStoreError):
-            history.accept_identification(1, {}, "x")
+        roles = history.roles()
+        assert roles.identifications is None
+        with pytest.raises(ReadOnlyStoreError, match="read-only"):
+            roles.need(roles.identifications, "identifications")
