@@ -19,7 +19,7 @@ from control_core.actuators.profile import DeviceProfile
 from control_core.actuators.registry import HARDWARE_BACKENDS, create_actuator
 from control_core.contract import finite_or_none
 from control_core.plant import resting_angle_rad
-from server.errors import ConflictError, UnavailableError
+from server.errors import ConflictError
 from server.service import ControlService
 from sessions.storage.values import to_db_time, utc_now
 from sessions.store_roles import DeviceProfileWriter
@@ -91,8 +91,8 @@ class HardwareService:
         backend = self.service.default_backend
         if backend not in HARDWARE_BACKENDS:
             raise ConflictError(f"the {backend!r} backend has no motor: start the server with --backend can")
-        if self.service.read_only:
-            raise UnavailableError("this server shows the history read-only: the device belongs to its owner")
+        roles = self.service.roles
+        roles.need(roles.device_profile, "device_profile")  # the device belongs to the database's owner
         return backend
 
     def _actuator_options(self, profile: DeviceProfile) -> dict[str, Any]:

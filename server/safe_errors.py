@@ -22,6 +22,8 @@ from fastapi import FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
+from sessions.errors import READ_ONLY_REFUSAL
+
 log = logging.getLogger("orthosis.server")
 
 MAX_ERRORS = 20
@@ -111,10 +113,7 @@ async def require_writable(request: Request) -> None:
         HTTPException: 503 in read-only history mode (``Settings.read_only``).
     """
     if getattr(request.app.state.settings, "read_only", False):
-        raise HTTPException(
-            status_code=503,
-            detail="this server shows the history only (read-only mode): nothing can be changed or started",
-        )
+        raise HTTPException(status_code=503, detail=READ_ONLY_REFUSAL)
 
 
 async def require_room_to_record(request: Request) -> None:

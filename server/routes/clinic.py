@@ -12,7 +12,7 @@ from server.responses import WRITE, answers
 from server.schemas.clinic import UUID_PATTERN, ClinicStatusOut, ConflictOut, DeviceOut, ResolveBody, ResolveOut
 from server.settings import Settings
 from sessions.clinic.connection import describe
-from sessions.errors import NotFoundError
+from sessions.errors import READ_ONLY_REFUSAL, NotFoundError
 
 router = APIRouter(prefix="/api/clinic", tags=["clinic"])
 
@@ -62,7 +62,7 @@ def resolve_conflict(subject_uuid: SubjectUuid, body: ResolveBody, settings: Set
     from sessions.clinic.station import resolve_clinic_conflict
 
     if settings.read_only:
-        raise ConflictError("this server shows the history read-only")
+        raise ConflictError(READ_ONLY_REFUSAL)
     if body.action == "rename" and body.code is None:
         raise field_error(("body", "code"), "a rename needs the new code")
     if body.action == "merge" and body.code is not None:
