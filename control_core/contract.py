@@ -6,7 +6,8 @@ One home for what the loop hands out and what readers may rely on:
   units of :data:`SAMPLE_UNITS`; ``flags`` is a bit mask of :class:`SampleFlag`;
 - the derived **tracking error** :func:`error_rad` (``q_des_rad - q_rad``, measured);
 - the **event kinds** of the loop (:class:`EventKind`) and the :class:`Event` record;
-- the **outcomes** a loop can end with (:class:`Outcome`).
+- the **outcomes** a loop can end with (:class:`Outcome`);
+- the loop's **period** by default, :data:`PERIOD_S` (1 kHz, the paper's).
 
 The runtime, the shared-memory ring, the recorder, the telemetry, the CSV export, the
 batch simulator and the web page (through ``GET /api/contract``) use these names;
@@ -28,6 +29,9 @@ from types import MappingProxyType
 from typing import Any, overload
 
 import numpy as np
+
+PERIOD_S = 0.001
+"""The loop's period unless a session says otherwise (1 kHz): one sample row per tick."""
 
 SAMPLE_FIELDS: tuple[str, ...] = (
     "tick",

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 from control_core.actuators.registry import SIMULATED_BACKENDS, backend_names
+from control_core.contract import PERIOD_S
 from control_core.controllers import ControllerParams, GainLimits, controller_preset
 from control_core.plant import resting_angle_rad
 from control_core.runtime.config import RunConfig
@@ -40,7 +41,6 @@ from control_core.validation import ParameterError, prefixed
 from control_core.wearer import WEARER_PRESETS, wearer_reflex
 from control_core.wind_down import WindDownParams
 
-PERIOD_S = 0.001
 """Control period of every session (1 kHz)."""
 
 GAIN_FIELDS = ("kp", "ki", "kd", "h_s", "force_limit_nm")

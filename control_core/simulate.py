@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from control_core.contract import GAIN_LIMIT_FLAGS, SAMPLE_FIELDS, SampleFlag, error_rad, gain_limit_names
+from control_core.contract import GAIN_LIMIT_FLAGS, PERIOD_S, SAMPLE_FIELDS, SampleFlag, error_rad, gain_limit_names
 from control_core.controllers import ControllerOutput, ControllerParams, initial_state, step_function
 from control_core.plant import (
     EncoderParams,
@@ -128,7 +128,7 @@ def simulate(
     controller: ControllerParams,
     trajectory: Trajectory,
     *,
-    dt_s: float = 0.001,
+    dt_s: float = PERIOD_S,
     duration_s: float | None = None,
     wearer: WearerParams = RELAXED,
     encoder: EncoderParams | None = None,

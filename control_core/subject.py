@@ -214,6 +214,10 @@ class SubjectParams:
         return asdict(self)
 
 
+TYPICAL_ADULT = SubjectParams(code="typical", body_mass_kg=70.0, height_m=1.75)
+"""A 70 kg, 175 cm adult with the default model: the leg of a bench check, of a preview
+without a patient, and what a stored patient's overrides are compared against."""
+
 SUBJECT_PRESETS: dict[str, SubjectParams] = {
     "A": SubjectParams(code="A", body_mass_kg=58.0, height_m=1.72),
     "B": SubjectParams(

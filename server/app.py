@@ -45,7 +45,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, Response
 from starlette.requests import Request
 
 from control_core.runtime.commands import EstopLine
-from control_core.subject import SUBJECT_PRESETS, SubjectParams
+from control_core.subject import SUBJECT_PRESETS, TYPICAL_ADULT
 from server import __version__
 from server.auth import require_token
 from server.errors import install_error_handlers
@@ -88,8 +88,6 @@ from sessions.store_roles import StoreRoles
 
 log = logging.getLogger("orthosis.server")
 
-_DEFAULT_SUBJECT = SubjectParams(code="default", body_mass_kg=70.0, height_m=1.75)
-
 
 def _plotly_js() -> Path | None:
     spec = importlib.util.find_spec("plotly")
@@ -108,7 +106,7 @@ def _seed_demo_subjects(store: SessionStore) -> None:
             overrides = {
                 k: v
                 for k, v in preset.to_dict().items()
-                if k not in ("code", "body_mass_kg", "height_m") and v != getattr(_DEFAULT_SUBJECT, k)
+                if k not in ("code", "body_mass_kg", "height_m") and v != getattr(TYPICAL_ADULT, k)
             }
             store.create_subject(
                 preset.code,

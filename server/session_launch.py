@@ -12,6 +12,7 @@ from control_core.actuators.registry import create_actuator
 from control_core.planner import RunPlan
 from control_core.runtime.commands import EstopSignal
 from control_core.runtime.interface import Runner
+from control_core.runtime.loop_core import SAMPLE_QUEUE_SIZE
 from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import SessionRunner
 from control_core.runtime.timing import freeze_heap
@@ -20,9 +21,6 @@ from server.errors import ConflictError
 from sessions.plant_models import SubjectModel
 from sessions.recorder import Recorder
 from sessions.store import SessionStore
-
-SAMPLE_QUEUE_SIZE = 60_000
-"""Samples the loop may queue ahead of the recorder (60 s at 1 kHz)."""
 
 
 def session_config(

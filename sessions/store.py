@@ -23,6 +23,7 @@ from datetime import datetime
 from typing import Any
 
 from control_core.actuators.profile import DeviceProfile
+from control_core.contract import PERIOD_S
 from sessions.clinic.outbox import OutboxWriter
 from sessions.errors import (
     InvalidValueError,
@@ -84,7 +85,7 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
         """Open a session in status ``running``; returns its id.
 
         The searchable columns default to the same-named top-level entries of
-        ``config`` when they are not given (``period_s`` finally to 0.001 s).
+        ``config`` when they are not given (``period_s`` finally to the loop's default, ``PERIOD_S``).
 
         Args:
             subject_id: The subject, or None for a session without one (demo, bench).
@@ -106,7 +107,7 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
         def pick(value: Any, key: str) -> Any:
             return config.get(key) if value is None else value
 
-        period = check_period(pick(period_s, "period_s") or 0.001)
+        period = check_period(pick(period_s, "period_s") or PERIOD_S)
         named = ((controller, "controller"), (trajectory_kind, "trajectory_kind"), (backend, "backend"))
         texts = [pick(value, key) for value, key in named]
         row = (

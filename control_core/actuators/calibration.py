@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from control_core.actuators.base import Actuator
-from control_core.subject import SubjectParams
+from control_core.subject import TYPICAL_ADULT
 from control_core.validation import ParameterError, require_range
 
 CHECK_PERIOD_S = 0.01
 """Interval of the check's zero-torque commands (100 Hz)."""
 
-BENCH_SUBJECT = SubjectParams(code="bench", body_mass_kg=70.0, height_m=1.75)
+BENCH_SUBJECT = replace(TYPICAL_ADULT, code="bench")
 """The leg an emulated motor carries during a bench procedure."""
 
 

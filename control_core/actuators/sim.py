@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 
 from control_core.actuators.base import Actuator, ActuatorReading
+from control_core.contract import PERIOD_S
 from control_core.plant import (
     EncoderParams,
     MeasurementState,
@@ -51,7 +52,7 @@ class SimulatedLeg(Actuator):
         self,
         plant: PlantParams,
         *,
-        period_s: float = 0.001,
+        period_s: float = PERIOD_S,
         initial_angle_rad: float = -1.5,
         torque_limit_nm: float | None = None,
         encoder: EncoderParams | None = None,
@@ -136,7 +137,7 @@ def torque_capacity_nm(*, plant: PlantParams, torque_limit_nm: float | None = No
 def create(
     *,
     plant: PlantParams,
-    period_s: float = 0.001,
+    period_s: float = PERIOD_S,
     initial_angle_rad: float = -1.5,
     torque_limit_nm: float | None = None,
     stop_delay_s: float = 0.0,

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from control_core.batch.arrays import BoolArray, FloatArray, IntArray, MetricArrays
-from control_core.contract import SampleFlag
+from control_core.contract import PERIOD_S, SampleFlag
 from control_core.simulate import SERIES_COLUMNS
 
 RAW_SERIES: tuple[str, ...] = (
@@ -189,7 +189,7 @@ class BatchResult:
 
     metrics: dict[str, np.ndarray]
     series: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
-    dt_s: float = 0.001
+    dt_s: float = PERIOD_S
     n_steps: int = 0
     backend: str = "numpy"
 

@@ -19,6 +19,7 @@ from control_core.batch import np_kernel
 from control_core.batch.inputs import pack
 from control_core.batch.result import BatchResult, finish_metrics, series_of
 from control_core.batch.spec import BatchCase
+from control_core.contract import PERIOD_S
 from control_core.validation import ParameterError, require_positive
 
 BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
@@ -53,7 +54,7 @@ def simulate_batch(
     cases: Sequence[BatchCase],
     *,
     duration_s: float,
-    dt_s: float = 0.001,
+    dt_s: float = PERIOD_S,
     substeps: int = 4,
     record: Sequence[int] = (),
     seed: int = 0,

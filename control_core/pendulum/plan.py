@@ -27,9 +27,9 @@ from dataclasses import asdict, replace
 from typing import Any
 
 from control_core.actuators.registry import SIMULATED_BACKENDS
+from control_core.contract import PERIOD_S
 from control_core.pendulum.protocol import PendulumProtocol, feasible_start_angle_rad
 from control_core.planner import (
-    PERIOD_S,
     RunPlan,
     check_backend_and_wearer,
     default_safety,

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from control_core.contract import SAMPLE_FIELDS, SampleFlag
+from control_core.contract import PERIOD_S, SAMPLE_FIELDS, SampleFlag
 from control_core.pendulum.controller import PendulumCommand, pendulum_init, pendulum_step
 from control_core.pendulum.marking import phase_flags
 from control_core.pendulum.protocol import PendulumProtocol
@@ -78,7 +78,7 @@ class PendulumSimConfig:
     reflex: ReflexParams = RELAXED_REFLEX
     noise_rad: float = 0.0
     actuator_delay_ticks: int = 0
-    dt_s: float = 0.001
+    dt_s: float = PERIOD_S
     substeps: int = 4
     seed: int = 0
     safety: SafetyLimits = field(default_factory=SafetyLimits)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from control_core.contract import PERIOD_S
 from control_core.controllers import ControllerParams
 from control_core.pendulum.protocol import PendulumProtocol
 from control_core.plant import PlantParams
@@ -73,7 +74,7 @@ class RunConfig:
     controller: ControllerParams | None = None
     trajectory: BaseTrajectory | None = None
     safety: SafetyLimits = field(default_factory=SafetyLimits)
-    period_s: float = 0.001
+    period_s: float = PERIOD_S
     fade_in_s: float = 1.0
     authority_fade_s: float = 0.25
     wind_down: WindDownParams | None = None

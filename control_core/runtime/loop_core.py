@@ -51,6 +51,9 @@ from control_core.validation import ParameterError
 from control_core.wearer import WearerState, wearer_step
 from control_core.wind_down import WindDown, WindDownParams, plan_wind_down
 
+SAMPLE_QUEUE_SIZE = 60_000
+"""Samples a loop may queue ahead of the recorder by default (60 s at 1 kHz)."""
+
 
 class SampleSink(Protocol):
     """Where the loop puts each tick's sample: never blocks, raises ``queue.Full`` when full."""
@@ -134,7 +137,7 @@ class LoopCore:
     ) -> None:
         self.actuator = actuator
         self.config = config
-        self.samples: Any = sample_queue if sample_queue is not None else queue.Queue(maxsize=60000)
+        self.samples: Any = sample_queue if sample_queue is not None else queue.Queue(maxsize=SAMPLE_QUEUE_SIZE)
         self.events: Any = event_queue if event_queue is not None else queue.Queue()
         self._estop: EstopSignal = estop if estop is not None else LocalEstop()
         self.timebase = timebase

@@ -41,6 +41,7 @@ from control_core.runtime.commands import Command, EstopSignal, SharedEstop
 from control_core.runtime.config import RunConfig
 from control_core.runtime.control_process import PARENT_SIGNALS, ChildMessage, control_process_main
 from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
+from control_core.runtime.loop_core import SAMPLE_QUEUE_SIZE
 from control_core.runtime.ring import RING_ROWS, SampleRing, row_sample
 from control_core.runtime.snapshot import snapshot_dict
 from control_core.runtime.timing import TimingStats
@@ -101,7 +102,9 @@ class ProcessSessionRunner(CommandMethods):
         self.backend = backend
         self.backend_options = dict(backend_options)
         self.config = config
-        self.samples: queue.Queue[Sample] = sample_queue if sample_queue is not None else queue.Queue(maxsize=60000)
+        self.samples: queue.Queue[Sample] = (
+            sample_queue if sample_queue is not None else queue.Queue(maxsize=SAMPLE_QUEUE_SIZE)
+        )
         self.events: queue.Queue[Event] = event_queue if event_queue is not None else queue.Queue()
         self._on_finish = on_finish
         self._watch = HangWatch(hang_timeout_s, teardown_timeout_s)

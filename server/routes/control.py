@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Annotated, Any, ClassVar
 
 import numpy as np
@@ -15,7 +15,7 @@ from control_core.contract import contract_description
 from control_core.controllers import CONTROLLER_PRESETS
 from control_core.planner import check_trajectory_fits
 from control_core.safety import SafetyLimits
-from control_core.subject import SUBJECT_PRESETS, SubjectParams
+from control_core.subject import SUBJECT_PRESETS, TYPICAL_ADULT
 from control_core.trajectories import TRAJECTORY_KINDS, TrajectoryLimitError
 from control_core.wearer import WEARER_PRESETS
 from server.build import request_trajectory, subject_params
@@ -92,7 +92,7 @@ def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[st
         record = store.queries.get_subject(query.subject_id)
         subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
     else:
-        subject = SubjectParams(code="preview", body_mass_kg=70.0, height_m=1.75)
+        subject = replace(TYPICAL_ADULT, code="preview")
     t = np.linspace(0.0, traj.duration_s, query.points)
     error = None
     try:

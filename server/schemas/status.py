@@ -6,6 +6,8 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
+from control_core.contract import PERIOD_S
+
 ServiceState = Literal["idle", "running", "stopping", "faulted", "estopped"]
 
 
@@ -41,7 +43,7 @@ class TimingOut(BaseModel):
     lateness_p50_us: float = 0.0
     lateness_p99_us: float = 0.0
     lateness_max_us: float = 0.0
-    period_s: float = 0.001
+    period_s: float = PERIOD_S
     realtime_priority: bool = False
 
 

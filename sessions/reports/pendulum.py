@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from control_core.contract import PERIOD_S
 from control_core.identification.errors import IdentificationError
 from control_core.pendulum.indices import PendulumIndexError, pendulum_indices
 from control_core.pendulum.marking import phases_from_flags
@@ -103,7 +104,7 @@ class PendulumRecord:
 
     def even_columns(self) -> tuple[dict[str, npt.NDArray[Any]], int]:
         """The columns with short gaps of skipped deadlines filled in (:func:`fill_skipped_ticks`)."""
-        return fill_skipped_ticks(self.columns, float(self.config.get("period_s") or 0.001))
+        return fill_skipped_ticks(self.columns, float(self.config.get("period_s") or PERIOD_S))
 
     @property
     def model(self) -> PlantParams | None:

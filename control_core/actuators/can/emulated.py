@@ -19,6 +19,7 @@ from control_core.actuators.can.backend import torque_capacity_nm, warn_unknown_
 from control_core.actuators.can.codec import CURRENT_FIRMWARE
 from control_core.actuators.can.driver import AkMitMotor
 from control_core.actuators.can.emulator import AkMotorEmulator
+from control_core.contract import PERIOD_S
 from control_core.plant import PlantParams
 
 __all__ = ["CanEmulatedActuator", "create", "torque_capacity_nm"]
@@ -98,7 +99,7 @@ _DRIVER_KEYWORDS = (
 def create(
     *,
     plant: PlantParams,
-    period_s: float = 0.001,
+    period_s: float = PERIOD_S,
     initial_angle_rad: float = -1.5,
     torque_limit_nm: float | None = None,
     model: str = "AK80-9",
