@@ -38,10 +38,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from control_core.validation import ParameterError, require_non_negative, require_positive
+from control_core.validation import Domain, ParameterError, check_domains, require_positive
 
 
 def exceeding(value: float, limit: float, digits: int) -> str:
@@ -123,40 +123,26 @@ class SafetyLimits:
         estop_ramp_s: Duration of each ramp after an e-stop.
     """
 
-    rom_min_rad: float = -1.75
-    rom_max_rad: float = 0.05
-    rom_margin_rad: float = 0.05
-    velocity_limit_rad_s: float = 8.0
-    tracking_error_limit_rad: float = 0.8
-    feedback_timeout_s: float = 0.01
-    max_stall_s: float = 0.05
-    stall_acceleration_rad_s2: float = 100.0
-    stall_recovery_nm_s: float = 500.0
-    damping_nm_s_rad: float = 2.0
-    damping_torque_max_nm: float = 5.0
-    ramp_s: float = 0.02
-    damping_s: float = 0.2
-    estop_damping_s: float = 0.01
-    estop_ramp_s: float = 0.005
+    rom_min_rad: float = field(default=-1.75, metadata=Domain(-math.pi, math.pi).metadata())
+    rom_max_rad: float = field(default=0.05, metadata=Domain(-math.pi, math.pi).metadata())
+    rom_margin_rad: float = field(default=0.05, metadata=Domain(0.0, 0.5).metadata())
+    velocity_limit_rad_s: float = field(default=8.0, metadata=Domain(0.01, 30.0).metadata())
+    tracking_error_limit_rad: float = field(default=0.8, metadata=Domain(0.001, math.pi).metadata())
+    feedback_timeout_s: float = field(default=0.01, metadata=Domain(0.001, 1.0).metadata())
+    max_stall_s: float = field(default=0.05, metadata=Domain(0.001, MAX_STALL_LIMIT_S).metadata())
+    stall_acceleration_rad_s2: float = field(default=100.0, metadata=Domain(0.0, lo_open=True).metadata())
+    stall_recovery_nm_s: float = field(default=500.0, metadata=Domain(0.0, lo_open=True).metadata())
+    damping_nm_s_rad: float = field(default=2.0, metadata=Domain(0.0, 50.0).metadata())
+    damping_torque_max_nm: float = field(default=5.0, metadata=Domain(0.0, 50.0).metadata())
+    ramp_s: float = field(default=0.02, metadata=Domain(0.001, 2.0).metadata())
+    damping_s: float = field(default=0.2, metadata=Domain(0.0, 5.0).metadata())
+    estop_damping_s: float = field(default=0.01, metadata=Domain(0.0, 0.1).metadata())
+    estop_ramp_s: float = field(default=0.005, metadata=Domain(0.001, 0.05).metadata())
 
     def __post_init__(self) -> None:
+        check_domains(self)
         if not self.rom_min_rad < self.rom_max_rad:
             raise ParameterError("rom_min_rad", f"must be below rom_max_rad ({self.rom_min_rad} >= {self.rom_max_rad})")
-        require_non_negative("rom_margin_rad", self.rom_margin_rad)
-        require_positive("velocity_limit_rad_s", self.velocity_limit_rad_s)
-        require_positive("tracking_error_limit_rad", self.tracking_error_limit_rad)
-        require_positive("feedback_timeout_s", self.feedback_timeout_s)
-        require_positive("max_stall_s", self.max_stall_s)
-        if self.max_stall_s > MAX_STALL_LIMIT_S:
-            raise ParameterError("max_stall_s", f"must be at most {MAX_STALL_LIMIT_S} s, got {self.max_stall_s!r}")
-        require_positive("stall_acceleration_rad_s2", self.stall_acceleration_rad_s2)
-        require_positive("stall_recovery_nm_s", self.stall_recovery_nm_s)
-        require_non_negative("damping_nm_s_rad", self.damping_nm_s_rad)
-        require_non_negative("damping_torque_max_nm", self.damping_torque_max_nm)
-        require_positive("ramp_s", self.ramp_s)
-        require_non_negative("damping_s", self.damping_s)
-        require_non_negative("estop_damping_s", self.estop_damping_s)
-        require_positive("estop_ramp_s", self.estop_ramp_s)
 
     def stall_budget_s(self, angle_rad: float, velocity_rad_s: float) -> float:
         """The longest stall the leg tolerates from this state (see the module docstring).

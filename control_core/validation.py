@@ -6,7 +6,10 @@ an HTTP layer can show it as it is.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
+from typing import Any
 
 
 class ParameterError(ValueError):
@@ -71,3 +74,40 @@ def prefixed(prefix: str, err: ParameterError) -> ParameterError:
     if head and parts and parts[0] == head[-1]:
         parts = parts[1:]
     return ParameterError(".".join([*head, *parts]), err.reason)
+
+
+@dataclasses.dataclass(frozen=True)
+class Domain:
+    """The values a parameter may take: from ``lo`` to ``hi`` (``lo`` itself excluded when ``lo_open``).
+
+    Declared on a dataclass field (``field(default=..., metadata=Domain(...).metadata())``)
+    and checked by :func:`check_domains`; the HTTP schemas take their bounds from it.
+    """
+
+    lo: float
+    hi: float = math.inf
+    lo_open: bool = False
+
+    def check(self, field: str, value: float) -> None:
+        """Refuse a value outside the domain (and any non-finite one)."""
+        require_finite(field, value)
+        if value < self.lo or (self.lo_open and value == self.lo):
+            bound = f"above {self.lo}" if self.lo_open else f"at least {self.lo}"
+            raise ParameterError(field, f"must be {bound}, got {value!r}")
+        if value > self.hi:
+            raise ParameterError(field, f"must be at most {self.hi}, got {value!r}")
+
+    def metadata(self) -> dict[str, Any]:
+        """The field metadata that declares this domain."""
+        return {"domain": self}
+
+
+def domains(cls: type) -> Mapping[str, Domain]:
+    """The domains declared on a dataclass's fields, by field name."""
+    return {f.name: f.metadata["domain"] for f in dataclasses.fields(cls) if "domain" in f.metadata}
+
+
+def check_domains(instance: Any) -> None:
+    """Check every field of a dataclass instance that declares a domain."""
+    for name, domain in domains(type(instance)).items():
+        domain.check(name, getattr(instance, name))

@@ -161,9 +161,10 @@ def pack_sensor(cases: Sequence[BatchCase], dt_s: float, substeps: int, n_steps:
 
 
 def pack_safety(cases: Sequence[BatchCase]) -> SafetyArrays:
-    """Supervisor arrays; cases without limits get inert values and ``enabled`` False."""
-    inert = SafetyLimits(rom_min_rad=-1e9, rom_max_rad=1e9, velocity_limit_rad_s=1e12, tracking_error_limit_rad=1e12)
-    lims = [c.safety or inert for c in cases]
+    """Supervisor arrays; cases without limits get ``enabled`` False (and the defaults as filler:
+    the kernels read a case's limits only when it is enabled)."""
+    filler = SafetyLimits()
+    lims = [c.safety or filler for c in cases]
 
     def col(name: str) -> FloatArray:
         return np.asarray([getattr(lim, name) for lim in lims], dtype=np.float64)

@@ -9,12 +9,15 @@ the column.
 
 from __future__ import annotations
 
+import math
 import types
 import typing
 from typing import Annotated, Any, ClassVar
 
 from fastapi import Path
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationInfo, field_validator
+
+from control_core.validation import Domain
 
 MAX_ID = 2**53 - 1
 """Largest id, offset or count a request may carry: within SQLite's INTEGER, and exact as a
@@ -25,6 +28,17 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 Id = Annotated[int, Field(ge=1, le=MAX_ID)]
 """A row id in a request body (1 .. 2^53 - 1)."""
+
+
+def within(domain: Domain, default: Any = None, **extra: Any) -> Any:
+    """A field bounded by the domain a core dataclass declares for it (the schema restates no bound)."""
+    return Field(
+        default,
+        gt=domain.lo if domain.lo_open else None,
+        ge=None if domain.lo_open else domain.lo,
+        le=domain.hi if math.isfinite(domain.hi) else None,
+        **extra,
+    )
 
 
 def _digits_only(value: Any) -> Any:

@@ -9,9 +9,11 @@ from pydantic import BaseModel, Field, field_validator
 
 from control_core.actuators.registry import backend_names
 from control_core.controllers import ControllerKind, ControllerPreset
+from control_core.safety import SafetyLimits
 from control_core.trajectories import TrajectoryKind
+from control_core.validation import domains
 from control_core.wearer import WearerPreset
-from server.schemas.common import Body, Finite, Id
+from server.schemas.common import Body, Finite, Id, within
 
 
 class AdaptationBody(Body):
@@ -73,25 +75,29 @@ class TrajectoryBody(Body):
     duration_s: Finite | None = Field(None, ge=0.001, le=3600)
 
 
+_SAFETY = domains(SafetyLimits)
+
+
 class SafetyBody(Body):
     """Supervisor limits; unset fields keep the defaults (range of motion: the subject's).
 
-    A range of motion given here may only narrow the subject's.
+    A range of motion given here may only narrow the subject's. Each field's bounds are
+    the domain :class:`~control_core.safety.SafetyLimits` declares for it.
     """
 
-    rom_min_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
-    rom_max_rad: Finite | None = Field(None, ge=-math.pi, le=math.pi)
-    rom_margin_rad: Finite | None = Field(None, ge=0, le=0.5)
-    velocity_limit_rad_s: Finite | None = Field(None, ge=0.01, le=30)
-    tracking_error_limit_rad: Finite | None = Field(None, ge=0.001, le=math.pi)
-    feedback_timeout_s: Finite | None = Field(None, ge=0.001, le=1)
-    max_stall_s: Finite | None = Field(None, ge=0.001, le=1)
-    damping_nm_s_rad: Finite | None = Field(None, ge=0, le=50)
-    damping_torque_max_nm: Finite | None = Field(None, ge=0, le=50)
-    ramp_s: Finite | None = Field(None, ge=0.001, le=2)
-    damping_s: Finite | None = Field(None, ge=0, le=5)
-    estop_damping_s: Finite | None = Field(None, ge=0, le=0.1)
-    estop_ramp_s: Finite | None = Field(None, ge=0.001, le=0.05)
+    rom_min_rad: Finite | None = within(_SAFETY["rom_min_rad"])
+    rom_max_rad: Finite | None = within(_SAFETY["rom_max_rad"])
+    rom_margin_rad: Finite | None = within(_SAFETY["rom_margin_rad"])
+    velocity_limit_rad_s: Finite | None = within(_SAFETY["velocity_limit_rad_s"])
+    tracking_error_limit_rad: Finite | None = within(_SAFETY["tracking_error_limit_rad"])
+    feedback_timeout_s: Finite | None = within(_SAFETY["feedback_timeout_s"])
+    max_stall_s: Finite | None = within(_SAFETY["max_stall_s"])
+    damping_nm_s_rad: Finite | None = within(_SAFETY["damping_nm_s_rad"])
+    damping_torque_max_nm: Finite | None = within(_SAFETY["damping_torque_max_nm"])
+    ramp_s: Finite | None = within(_SAFETY["ramp_s"])
+    damping_s: Finite | None = within(_SAFETY["damping_s"])
+    estop_damping_s: Finite | None = within(_SAFETY["estop_damping_s"])
+    estop_ramp_s: Finite | None = within(_SAFETY["estop_ramp_s"])
 
 
 class SessionSettings(Body):

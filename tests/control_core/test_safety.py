@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 
 from control_core.safety import SafetyLimits, SafetySupervisor, exceeding
-from control_core.validation import ParameterError
+from control_core.validation import ParameterError, domains
 
 LIMITS = SafetyLimits(rom_min_rad=-1.5, rom_max_rad=0.0, rom_margin_rad=0.05)
 
@@ -134,3 +135,28 @@ def test_limits_are_validated_naming_the_field() -> None:
     with pytest.raises(ParameterError) as err:
         SafetyLimits(feedback_timeout_s=-1)
     assert err.value.field == "feedback_timeout_s"
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("estop_ramp_s", 10.0),
+        ("ramp_s", 5.0),
+        ("velocity_limit_rad_s", 1e12),
+        ("rom_min_rad", -1e9),
+        ("damping_s", -0.1),
+    ],
+)
+def test_limits_outside_their_declared_domain_are_refused_by_the_core_itself(name: str, value: float) -> None:
+    """Before, only the HTTP schema bounded them: ``SafetyLimits(estop_ramp_s=10)`` was accepted."""
+    with pytest.raises(ParameterError) as err:
+        SafetyLimits(**{name: value})
+    assert err.value.field == name
+
+
+def test_every_limit_declares_its_domain_and_its_default_lies_in_it() -> None:
+    declared = domains(SafetyLimits)
+    assert set(declared) == {f.name for f in dataclasses.fields(SafetyLimits)}
+    defaults = SafetyLimits()
+    for name, domain in declared.items():
+        domain.check(name, getattr(defaults, name))

@@ -8,6 +8,7 @@ oversized or slow bodies, overflowing time filters, physical overrides out of ra
 from __future__ import annotations
 
 import json
+import math
 import socket
 import time
 from collections.abc import Iterator
@@ -17,6 +18,9 @@ from typing import Any
 import httpx
 import pytest
 
+from control_core.safety import SafetyLimits
+from control_core.validation import domains
+from server.schemas.sessions import SafetyBody
 from server.settings import Settings
 from testbed.servers import ServerThread
 
@@ -182,3 +186,14 @@ def test_the_settings_reject_an_impossible_limit(tmp_path: Path) -> None:
 
     with pytest.raises(SettingsError):
         Settings(db_path=tmp_path / "x.sqlite3", max_body_bytes=10).check()
+
+
+def test_a_safety_limit_outside_the_cores_domain_answers_422_at_its_field(client: httpx.Client) -> None:
+    """The schema's bounds are the ones ``SafetyLimits`` declares (the API and the core refuse alike)."""
+    for name, domain in domains(SafetyLimits).items():
+        if name not in SafetyBody.model_fields:
+            continue  # derived by the planner, not asked of the user
+        assert math.isfinite(domain.hi), name
+        body = {"subject_id": 1, "safety": {name: domain.hi * 2 + 1}}
+        r = client.post("/api/sessions", json=body)
+        assert the_field(r) == ["body", "safety", name], name

@@ -214,7 +214,7 @@ def test_torque_never_exceeds_the_limit_even_with_huge_gains() -> None:
     params = replace(
         controller_preset("pid"), kp=1e6, kd=1e3, torque_limit_nm=1e9, gain_limits=GainLimits(kp_max=1e7, kd_max=1e4)
     )
-    config = RunConfig(controller=params, trajectory=Sine(duration_s=1.0), safety=SafetyLimits(velocity_limit_rad_s=50))
+    config = RunConfig(controller=params, trajectory=Sine(duration_s=1.0), safety=SafetyLimits(velocity_limit_rad_s=30))
     runner = runner_for(config, subject_preset("A").plant(), initial_angle_rad=-0.8, torque_limit_nm=12.0)
     runner.start()
     out = collect(runner)
