@@ -40,7 +40,7 @@ def main() -> int:
     parser.add_argument("--no-token", action="store_true", help="fuzz a server without a token (loopback mode)")
     args = parser.parse_args()
     token = None if args.no_token else TOKEN
-    from server.ratelimit import FailedAuthLimiter
+    from server.http.ratelimit import FailedAuthLimiter
     from server.settings import Settings
     from testbed.servers import ServerThread
 

@@ -14,8 +14,8 @@ a running session is stopped through the safe stop and closed as ``stopped`` by 
 recorder, viser stops, the database is closed.
 
 Every request first passes the Host/Origin rules, the body limits and the strict JSON
-check (:func:`server.hardening.harden`); the e-stop is also served on a port of its own
-by a process of its own (:mod:`server.estop_process`, started by the lifespan), which
+check (:func:`server.http.hardening.harden`); the e-stop is also served on a port of its own
+by a process of its own (:mod:`server.estop.process`, started by the lifespan), which
 presses the :class:`~control_core.runtime.commands.EstopLine` every session's loop reads.
 
 Routes: ``/api/health`` and ``/api/login`` are open; every other API route, the
@@ -47,14 +47,15 @@ from starlette.requests import Request
 from control_core.runtime.commands import EstopLine
 from control_core.subject import SUBJECT_PRESETS, TYPICAL_ADULT
 from server import __version__
-from server.auth import require_token
-from server.errors import install_error_handlers
-from server.hardening import harden, policy_of, start_estop_listener
-from server.hardware import HardwareService, adopt_profile_options
-from server.identification import IdentificationService
-from server.pdf_jobs import PdfJobs
-from server.progress import progress_series
-from server.responses import OPEN, PROTECTED
+from server.errors import OPEN, PROTECTED, install_error_handlers
+from server.http.auth import require_token
+from server.http.hardening import harden, policy_of, start_estop_listener
+from server.http.static import PrecompressedFile, page_files
+from server.jobs.hardware import HardwareService, adopt_profile_options
+from server.jobs.identification import IdentificationService
+from server.jobs.pdfs import PdfJobs
+from server.jobs.sweeps import SweepService, sweeps_root
+from server.passive_dynamics import progress_series
 from server.routes import (
     access,
     clinic,
@@ -73,9 +74,7 @@ from server.routes import (
 )
 from server.service import ControlService
 from server.settings import Settings
-from server.static import PrecompressedFile, page_files
 from server.supervision import EstopWatch, RecorderWatch
-from server.sweeps import SweepService, sweeps_root
 from server.telemetry import TelemetryHub
 from server.viewer import LegViewer
 from server.viewer.view_port import ViewPortServer
@@ -205,8 +204,8 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     watch = RecorderWatch(service)
     app.state.hardware = HardwareService(service)
     app.state.identification = await asyncio.to_thread(IdentificationService, roles)
-    app.state.pdfs = PdfJobs()  # reports in worker processes of their own (server/pdf_jobs.py)
-    app.state.sweeps = SweepService(sweeps_root(settings.db_path))  # workers of their own; see server/sweeps.py
+    app.state.pdfs = PdfJobs()  # reports in worker processes of their own (server/jobs/pdfs.py)
+    app.state.sweeps = SweepService(sweeps_root(settings.db_path))  # workers of their own; see server/jobs/sweeps.py
     app.state.progress_sources.append(partial(progress_series, store))  # the pendulum test's measures
     app.state.store = store
     app.state.roles = roles

@@ -12,8 +12,8 @@ from typing import Annotated
 from fastapi import Depends
 from starlette.requests import HTTPConnection
 
-from server.identification import IdentificationService
-from server.pdf_jobs import PdfJobs
+from server.jobs.identification import IdentificationService
+from server.jobs.pdfs import PdfJobs
 from server.service import ControlService
 from server.settings import Settings
 from server.telemetry import TelemetryHub
@@ -89,7 +89,7 @@ async def get_identification(conn: HTTPConnection) -> IdentificationService:
 
 
 async def get_pdfs(conn: HTTPConnection) -> PdfJobs:
-    """The app's PDF workers (``server.pdf_jobs``)."""
+    """The app's PDF workers (``server.jobs.pdfs``)."""
     pdfs: PdfJobs = conn.app.state.pdfs
     return pdfs
 

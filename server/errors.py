@@ -1,31 +1,59 @@
-"""Error answers: 422 in FastAPI's format for domain checks, store errors, and the 500.
+"""Every error answer of the API, in one place.
 
-Domain validation (a trajectory leaving the subject's range of motion, a gain limit
-with min > max, ...) happens after pydantic's checks, in the control_core dataclasses,
-which raise :class:`~control_core.validation.ParameterError` naming the field. The
-helpers here turn that into the same 422 body pydantic produces
-(``{"detail": [{"loc": ["body", ...], "msg": ..., "type": ...}]}``), so a client needs
-one error path.
+Domain checks and store errors:
 
-No answer ever carries a traceback: unexpected exceptions answer 500 with a short
-message and are logged on the server.
+- Domain validation (a trajectory leaving the subject's range of motion, a gain limit
+  with min > max, ...) happens after pydantic's checks, in the control_core
+  dataclasses, which raise :class:`~control_core.validation.ParameterError` naming the
+  field. The helpers here turn that into the same 422 body pydantic produces
+  (``{"detail": [{"loc": ["body", ...], "msg": ..., "type": ...}]}``), so a client
+  needs one error path.
+- No answer ever carries a traceback: unexpected exceptions answer 500 with a short
+  message and are logged on the server.
+
+Small, JSON-safe answers:
+
+- **422**: pydantic's error items carry the refused ``input``; echoing it would send a
+  10 MB body back, and a non-finite float in it cannot be encoded at all (a 500). The
+  answer keeps ``loc``, ``msg`` and ``type`` of at most :data:`MAX_ERRORS` items, and
+  ``input`` only when it is a short JSON scalar.
+- **SQLite failures** that are about the file, not the request: a full disk (or a size
+  limit) answers **507**, a read-only or locked file or an I/O error **503**; nothing was
+  written (each write is one transaction). Other database errors stay a 500.
+- Before a write: :func:`require_writable` (503 in read-only history mode) and, before
+  a session start, :func:`require_room_to_record` (507 while the disk is full).
+
+What the OpenAPI document lists:
+
+- Every error body is ``{"detail": ...}``: a text, or for 422 a list of items naming
+  the field (:class:`ValidationItem`). :func:`answers` builds the ``responses=``
+  mapping of an operation from its status codes; routers add the ones every protected
+  operation can give (:data:`PROTECTED`).
+- :func:`api_fallback` answers what no API route does: a method an API path does not
+  have (405 with ``Allow``, e.g. ``OPTIONS``) and an API path that does not exist
+  (404), both in JSON, rather than the static page's mount.
 """
 
 from __future__ import annotations
 
 import logging
+import math
+import sqlite3
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel
+from starlette.routing import Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from control_core.validation import ParameterError
 from sessions.clinic.connection import ClinicUnavailableError
 from sessions.errors import (
+    READ_ONLY_REFUSAL,
     DuplicateSubjectError,
     InvalidValueError,
     NotFoundError,
@@ -163,3 +191,191 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ClinicUnavailableError, _unavailable)
     app.add_exception_handler(InvalidValueError, _invalid_value)
     app.add_exception_handler(StoreError, _store_error)
+
+
+# -- small, JSON-safe answers; the store's write failures ---------------------------
+
+MAX_ERRORS = 20
+"""Validation error items in one answer."""
+
+MAX_INPUT_CHARS = 200
+"""Longest string ``input`` echoed in a validation error item."""
+
+_FULL = 13  # SQLITE_FULL
+_UNAVAILABLE = {3: "permission denied", 5: "busy", 6: "locked", 8: "read-only", 10: "I/O error", 14: "cannot open"}
+
+
+def _safe_input(value: Any) -> tuple[bool, Any]:
+    """Whether to echo ``value``, and its JSON-safe form."""
+    if value is None or isinstance(value, bool):
+        return True, value
+    if isinstance(value, int):
+        return abs(value) < 2**63, value
+    if isinstance(value, float):
+        return math.isfinite(value), value
+    if isinstance(value, str):
+        return True, value if len(value) <= MAX_INPUT_CHARS else value[:MAX_INPUT_CHARS] + "..."
+    return False, None
+
+
+def safe_error_items(errors: Any) -> list[dict[str, Any]]:
+    """The first :data:`MAX_ERRORS` error items, each ``loc``/``msg``/``type`` (+ small ``input``)."""
+    out: list[dict[str, Any]] = []
+    for error in list(errors)[:MAX_ERRORS]:
+        loc = [p if isinstance(p, (int, str)) and not isinstance(p, bool) else str(p) for p in error.get("loc", ())]
+        item: dict[str, Any] = {"type": str(error.get("type", "value_error")), "loc": loc, "msg": str(error.get("msg"))}
+        echo, value = _safe_input(error.get("input"))
+        if echo:
+            item["input"] = value
+        out.append(item)
+    return out
+
+
+async def validation_error(_: Request, exc: Exception) -> JSONResponse:
+    """422 with the error items made small and JSON-safe."""
+    assert isinstance(exc, RequestValidationError)
+    return JSONResponse(status_code=422, content={"detail": safe_error_items(exc.errors())})
+
+
+def store_failure(exc: sqlite3.Error) -> tuple[int, str] | None:
+    """``(status, detail)`` of a database error about the file itself; None for other errors."""
+    code = getattr(exc, "sqlite_errorcode", None)
+    if code is None:
+        text = str(exc).lower()
+        if "database or disk is full" in text:
+            code = _FULL
+        elif "readonly" in text or "read-only" in text:
+            code = 8
+        else:
+            return None
+    primary = int(code) & 0xFF
+    if primary == _FULL:
+        return 507, "the database cannot grow: its disk is full (nothing was written; free space and retry)"
+    if primary in _UNAVAILABLE:
+        return 503, f"the database cannot be written now ({_UNAVAILABLE[primary]}; nothing was written)"
+    return None
+
+
+async def database_error(request: Request, exc: Exception) -> JSONResponse:
+    """507 / 503 for a full, read-only or unavailable database; else the short 500."""
+    assert isinstance(exc, sqlite3.Error)
+    answer = store_failure(exc)
+    if answer is None:
+        log.error("database error on %s %s: %s", request.method, request.url.path, exc)
+        return JSONResponse(status_code=500, content={"detail": "database error"})
+    status, detail = answer
+    log.warning("%s %s answered %d: %s", request.method, request.url.path, status, exc)
+    headers = {"Retry-After": "5"} if status == 503 else None
+    return JSONResponse(status_code=status, content={"detail": detail}, headers=headers)
+
+
+def install_safe_error_handlers(app: FastAPI) -> None:
+    """Register the small 422 and the 507 / 503 of database failures."""
+    app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_exception_handler(sqlite3.Error, database_error)
+
+
+async def require_writable(request: Request) -> None:
+    """Dependency of the routes that write: 503 while the server shows the history only.
+
+    Raises:
+        HTTPException: 503 in read-only history mode (``Settings.read_only``).
+    """
+    if getattr(request.app.state.settings, "read_only", False):
+        raise HTTPException(status_code=503, detail=READ_ONLY_REFUSAL)
+
+
+async def require_room_to_record(request: Request) -> None:
+    """Dependency of a session start: 507 while the database's disk cannot take a session.
+
+    Raises:
+        HTTPException: 503 in read-only mode; 507 when the disk is full (see
+            :mod:`sessions.storage.reserve`).
+    """
+    await require_writable(request)
+    recording = request.app.state.roles.sessions
+    problem = recording.write_problem() if recording is not None else None
+    if problem is not None:
+        raise HTTPException(status_code=507, detail=f"cannot start a session: {problem}")
+
+
+# -- the answers each operation lists, and the API's fallback ---------------------------
+
+_DESCRIPTIONS = {
+    400: "The Host or Origin header is malformed, or Host does not name this server",
+    401: "A valid token is required",
+    403: "A request from another site (Origin) may not change anything here",
+    404: "No such subject, session or path",
+    408: "The request body took too long to arrive",
+    409: "Conflicts with the current state (a session runs, a code is taken, ...)",
+    413: "The request body is larger than the limit",
+    422: "A field is refused; loc names it",
+    429: "Too many wrong tokens from this address, or too much of this work queued; see Retry-After",
+    503: "The database cannot be written now (read-only history mode, locked, I/O error)",
+    507: "The database's disk is full; nothing was written",
+}
+
+
+class ValidationItem(BaseModel):
+    """One refused field."""
+
+    type: str
+    loc: list[str | int]
+    msg: str
+    input: Any = None
+
+
+class ErrorOut(BaseModel):
+    """An error answer: a text, or the refused fields (422)."""
+
+    detail: str | list[ValidationItem]
+
+
+def answers(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """The ``responses=`` mapping of the error status ``codes``."""
+    return {code: {"model": ErrorOut, "description": _DESCRIPTIONS[code]} for code in sorted(set(codes))}
+
+
+PROTECTED = answers(400, 401, 429)
+"""Answers every operation behind the token can give."""
+
+OPEN = answers(400)
+"""Answers every open operation can give."""
+
+WRITE = (403, 408, 413, 422)
+"""Codes of every state-changing operation (Origin, body time and size, validation)."""
+
+
+_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS", "TRACE")
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """The methods some API route serves at this path (Starlette's own matching)."""
+    allowed = []
+    for method in _METHODS:
+        scope = {**request.scope, "method": method}
+        for route in request.app.router.routes:
+            if isinstance(route, Mount) or getattr(route, "endpoint", None) is api_fallback:
+                continue
+            match, _ = route.matches(scope)
+            if match is Match.FULL:
+                allowed.append(method)
+                break
+    return allowed
+
+
+async def api_fallback(request: Request) -> JSONResponse:
+    """405 (with ``Allow``) for a method the path lacks, 404 for an unknown API path."""
+    allowed = _allowed_methods(request)
+    if allowed:
+        return JSONResponse(
+            {"detail": f"method {request.method} not allowed; allowed: {', '.join(allowed)}"},
+            status_code=405,
+            headers={"Allow": ", ".join(allowed)},
+        )
+    return JSONResponse({"detail": f"no API path {request.url.path}"}, status_code=404)
+
+
+def install_api_fallback(app: FastAPI) -> None:
+    """Answer unknown API paths and methods in JSON (add after the API routers, before the page)."""
+    app.add_api_route("/api/{rest:path}", api_fallback, methods=list(_METHODS), include_in_schema=False)

@@ -20,7 +20,7 @@ from typing import Any
 
 import uvicorn
 
-from server.connections import uvicorn_options
+from server.http.connections import uvicorn_options
 from server.settings import Settings
 
 log = logging.getLogger("orthosis.server")

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from control_core.actuators.registry import backend_names
-from server.limits import DEFAULT_BODY_TIMEOUT_S, DEFAULT_MAX_BODY_BYTES
+from server.http.request_limits import DEFAULT_BODY_TIMEOUT_S, DEFAULT_MAX_BODY_BYTES
 from sessions.clinic.connection import is_postgres_url
 from sessions.paths import default_db_path
 
@@ -78,14 +78,14 @@ class Settings:
             ``channel``, ``bitrate``) plus ``motor_id`` and ``model``; e.g.
             ``(("interface", "socketcan"), ("channel", "can0"))``.
         allowed_hosts: Host names accepted in the ``Host`` header besides localhost, IP
-            addresses and the bound host (``--allowed-host``; see ``server.security``).
-        estop_port: Port of the e-stop listener (``server.estop_listener``); None: the
+            addresses and the bound host (``--allowed-host``; see ``server.http.host_origin``).
+        estop_port: Port of the e-stop listener (``server.estop.listener``); None: the
             HTTP port + 1 (+ 2 when that is viser's); 0: any free port.
         view_port: Port the page embeds the 3D view from (``server.viewer.view_port``;
             0: any free port, told by ``/api/health``).
-        max_body_bytes: Largest request body (413 above; ``server.limits``).
+        max_body_bytes: Largest request body (413 above; ``server.http.request_limits``).
         request_timeout_s: Longest time a client may take to send a request's headers,
-            and then its body (``server.connections``, ``server.limits``).
+            and then its body (``server.http.connections``, ``server.http.request_limits``).
         loop_in_process: Run each session's control loop in a child process of its own
             (default). False runs it in a thread of the server process, where it shares
             the interpreter lock with the web server and the viewer (for debugging).

@@ -6,7 +6,7 @@ also reports a failure through its ``on_error`` callback; this covers a failure 
 before the runner existed, or a callback that was lost).
 
 :class:`EstopWatch` checks the e-stop listener's process ten times a second and
-restarts it when it has died or hung (:meth:`server.estop_process.EstopProcess.check`).
+restarts it when it has died or hung (:meth:`server.estop.process.EstopProcess.check`).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from __future__ import annotations
 import asyncio
 import logging
 
-from server.estop_process import EstopProcess
+from server.estop.process import EstopProcess
 from server.service import ControlService
 from server.tasks import BackgroundTask
 

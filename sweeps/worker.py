@@ -1,6 +1,6 @@
 """A sweep in a worker process of its own: ``python -m sweeps.worker DIR``.
 
-The server starts one for each sweep asked through its API (:mod:`server.sweeps`), so
+The server starts one for each sweep asked through its API (:mod:`server.jobs.sweeps`), so
 that the simulation never runs in the server's process nor in the control loop's. The
 worker first lowers its own priority (``SCHED_IDLE`` where Linux offers it, and nice
 19), reads ``DIR/sweep.toml``, runs :func:`~sweeps.runner.run_sweep` into

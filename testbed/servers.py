@@ -22,7 +22,7 @@ import uvicorn
 from fastapi import FastAPI
 
 from server.app import create_app
-from server.connections import uvicorn_options
+from server.http.connections import uvicorn_options
 from server.settings import Settings
 
 

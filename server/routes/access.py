@@ -6,9 +6,9 @@ from fastapi import APIRouter, HTTPException, Request, Response, status
 from pydantic import BaseModel, Field
 
 from server import __version__
-from server.auth import COOKIE_NAME, auth_limiter, client_address, token_matches, too_many
 from server.deps import SettingsDep
-from server.responses import WRITE, answers
+from server.errors import WRITE, answers
+from server.http.auth import COOKIE_NAME, auth_limiter, client_address, token_matches, too_many
 from server.schemas.common import Body
 from server.schemas.status import HealthOut
 

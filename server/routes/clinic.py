@@ -7,8 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Request
 
 from server.deps import SettingsDep, StoreDep
-from server.errors import ConflictError, field_error
-from server.responses import WRITE, answers
+from server.errors import WRITE, ConflictError, answers, field_error
 from server.schemas.clinic import UUID_PATTERN, ClinicStatusOut, ConflictOut, DeviceOut, ResolveBody, ResolveOut
 from server.settings import Settings
 from sessions.clinic.connection import describe

@@ -20,7 +20,7 @@ from control_core.trajectories import TRAJECTORY_KINDS, TrajectoryLimitError
 from control_core.wearer import WEARER_PRESETS
 from server.build import request_trajectory, subject_params
 from server.deps import ServiceDep, SettingsDep, StoreDep
-from server.responses import WRITE, answers
+from server.errors import WRITE, answers
 from server.schemas.common import MAX_ID
 from server.schemas.sessions import StopAnswer, TrajectoryBody
 from server.schemas.status import StatusOut

@@ -9,10 +9,8 @@ from fastapi import APIRouter, Depends, Request
 from control_core.actuators.can.codec import MOTOR_TABLES
 from server.build import request_errors
 from server.deps import DeviceProfileDep, ServiceDep
-from server.errors import ConflictError
-from server.hardware import HardwareService
-from server.responses import WRITE, answers
-from server.safe_errors import require_writable
+from server.errors import WRITE, ConflictError, answers, require_writable
+from server.jobs.hardware import HardwareService
 from server.schemas.common import set_fields
 from server.schemas.device import CheckBody, DeviceOut, DeviceProfileBody, ZeroBody
 

@@ -8,10 +8,9 @@ from fastapi import APIRouter, Depends, Query, status
 
 from server.convert import session_out, subject_out
 from server.deps import IdentificationDep, ServiceDep, StoreDep
-from server.identification import load_record, pendulum_session
-from server.progress import model_versions, passive_dynamics
-from server.responses import WRITE, answers
-from server.safe_errors import require_room_to_record, require_writable
+from server.errors import WRITE, answers, require_room_to_record, require_writable
+from server.jobs.identification import load_record, pendulum_session
+from server.passive_dynamics import model_versions, passive_dynamics
 from server.schemas.common import PathId
 from server.schemas.pendulum import IdentificationOut, IdentifyBody, PendulumStart, SubjectModelOut
 from server.schemas.sessions import SessionOut

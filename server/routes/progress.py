@@ -10,7 +10,7 @@ from fastapi.responses import Response
 
 from server.convert import subject_out
 from server.deps import PdfDep, StoreDep
-from server.responses import answers
+from server.errors import answers
 from server.routes.sessions import parse_time
 from server.schemas.common import PathId
 from sessions.progress import ExtraSeries, ExtraSeriesSource, progress_answer

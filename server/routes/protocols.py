@@ -9,9 +9,7 @@ from pydantic import ValidationError
 
 from server.convert import session_out
 from server.deps import ProtocolsDep, ServiceDep, StoreDep
-from server.errors import ConflictError, field_error
-from server.responses import WRITE, answers
-from server.safe_errors import require_room_to_record, require_writable
+from server.errors import WRITE, ConflictError, answers, field_error, require_room_to_record, require_writable
 from server.schemas.common import MAX_ID, PathId
 from server.schemas.records import ProtocolCreate, ProtocolOut, ProtocolPatch, ProtocolStart
 from server.schemas.sessions import SessionOut, SessionStart

@@ -10,9 +10,7 @@ from fastapi.responses import Response
 
 from server.convert import event_out, session_out
 from server.deps import NotesDep, PdfDep, ServiceDep, StoreDep
-from server.errors import ConflictError
-from server.responses import WRITE, answers
-from server.safe_errors import require_room_to_record, require_writable
+from server.errors import WRITE, ConflictError, answers, require_room_to_record, require_writable
 from server.schemas.common import PathId
 from server.schemas.records import ConfigLine, NotesBody, NotesOut
 from server.schemas.sessions import SessionOut, SessionStart
@@ -63,7 +61,7 @@ def get_configuration(session_id: SessionId, store: StoreDep) -> list[dict[str, 
 async def get_report(session_id: SessionId, store: StoreDep, pdfs: PdfDep) -> Response:
     """The one-page session report (PDF): patient, protocol, outcome, summary, plots, notes, events.
 
-    Rendered in a worker process (``server.pdf_jobs``); 429 with ``Retry-After`` while as
+    Rendered in a worker process (``server.jobs.pdfs``); 429 with ``Retry-After`` while as
     many PDFs as the server makes at once are queued.
     """
     inputs = await asyncio.to_thread(_report_inputs, store, session_id)

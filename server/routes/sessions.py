@@ -13,10 +13,8 @@ from fastapi.responses import FileResponse, StreamingResponse
 
 from server.convert import event_out, session_out
 from server.deps import ServiceDep, SettingsDep, StoreDep
-from server.errors import field_error
-from server.json_stream import columns_response
-from server.responses import WRITE, answers
-from server.safe_errors import require_room_to_record, require_writable
+from server.errors import WRITE, answers, field_error, require_room_to_record, require_writable
+from server.http.json_stream import columns_response
 from server.schemas.clinic import UUID_PATTERN
 from server.schemas.common import MAX_ID, PathId
 from server.schemas.sessions import LimitsPatch, SessionList, SessionOut, SessionStart, StopAnswer

@@ -9,9 +9,7 @@ from fastapi import APIRouter, Depends, Query, status
 from server.build import subject_params
 from server.convert import subject_out
 from server.deps import PatientRemovalDep, PatientsDep, StoreDep
-from server.errors import ConflictError
-from server.responses import WRITE, answers
-from server.safe_errors import require_writable
+from server.errors import WRITE, ConflictError, answers, require_writable
 from server.schemas.common import MAX_ID, PathId, set_fields
 from server.schemas.subjects import SubjectCreate, SubjectOut, SubjectPatch
 from sessions.errors import NotFoundError, ReadOnlyStoreError, StoreError, SubjectHasSessionsError

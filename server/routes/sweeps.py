@@ -8,12 +8,11 @@ from fastapi import APIRouter, Depends, Request, status
 from fastapi.responses import FileResponse
 
 from server.deps import StoreDep
-from server.responses import WRITE, answers
-from server.safe_errors import require_writable
+from server.errors import WRITE, answers, require_writable
+from server.jobs.sweep_request import check_sweep
+from server.jobs.sweeps import SweepService, missing_modules, require_extra
 from server.schemas.common import PathId
 from server.schemas.sweeps import SweepBody, SweepOut
-from server.sweep_request import check_sweep
-from server.sweeps import SweepService, missing_modules, require_extra
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 

@@ -12,8 +12,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, status
 
 from server.deps import IdentificationDep, StoreDep
-from server.responses import WRITE, answers
-from server.safe_errors import require_writable
+from server.errors import WRITE, answers, require_writable
 from server.schemas.common import PathId
 from server.schemas.pendulum import IdentificationOut, TrackingIdentifyBody
 

@@ -12,7 +12,7 @@ ServiceState = Literal["idle", "running", "stopping", "faulted", "estopped"]
 
 
 class EstopListenerOut(BaseModel):
-    """How the e-stop listener is (see ``server.estop_process.ListenerHealth``)."""
+    """How the e-stop listener is (see ``server.estop.process.ListenerHealth``)."""
 
     state: Literal["up", "restarting", "down"]
     restarts: int = Field(description="Times it was found dead or hung and restarted")

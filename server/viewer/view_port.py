@@ -31,11 +31,11 @@ import uvicorn
 from fastapi import Depends, FastAPI
 from fastapi.responses import FileResponse, Response
 
-from server.auth import require_token
-from server.connections import uvicorn_options
-from server.ratelimit import FailedAuthLimiter
+from server.http.auth import require_token
+from server.http.connections import uvicorn_options
+from server.http.host_origin import HostOriginMiddleware, HostOriginPolicy
+from server.http.ratelimit import FailedAuthLimiter
 from server.routes import viser_relay
-from server.security import HostOriginMiddleware, HostOriginPolicy
 from server.settings import Settings
 
 log = logging.getLogger("orthosis.server")

@@ -18,8 +18,8 @@ import httpx
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from server.estop_listener import EstopListener, parse_head
-from server.origin_policy import HostOriginPolicy
+from server.estop.listener import EstopListener, parse_head
+from server.http.origin_policy import HostOriginPolicy
 from testbed.servers import ServerThread
 
 KILLERS = [

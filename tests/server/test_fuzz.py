@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from server.ratelimit import FailedAuthLimiter
+from server.http.ratelimit import FailedAuthLimiter
 from server.settings import Settings
 from testbed.api_fuzz import TOKEN, run_fuzz
 from testbed.servers import ServerThread

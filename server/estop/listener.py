@@ -6,7 +6,7 @@ request on a second port (``--estop-port``, default the HTTP port + 1) from a th
 of its own: a ``selectors`` loop that reads at most :data:`MAX_HEAD_BYTES` of request
 head per connection, checks the app's Host, Origin and token rules, and calls its
 target's ``estop()`` before writing its answer. The server runs it in a process of its
-own (:mod:`server.estop_process`), whose target presses the shared e-stop line, so it
+own (:mod:`server.estop.process`), whose target presses the shared e-stop line, so it
 never waits for the server's interpreter lock; ``benchmarks/estop_load.py`` measures it.
 
 The answer is the app's (202 ``{"id", "state", "accepted_wall_time"}``), with CORS
@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 from urllib.parse import parse_qs, urlsplit
 
-from server.origin_policy import HostOriginPolicy, origin_malformed
-from server.ratelimit import FailedAuthLimiter
-from server.tokens import COOKIE_NAME, token_matches
+from server.http.origin_policy import HostOriginPolicy, origin_malformed
+from server.http.ratelimit import FailedAuthLimiter
+from server.http.tokens import COOKIE_NAME, token_matches
 
 log = logging.getLogger("orthosis.server")
 

@@ -1,6 +1,6 @@
 """The token itself: its cookie's name and the constant-time comparison (no web framework here).
 
-Used by the app's checks (:mod:`server.auth`) and by the e-stop listener's process,
+Used by the app's checks (:mod:`server.http.auth`) and by the e-stop listener's process,
 which imports nothing of the web stack.
 """
 

@@ -142,7 +142,7 @@ class SweepService:
         """Start a worker on a checked configuration; its status (state ``starting``).
 
         Args:
-            config_text: The sweep's TOML, already checked (:mod:`server.sweep_request`).
+            config_text: The sweep's TOML, already checked (:mod:`server.jobs.sweep_request`).
             info: What the listing shows of it (cases, populations, laws, tests).
 
         Raises:

@@ -10,7 +10,7 @@
   ``Origin`` and are not affected. A cross-site form or ``fetch`` answers 403; a
   cross-site WebSocket is refused at the handshake (403).
 
-:class:`HostOriginPolicy` (:mod:`server.origin_policy`) holds the rules (the e-stop
+:class:`HostOriginPolicy` (:mod:`server.http.origin_policy`) holds the rules (the e-stop
 listener uses them too);
 :class:`HostOriginMiddleware` applies them to the app (pure ASGI, before routing).
 """
@@ -21,7 +21,7 @@ from starlette.datastructures import Headers
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from server.origin_policy import UNSAFE_METHODS, HostOriginPolicy, origin_malformed, split_host
+from server.http.origin_policy import UNSAFE_METHODS, HostOriginPolicy, origin_malformed, split_host
 
 __all__ = ["UNSAFE_METHODS", "HostOriginMiddleware", "HostOriginPolicy", "split_host"]
 

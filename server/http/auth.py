@@ -19,8 +19,8 @@ from __future__ import annotations
 from fastapi import HTTPException, WebSocketException, status
 from starlette.requests import HTTPConnection
 
-from server.ratelimit import FailedAuthLimiter
-from server.tokens import COOKIE_NAME, token_matches
+from server.http.ratelimit import FailedAuthLimiter
+from server.http.tokens import COOKIE_NAME, token_matches
 
 __all__ = ["COOKIE_NAME", "auth_limiter", "client_address", "require_token", "token_matches", "too_many"]
 
@@ -55,7 +55,7 @@ def connection_allowed(conn: HTTPConnection) -> bool:
 def client_address(conn: HTTPConnection) -> str:
     """The client's address (the key of its failed-attempt bucket).
 
-    The peer's address: uvicorn runs without proxy headers (``server.connections``), so
+    The peer's address: uvicorn runs without proxy headers (``server.http.connections``), so
     an ``X-Forwarded-For`` a client sends cannot give it a bucket of its own.
     """
     return conn.client.host if conn.client is not None else "unknown"
@@ -71,7 +71,7 @@ async def require_token(conn: HTTPConnection) -> None:
 
     Raises:
         HTTPException: 401 for HTTP requests without the right token; 429 while the
-            client must wait after too many wrong ones (:mod:`server.ratelimit`).
+            client must wait after too many wrong ones (:mod:`server.http.ratelimit`).
         WebSocketException: Policy violation (1008) for WebSockets without it; the
             handshake is refused before it is accepted.
     """

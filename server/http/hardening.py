@@ -2,16 +2,16 @@
 
 :func:`harden` wires the pieces into an app (see each module):
 
-- :class:`~server.security.HostOriginMiddleware` (outermost): Host and Origin rules;
-- :class:`~server.limits.RequestGuard`: body size and time, strict JSON;
+- :class:`~server.http.host_origin.HostOriginMiddleware` (outermost): Host and Origin rules;
+- :class:`~server.http.request_limits.RequestGuard`: body size and time, strict JSON;
 - the small, JSON-safe 422 and the 507 / 503 of database failures
-  (:mod:`server.safe_errors`);
-- the back-off on wrong tokens (:class:`~server.ratelimit.FailedAuthLimiter`, on
+  (:mod:`server.errors`);
+- the back-off on wrong tokens (:class:`~server.http.ratelimit.FailedAuthLimiter`, on
   ``app.state.auth_limiter``);
-- the JSON fallback of unknown API paths and methods (:mod:`server.responses`).
+- the JSON fallback of unknown API paths and methods (:mod:`server.errors`).
 
 :func:`start_estop_listener` starts the e-stop listener's process of an app's settings
-(:mod:`server.estop_process`).
+(:mod:`server.estop.process`).
 """
 
 from __future__ import annotations
@@ -22,12 +22,11 @@ import anyio.to_thread
 from fastapi import FastAPI
 
 from control_core.runtime.commands import EstopLine
-from server.estop_process import EstopProcess
-from server.limits import RequestGuard
-from server.ratelimit import FailedAuthLimiter
-from server.responses import install_api_fallback
-from server.safe_errors import install_safe_error_handlers
-from server.security import HostOriginMiddleware, HostOriginPolicy
+from server.errors import install_api_fallback, install_safe_error_handlers
+from server.estop.process import EstopProcess
+from server.http.host_origin import HostOriginMiddleware, HostOriginPolicy
+from server.http.ratelimit import FailedAuthLimiter
+from server.http.request_limits import RequestGuard
 from server.settings import Settings
 
 

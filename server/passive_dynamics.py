@@ -15,7 +15,7 @@ from fastapi.exceptions import RequestValidationError
 
 from control_core.runtime.config import PENDULUM_KIND
 from server.build import subject_params
-from server.identification import load_record
+from server.jobs.identification import load_record
 from sessions.plant_models import IdentificationRecord, IdentificationStatus
 from sessions.progress import ExtraSeries, SeriesPoint
 from sessions.reports.pendulum import trial_summaries

@@ -1,6 +1,6 @@
 """The Host and Origin rules of a server, as plain data (no web framework here).
 
-See :mod:`server.security` for what they refuse and why; the e-stop listener's
+See :mod:`server.http.host_origin` for what they refuse and why; the e-stop listener's
 process applies the same rules.
 """
 

@@ -5,7 +5,7 @@ that sends its request headers one byte at a time (or opens a connection and sen
 nothing) holds the connection for ever. :func:`guarded_http_protocol` returns uvicorn's
 httptools protocol with a deadline on the request headers: a connection whose headers
 are not complete ``header_timeout_s`` after it opened (or after its previous response)
-is closed. The body's own deadline is :class:`server.limits.RequestGuard`'s.
+is closed. The body's own deadline is :class:`server.http.request_limits.RequestGuard`'s.
 
 The same protocol keeps capacity for the stop (finding: 520 connections dribbling a
 header, or 520 idle WebSockets, made every request answer 503, Stop and the page

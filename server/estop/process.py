@@ -40,9 +40,9 @@ from multiprocessing.process import BaseProcess
 from multiprocessing.sharedctypes import Synchronized
 
 from control_core.runtime.commands import EstopLine
-from server.estop_listener import EstopListener
-from server.origin_policy import HostOriginPolicy
-from server.ratelimit import FailedAuthLimiter
+from server.estop.listener import EstopListener
+from server.http.origin_policy import HostOriginPolicy
+from server.http.ratelimit import FailedAuthLimiter
 
 log = logging.getLogger("orthosis.server")
 

@@ -9,7 +9,7 @@
   took 15-25 ms on the 2-vCPU target), which the e-stop listener's latency depends on.
 - **time**: the whole body must arrive within ``body_timeout_s`` of the request's
   headers (408 otherwise). The time to send the headers is bounded by the HTTP
-  protocol (:mod:`server.connections`).
+  protocol (:mod:`server.http.connections`).
 - **strict JSON**: a JSON body must not carry ``NaN``, ``Infinity``, ``-Infinity``, a
   number that overflows a double (``1e400``) or an integer of 2^63 or more. Python's
   parser accepts all of them; the answer is a 422 naming the field
