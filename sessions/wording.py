@@ -25,11 +25,12 @@ ENDINGS: dict[str, str] = {
 """The title of each session status."""
 
 LAWS: dict[str, str] = {
-    "apsmc": "APSMC (adaptive proxy sliding mode)",
-    "psmc": "PSMC (proxy sliding mode)",
+    "apsmc": "APSMC (adaptive proxy)",
+    "psmc": "PSMC (proxy)",
     "apid": "APID (adaptive PID)",
     "pid": "PID",
 }
+"""The control laws' names (short enough for the Run form's select at 1024 px)."""
 
 EXERCISES: dict[str, str] = {
     "sine": "Knee swing",
@@ -39,7 +40,38 @@ EXERCISES: dict[str, str] = {
 }
 """Clinical names of the trajectory kinds."""
 
-SIDES: dict[str, str] = {"left": "left", "right": "right", "both": "both sides", "": "not given"}
+SIDES: dict[str, str] = {"left": "left side", "right": "right side", "both": "both sides", "": "not given"}
+"""A patient's affected side in words."""
+
+ENDINGS_SHORT: dict[str, str] = {
+    "running": "Running",
+    "completed": "Completed",
+    "stopped": "Stopped",
+    "estopped": "E-STOPPED",
+    "faulted": "Safety stop",
+    "aborted": "Aborted",
+}
+"""Each session status in a word or two (a table's column, a plot's legend)."""
+
+LIVE_STATES: dict[str, str] = {
+    "idle": "idle",
+    "running": "running",
+    "stopping": "stopping",
+    "faulted": "stopped by a safety check",
+    "estopped": "E-STOPPED",
+}
+"""The control service's state, as the page's safety bar shows it."""
+
+
+def vocabulary() -> dict[str, Any]:
+    """Every word above, for the page (``GET /api/vocabulary``): it defines none of its own."""
+    return {
+        "endings": {status: {"title": title, "short": ENDINGS_SHORT[status]} for status, title in ENDINGS.items()},
+        "live_states": dict(LIVE_STATES),
+        "laws": {kind: {"title": title, "short": kind.upper()} for kind, title in LAWS.items()},
+        "exercises": dict(EXERCISES),
+        "sides": dict(SIDES),
+    }
 
 
 def angle_words(q_rad: float | None) -> str:

@@ -18,6 +18,7 @@ import { PatientsView } from "./patients.js";
 import { loadPlotly, setSessionLive } from "./plots.js";
 import { ProgressView } from "./progress.js";
 import { RunView } from "./run.js";
+import { loadVocabulary } from "./vocabulary.js";
 import { SessionView } from "./session.js";
 import { $, $$ } from "./util.js";
 import { Viewer } from "./viewer.js";
@@ -404,7 +405,8 @@ async function init() {
   patientsView.onChanged = () => run.loadSubjects().catch(() => {});
   window.addEventListener("hashchange", route);
   try {
-    await run.init(); // first API calls: a server with a token asks for it here
+    await loadVocabulary(); // first API call: a server with a token asks for it here
+    await run.init();
   } catch (err) {
     notify(`Could not load the configuration: ${err.message}`, { kind: "fault", sticky: true });
   }

@@ -1,7 +1,7 @@
 // Review: the history table (filters by patient, outcome and law; a row opens the session).
 
 import { get, query } from "./api.js";
-import { EXERCISE_NAMES } from "./run.js";
+import { exerciseName } from "./vocabulary.js";
 import { $, el, fmtDate, fmtDeg, fmtDuration } from "./util.js";
 
 const PAGE = 50;
@@ -68,7 +68,7 @@ export class HistoryView {
         el("td", { text: s.subject_code ?? s.subject_id ?? "—" }),
         el("td", { text: fmtDate(s.started_at) }),
         el("td", { text: (s.controller || "—").toUpperCase() }),
-        el("td", { text: s.config?.protocol?.name || EXERCISE_NAMES[s.trajectory_kind] || s.trajectory_kind || "—" }),
+        el("td", { text: s.config?.protocol?.name || exerciseName(s.trajectory_kind) }),
         el("td", { text: fmtDuration(s.duration_s) }),
         el("td", {}, el("span", { class: `badge status-${s.status}`, text: s.ending?.title || s.status, title: s.ending?.detail || s.reason || "" })),
         el("td", { text: fmtDeg(rmse, 2) }),

@@ -1,7 +1,7 @@
 // Live telemetry: WS /ws/telemetry with automatic reconnect, and the status displays.
 
 import { get } from "./api.js";
-import { EXERCISE_NAMES } from "./run.js";
+import { endingWord, exerciseName, liveStateWord } from "./vocabulary.js";
 import { $, flexionDeg, fmt, fmtAngle, fmtClock, fmtDeg, isNum } from "./util.js";
 
 const BACKOFF_MIN_MS = 250;
@@ -112,7 +112,6 @@ export class Telemetry {
 
 const RUNNING = new Set(["running", "stopping"]);
 const ENDED_BADLY = new Set(["faulted", "estopped"]);
-const STATE_WORDS = { idle: "idle", running: "running", stopping: "stopping", faulted: "stopped by a safety check", estopped: "E-STOPPED" };
 
 /**
  * Renders the header bar, the live card (patient, exercise, time left, repetitions, the
@@ -180,14 +179,14 @@ export class StatusView {
     const state = this.shownState();
     const running = RUNNING.has(state);
     const barState = $("#bar-state");
-    barState.textContent = state === "unknown" ? "state: unknown (no connection)" : `state: ${STATE_WORDS[state] || state}`;
+    barState.textContent = state === "unknown" ? "state: unknown (no connection)" : `state: ${liveStateWord(state)}`;
     barState.className = `pill state-${state}`;
     $("#bar-elapsed").textContent = running && isNum(s.t_s) ? fmtClock(s.t_s) : "—";
 
     // Values of a session that has ended (or that the page cannot see) stay visible, dimmed.
     $("#status-strip").classList.toggle("stale", !running);
     const st = $("#st-state");
-    st.textContent = state === "unknown" ? "unknown (no connection)" : STATE_WORDS[state] || state;
+    st.textContent = state === "unknown" ? "unknown (no connection)" : liveStateWord(state);
     st.className = `state-${state}`;
     $("#st-session").textContent = s.session_id ? `#${s.session_id}` : "—";
     $("#st-elapsed").textContent = isNum(s.t_s) ? fmtClock(s.t_s) : "—";
@@ -207,7 +206,7 @@ export class StatusView {
     const traj = session?.config?.trajectory || {};
     const protocol = session?.config?.protocol?.name;
     $("#live-patient").textContent = session?.subject_code || "—";
-    const name = EXERCISE_NAMES[traj.kind] || traj.kind || "—";
+    const name = exerciseName(traj.kind);
     $("#live-exercise").textContent = protocol ? `${name} (${protocol})` : name;
     const t = isNum(s.t_s) ? s.t_s : null;
     const duration = traj.duration_s;
@@ -270,8 +269,7 @@ export class StatusView {
     const fault = $("#fault-banner");
     const here = this.scope.view === "run" || (this.scope.view === "session" && Number(this.scope.id) === s.session_id);
     if (ENDED_BADLY.has(state) && here) {
-      const what = state === "faulted" ? "stopped by a safety check" : "ended by E-STOP";
-      fault.textContent = `Session #${s.session_id ?? ""} ${what} — ${s.reason || "no reason given"}`;
+      fault.textContent = `Session #${s.session_id ?? ""}: ${endingWord(state)} — ${s.reason || "no reason given"}`;
       fault.dataset.session = String(s.session_id ?? "");
       fault.hidden = false;
     } else {

@@ -5,8 +5,8 @@ import { ApiError, del, get, patch, post, query } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { deleteRefusal } from "./patient-choice.js";
 import { $, $$, debounce, el, fmtDate, readInput } from "./util.js";
+import { sideWords } from "./vocabulary.js";
 
-const SIDES = { left: "left", right: "right", both: "both", "": "—" };
 
 export class PatientsView {
   constructor({ notify }) {
@@ -61,7 +61,7 @@ export class PatientsView {
           "tr",
           { "data-patient": s.id },
           el("td", { text: s.code }),
-          el("td", { text: SIDES[s.affected_side] ?? s.affected_side }),
+          el("td", { text: s.affected_side ? sideWords(s.affected_side) : "—" }),
           el("td", { text: s.diagnosis || "—" }),
           el("td", {}, last),
           actions,

@@ -9,9 +9,11 @@ import { ApiError, del, get, post } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { loadPlotly } from "./plots.js";
 import { $, $$, el, fmt, plotText } from "./util.js";
+import { lawName } from "./vocabulary.js";
 
 const POLL_MS = 500;
-const LAWS = { pid: "PID", apid: "APID", psmc: "PSMC", apsmc: "APSMC" };
+const LAWS = ["pid", "apid", "psmc", "apsmc"]; // the sweep's laws, in its order
+const LAW = (kind) => lawName(kind, { short: true });
 const COLOURS = { pid: "#1f77b4", apid: "#ff7f0e", psmc: "#2ca02c", apsmc: "#d62728" };
 const TESTS = { tracking: "Tracking", safety: "Safety step", disturbance: "Wearer's push" };
 const DISTS = { uniform: ["min", "max"], normal: ["mean", "sigma"], lognormal: ["median", "sigma"], constant: ["value"] };
@@ -63,7 +65,7 @@ class PopulationView {
   }
 
   formCard() {
-    const law = (k) => el("label", { class: "switch" }, el("input", { type: "checkbox", value: k, checked: true, "data-law": k }), LAWS[k]);
+    const law = (k) => el("label", { class: "switch" }, el("input", { type: "checkbox", value: k, checked: true, "data-law": k }), LAW(k));
     const test = (k) => el("label", { class: "switch" }, el("input", { type: "checkbox", value: k, checked: true, "data-test": k }), TESTS[k]);
     return el("form", { class: "card", id: "pop-form", "aria-labelledby": "pop-form-h", onsubmit: (ev) => { ev.preventDefault(); this.run(); } },
       el("h2", { id: "pop-form-h", text: "Sweep" }),
@@ -79,7 +81,7 @@ class PopulationView {
         el("div", { class: "field" }, el("label", { for: "pop-seed", text: "Seed" }),
           el("input", { id: "pop-seed", type: "number", step: "1", value: "1", "data-path": "sweep.seed" }),
           el("div", { class: "field-error", "data-error-for": "sweep.seed" }))),
-      el("div", { class: "row", "data-path": "sweep.laws" }, el("span", { class: "hint", text: "Laws:" }), ...Object.keys(LAWS).map(law)),
+      el("div", { class: "row", "data-path": "sweep.laws" }, el("span", { class: "hint", text: "Laws:" }), ...LAWS.map(law)),
       el("div", { class: "field-error", "data-error-for": "sweep.laws" }),
       el("div", { class: "row", "data-path": "sweep.tests" }, el("span", { class: "hint", text: "Tests:" }), ...Object.keys(TESTS).map(test)),
       el("div", { class: "field-error", "data-error-for": "sweep.tests" }),
@@ -296,7 +298,7 @@ class PopulationView {
     for (const [pop, row] of Object.entries(summary.p_beats || {})) {
       items.push(`${pop}: APSMC beats PSMC in ${pct(row.apsmc_beats_psmc)} of the cases, APID beats PID in ${pct(row.apid_beats_pid)}.`);
       const laws = summary.by_law?.[pop] || {};
-      const medians = Object.entries(laws).filter(([, v]) => v.rmse_rad).map(([k, v]) => `${LAWS[k]} ${fmt(v.rmse_rad.median, 4)}`);
+      const medians = Object.entries(laws).filter(([, v]) => v.rmse_rad).map(([k, v]) => `${LAW(k)} ${fmt(v.rmse_rad.median, 4)}`);
       if (medians.length) items.push(`${pop}: median tracking RMSE (rad): ${medians.join(", ")}.`);
     }
     const trips = Object.entries(summary.trip_fraction_any || {}).map(([t, v]) => `${TESTS[t] || t} ${pct(v)}`);
@@ -331,7 +333,7 @@ class PopulationView {
       for (const pop of values.populations) {
         for (const law of values.laws) {
           const x = (m.values[pop]?.[law] || []).filter((v) => v !== null);
-          traces.push({ type: "histogram", x, name: plotText(several ? `${pop} ${LAWS[law]}` : LAWS[law]), opacity: 0.55, marker: { color: COLOURS[law] } });
+          traces.push({ type: "histogram", x, name: plotText(several ? `${pop} ${LAW(law)}` : LAW(law)), opacity: 0.55, marker: { color: COLOURS[law] } });
         }
       }
       const layout = { barmode: "overlay", margin: { l: 50, r: 10, t: 10, b: 45 }, xaxis: { title: { text: m.label } }, yaxis: { title: { text: "cases" } } };

@@ -5,10 +5,9 @@
 // chosen date range.
 
 import { get, query } from "./api.js";
-import { SIDE_WORDS } from "./patient-choice.js";
 import { drawSeries } from "./plots.js";
-import { EXERCISE_NAMES } from "./run.js";
 import { $, el, fmtDate, isNum } from "./util.js";
+import { endingWord, exerciseName, sideWords } from "./vocabulary.js";
 
 const PANELS = [
   { title: "Range of motion reached (°)", keys: ["rom_deg"] },
@@ -16,7 +15,6 @@ const PANELS = [
   { title: "Assistance torque (N·m)", keys: ["peak_torque_nm", "mean_torque_nm"] },
   { title: "Gains at the end of each session", keys: ["final_kp", "final_ki", "final_kd"] },
 ];
-const ENDINGS = { completed: "Completed", stopped: "Stopped", estopped: "E-STOP", faulted: "Safety stop", aborted: "Aborted" };
 
 export class ProgressView {
   constructor({ notify }) {
@@ -50,7 +48,7 @@ export class ProgressView {
     if (Number(id) !== this.id) return;
     const s = data.subject;
     $("#progress-h").textContent = `Progress of ${s.code}`;
-    $("#progress-patient").textContent = [s.affected_side && (SIDE_WORDS[s.affected_side] || s.affected_side), s.diagnosis].filter(Boolean).join(" · ");
+    $("#progress-patient").textContent = [s.affected_side && sideWords(s.affected_side), s.diagnosis].filter(Boolean).join(" · ");
     $("#progress-pdf").href = `/api/subjects/${this.id}/progress.pdf${query(range)}`;
     $("#progress-pdf").setAttribute("download", `progress-${s.code}.pdf`);
     const labels = Object.fromEntries(data.series.map((x) => [x.key, `${x.label} (${x.unit})`]));
@@ -91,8 +89,8 @@ export class ProgressView {
           { "data-session": p.session_id },
           el("td", {}, el("a", { href: `#/session/${p.session_id}`, text: `#${p.session_id}` })),
           el("td", { text: fmtDate(p.started_at).slice(0, 16) }),
-          el("td", { text: p.protocol || EXERCISE_NAMES[p.trajectory_kind] || p.trajectory_kind || "—" }),
-          el("td", { text: ENDINGS[p.status] || p.status }),
+          el("td", { text: p.protocol || exerciseName(p.trajectory_kind) }),
+          el("td", { text: endingWord(p.status, { short: true }) }),
           el("td", { text: isNum(p.rom_deg) ? `${p.rom_deg.toFixed(0)}°` : "—" }),
           el("td", { text: isNum(p.rmse_deg) ? `${p.rmse_deg.toFixed(1)}°` : "—" }),
           el("td", { text: p.borg_cr10 ?? "—" }),

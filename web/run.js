@@ -8,6 +8,7 @@ import { drawPreview } from "./plots.js";
 import { ProtocolPicker } from "./protocols.js";
 import { PatientChoice } from "./patient-choice.js";
 import { $, $$, debounce, el, field, fmt, labelFor, readInput, round5, setInput } from "./util.js";
+import { exerciseName } from "./vocabulary.js";
 
 const GAIN_NAMES = ["kp", "ki", "kd"];
 export const LIMIT_NAMES = [
@@ -32,7 +33,6 @@ export const EXERCISE_FIELDS = {
   start_time_s: ["Start after (s)"],
 };
 
-export const EXERCISE_NAMES = { sine: "Knee swing", hold: "Hold a position", min_jerk: "Smooth move", safety_step: "Safety step test" };
 
 const FALLBACK_TRAJECTORIES = {
   sine: { centre_rad: -0.8, amplitude_rad: 0.6, period_s: 1.0, duration_s: 10.0 },
@@ -359,7 +359,7 @@ export class RunView {
       const session = protocol
         ? await post(`/api/protocols/${protocol.id}/start`, { subject_id: subjectId })
         : await post("/api/sessions", { subject_id: subjectId, ...settings });
-      this.notify(`Session ${session.id} started: ${EXERCISE_NAMES[settings.trajectory.kind] || settings.trajectory.kind} for ${this.subject()?.code ?? "the patient"}.`, { session: session.id });
+      this.notify(`Session ${session.id} started: ${exerciseName(settings.trajectory.kind)} for ${this.subject()?.code ?? "the patient"}.`, { session: session.id });
       return session;
     } catch (err) {
       this.refused(err);

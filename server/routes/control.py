@@ -24,6 +24,7 @@ from server.errors import WRITE, answers
 from server.schemas.common import MAX_ID
 from server.schemas.sessions import StopAnswer, TrajectoryBody
 from server.schemas.status import StatusOut
+from sessions.wording import vocabulary as session_vocabulary
 
 router = APIRouter(prefix="/api", tags=["control"])
 
@@ -53,6 +54,12 @@ async def estop(service: ServiceDep) -> StopAnswer:
 async def contract() -> dict[str, Any]:
     """The sample row (fields, units, descriptions), its flag bits, event kinds and outcomes."""
     return contract_description()
+
+
+@router.get("/vocabulary")
+async def vocabulary() -> dict[str, Any]:
+    """The words of every surface: session endings (title, short), live states, control laws, exercises, sides."""
+    return session_vocabulary()
 
 
 @router.get("/presets")

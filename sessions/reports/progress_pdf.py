@@ -42,7 +42,7 @@ def progress_figure(answer: dict[str, Any], *, since: str | None = None, until: 
     last = points[-1]["started_at"][:10] if points else "—"
     span = f"{since or first} to {until or last}"
     head = [
-        f"Patient: {subject['code']}     Affected side: {SIDES.get(subject.get('affected_side', ''), '—')}",
+        f"Patient: {subject['code']}     Affected: {SIDES.get(subject.get('affected_side', ''), '—')}",
         f"Diagnosis: {subject.get('diagnosis') or '—'}",
         f"Sessions from {span}: {len(points)}",
     ]
