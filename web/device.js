@@ -3,7 +3,7 @@
 
 import { api, get, post } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
-import { $, el, fmt, fmtRad } from "./util.js";
+import { $, el, fmt, fmtRad, parseNumber } from "./util.js";
 
 const CHECK_POLL_MS = 200;
 
@@ -52,10 +52,10 @@ export class DeviceView {
     return {
       motor_model: $("#dev-model").value,
       firmware: $("#dev-firmware").value,
-      motor_id: Number.parseInt($("#dev-motor-id").value, 10),
-      angle_offset_rad: Number.parseFloat($("#dev-offset").value),
+      motor_id: parseNumber($("#dev-motor-id").value) ?? NaN,
+      angle_offset_rad: parseNumber($("#dev-offset").value) ?? NaN,
       direction: Number.parseInt($("#dev-direction").value, 10),
-      torque_scale: Number.parseFloat($("#dev-scale").value),
+      torque_scale: parseNumber($("#dev-scale").value) ?? NaN,
     };
   }
 
@@ -74,7 +74,7 @@ export class DeviceView {
   async zero() {
     const root = $("#dev-zero");
     clearErrors(root, "data-derr-for");
-    const pose = Number.parseFloat($("#dev-pose").value);
+    const pose = parseNumber($("#dev-pose").value) ?? NaN;
     const btn = $("#btn-dev-zero");
     btn.disabled = true;
     $("#dev-zero-status").textContent = "Zeroing — hold the leg still (the motor is silent for about a second)…";
@@ -93,7 +93,7 @@ export class DeviceView {
   async check() {
     const root = $("#dev-check");
     clearErrors(root, "data-derr-for");
-    const seconds = Number.parseFloat($("#dev-check-seconds").value);
+    const seconds = parseNumber($("#dev-check-seconds").value) ?? NaN;
     try {
       await post("/api/device/check", { seconds });
     } catch (err) {

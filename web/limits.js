@@ -8,7 +8,7 @@
 import { ApiError, get, patch } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { LIMIT_NAMES } from "./run.js";
-import { $, $$, field, labelFor, readInput } from "./util.js";
+import { $, $$, field, labelFor, parseNumber, readInput } from "./util.js";
 
 const ADAPTIVE = new Set(["apid", "apsmc"]);
 // Both parts go in one request: the server checks both before applying either, so a
@@ -147,7 +147,7 @@ export class LiveLimitsView {
     for (const input of this.edited()) {
       const [part, name] = input.dataset.path.split(".");
       const v = readInput(input);
-      if (input.validity.badInput || Number.isNaN(v)) errors.push({ field: input.dataset.path, reason: "is not a number" });
+      if (Number.isNaN(v)) errors.push({ field: input.dataset.path, reason: "is not a number" });
       else if (v === undefined) errors.push({ field: input.dataset.path, reason: "enter a value" });
       else changes[part][name] = v;
     }
@@ -200,7 +200,7 @@ export class LiveLimitsView {
     for (const input of $$(`input[data-path^="${part}."]`, this.root)) {
       const name = input.dataset.path.split(".").pop();
       if (!(name in values)) continue;
-      const typed = name in sent ? Number(input.value) !== sent[name] : isEdited(input);
+      const typed = name in sent ? parseNumber(input.value) !== sent[name] : isEdited(input);
       input.dataset.orig = shown(values[name]);
       if (!typed) input.value = input.dataset.orig;
       input.closest(".field")?.classList.toggle("edited", isEdited(input));
@@ -250,5 +250,5 @@ function shown(v) {
 function isEdited(input) {
   const v = input.value.trim();
   if (v === input.dataset.orig) return false;
-  return v === "" || input.validity.badInput || Number(v) !== Number(input.dataset.orig);
+  return v === "" || parseNumber(v) !== parseNumber(input.dataset.orig);
 }

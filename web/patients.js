@@ -4,7 +4,7 @@
 import { ApiError, del, get, patch, post, query } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { deleteRefusal } from "./patient-choice.js";
-import { $, $$, debounce, el, fmtDate, readInput } from "./util.js";
+import { $, $$, debounce, el, fmtDate, isNumberInput, readInput } from "./util.js";
 import { sideWords } from "./vocabulary.js";
 
 
@@ -89,7 +89,7 @@ export class PatientsView {
     clearErrors(form, "data-ferror-for");
     const body = {};
     for (const input of $$("[data-fpath]", form)) {
-      const v = input.type === "number" ? readInput(input) : input.value;
+      const v = isNumberInput(input) ? readInput(input) : input.value;
       if (v !== undefined && !(this.editing === null && v === "")) body[input.dataset.fpath] = v;
     }
     try {

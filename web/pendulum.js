@@ -9,7 +9,7 @@ import { ApiError, get, post } from "./api.js";
 import { acceptable, acceptIdentification, fitSummary, parameterTable, waitForIdentification } from "./identification.js";
 import { loadPlotly } from "./plots.js";
 import { progressCard, showProgress } from "./passive-dynamics.js";
-import { $, el, fmt } from "./util.js";
+import { $, el, fmt, parseNumber } from "./util.js";
 
 const PHASES = ["—", "lift", "hold", "release", "return", "done"];
 const COLORS = ["#1f5fa8", "#c05a00", "#2e7d32", "#6a1b9a", "#ad1457", "#00838f"];
@@ -29,7 +29,7 @@ function field(id, label, input, hint) {
 }
 
 function numberInput(id, value, step = "any") {
-  return el("input", { id, type: "number", step, value, "data-testid": id });
+  return el("input", { id, type: "text", inputmode: step === "1" ? "numeric" : "decimal", autocomplete: "off", value, "data-testid": id });
 }
 
 export class PendulumView {
@@ -140,14 +140,21 @@ export class PendulumView {
   async start() {
     this.clearErrors();
     const body = { subject_id: Number($("#pd-subject_id").value), wearer: $("#pd-wearer").value };
-    for (const name of ["trials", "start_angle_rad", "hold_s", "max_release_s"]) {
-      const v = $(`#pd-${name}`).value;
-      if (v !== "") body[name] = Number(v);
-    }
     const safety = {};
-    for (const name of ["max_stall_s", "feedback_timeout_s", "tracking_error_limit_rad"]) {
-      const v = $(`#pd-${name}`).value;
-      if (v !== "") safety[name] = Number(v);
+    const notNumbers = [];
+    const read = (names, into) => {
+      for (const name of names) {
+        const v = parseNumber($(`#pd-${name}`).value);
+        if (Number.isNaN(v)) notNumbers.push(name);
+        else if (v !== undefined) into[name] = v;
+      }
+    };
+    read(["trials", "start_angle_rad", "hold_s", "max_release_s"], body);
+    read(["max_stall_s", "feedback_timeout_s", "tracking_error_limit_rad"], safety);
+    if (notNumbers.length) {
+      for (const name of notNumbers) document.querySelector(`#view-pendulum [data-perr-for="${name}"]`).textContent = "is not a number";
+      $("#pd-status").textContent = "Not started: a field is not a number.";
+      return;
     }
     if (Object.keys(safety).length) body.safety = safety;
     try {

@@ -8,7 +8,7 @@
 import { ApiError, del, get, post } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { loadPlotly } from "./plots.js";
-import { $, $$, el, fmt, plotText } from "./util.js";
+import { $, $$, el, fmt, parseNumber, plotText } from "./util.js";
 import { lawName } from "./vocabulary.js";
 
 const POLL_MS = 500;
@@ -74,12 +74,12 @@ class PopulationView {
           el("select", { id: "pop-subject", "data-path": "subjects", "data-testid": "pop-subject" }),
           el("div", { class: "field-error", "data-error-for": "subjects" })),
         el("div", { class: "field" }, el("label", { for: "pop-spread", text: "Spread of the patient's plant (± %)" }),
-          el("input", { id: "pop-spread", type: "number", step: "any", value: "20", "data-testid": "pop-spread" })),
+          el("input", { id: "pop-spread", type: "text", inputmode: "decimal", autocomplete: "off", value: "20", "data-testid": "pop-spread" })),
         el("div", { class: "field" }, el("label", { for: "pop-cases", text: "Cases" }),
-          el("input", { id: "pop-cases", type: "number", step: "1", value: "200", "data-path": "sweep.cases", "data-testid": "pop-cases" }),
+          el("input", { id: "pop-cases", type: "text", inputmode: "numeric", autocomplete: "off", value: "200", "data-path": "sweep.cases", "data-testid": "pop-cases" }),
           el("div", { class: "field-error", "data-error-for": "sweep.cases" })),
         el("div", { class: "field" }, el("label", { for: "pop-seed", text: "Seed" }),
-          el("input", { id: "pop-seed", type: "number", step: "1", value: "1", "data-path": "sweep.seed" }),
+          el("input", { id: "pop-seed", type: "text", inputmode: "numeric", autocomplete: "off", value: "1", "data-path": "sweep.seed" }),
           el("div", { class: "field-error", "data-error-for": "sweep.seed" }))),
       el("div", { class: "row", "data-path": "sweep.laws" }, el("span", { class: "hint", text: "Laws:" }), ...LAWS.map(law)),
       el("div", { class: "field-error", "data-error-for": "sweep.laws" }),
@@ -100,8 +100,8 @@ class PopulationView {
     pick.value = name || names[0] || "";
     const kind = el("select", { class: "pop-pdist", "aria-label": "Distribution" }, ...Object.keys(DISTS).map((d) => el("option", { value: d }, d)));
     kind.value = dist;
-    const a1 = el("input", { type: "number", step: "any", class: "pop-pa", value: String(a) });
-    const b1 = el("input", { type: "number", step: "any", class: "pop-pb", value: String(b) });
+    const a1 = el("input", { type: "text", inputmode: "decimal", autocomplete: "off", class: "pop-pa", value: String(a) });
+    const b1 = el("input", { type: "text", inputmode: "decimal", autocomplete: "off", class: "pop-pb", value: String(b) });
     const la = el("span", { class: "hint" });
     const lb = el("span", { class: "hint" });
     const slot = el("div", { class: "field-error" });
@@ -164,7 +164,7 @@ class PopulationView {
   }
 
   body() {
-    const num = (sel) => Number($(sel, this.root).value);
+    const num = (sel) => parseNumber($(sel, this.root).value) ?? NaN;
     const cases = num("#pop-cases");
     const [how, key] = $("#pop-subject", this.root).value.split(":");
     const option = $("#pop-subject", this.root).selectedOptions[0];
@@ -175,8 +175,8 @@ class PopulationView {
     for (const row of $$(".pop-param", this.root)) {
       const kind = $(".pop-pdist", row).value;
       const [ka, kb] = DISTS[kind];
-      const spec = { dist: kind, [ka]: Number($(".pop-pa", row).value) };
-      if (kb) spec[kb] = Number($(".pop-pb", row).value);
+      const spec = { dist: kind, [ka]: parseNumber($(".pop-pa", row).value) ?? NaN };
+      if (kb) spec[kb] = parseNumber($(".pop-pb", row).value) ?? NaN;
       parameters[$(".pop-pname", row).value] = spec;
     }
     return {

@@ -7,7 +7,7 @@ import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { drawPreview } from "./plots.js";
 import { ProtocolPicker } from "./protocols.js";
 import { PatientChoice } from "./patient-choice.js";
-import { $, $$, debounce, el, field, fmt, labelFor, readInput, round5, setInput } from "./util.js";
+import { $, $$, debounce, el, field, fmt, isNumberInput, labelFor, readInput, round5, setInput } from "./util.js";
 import { exerciseName } from "./vocabulary.js";
 
 const GAIN_NAMES = ["kp", "ki", "kd"];
@@ -330,7 +330,7 @@ export class RunView {
   localErrors() {
     const errors = [];
     for (const input of $$("input[data-path]", this.form)) {
-      if (input.closest("[hidden]") || input.type !== "number") continue;
+      if (input.closest("[hidden]") || !isNumberInput(input)) continue;
       const v = readInput(input);
       if (Number.isNaN(v)) errors.push({ field: input.dataset.path, reason: "is not a number" });
       else if (v === undefined) errors.push({ field: input.dataset.path, reason: "enter a value (an empty field is not replaced by the preset)" });

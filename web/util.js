@@ -161,11 +161,11 @@ let idCounter = 0;
 export function field(path, label, value, { type, step = "any", hint, testid, unit } = {}) {
   const id = `f-${path.replace(/[^a-z0-9]+/gi, "-")}-${++idCounter}`;
   const kind = type || (typeof value === "boolean" ? "checkbox" : typeof value === "number" || value === null ? "number" : "text");
-  const input = el("input", { id, type: kind, "data-path": path, "data-testid": testid || `in-${path}` });
+  const input = el("input", { id, type: kind === "number" ? "text" : kind, "data-path": path, "data-testid": testid || `in-${path}` });
   if (unit) input.dataset.unit = unit;
   if (kind === "number") {
-    input.step = step;
-    input.inputMode = "decimal";
+    input.inputMode = step === "1" ? "numeric" : "decimal";
+    input.autocomplete = "off";
     if (isNum(value)) setInput(input, value);
   } else if (kind === "checkbox") {
     input.checked = Boolean(value);
@@ -195,12 +195,28 @@ export function round5(v) {
 }
 
 /** Read an input created by `field`: number (SI), boolean, string, or undefined when empty. */
+const NUMBER = /^[+-]?(\d+([.,]\d*)?|[.,]\d+)(e[+-]?\d+)?$/i;
+
+/**
+ * A number as people type it: "4,5" and "4.5" are 4.5 (a decimal comma or point, not
+ * both, no digit grouping); "" is undefined; anything else is NaN (refused at its field,
+ * never read as another number: a number input drops the comma and reads 45).
+ */
+export function parseNumber(text) {
+  const t = String(text ?? "").trim().replace(/\s/g, "");
+  if (t === "") return undefined;
+  if (!NUMBER.test(t)) return NaN;
+  return Number(t.replace(",", "."));
+}
+
+/** Whether an input holds a number (text inputs with a decimal keyboard: see `parseNumber`). */
+export const isNumberInput = (input) => input.inputMode === "decimal" || input.inputMode === "numeric";
+
 export function readInput(input) {
   if (input.type === "checkbox") return input.checked;
-  if (input.type === "number") {
-    if (input.value.trim() === "" && !input.validity.badInput) return undefined;
-    const v = Number(input.value);
-    if (!Number.isFinite(v) || input.validity.badInput) return NaN;
+  if (isNumberInput(input)) {
+    const v = parseNumber(input.value);
+    if (v === undefined || Number.isNaN(v)) return v;
     const convert = TO_SI[input.dataset.unit];
     return convert ? convert(v) : v;
   }

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
 import time
 from typing import TYPE_CHECKING
+from urllib.parse import parse_qs, urlsplit
 
 import pytest
-from playwright.sync_api import Page, expect
+from playwright.sync_api import Page, Request, expect
 
-from tests.browser.helpers import code, open_advanced, open_run, traj_input, without_3d_view
+from tests.browser.helpers import code, open_advanced, open_run, traj_input, wait_running, without_3d_view
 
 if TYPE_CHECKING:
     from tests.browser.conftest import App, ConsoleLog
@@ -107,3 +109,48 @@ def test_the_patient_select_starts_on_a_patient(page: Page, app: App) -> None:
     expect(chooser).not_to_have_value("")
     chosen = chooser.input_value()
     assert any(str(s["id"]) == chosen for s in app.http.get("/api/subjects").json())
+
+
+def _preview_centre_deg(request: Request) -> float | None:
+    if "/api/trajectories/preview" not in request.url:
+        return None
+    values = parse_qs(urlsplit(request.url).query).get("centre_rad")
+    return -math.degrees(float(values[0])) if values else None
+
+
+def test_a_decimal_comma_is_read_as_people_mean_it(page: Page, app: App) -> None:
+    """ "40,5" in "Middle of the swing" is 40.5° flexion, typed key by key as a therapist does.
+
+    Before, the number input dropped the comma: "4,5" started a session at 45.0°.
+    """
+    without_3d_view(page)
+    subject = app.create_subject(code())
+    app.wait_idle()
+    open_run(page, subject)
+    centre = traj_input(page, "centre_rad")
+    centre.fill("")
+    with page.expect_request(lambda r: abs((_preview_centre_deg(r) or 0.0) - 40.5) < 1e-9, timeout=10_000):
+        centre.press_sequentially("40,5")
+    expect(centre).to_have_value("40,5")  # shown as typed, not rewritten
+    page.get_by_test_id("start-form").click()
+    sid = wait_running(page)
+    app.http.post(f"/api/sessions/{sid}/stop")
+    trajectory = app.session(sid)["config"]["request"]["trajectory"]
+    assert math.degrees(-trajectory["centre_rad"]) == pytest.approx(40.5, abs=1e-9)
+    app.wait_idle(30.0)
+
+
+@pytest.mark.parametrize("typed", ["4,5,1", "1.234,5", "4;5", "45°"])
+def test_a_number_that_is_not_one_is_refused_at_its_field(page: Page, app: App, typed: str) -> None:
+    without_3d_view(page)
+    subject = app.create_subject(code())
+    app.wait_idle()
+    open_run(page, subject)
+    before = app.session_total()
+    centre = traj_input(page, "centre_rad")
+    centre.fill(typed)
+    page.get_by_test_id("start-form").click()
+    expect(page.locator('[data-error-for="trajectory.centre_rad"]')).to_contain_text("is not a number")
+    expect(centre).to_have_value(typed)
+    time.sleep(0.3)
+    assert app.session_total() == before
