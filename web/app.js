@@ -7,7 +7,7 @@
 // A page module is a view object with `show(id)` (and `bind()`); to add one, add its nav
 // link and its <section data-view="name"> to index.html and a line to ROUTES.
 
-import { get, getToken, learnEstopUrl, post, setTokenPrompt, urgentEstop, urgentPost } from "./api.js";
+import { get, getToken, learnEstopUrl, setTokenPrompt, urgentEstop, urgentPost } from "./api.js";
 import { startClinicIndicator } from "./clinic.js";
 import { DeviceView } from "./device.js";
 import { HistoryView } from "./history.js";
@@ -285,7 +285,7 @@ async function sessionEnded(id) {
       s = await get(`/api/sessions/${id}`);
     }
     showEnding(s);
-    run.loadSubjects().catch(() => {}); // the patient's last session (and "Repeat last session")
+    run.loadSubjects().catch(() => {}); // the patient's last session (and "Use last session's settings")
     if (currentRoute().view === "history") historyView.load().catch(() => {});
   } catch {
     /* the next status refresh shows the state anyway */
@@ -400,7 +400,6 @@ async function init() {
   });
   for (const { view } of Object.values(ROUTES)) view.bind?.();
   liveLimits.bind();
-  run.protocols.onRepeat = (id) => guardedStart(() => repeatSession(id));
   run.onSubjectsChanged = (subjects) => historyView.setSubjects(subjects);
   patientsView.onChanged = () => run.loadSubjects().catch(() => {});
   window.addEventListener("hashchange", route);
@@ -423,17 +422,6 @@ async function init() {
     viewer.init(health, st);
   } catch {
     viewer.init(null, null);
-  }
-}
-
-async function repeatSession(id) {
-  try {
-    const session = await post(`/api/sessions/${id}/repeat`);
-    notify(`Session ${session.id} started: the settings of session #${id} again.`, { session: session.id });
-    return session;
-  } catch (err) {
-    run.refused(err);
-    return null;
   }
 }
 

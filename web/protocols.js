@@ -1,5 +1,6 @@
 // Protocols on the Run form: pick a saved exercise (the patient's or a shared one), save
-// the form as one, and "Repeat last session" (the patient's last settings, started at once).
+// the form as one, and "Use last session's settings". Each only fills the form: nothing moves
+// the leg before the therapist has seen what will run and pressed Start.
 //
 // A session started from a protocol whose settings were not changed in the form is started
 // with POST /api/protocols/{id}/start, so that it records the protocol; a changed one is an
@@ -16,7 +17,6 @@ export class ProtocolPicker {
     this.items = [];
     this.loaded = null; // {id, name, snapshot}: the protocol the form was filled from
     this.patient = null;
-    this.onRepeat = async () => null; // set by the app: start the repeat (returns the session)
   }
 
   bind() {
@@ -34,7 +34,7 @@ export class ProtocolPicker {
   async load(patient) {
     this.patient = patient;
     $("#btn-repeat").disabled = !patient?.last_session;
-    $("#btn-repeat").title = patient?.last_session ? `Start session #${patient.last_session.id}'s settings again` : "No session yet";
+    $("#btn-repeat").title = patient?.last_session ? `Fill the form with session #${patient.last_session.id}'s settings` : "No session yet";
     const list = patient ? await get(`/api/protocols?subject_id=${patient.id}`) : await get("/api/protocols");
     this.items = Array.isArray(list) ? list : [];
     const sel = $("#protocol-select");
@@ -95,7 +95,7 @@ export class ProtocolPicker {
     }
   }
 
-  /** Fill the form with the patient's last session's settings and start it again. */
+  /** Fill the form with the patient's last session's settings (Start starts them). */
   async repeat() {
     const last = this.patient?.last_session;
     if (!last) return null;
@@ -106,7 +106,11 @@ export class ProtocolPicker {
       return null;
     }
     this.run.fill(request);
-    this.loaded = null;
-    return this.onRepeat(last.id);
+    // A session that came from a protocol: unchanged, the next one is recorded as that protocol's too.
+    const from = this.items.find((p) => p.id === session.config?.protocol?.id);
+    this.loaded = from ? { id: from.id, name: from.name, snapshot: JSON.stringify(this.run.settings()) } : null;
+    $("#protocol-select").value = from ? String(from.id) : "";
+    this.notify(`Session #${last.id}'s settings loaded: check the exercise, then Start.`);
+    return request;
   }
 }

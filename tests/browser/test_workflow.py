@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import re
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -85,8 +86,14 @@ def test_the_bedside_workflow(page: Page, app: App, screenshots: Path) -> None:
     expect(last).to_have_attribute("data-ending", "completed", timeout=20_000)
     assert app.session(first)["config"]["protocol"]["name"] == "Gentle swing"
 
-    # 4. A second run, e-stopped: "Repeat last session" starts the same settings again.
+    # 4. A second run, e-stopped: "Use last session's settings" fills the form with them; Start
+    # starts them (before, the one click started the motor, with no review).
+    total = app.session_total()
     page.get_by_test_id("repeat-last").click()
+    expect(page.get_by_test_id("notice")).to_contain_text("settings loaded: check the exercise, then Start")
+    time.sleep(1.0)
+    assert app.session_total() == total and app.http.get("/api/status").json()["state"] != "running"
+    page.get_by_test_id("start-form").click()
     second = wait_running(page)
     assert second != first
     page.keyboard.press("Escape")
