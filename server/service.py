@@ -36,8 +36,6 @@ from typing import Any
 from control_core.actuators.profile import DeviceProfile
 from control_core.actuators.registry import (
     HARDWARE_BACKENDS,
-    UnknownBackendError,
-    torque_capacity_nm,
 )
 from control_core.contract import Outcome, finite_or_none, gain_limit_names
 from control_core.planner import RunPlan
@@ -45,11 +43,11 @@ from control_core.runtime.commands import EstopLine, LineEstop
 from control_core.runtime.interface import LoopState, StartRefusedError
 from control_core.subject import SubjectParams
 from server.build import plan_session, plan_test, subject_params
-from server.errors import ConflictError, UnavailableError, field_error
+from server.errors import ConflictError, UnavailableError
 from server.live_session import ActiveSession, apply_limits
 from server.schemas.pendulum import PendulumStart
 from server.schemas.sessions import LimitsPatch, SessionStart
-from server.session_launch import prepare_runner, session_config
+from server.session_launch import backend_capacity_nm, backend_options, prepare_runner, session_config
 from sessions.models import SessionInfo
 from sessions.store_roles import StoreRoles
 
@@ -154,8 +152,8 @@ class ControlService:
             record = self.store.queries.get_subject(subject_id)
             subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
             backend = backend_name or self.default_backend
-            options = self._backend_options(backend, subject)
-            capacity = self._capacity(backend, options)
+            options = backend_options(backend, subject, self.device_profile(), self.can_options)
+            capacity = backend_capacity_nm(backend, options)
             plan = plan_for(subject, backend, capacity)
             if self.busy:
                 raise ConflictError(f"session {self._active.id if self._active else '?'} is running; stop it first")
@@ -186,21 +184,6 @@ class ControlService:
     def device_profile(self) -> DeviceProfile:
         """This device's profile as stored."""
         return self.store.device_profile()
-
-    def _backend_options(self, backend: str, subject: SubjectParams) -> dict[str, Any]:
-        """The backend's options for a session of ``subject``: the device's profile, the bus."""
-        options: dict[str, Any] = {"plant": subject.plant()}
-        if backend in HARDWARE_BACKENDS:
-            options.update(self.device_profile().driver_options())
-        if backend == "can":
-            options.update(self.can_options)
-        return options
-
-    def _capacity(self, backend: str, options: dict[str, Any]) -> float:
-        try:
-            return torque_capacity_nm(backend, **options)
-        except (ValueError, UnknownBackendError) as exc:
-            raise field_error(("body", "backend"), str(exc)) from None
 
     def _launch(
         self, subject_id: int, subject: SubjectParams, plan: RunPlan, options: dict[str, Any], presses_before: int

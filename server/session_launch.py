@@ -8,7 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 from control_core.actuators.profile import DeviceProfile
-from control_core.actuators.registry import create_actuator
+from control_core.actuators.registry import HARDWARE_BACKENDS, UnknownBackendError, create_actuator, torque_capacity_nm
 from control_core.planner import RunPlan
 from control_core.runtime.commands import EstopSignal
 from control_core.runtime.interface import Runner
@@ -17,10 +17,30 @@ from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import SessionRunner
 from control_core.runtime.timing import freeze_heap
 from control_core.subject import SubjectParams
-from server.errors import ConflictError
+from server.errors import ConflictError, field_error
 from sessions.plant_models import SubjectModel
 from sessions.recorder import Recorder
 from sessions.store import SessionStore
+
+
+def backend_options(
+    backend: str, subject: SubjectParams, device: DeviceProfile, can_options: dict[str, Any]
+) -> dict[str, Any]:
+    """The backend's options for a session of ``subject``: the leg, the device's profile, the bus."""
+    options: dict[str, Any] = {"plant": subject.plant()}
+    if backend in HARDWARE_BACKENDS:
+        options.update(device.driver_options())
+    if backend == "can":
+        options.update(can_options)
+    return options
+
+
+def backend_capacity_nm(backend: str, options: dict[str, Any]) -> float:
+    """The torque the backend can give at the joint with ``options`` (422 at ``backend`` when it cannot be built)."""
+    try:
+        return torque_capacity_nm(backend, **options)
+    except (ValueError, UnknownBackendError) as exc:
+        raise field_error(("body", "backend"), str(exc)) from None
 
 
 def session_config(
