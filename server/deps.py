@@ -7,7 +7,8 @@ route.
 
 from __future__ import annotations
 
-from typing import Annotated
+from collections.abc import Awaitable, Callable
+from typing import Annotated, Any
 
 from fastapi import Depends
 from starlette.requests import HTTPConnection
@@ -18,6 +19,7 @@ from server.service import ControlService
 from server.settings import Settings
 from server.telemetry import TelemetryHub
 from sessions.store_roles import (
+    ROLE_NAMES,
     DeviceProfileWriter,
     HistoryStore,
     NotesWriter,
@@ -38,39 +40,17 @@ async def get_store(conn: HTTPConnection) -> HistoryStore:
     return conn.app.state.store  # type: ignore[no-any-return]
 
 
-def _roles(conn: HTTPConnection) -> StoreRoles:
-    roles: StoreRoles = conn.app.state.roles
-    return roles
+def _role(name: str) -> Callable[[HTTPConnection], Awaitable[Any]]:
+    """The dependency giving the store's role ``name`` (503 with the store's reason where it is not filled)."""
+    if name not in ROLE_NAMES:
+        raise ValueError(f"no store role {name!r}; the roles: {', '.join(ROLE_NAMES)}")
 
+    async def role(conn: HTTPConnection) -> Any:
+        roles: StoreRoles = conn.app.state.roles
+        return roles.need(getattr(roles, name), name)
 
-async def get_patients(conn: HTTPConnection) -> PatientWriter:
-    """Where patients are added and changed (503 with the reason where they are not)."""
-    roles = _roles(conn)
-    return roles.need(roles.patients, "patients")
-
-
-async def get_patient_removal(conn: HTTPConnection) -> PatientRemover:
-    """Where patients are deleted (503 with the reason where they are not)."""
-    roles = _roles(conn)
-    return roles.need(roles.patient_removal, "patient_removal")
-
-
-async def get_notes(conn: HTTPConnection) -> NotesWriter:
-    """Where sessions' notes and ratings are written (503 with the reason where they are not)."""
-    roles = _roles(conn)
-    return roles.need(roles.notes, "notes")
-
-
-async def get_protocols(conn: HTTPConnection) -> ProtocolWriter:
-    """Where protocols are written (503 with the reason where they are not)."""
-    roles = _roles(conn)
-    return roles.need(roles.protocols, "protocols")
-
-
-async def get_device_profile(conn: HTTPConnection) -> DeviceProfileWriter:
-    """Where this device's profile is kept (503 with the reason where it is not)."""
-    roles = _roles(conn)
-    return roles.need(roles.device_profile, "device_profile")
+    role.__name__ = f"get_{name}"
+    return role
 
 
 async def get_service(conn: HTTPConnection) -> ControlService:
@@ -96,11 +76,11 @@ async def get_pdfs(conn: HTTPConnection) -> PdfJobs:
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[HistoryStore, Depends(get_store)]
-PatientsDep = Annotated[PatientWriter, Depends(get_patients)]
-PatientRemovalDep = Annotated[PatientRemover, Depends(get_patient_removal)]
-NotesDep = Annotated[NotesWriter, Depends(get_notes)]
-ProtocolsDep = Annotated[ProtocolWriter, Depends(get_protocols)]
-DeviceProfileDep = Annotated[DeviceProfileWriter, Depends(get_device_profile)]
+PatientsDep = Annotated[PatientWriter, Depends(_role("patients"))]
+PatientRemovalDep = Annotated[PatientRemover, Depends(_role("patient_removal"))]
+NotesDep = Annotated[NotesWriter, Depends(_role("notes"))]
+ProtocolsDep = Annotated[ProtocolWriter, Depends(_role("protocols"))]
+DeviceProfileDep = Annotated[DeviceProfileWriter, Depends(_role("device_profile"))]
 ServiceDep = Annotated[ControlService, Depends(get_service)]
 HubDep = Annotated[TelemetryHub, Depends(get_hub)]
 IdentificationDep = Annotated[IdentificationService, Depends(get_identification)]
