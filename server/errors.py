@@ -219,7 +219,7 @@ def _safe_input(value: Any) -> tuple[bool, Any]:
 
 
 def safe_error_items(errors: Any) -> list[dict[str, Any]]:
-    """The first :data:`MAX_ERRORS` error items, each ``loc``/``msg``/``type`` (+ small ``input``)."""
+    """The first :data:`MAX_ERRORS` error items: ``loc``, ``msg``, ``type``, a small ``input``, a number's bounds."""
     out: list[dict[str, Any]] = []
     for error in list(errors)[:MAX_ERRORS]:
         loc = [p if isinstance(p, (int, str)) and not isinstance(p, bool) else str(p) for p in error.get("loc", ())]
@@ -227,8 +227,22 @@ def safe_error_items(errors: Any) -> list[dict[str, Any]]:
         echo, value = _safe_input(error.get("input"))
         if echo:
             item["input"] = value
+        bounds = _bounds(error.get("ctx"))
+        if bounds:
+            item["ctx"] = bounds
         out.append(item)
     return out
+
+
+def _bounds(ctx: Any) -> dict[str, float]:
+    """A refused number's bounds (``ge``, ``gt``, ``le``, ``lt``), for a page that shows them in the field's unit."""
+    if not isinstance(ctx, dict):
+        return {}
+    return {
+        k: float(v)
+        for k, v in ctx.items()
+        if k in ("ge", "gt", "le", "lt") and isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    }
 
 
 async def validation_error(_: Request, exc: Exception) -> JSONResponse:
@@ -323,6 +337,8 @@ class ValidationItem(BaseModel):
     loc: list[str | int]
     msg: str
     input: Any = None
+    ctx: dict[str, float] | None = None
+    """A refused number's bounds in SI units (``ge``, ``gt``, ``le``, ``lt``)."""
 
 
 class ErrorOut(BaseModel):

@@ -4,7 +4,7 @@
 // Inputs carry data-path="trajectory.amplitude_rad"; error slots carry
 // data-error-for="<path>" (a field, a section such as "trajectory", or "_general").
 
-import { $$ } from "./util.js";
+import { $$, boundsInUnit } from "./util.js";
 
 const LOC_ROOTS = new Set(["body", "query", "path"]);
 
@@ -69,8 +69,8 @@ export function showErrors(root, errors, { attr = "data-error-for", pathAttr = "
   for (const err of errors) {
     let parts = err.loc !== undefined ? locPath(err.loc) : String(err.field || "").split(".").filter(Boolean);
     if (prefix.length && parts[0] !== prefix[0]) parts = [...prefix, ...parts];
-    const msg = err.msg || err.reason || "invalid";
     const { input, slot } = locate(root, parts, attr, pathAttr);
+    const msg = boundsInUnit(input, err.ctx) || err.msg || err.reason || "invalid";
     if (input) {
       input.setAttribute("aria-invalid", "true");
       if (!first) first = input;
@@ -78,7 +78,8 @@ export function showErrors(root, errors, { attr = "data-error-for", pathAttr = "
     if (slot) {
       const named = !input && parts.length ? `${parts.join(".")}: ` : "";
       const text = `${named}${msg}`;
-      slot.textContent = slot.textContent ? `${slot.textContent}; ${text}` : text;
+      const shown = slot.textContent ? slot.textContent.split("; ") : [];
+      if (!shown.includes(text)) slot.textContent = [...shown, text].join("; "); // the preview's and the start's alike
       slot.classList.add("shown");
     }
   }

@@ -212,6 +212,24 @@ export function parseNumber(text) {
 /** Whether an input holds a number (text inputs with a decimal keyboard: see `parseNumber`). */
 export const isNumberInput = (input) => input.inputMode === "decimal" || input.inputMode === "numeric";
 
+const BOUND_WORDS = { ge: "at least", gt: "above", le: "at most", lt: "below" };
+const FLIPPED = { ge: "le", gt: "lt", le: "ge", lt: "gt" };
+
+/**
+ * A refused number's bounds (SI, from a 422 item's `ctx`) said in the input's own unit:
+ * "must be at most 180°" for a flexion field, never a bound in radians. Null when the
+ * input has no unit or the item no bounds.
+ */
+export function boundsInUnit(input, ctx) {
+  const convert = FROM_SI[input?.dataset?.unit];
+  if (!convert || !ctx) return null;
+  const flips = convert(1) < convert(0); // flexion: a lower bound on the angle is an upper one on flexion
+  const words = Object.entries(ctx)
+    .filter(([kind, v]) => kind in BOUND_WORDS && Number.isFinite(v))
+    .map(([kind, v]) => `${BOUND_WORDS[flips ? FLIPPED[kind] : kind]} ${Number(convert(v).toFixed(1))}°`);
+  return words.length ? `must be ${words.join(" and ")}` : null;
+}
+
 export function readInput(input) {
   if (input.type === "checkbox") return input.checked;
   if (isNumberInput(input)) {

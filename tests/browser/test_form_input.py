@@ -154,3 +154,22 @@ def test_a_number_that_is_not_one_is_refused_at_its_field(page: Page, app: App, 
     expect(centre).to_have_value(typed)
     time.sleep(0.3)
     assert app.session_total() == before
+
+
+def test_a_refused_angle_is_told_in_degrees_not_radians(page: Page, app: App, console: ConsoleLog) -> None:
+    """The server bounds the angle in radians (centre_rad >= -pi); the field is in degrees of flexion.
+
+    Before, the page showed "Input should be greater than or equal to -3.141592653589793".
+    """
+    console.allow(r"status of 422")
+    without_3d_view(page)
+    subject = app.create_subject(code())
+    app.wait_idle()
+    open_run(page, subject)
+    before = app.session_total()
+    traj_input(page, "centre_rad").fill("200")
+    page.get_by_test_id("start-form").click()
+    slot = page.locator('[data-error-for="trajectory.centre_rad"]')
+    expect(slot).to_have_text("must be at most 180°")
+    time.sleep(0.3)
+    assert app.session_total() == before
