@@ -61,8 +61,12 @@ def start_server(
     raise AssertionError("unreachable")
 
 
-def wait_healthy(proc: subprocess.Popen[str], url: str, timeout_s: float = 30.0) -> None:
-    """Wait until ``url``'s health answers (fails, with the server's output, when it does not)."""
+def wait_healthy(proc: subprocess.Popen[str], url: str, timeout_s: float = 90.0) -> None:
+    """Wait until ``url``'s health answers (fails, with the server's output, when it does not).
+
+    90 s: beside CPU-bound programs a server's start (imports, the e-stop listener's
+    process, the database) was measured past 30 s; a healthy one answers as soon as it can.
+    """
     try:
         wait_until_healthy(proc, url, timeout_s)
     except RuntimeError as exc:
