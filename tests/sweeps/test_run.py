@@ -140,11 +140,12 @@ def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(tmp_path: P
     import sys
     import time
 
-    # Ten chunks of some 0.1 s each. The sweep is paused (SIGSTOP) as soon as its first
-    # chunk is on disk, interrupted while paused, then let go: the interrupt lands while
-    # chunks remain, on any machine, instead of racing the sweep's end.
+    # Forty chunks, written over some 2.7 s (quiet). The sweep is paused (SIGSTOP) as soon as
+    # its first chunk is on disk, interrupted while paused, then let go: the interrupt lands
+    # while chunks remain. Ten chunks (0.7 s) were once all written, beside two CPU hogs and
+    # a loaded suite, before this test's poll saw the first.
     text = (
-        SMALL.replace("cases = 6", "cases = 40")
+        SMALL.replace("cases = 6", "cases = 160")
         .replace("chunk_size = 2", "chunk_size = 4")
         .replace("tracking_duration_s = 1.0", "tracking_duration_s = 4.0")
     )
@@ -168,8 +169,8 @@ def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(tmp_path: P
         proc.kill()
     kept = len(list((out / "cases").glob("*.parquet")))
     assert proc.returncode == 130
-    assert f"interrupted: {kept} of 10 chunks kept" in err and "--resume" in err
-    assert paused_with < 10, "every chunk was written within a millisecond"
-    assert 1 <= kept < 10
+    assert f"interrupted: {kept} of 40 chunks kept" in err and "--resume" in err
+    assert paused_with < 40, "every chunk was written before the poll saw one"
+    assert 1 <= kept < 40
     assert subprocess.run([*argv, "--resume"], env=env, capture_output=True, timeout=120).returncode == 0
     assert_same_rows(pq.read_table(out / "cases"), run_sweep(parse_config(text), tmp_path / "full").table)
