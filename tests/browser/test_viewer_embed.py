@@ -120,7 +120,11 @@ def test_escape_in_the_3d_view_is_estop(page: Page, app: App) -> None:
     open_run(page, subject)
     viser_frame(page)
     sid = start_hold(page, app, subject)
-    page.locator("#viser-frame").click(position={"x": 60, "y": 200})
+    # Beside two CPU hogs the software-drawn view took over 10 s to take a click (a
+    # fresh-clone run failed there): the click that puts the focus in it may take 30 s.
+    # The Escape below must be pressed inside the 3D view, not on the page around it.
+    page.locator("#viser-frame").click(position={"x": 60, "y": 200}, timeout=30_000)
+    expect(page.locator("#viser-frame")).to_be_focused()
     from_listener = listener_answers(page)
     page.keyboard.press("Escape")
     expect(page.get_by_test_id("fault-banner")).to_contain_text(re.compile("e-stop", re.I))
