@@ -19,7 +19,7 @@ from typing import Any
 import psycopg
 
 from control_core.actuators.profile import DeviceProfile
-from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
+from sessions.clinic.connection import ClinicUnavailableError, connect, failure_text
 from sessions.clinic.reader import ClinicReader
 from sessions.clinic.replication import NOTES, PROTOCOLS, SUBJECTS
 from sessions.clinic.schema import migrate_pg
@@ -113,7 +113,6 @@ class StationStore:
 
     def __init__(self, conninfo: str) -> None:
         self.conninfo = conninfo
-        self.target = describe(conninfo)
         with connect(conninfo) as conn:
             migrate_pg(conn)
         self._pool: queue.LifoQueue[ClinicReader] = queue.LifoQueue(_POOL_SIZE)
