@@ -10,7 +10,8 @@ the clinic. A local record whose pending edits are newer keeps them (they go up 
 A pulled record whose code another local record has (the same code created here and
 elsewhere while offline) is *deferred*: left as it is until the conflict is resolved in
 the clinic, and the pull cursor stays before it so it is fetched again. A record merged
-into another in the clinic takes its sessions to the other here too.
+into another in the clinic takes its sessions to the other here too, and its values are
+the other's: a merge keeps one record, whichever device created either.
 """
 
 from __future__ import annotations
@@ -85,7 +86,9 @@ def _apply_merge(conn: sqlite3.Connection, gone: str, into: str) -> None:
         return
     target = conn.execute("SELECT id FROM subjects WHERE uuid = ?", (into,)).fetchone()
     if target is None:
-        conn.execute("UPDATE subjects SET uuid = ? WHERE id = ?", (into, local[0]))  # becomes the other's copy
+        # It becomes the kept record's copy, keeping none of its own values: with no field
+        # times, the kept record (deferred, so pulled again in this page) sets every field.
+        conn.execute("UPDATE subjects SET uuid = ?, field_times = '{}' WHERE id = ?", (into, local[0]))
         return
     conn.execute("UPDATE sessions SET subject_id = ? WHERE subject_id = ?", (target[0], local[0]))
     conn.execute("UPDATE protocols SET subject_id = ? WHERE subject_id = ?", (target[0], local[0]))

@@ -93,3 +93,30 @@ def test_conflict_resolved_by_renaming(devices: tuple[Device, Device], clinic_ur
         assert device.subject("P-5")["body_mass_kg"] == 90.0 and device.subject("P-4")["body_mass_kg"] == 60.0
         assert device.uploader.status.deferred_subjects == 0
     assert clinic_conflicts(clinic_url) == []
+
+
+SHARED_FIELDS = ("code", "body_mass_kg", "height_m", "notes", "plant_overrides", "affected_side", "diagnosis")
+
+
+def patients_of(device: Device) -> dict[str, tuple[object, ...]]:
+    """Every patient a device holds, by uuid, with its shared fields."""
+    out = {}
+    for s in device.store.queries.list_subjects():
+        record = s.to_dict()
+        out[str(record["uuid"])] = tuple(record[f] for f in SHARED_FIELDS)
+    return out
+
+
+def test_a_merge_gives_every_copy_the_kept_record(devices: tuple[Device, Device], clinic_url: str) -> None:
+    """The record merged away loses its values everywhere, also on the device that created it later."""
+    a, b = devices
+    a.store.create_subject("DUP1", body_mass_kg=50.0, height_m=1.6, notes="from A")
+    on_b = b.store.create_subject("DUP1", body_mass_kg=90.0, height_m=1.9, notes="from B")  # later
+    for device in (a, b, a):
+        device.sync()
+    resolve_clinic_conflict(clinic_url, str(on_b.uuid), "merge", None)
+    for device in (b, a, b):
+        device.sync()
+    assert patients_of(a) == patients_of(b)
+    kept = b.subject("DUP1")
+    assert (kept["body_mass_kg"], kept["height_m"], kept["notes"]) == (50.0, 1.6, "from A")
