@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+from datetime import timedelta
 from typing import Any
 
 from sessions.clinic.cache import cursor_name, read_cursor, write_cursor
 from sessions.clinic.shared_cache import apply_pulled
 from sessions.storage.database import Database
+from sessions.storage.edit_clock import clock_offset, write_clock_offset
 from sessions.storage.lww import LwwTable
 
 MAX_ERROR_CHARS = 500
+
+OFFSET_RESOLUTION = timedelta(milliseconds=5)
+"""A measured clock offset is stored when it moved by this much (not at every round)."""
 
 
 class OutboxWriter(Database):
@@ -27,6 +32,14 @@ class OutboxWriter(Database):
                 "UPDATE outbox SET attempts = attempts + 1, last_error = ? WHERE kind = ? AND ref = ?",
                 (error[:MAX_ERROR_CHARS], kind, ref),
             )
+
+    def set_clock_offset(self, offset: timedelta) -> None:
+        """Keep the clinic's clock minus this device's (the edits' times are corrected by it)."""
+        with self._lock:
+            if abs(clock_offset(self._conn) - offset) < OFFSET_RESOLUTION:
+                return
+        with self._transaction() as conn:
+            write_clock_offset(conn, offset)
 
     def pull_cursor(self, spec: LwwTable) -> int:
         """The clinic revision up to which a shared table was pulled."""

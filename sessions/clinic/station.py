@@ -27,8 +27,8 @@ from sessions.errors import NotFoundError
 from sessions.models import SessionNotes, Subject
 from sessions.storage.checks import check_subject, check_subject_field
 from sessions.storage.clinical_writes import check_notes
+from sessions.storage.edit_clock import clinic_stamps
 from sessions.storage.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
-from sessions.storage.values import to_db_time, utc_now
 from sessions.store_roles import StoreRoles
 
 STATION_DEVICE = "station"
@@ -80,8 +80,10 @@ def _move_protocols(conn: Any, from_uuid: str, to_uuid: str) -> None:
     rows = conn.execute(
         "SELECT uuid::text FROM protocols WHERE subject_uuid = %s AND NOT deleted", (from_uuid,)
     ).fetchall()
-    now = to_db_time(utc_now())
-    edits = [Edit(str(uuid.uuid4()), r[0], "subject_uuid", to_uuid, now, STATION_DEVICE) for r in rows]
+    edits = []
+    for (protocol_uuid,) in rows:
+        stamp = clinic_stamps(conn, PROTOCOLS.table, protocol_uuid, ["subject_uuid"])["subject_uuid"]
+        edits.append(Edit(str(uuid.uuid4()), protocol_uuid, "subject_uuid", to_uuid, stamp, STATION_DEVICE))
     push_edits(conn, PROTOCOLS, edits)
 
 
@@ -136,10 +138,12 @@ class StationStore:
 
     def _edit(self, record_uuid: str, values: dict[str, Any], *, spec: LwwTable = SUBJECTS) -> None:
         """Edits of the station, merged in one transaction (a taken patient code: 409)."""
-        now = to_db_time(utc_now())
-        edits = [Edit(str(uuid.uuid4()), record_uuid, f, v, now, STATION_DEVICE) for f, v in values.items()]
         try:
             with connect(self.conninfo) as conn, conn.transaction():
+                stamps = clinic_stamps(conn, spec.table, record_uuid, list(values))
+                edits = [
+                    Edit(str(uuid.uuid4()), record_uuid, f, v, stamps[f], STATION_DEVICE) for f, v in values.items()
+                ]
                 push_edits(conn, spec, edits, strict_unique=True)
         except psycopg.Error as exc:
             raise ClinicUnavailableError(f"clinic database: {failure_text(exc, self.conninfo)}") from None

@@ -4,10 +4,12 @@ It runs in a thread of the server process (never in the control loop's process) 
 never holds the store's writer lock for longer than one outbox update. Each round:
 
 1. connect (once; the clinic schema is migrated on connect) and record the device;
-2. send every replicated kind in :data:`~sessions.clinic.replication.REPLICATED` order
+2. measure the clinic database's clock against this device's (edits of shared records
+   are stamped in the clinic's time: :mod:`sessions.storage.edit_clock`);
+3. send every replicated kind in :data:`~sessions.clinic.replication.REPLICATED` order
    (patients' edits, the device profile, finished sessions), item by item; an item
    leaves the outbox only after the clinic committed it;
-3. pull the shared records changed in the clinic (patients, protocols, session notes)
+4. pull the shared records changed in the clinic (patients, protocols, session notes)
    into the local copy.
 
 A lost connection ends the round: the state becomes ``offline`` with the reason, and
@@ -25,6 +27,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass, field
+from datetime import timedelta
 from typing import Any
 
 from sessions.clinic.connection import ClinicUnavailableError, connect, describe, failure_text
@@ -38,6 +41,9 @@ from sessions.storage.lww import LwwTable, pull_changes
 from sessions.store import SessionStore
 
 log = logging.getLogger("orthosis.clinic")
+
+CLOCK_WARNING = timedelta(seconds=60)
+"""A clock this far off the clinic's is logged (edits are stamped in the clinic's time anyway)."""
 
 
 def _connection_lost(exc: BaseException) -> bool:
@@ -56,6 +62,8 @@ class UploaderStatus:
     last_success_at: float | None = None
     last_error: str | None = None
     last_error_at: float | None = None
+    clock_offset_s: float | None = None
+    """The clinic database's clock minus this device's, at the last contact."""
     deferred_subjects: int = 0
     """Pulled patients left aside because their code is taken here (a conflict to resolve)."""
     deferred: dict[str, int] = field(default_factory=dict)
@@ -135,6 +143,7 @@ class ClinicUploader:
             local = connect_reader(self.store.path)
             try:
                 self._connect()
+                self._measure_clock()
                 failures = sum(self._send_kind(local, kind) for kind in REPLICATED)
                 self._pull()
             except (psycopg.Error, ClinicUnavailableError) as exc:
@@ -161,6 +170,20 @@ class ClinicUploader:
         with self._pg.transaction():
             register_device(self._pg, self.store.device_id, installed_version())
         log.info("connected to the clinic database %s", self.target)
+
+    def _measure_clock(self) -> None:
+        """Measure the clinic's clock minus this device's (half the round trip is the uncertainty)."""
+        before = self.store.clock()
+        clinic_now = self._pg.execute("SELECT clock_timestamp()").fetchone()[0]
+        after = self.store.clock()
+        offset = clinic_now - (before + (after - before) / 2)
+        if abs(offset) > CLOCK_WARNING and abs(offset.total_seconds() - (self.status.clock_offset_s or 0.0)) > 1.0:
+            log.warning(
+                "this device's clock is %.1f s off the clinic database's: edits are stamped in the clinic's time",
+                -offset.total_seconds(),
+            )
+        self.status.clock_offset_s = offset.total_seconds()
+        self.store.set_clock_offset(offset)
 
     def _send_kind(self, local: Any, kind: Replicated) -> int:
         """Send every pending item of one kind; the number that failed."""
@@ -241,6 +264,7 @@ class ClinicUploader:
             "last_success_at": status.last_success_at,
             "last_error": status.last_error,
             "last_error_at": status.last_error_at,
+            "clock_offset_s": status.clock_offset_s,
             "deferred_subjects": status.deferred_subjects,
             "deferred": dict(status.deferred),
             "problems": reader.outbox_problems(),

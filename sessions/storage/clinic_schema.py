@@ -20,10 +20,12 @@ from __future__ import annotations
 import json
 import sqlite3
 import uuid
+from datetime import datetime
 
+from sessions.storage.edit_clock import local_stamps
 from sessions.storage.lww import LwwTable
 from sessions.storage.shared_tables import SUBJECT_FIELDS, SUBJECTS
-from sessions.storage.values import dumps_json, to_db_time, utc_now
+from sessions.storage.values import dumps_json, from_db_time, to_db_time, utc_now
 
 __all__ = ["SUBJECT_FIELDS", "apply_identity_outbox", "device_id_of", "queue_item", "record_edits"]
 
@@ -103,7 +105,7 @@ def record_edits(
     record_uuid: str,
     values: dict[str, object],
     device_id: str,
-    edited_at: str,
+    edited_at: str | datetime,
     spec: LwwTable = SUBJECTS,
 ) -> None:
     """Record edits of a shared record made here, set their field times, queue them for the clinic.
@@ -113,23 +115,28 @@ def record_edits(
         record_uuid: The record's global id.
         values: The fields changed, by name, as plain JSON values.
         device_id: This device.
-        edited_at: The time of the edit.
+        edited_at: The time of the edit by this device's clock; each field's edit is
+            stamped from it by :func:`~sessions.storage.edit_clock.local_stamps`
+            (corrected to the clinic's clock, after the latest edit of the field seen).
         spec: The shared table (patients unless given).
     """
-    rows = [(str(uuid.uuid4()), record_uuid, f, dumps_json(v), edited_at, device_id) for f, v in values.items()]
+    wall = from_db_time(to_db_time(edited_at))
+    assert wall is not None
+    stamps = local_stamps(conn, spec.table, spec.local_match, record_uuid, list(values), wall)
+    rows = [(str(uuid.uuid4()), record_uuid, f, dumps_json(v), stamps[f], device_id) for f, v in values.items()]
     conn.executemany(
         f"INSERT INTO {spec.local_edits} (edit_uuid, {spec.record_column}, field, value, edited_at, device_id)"
         " VALUES (?, ?, ?, ?, ?, ?)",
         rows,
     )
-    times = {field: [edited_at, device_id] for field in values}
+    times = {field: [stamps[field], device_id] for field in values}
     conn.execute(
         f"UPDATE {spec.table} SET field_times = json_patch(field_times, ?) WHERE {spec.local_match}",
         (dumps_json(times), record_uuid),
     )
     conn.executemany(
         "INSERT INTO outbox (kind, ref, queued_at) VALUES (?, ?, ?) ON CONFLICT DO NOTHING",
-        [(spec.kind, row[0], edited_at) for row in rows],
+        [(spec.kind, row[0], to_db_time(wall)) for row in rows],
     )
 
 

@@ -18,7 +18,7 @@ from sessions.storage.appending import SampleAppender
 from sessions.storage.clinic_schema import record_edits
 from sessions.storage.shared_tables import NOTES, PROTOCOLS
 from sessions.storage.sql import require
-from sessions.storage.values import dumps_json, to_db_time, utc_now
+from sessions.storage.values import dumps_json, to_db_time
 
 INITIALS = re.compile(r"^[A-Za-z][A-Za-z.\- ]{0,7}$")
 """A therapist's initials: a letter, then up to 7 letters, dots, hyphens or spaces."""
@@ -100,7 +100,7 @@ class ClinicalStore(SampleAppender):
         """
         if not isinstance(settings, dict):
             raise InvalidValueError("protocol settings must be a mapping")
-        now, protocol_uuid, name = to_db_time(utc_now()), str(uuid.uuid4()), check_name(name)
+        now, protocol_uuid, name = to_db_time(self.clock()), str(uuid.uuid4()), check_name(name)
         with self._transaction() as conn:
             subject_uuid = _subject_uuid(conn, subject_id)
             cursor = conn.execute(
@@ -137,7 +137,7 @@ class ClinicalStore(SampleAppender):
             edits["settings"] = settings
         if description is not UNSET:
             edits["description"] = str(description)
-        now = to_db_time(utc_now())
+        now = to_db_time(self.clock())
         with self._transaction() as conn:
             require(conn, "protocols", "protocol", protocol_id)
             changes = {k: dumps_json(v) if k == "settings" else v for k, v in edits.items()}
@@ -166,7 +166,7 @@ class ClinicalStore(SampleAppender):
         with self._transaction() as conn:
             require(conn, "protocols", "protocol", protocol_id)
             protocol_uuid = self._protocol_uuid(conn, protocol_id)
-            record_edits(conn, protocol_uuid, {"deleted": True}, self.device_id, to_db_time(utc_now()), PROTOCOLS)
+            record_edits(conn, protocol_uuid, {"deleted": True}, self.device_id, self.clock(), PROTOCOLS)
             conn.execute("DELETE FROM protocols WHERE id = ?", (protocol_id,))
 
     # -- notes -------------------------------------------------------------------------
@@ -191,7 +191,7 @@ class ClinicalStore(SampleAppender):
             InvalidValueError: A rating outside 0-10 (pain: a whole number), bad initials.
         """
         values = check_notes(note, borg_cr10, pain_nrs, therapist_initials)
-        now = to_db_time(utc_now())
+        now = to_db_time(self.clock())
         with self._transaction() as conn:
             row = conn.execute("SELECT uuid FROM sessions WHERE id = ?", (session_id,)).fetchone()
             if row is None:

@@ -16,6 +16,7 @@ import sqlite3
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
+from datetime import datetime
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Self, TypeVar
@@ -26,6 +27,7 @@ from sessions.storage.clinic_schema import device_id_of
 from sessions.storage.connection import connect_writer
 from sessions.storage.migrations import migrate
 from sessions.storage.reserve import SpaceReserve
+from sessions.storage.values import utc_now
 
 T = TypeVar("T")
 _SQLITE_FULL = 13
@@ -48,13 +50,18 @@ class Database:
             is false. Pending migrations are applied on open.
         create: Create a missing file. When false, a missing file raises
             :class:`NotFoundError`.
+        clock: This device's clock (UTC), read for the times of edits of shared
+            records (the uploader measures its offset from the clinic's).
 
     Raises:
         SchemaError: The file was written by newer software.
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, create: bool = True) -> None:
+    def __init__(
+        self, path: str | os.PathLike[str], *, create: bool = True, clock: Callable[[], datetime] = utc_now
+    ) -> None:
         self.path = Path(path).expanduser()
+        self.clock = clock
         self._lock = threading.RLock()
         self._conn = connect_writer(self.path, create=create)
         try:

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from sessions.errors import DuplicateSubjectError, NotFoundError
-from sessions.storage.values import to_db_time, utc_now
+from sessions.storage.edit_clock import clinic_stamps
+from sessions.storage.values import to_db_time
 
 
 @dataclass(frozen=True, slots=True)
@@ -252,6 +253,7 @@ def resolve_conflict(
         )
         return {"uuid": record_uuid, "action": "merge", "merged_into": other_uuid}
     assert spec.unique is not None and new_value is not None
-    edit = Edit(str(uuid.uuid4()), record_uuid, spec.unique, new_value, to_db_time(utc_now()), by)
+    stamp = clinic_stamps(conn, spec.table, record_uuid, [spec.unique])[spec.unique]
+    edit = Edit(str(uuid.uuid4()), record_uuid, spec.unique, new_value, stamp, by)
     push_edits(conn, spec, [edit], strict_unique=True)
     return {"uuid": record_uuid, "action": "rename", spec.unique: new_value}

@@ -14,7 +14,7 @@ from sessions.storage.clinic_schema import record_edits
 from sessions.storage.database import Database
 from sessions.storage.model_sql import insert_model
 from sessions.storage.sql import require
-from sessions.storage.values import dumps_json, to_db_time, utc_now
+from sessions.storage.values import dumps_json, to_db_time
 
 
 class _Unset:
@@ -54,7 +54,7 @@ class SubjectWriter(Database):
             InvalidValueError: A value is out of its domain.
         """
         fields = check_subject(code, body_mass_kg, height_m, plant_overrides, notes, affected_side, diagnosis)
-        created_at, subject_uuid = to_db_time(utc_now()), str(uuid.uuid4())
+        created_at, subject_uuid = to_db_time(self.clock()), str(uuid.uuid4())
         overrides_json = dumps_json(fields["plant_overrides"])
         values = (*{**fields, "plant_overrides": overrides_json}.values(), created_at, subject_uuid)
         try:
@@ -111,7 +111,7 @@ class SubjectWriter(Database):
                 if "plant_overrides" in changes:
                     row = conn.execute("SELECT plant_overrides FROM subjects WHERE id = ?", (subject_id,)).fetchone()
                     if row[0] != changes["plant_overrides"]:
-                        insert_model(conn, subject_id, changes["plant_overrides"], entered_provenance(utc_now()))
+                        insert_model(conn, subject_id, changes["plant_overrides"], entered_provenance(self.clock()))
                 if changes:
                     # Column names come from the fixed keys above, values are parameters.
                     assignments = ", ".join(f"{column} = ?" for column in changes)
@@ -121,7 +121,7 @@ class SubjectWriter(Database):
                     )
                     edited = {k: (plant_overrides or {}) if k == "plant_overrides" else v for k, v in changes.items()}
                     row = conn.execute("SELECT uuid FROM subjects WHERE id = ?", (subject_id,)).fetchone()
-                    record_edits(conn, row[0], edited, self.device_id, to_db_time(utc_now()))
+                    record_edits(conn, row[0], edited, self.device_id, self.clock())
         except sqlite3.IntegrityError:
             raise DuplicateSubjectError(str(changes.get("code"))) from None
         return self.queries.get_subject(subject_id)
