@@ -72,9 +72,10 @@ def check_database(settings: Settings) -> str | None:
     the option that still lets this one show the history); a read-only one needs a
     database that exists. The file is created and migrated here when missing.
     """
-    from sessions.errors import StoreError
+    from sessions.errors import NotWritableError, StoreError
     from sessions.owner import DatabaseOwnedError, DatabaseOwner
     from sessions.read_only import ReadOnlyStore
+    from sessions.storage.connection import check_writable
     from sessions.store import SessionStore
 
     if settings.store_url is not None:
@@ -85,10 +86,14 @@ def check_database(settings: Settings) -> str | None:
         if settings.read_only:
             ReadOnlyStore(settings.db_path).close()
             return None
+        check_writable(settings.db_path)  # before the owner file is made beside it
         with DatabaseOwner(settings.db_path):
             SessionStore(settings.db_path).close()
     except DatabaseOwnedError as exc:
         return f"{exc}; stop it first, or add --read-only to show its history without recording"
+    except NotWritableError as exc:
+        hint = "; add --read-only to show its history without recording" if settings.db_path.exists() else ""
+        return f"cannot record into the database: {exc}{hint}"
     except (StoreError, OSError, sqlite3.Error) as exc:
         return f"cannot open the database {settings.db_path}: {exc}"
     return None

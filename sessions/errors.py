@@ -46,6 +46,10 @@ class SchemaError(StoreError):
     """The database file was written by a newer version of this software."""
 
 
+class NotWritableError(StoreError):
+    """The database file (or its folder, or its file system) cannot be written by this process."""
+
+
 class InvalidValueError(StoreError, ValueError):
     """An argument is out of its domain (empty subject code, negative mass...)."""
 

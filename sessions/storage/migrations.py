@@ -7,7 +7,8 @@ always exactly at one version and a crash mid-migration leaves the previous one.
 version is re-read inside the transaction, so two processes opening the same old file
 at once do not apply a migration twice.
 
-A file newer than this code (``user_version`` above :data:`LATEST_VERSION`) is refused
+A file newer than this code (``user_version``, or a migration recorded in
+``schema_migrations``, above :data:`LATEST_VERSION`) is refused
 with :class:`~sessions.errors.SchemaError` rather than half-understood.
 
 Never edit a released migration; add the next one.
@@ -283,12 +284,21 @@ def schema_version(conn: sqlite3.Connection) -> int:
     return int(conn.execute("PRAGMA user_version").fetchone()[0])
 
 
+def recorded_version(conn: sqlite3.Connection) -> int:
+    """The newest migration the file records having had (0 without ``schema_migrations``)."""
+    has_table = conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'schema_migrations'")
+    if has_table.fetchone() is None:
+        return 0
+    return int(conn.execute("SELECT coalesce(max(version), 0) FROM schema_migrations").fetchone()[0])
+
+
 def check_not_newer(conn: sqlite3.Connection) -> int:
-    """Refuse a file written by newer software; return its version."""
+    """Refuse a file written by newer software (its ``user_version`` or a migration it records); its version."""
     version = schema_version(conn)
-    if version > LATEST_VERSION:
+    newest = max(version, recorded_version(conn))
+    if newest > LATEST_VERSION:
         raise SchemaError(
-            f"database schema version {version} is newer than this software "
+            f"database schema version {newest} is newer than this software "
             f"(knows up to {LATEST_VERSION}); upgrade the software"
         )
     return version
