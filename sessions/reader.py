@@ -128,6 +128,11 @@ class SessionReader(HistoryQueries, ClinicalReads):
         )
         return [{"kind": r[0], "ref": r[1], "attempts": r[2], "error": r[3]} for r in rows]
 
+    def outbox_problem_count(self) -> int:
+        """How many items failed to be sent at least once and are still queued."""
+        row = self._one("SELECT count(*) FROM outbox WHERE attempts > 0", ())
+        return int(row[0]) if row is not None else 0
+
     def device_profile(self) -> DeviceProfile:
         """The device's profile (the defaults until one is saved)."""
         row = self._one(

@@ -158,6 +158,7 @@ class ClinicUploader:
             return False
         self.status.state = "idle"
         self.status.last_success_at = time.time()
+        self.status.last_error = None  # recovered: the reason is no longer true (its time stays)
         return True
 
     def _connect(self) -> None:
@@ -268,4 +269,5 @@ class ClinicUploader:
             "deferred_subjects": status.deferred_subjects,
             "deferred": dict(status.deferred),
             "problems": reader.outbox_problems(),
+            "problems_total": reader.outbox_problem_count(),
         }

@@ -171,11 +171,19 @@ def test_rights_revoked_then_granted(uploader: ClinicUploader, pg_cluster: PgClu
     with uploader.store.reader() as reader:
         problems = reader.outbox_problems()
         assert reader.outbox_counts() == {"session": N_SESSIONS}
-    assert problems and problems[0]["attempts"] == 1 and "permission denied" in problems[0]["error"]
+        status = uploader.describe(reader)
+    assert status["problems_total"] == N_SESSIONS  # every blocked session is counted, not only those shown
+    assert len(problems) == 5  # the five most tried
+    assert all(p["attempts"] == 1 and "permission denied" in p["error"] for p in problems)
     assert clinic_sessions(clinic_url) == 0
     pg_cluster.admin(f"GRANT INSERT ON sessions TO {USER}", dbname)
     assert uploader.run_round(), uploader.status.last_error
     assert uploader.status.state == "idle"
+    with uploader.store.reader() as reader:
+        status = uploader.describe(reader)
+    # Recovered: nothing stale is shown.
+    assert status["last_error"] is None and status["problems"] == [] and status["problems_total"] == 0
+    assert status["last_error_at"] is not None  # when the last one was stays known
     assert_clinic_matches(uploader.store.path, clinic_url)
 
 
