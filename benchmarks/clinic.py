@@ -18,13 +18,18 @@ Then:
    one patient's progress over all their sessions (``GET /api/subjects/{id}/progress``,
    < 200 ms) and a 2000-point plot of a random session (``GET .../samples?points=2000``,
    < 50 ms); the same requests to a device's own server (its SQLite) are the baseline
-   measured in the same run.
+   measured in the same run;
+3. **convergence**: every device, its clock set up to 10 minutes off, makes ``--edits``
+   (20) offline edits of the shared patients, two create the same new code, then all
+   reconnect at once: the time until every copy equals the clinic's (the conflict merged
+   as soon as it is listed), the fields that still differ (target 0) and the acknowledged
+   edits missing from the clinic's history (target 0).
 
 ``--scale`` multiplies the number of sessions per device (0.1: 10 per device, 100 in all)
 for a routine run; the full size is ``--scale 1``. The last line printed is one JSON object.
 
 Usage: ``python benchmarks/clinic.py [--scale 1] [--devices 10] [--sessions 100] [--minutes 10]
-[--requests 200] [--url postgresql://...] [--keep DIR]``.
+[--requests 200] [--edits 20] [--url postgresql://...] [--keep DIR]``.
 """
 
 from __future__ import annotations
@@ -34,13 +39,15 @@ import json
 import multiprocessing
 import random
 import shutil
+import sqlite3
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
-from contextlib import ExitStack, contextmanager
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack, closing, contextmanager
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
@@ -55,13 +62,21 @@ if str(ROOT) not in sys.path:
 from control_core.contract import Event, EventKind  # noqa: E402
 from sessions import SessionStore  # noqa: E402
 from sessions.clinic.uploader import ClinicUploader  # noqa: E402
+from testbed.clinic_sync import SkewedClock, divergent_fields, patient_copy  # noqa: E402
 from testbed.postgres import running_cluster  # noqa: E402
 from testbed.servers import clean_env, free_port, wait_until_healthy  # noqa: E402
 from testbed.synthetic import synthetic_block  # noqa: E402
 
 PATIENTS = 10
 RATE_HZ = 1000
-TARGETS = {"upload_x_realtime": 50.0, "history_p99_ms": 50.0, "progress_p99_ms": 200.0, "plot_p99_ms": 50.0}
+TARGETS = {
+    "upload_x_realtime": 50.0,
+    "history_p99_ms": 50.0,
+    "progress_p99_ms": 200.0,
+    "plot_p99_ms": 50.0,
+    "divergent_fields": 0,
+    "edits_missing_in_clinic": 0,
+}
 
 
 def record_device(args: tuple[Path, int, int, int]) -> float:
@@ -123,6 +138,76 @@ def upload_all(paths: list[Path], url: str, session_s: float) -> list[dict[str, 
             )
             print(f"  {path.stem}: {n} sessions in {elapsed:.1f} s = {n * session_s / elapsed:.0f}x real time")
     return results
+
+
+def converge_after_offline_edits(
+    paths: list[Path], url: str, edits_per_device: int, rng: random.Random
+) -> dict[str, Any]:
+    """Offline edits on every device, then all reconnect at once; how long until every copy is the clinic's.
+
+    Each device's clock is set up to 10 minutes off, and it edits the shared patients'
+    mass, height and notes ``edits_per_device`` times while offline; the first two devices
+    also create the same new patient code (a conflict, merged as a person would as soon as
+    it is listed). Then every uploader runs its rounds at once, a thread each as in the
+    devices' servers, until nothing is pending and no field of any patient differs.
+    """
+    from sessions.clinic.connection import connect
+    from sessions.clinic.reader import ClinicReader
+    from sessions.clinic.station import clinic_conflicts, resolve_clinic_conflict
+
+    clocks = [SkewedClock(timedelta(seconds=rng.uniform(-600, 600))) for _ in paths]
+    stores = [SessionStore(path, clock=clock) for path, clock in zip(paths, clocks, strict=True)]
+    try:
+        uploaders = [ClinicUploader(store, url) for store in stores]
+        for store in stores:
+            patients = store.queries.list_subjects()
+            for _ in range(edits_per_device):
+                field = rng.choice(["body_mass_kg", "height_m", "notes"])
+                value: Any = {"body_mass_kg": rng.uniform(40, 120), "height_m": rng.uniform(1.4, 2.0)}.get(
+                    field, f"note {rng.randrange(1000)}"
+                )
+                store.update_subject(rng.choice(patients).id, **{field: value})
+        for index, store in enumerate(stores[:2]):
+            store.create_subject("NEW-01", body_mass_kg=50.0 + 40 * index, height_m=1.6 + 0.3 * index)
+        began, rounds, merged = time.perf_counter(), 0, 0
+        with ThreadPoolExecutor(len(uploaders)) as pool:
+            while True:
+                rounds += 1
+                assert all(pool.map(lambda u: u.run_round(), uploaders))
+                for conflict in clinic_conflicts(url):
+                    resolve_clinic_conflict(url, conflict["uuid"], "merge", None)
+                    merged += 1
+                with ClinicReader(url) as clinic:
+                    divergent = divergent_fields([patient_copy(s.queries) for s in stores], patient_copy(clinic))
+                pending = sum(sum(s.queries.outbox_counts().values()) for s in stores)
+                if (not divergent and not pending) or rounds == 20:
+                    break
+        converge_s = time.perf_counter() - began
+        with connect(url) as pg:
+            history = {r[0] for r in pg.execute("SELECT edit_uuid::text FROM subject_history")}
+        edits = set()
+        for path in paths:
+            with closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True)) as local:
+                edits |= {r[0] for r in local.execute("SELECT edit_uuid FROM subject_edits")}
+    finally:
+        for store in stores:
+            store.close()
+    result = {
+        "devices": len(paths),
+        "offline_edits": len(paths) * edits_per_device,
+        "clock_skew_s_max": round(max(abs(c.skew.total_seconds()) for c in clocks), 1),
+        "conflicts_merged": merged,
+        "rounds": rounds,
+        "converge_s": round(converge_s, 2),
+        "divergent_fields": len(divergent),
+        "edits_missing_in_clinic": len(edits - history),
+    }
+    print(
+        f"  {result['offline_edits']} offline edits on {len(paths)} devices (clocks up to"
+        f" {result['clock_skew_s_max']:.0f} s off): converged in {rounds} rounds, {converge_s:.1f} s;"
+        f" {len(divergent)} fields differ, {result['edits_missing_in_clinic']} edits missing"
+    )
+    return result
 
 
 @contextmanager
@@ -187,6 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=10.0, help="length of each session")
     parser.add_argument("--scale", type=float, default=0.1, help="fraction of --sessions recorded (1: full size)")
     parser.add_argument("--requests", type=int, default=200, help="requests per station figure")
+    parser.add_argument("--edits", type=int, default=20, help="offline patient edits per device (convergence)")
     parser.add_argument("--url", help="an empty clinic database to use instead of a throwaway cluster")
     parser.add_argument("--keep", type=Path, help="keep the device databases in this folder")
     args = parser.parse_args(argv)
@@ -207,6 +293,8 @@ def main(argv: list[str] | None = None) -> int:
         record_s = time.perf_counter() - began
         print(f"recorded in {record_s:.0f} s; uploading one device at a time ...", flush=True)
         uploads = upload_all(paths, url, n_samples / RATE_HZ)
+        print("offline edits, then every device reconnects at once ...", flush=True)
+        convergence = converge_after_offline_edits(paths, url, args.edits, rng)
         station = stack.enter_context(served("--store", url))
         device = stack.enter_context(served("--db", str(paths[0])))
         figures = {"station": query_figures(station, args.requests, rng)}
@@ -220,6 +308,8 @@ def main(argv: list[str] | None = None) -> int:
         "history_p99_ms": st["history"]["p99_ms"] < TARGETS["history_p99_ms"],
         "progress_p99_ms": st["progress"]["p99_ms"] < TARGETS["progress_p99_ms"],
         "plot_p99_ms": st["plot"]["p99_ms"] < TARGETS["plot_p99_ms"],
+        "divergent_fields": convergence["divergent_fields"] == TARGETS["divergent_fields"],
+        "edits_missing_in_clinic": convergence["edits_missing_in_clinic"] == TARGETS["edits_missing_in_clinic"],
     }
     for name in ("station", "device_baseline"):
         f = figures[name]
@@ -237,6 +327,7 @@ def main(argv: list[str] | None = None) -> int:
         "upload_x_realtime_min": worst_upload,
         "upload_x_realtime_median": statistics.median(u["x_realtime"] for u in uploads),
         "uploads": uploads,
+        "convergence": convergence,
         **figures,
         "targets": TARGETS,
         "pass": checks,

@@ -26,6 +26,9 @@ from sessions.errors import DuplicateSubjectError, NotFoundError
 from sessions.storage.edit_clock import clinic_stamps
 from sessions.storage.values import to_db_time
 
+UNIQUE_VALUE_LOCK = 0x4C57
+"""The first key of the advisory locks on unique values (the second: the value's hash)."""
+
 
 @dataclass(frozen=True, slots=True)
 class LwwTable:
@@ -110,6 +113,12 @@ def push_edits(conn: Any, spec: LwwTable, edits: list[Edit], *, strict_unique: b
         strict_unique: Refuse a taken unique value (:class:`DuplicateSubjectError`) rather
             than mark a conflict: for edits made online, at the station.
     """
+    if spec.unique is not None:
+        # A unique value given by two writers at once: the second waits for the first to
+        # commit, then sees its record and marks the conflict (instead of a unique
+        # violation). Values are locked first and in one order, records after them.
+        for value in sorted({str(e.value).lower() for e in edits if e.field == spec.unique}):
+            conn.execute("SELECT pg_advisory_xact_lock(%s, hashtext(%s))", (UNIQUE_VALUE_LOCK, f"{spec.table}:{value}"))
     by_record: dict[str, list[Edit]] = {}
     for edit in edits:
         inserted = conn.execute(
@@ -120,7 +129,9 @@ def push_edits(conn: Any, spec: LwwTable, edits: list[Edit], *, strict_unique: b
         if inserted is not None:
             by_record.setdefault(edit.record_uuid, []).append(edit)
     conflicts = []
-    for record_uuid, new in by_record.items():
+    # Records are locked in one order (their uuids) by every writer: two devices sending
+    # edits of the same patients at once would otherwise deadlock.
+    for record_uuid, new in sorted(by_record.items()):
         if _merge_record(conn, spec, record_uuid, sorted(new, key=lambda e: e.stamp), strict_unique):
             conflicts.append(record_uuid)
     return conflicts

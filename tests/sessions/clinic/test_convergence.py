@@ -17,7 +17,8 @@ import shutil
 import socket
 import sqlite3
 import tempfile
-from datetime import datetime, timedelta
+from concurrent.futures import ThreadPoolExecutor
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +32,7 @@ from sessions.clinic.reader import ClinicReader
 from sessions.clinic.station import StationStore, clinic_conflicts, resolve_clinic_conflict
 from sessions.clinic.uploader import ClinicUploader
 from sessions.errors import DuplicateSubjectError, NotFoundError
-from sessions.storage.values import utc_now
+from testbed.clinic_sync import SkewedClock, divergent_fields, patient_copy
 from testbed.postgres import PgCluster
 
 CODES = ("P1", "P2", "p2", "P3")
@@ -40,7 +41,6 @@ FIELDS = {
     "height_m": st.sampled_from([1.5, 1.75, 1.9]),
     "notes": st.sampled_from(["", "from a", "from b", "4,5 kg lighter"]),
 }
-SHARED = ("code", "body_mass_kg", "height_m", "notes", "plant_overrides", "affected_side", "diagnosis")
 
 
 def closed_port_url(url: str) -> str:
@@ -53,19 +53,11 @@ def closed_port_url(url: str) -> str:
     return f"{head}@127.0.0.1:{port}/{rest}"
 
 
-class DeviceClock:
-    def __init__(self) -> None:
-        self.skew = timedelta(0)
-
-    def __call__(self) -> datetime:
-        return utc_now() + self.skew
-
-
 class Node:
     """One device: its store, its uploader, its clock, online or not."""
 
     def __init__(self, path: Path, url: str) -> None:
-        self.path, self.url, self.clock, self.online = path, url, DeviceClock(), True
+        self.path, self.url, self.clock, self.online = path, url, SkewedClock(), True
         self.store = SessionStore(path, clock=self.clock)
         self.uploader = ClinicUploader(self.store, url)
 
@@ -82,9 +74,6 @@ class Node:
     def close(self) -> None:
         self.uploader.stop(1.0)
         self.store.close()
-
-    def patients(self) -> dict[str, tuple[Any, ...]]:
-        return {str(s.uuid): tuple(s.to_dict()[f] for f in SHARED) for s in self.store.queries.list_subjects()}
 
     def edit_uuids(self) -> set[str]:
         conn = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True)
@@ -131,6 +120,14 @@ class ClinicMachine(RuleBasedStateMachine):
     @rule(n=st.integers(0, 1))
     def sync(self, n: int) -> None:
         self.nodes[n].sync()
+
+    @rule()
+    def sync_both_at_once(self) -> None:
+        """Both devices' rounds at the same time (as their servers' uploaders run): none may fail."""
+        with ThreadPoolExecutor(2) as pool:
+            done = list(pool.map(lambda node: node.sync(), self.nodes))
+        for node, ok in zip(self.nodes, done, strict=True):
+            assert ok or not node.online, node.uploader.status.last_error
 
     @rule(n=st.integers(0, 1))
     def toggle_link(self, n: int) -> None:
@@ -185,9 +182,10 @@ class ClinicMachine(RuleBasedStateMachine):
         try:
             self.settle()
             with ClinicReader(self.url) as clinic:
-                in_clinic = {str(s.uuid): tuple(s.to_dict()[f] for f in SHARED) for s in clinic.list_subjects()}
-            for node in self.nodes:
-                assert node.patients() == in_clinic
+                in_clinic = patient_copy(clinic)
+            copies = [patient_copy(node.store.queries) for node in self.nodes]
+            assert divergent_fields(copies, in_clinic) == []
+            assert all(copy == in_clinic for copy in copies)
             with connect(self.url) as pg:
                 history = {r[0] for r in pg.execute("SELECT edit_uuid::text FROM subject_history")}
                 by_station = pg.execute("SELECT count(*) FROM subject_history WHERE device_id = 'station'").fetchone()

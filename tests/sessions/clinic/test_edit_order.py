@@ -14,25 +14,16 @@ from sessions.clinic.connection import connect
 from sessions.clinic.station import StationStore
 from sessions.clinic.uploader import ClinicUploader
 from sessions.storage.values import utc_now
+from testbed.clinic_sync import SkewedClock
 from tests.support.clinic import Device
 
 TEN_MINUTES = timedelta(minutes=10)
 
 
-class SetClock:
-    """A device's clock: the real one moved by ``skew`` (which a test may change)."""
-
-    def __init__(self, skew: timedelta) -> None:
-        self.skew = skew
-
-    def __call__(self) -> datetime:
-        return utc_now() + self.skew
-
-
 @pytest.fixture
-def ahead_and_behind(tmp_path: Path, clinic_url: str) -> Iterator[tuple[Device, Device, SetClock, SetClock]]:
+def ahead_and_behind(tmp_path: Path, clinic_url: str) -> Iterator[tuple[Device, Device, SkewedClock, SkewedClock]]:
     """Device ``a`` with its clock 10 minutes ahead, ``b`` 10 minutes behind."""
-    clocks = [SetClock(TEN_MINUTES), SetClock(-TEN_MINUTES)]
+    clocks = [SkewedClock(TEN_MINUTES), SkewedClock(-TEN_MINUTES)]
     stores = [SessionStore(tmp_path / n / "orthosis.sqlite3", clock=c) for n, c in zip("ab", clocks, strict=True)]
     a, b = (Device(s, ClinicUploader(s, clinic_url)) for s in stores)
     yield a, b, clocks[0], clocks[1]
@@ -49,7 +40,7 @@ def mass_history(clinic_url: str) -> list[tuple[float, datetime]]:
 
 
 def test_a_clock_ahead_does_not_win_against_a_later_edit(
-    ahead_and_behind: tuple[Device, Device, SetClock, SetClock], clinic_url: str
+    ahead_and_behind: tuple[Device, Device, SkewedClock, SkewedClock], clinic_url: str
 ) -> None:
     a, b, _, _ = ahead_and_behind
     a.sync()  # both have met the clinic: their offsets are measured
@@ -71,7 +62,7 @@ def test_a_clock_ahead_does_not_win_against_a_later_edit(
 
 
 def test_an_edit_made_after_seeing_another_comes_after_it_when_the_clock_jumped_back(
-    ahead_and_behind: tuple[Device, Device, SetClock, SetClock], clinic_url: str
+    ahead_and_behind: tuple[Device, Device, SkewedClock, SkewedClock], clinic_url: str
 ) -> None:
     a, b, _, b_clock = ahead_and_behind
     a.sync()
@@ -88,7 +79,7 @@ def test_an_edit_made_after_seeing_another_comes_after_it_when_the_clock_jumped_
 
 
 def test_a_station_edit_after_a_device_edit_wins_whatever_the_device_clock_said(
-    ahead_and_behind: tuple[Device, Device, SetClock, SetClock], clinic_url: str
+    ahead_and_behind: tuple[Device, Device, SkewedClock, SkewedClock], clinic_url: str
 ) -> None:
     a, _, _, _ = ahead_and_behind
     subject = a.store.create_subject("P-12", body_mass_kg=70.0, height_m=1.7)  # before any contact: +10 min
