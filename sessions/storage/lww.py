@@ -162,7 +162,30 @@ def _merge_record(conn: Any, spec: LwwTable, record_uuid: str, edits: list[Edit]
         f"{assignments} WHERE uuid = %s",
         (json.dumps(times), conflict_with, *(_column_value(spec, f, v) for f, v in changes.items()), target),
     )
+    if spec.unique is not None and spec.unique in changes:
+        recheck_conflicts_with(conn, spec, target)  # it left its old value: who waited for it?
     return conflict_with is not None
+
+
+def recheck_conflicts_with(conn: Any, spec: LwwTable, record_uuid: str) -> None:
+    """Records in conflict with one that gave up its unique value (renamed, merged away): checked again.
+
+    Each takes its value when it is free now (its conflict ends), or is in conflict with
+    the record that holds it; either way it gets a new revision, so devices pull it.
+    """
+    assert spec.unique is not None
+    rows = conn.execute(
+        f"SELECT uuid::text, {spec.unique} FROM {spec.table} WHERE conflict_with = %s AND merged_into IS NULL"
+        " AND uuid != %s ORDER BY uuid FOR UPDATE",
+        (record_uuid, record_uuid),
+    ).fetchall()
+    for waiting, value in rows:
+        other = _taken_by(conn, spec, str(value), waiting)
+        conn.execute(
+            f"UPDATE {spec.table} SET conflict_with = %s, revision = nextval('{spec.revision_sequence}')"
+            " WHERE uuid = %s",
+            (other, waiting),
+        )
 
 
 def _create(conn: Any, spec: LwwTable, record_uuid: str, edits: list[Edit]) -> None:
@@ -255,6 +278,10 @@ def resolve_conflict(
         raise NotFoundError(f"conflict of {spec.table}", record_uuid)
     record_id, other_uuid = row
     if action == "merge":
+        kept = _live(conn, spec, other_uuid)  # the live record, should the other be an alias itself
+        if kept is None:
+            raise NotFoundError(spec.table, other_uuid)
+        other_uuid = kept[0]
         other_id = conn.execute(f"SELECT id FROM {spec.table} WHERE uuid = %s", (other_uuid,)).fetchone()[0]
         conn.execute("UPDATE sessions SET subject_id = %s WHERE subject_id = %s", (other_id, record_id))
         conn.execute(
@@ -262,6 +289,7 @@ def resolve_conflict(
             f" revision = nextval('{spec.revision_sequence}') WHERE id = %s",
             (other_uuid, record_id),
         )
+        recheck_conflicts_with(conn, spec, record_uuid)
         return {"uuid": record_uuid, "action": "merge", "merged_into": other_uuid}
     assert spec.unique is not None and new_value is not None
     stamp = clinic_stamps(conn, spec.table, record_uuid, [spec.unique])[spec.unique]

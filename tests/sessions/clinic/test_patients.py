@@ -120,3 +120,28 @@ def test_a_merge_gives_every_copy_the_kept_record(devices: tuple[Device, Device]
     assert patients_of(a) == patients_of(b)
     kept = b.subject("DUP1")
     assert (kept["body_mass_kg"], kept["height_m"], kept["notes"]) == (50.0, 1.6, "from A")
+
+
+def test_a_conflict_ends_when_the_other_record_gives_up_the_code(
+    devices: tuple[Device, Device], clinic_url: str
+) -> None:
+    """The first record renamed (then merged away) frees its code for the one waiting on it."""
+    a, b = devices
+    first = a.store.create_subject("P3", body_mass_kg=50.0, height_m=1.7)
+    b.sync()
+    a.sync()  # a's P3 is in the clinic; b has not seen it
+    b.store.create_subject("p2", body_mass_kg=60.0, height_m=1.7)
+    waiting = b.store.create_subject("P3", body_mass_kg=70.0, height_m=1.7)
+    a.store.update_subject(first.id, code="P2")
+    b.sync()  # b's P3 waits on a's; b's p2 is in the clinic
+    a.sync()  # a's record leaves P3 for P2, which b's p2 holds
+    assert [(c["uuid"], c["other"]["uuid"]) for c in clinic_conflicts(clinic_url)] == [
+        (first.uuid, b.subject("p2")["uuid"])
+    ]
+    resolve_clinic_conflict(clinic_url, str(first.uuid), "merge", None)
+    for device in (a, b, a, b):
+        device.sync()
+    assert clinic_conflicts(clinic_url) == []
+    assert patients_of(a) == patients_of(b)
+    assert sorted(patients_of(a)) == sorted([str(waiting.uuid), str(b.subject("p2")["uuid"])])
+    assert a.subject("P3")["body_mass_kg"] == 70.0
