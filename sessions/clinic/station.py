@@ -1,13 +1,13 @@
-"""The review station's store: the clinic database, read-only but for notes, ratings and patient records.
+"""The review station's store: the clinic database, read-only but for notes, ratings, patients and protocols.
 
 ``orthosis serve --store postgresql://...`` serves the history of every device from the
 clinic database, with no control loop. Its queries run on read-only connections
-(``default_transaction_read_only``); the only writes it makes are patient records and
-sessions' notes and ratings (created or edited here as edits of the station, merged like
-any device's, and pulled back by the devices) and the resolution of patient conflicts,
-on a connection of their own. It fills no other role (:meth:`StationStore.roles`):
-sessions, samples, protocols and the device profile are written on the devices (503
-here, with the reason); protocols are shown here.
+(``default_transaction_read_only``); the only writes it makes are patient records,
+protocols and sessions' notes and ratings (created or edited here as edits of the
+station, merged like any device's, and pulled back by the devices) and the resolution of
+patient conflicts, on a connection of their own. It fills no other role
+(:meth:`StationStore.roles`): sessions, samples, identifications and the device profile
+are written on the devices (503 here, with the reason).
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ from sessions.clinic.reader import ClinicReader
 from sessions.clinic.replication import NOTES, PROTOCOLS, SUBJECTS
 from sessions.clinic.schema import migrate_pg
 from sessions.errors import NotFoundError
-from sessions.models import SessionNotes, Subject
+from sessions.models import Protocol, SessionNotes, Subject
 from sessions.storage.checks import check_subject, check_subject_field
-from sessions.storage.clinical_writes import check_notes
+from sessions.storage.clinical_writes import UNSET, check_name, check_notes, check_settings
 from sessions.storage.edit_clock import clinic_stamps
 from sessions.storage.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
 from sessions.store_roles import StoreRoles
@@ -179,6 +179,75 @@ class StationStore:
         assert row is not None
         return self._queries.get_subject(int(row[0]))
 
+    # -- protocols: the station's writes ------------------------------------------------
+
+    def _subject_uuid(self, subject_id: int | None) -> str | None:
+        if subject_id is None:
+            return None
+        subject_uuid = self._queries.get_subject(subject_id).uuid  # NotFoundError when there is none
+        assert subject_uuid is not None
+        return subject_uuid
+
+    def create_protocol(
+        self, name: str, settings: dict[str, Any], *, subject_id: int | None = None, description: str = ""
+    ) -> Protocol:
+        """Save a protocol, as edits of the station (every device pulls it).
+
+        Raises:
+            NotFoundError: ``subject_id`` does not exist.
+            InvalidValueError: An empty name or settings that are not a mapping.
+        """
+        values: dict[str, Any] = {"name": check_name(name), "subject_uuid": self._subject_uuid(subject_id)}
+        values |= {"description": str(description), "settings": check_settings(settings), "deleted": False}
+        protocol_uuid = str(uuid.uuid4())
+        self._edit(protocol_uuid, values, spec=PROTOCOLS)
+        return self._protocol_by_uuid(protocol_uuid)
+
+    def update_protocol(
+        self,
+        protocol_id: int,
+        *,
+        name: str = UNSET,
+        settings: dict[str, Any] = UNSET,
+        subject_id: int | None = UNSET,
+        description: str = UNSET,
+    ) -> Protocol:
+        """Change some fields of a protocol (edits of the station, merged like a device's).
+
+        Raises:
+            NotFoundError: No such protocol, or no such ``subject_id``.
+            InvalidValueError: An empty name or settings that are not a mapping.
+        """
+        current = self._queries.get_protocol(protocol_id)
+        edits: dict[str, Any] = {}
+        if name is not UNSET:
+            edits["name"] = check_name(name)
+        if settings is not UNSET:
+            edits["settings"] = check_settings(settings)
+        if description is not UNSET:
+            edits["description"] = str(description)
+        if subject_id is not UNSET:
+            edits["subject_uuid"] = self._subject_uuid(subject_id)
+        assert current.uuid is not None
+        if edits:
+            self._edit(current.uuid, edits, spec=PROTOCOLS)
+        return self._queries.get_protocol(protocol_id)
+
+    def delete_protocol(self, protocol_id: int) -> None:
+        """Delete a protocol: it leaves every device at its next pull; the clinic keeps it, marked deleted.
+
+        Raises:
+            NotFoundError: No such protocol.
+        """
+        current = self._queries.get_protocol(protocol_id)
+        assert current.uuid is not None
+        self._edit(current.uuid, {"deleted": True}, spec=PROTOCOLS)
+
+    def _protocol_by_uuid(self, protocol_uuid: str) -> Protocol:
+        row = self._queries._one("SELECT id FROM protocols WHERE uuid::text = ?", (protocol_uuid,))
+        assert row is not None
+        return self._queries.get_protocol(int(row[0]))
+
     # -- session notes and ratings: the station's writes ---------------------------------
 
     def save_notes(
@@ -211,16 +280,15 @@ class StationStore:
         return DeviceProfile()
 
     def roles(self) -> StoreRoles:
-        """The history, patients' records (not their deletion) and notes; the rest is written on the devices."""
+        """The history, patients (not their deletion), notes and protocols; the rest is written on the devices."""
         on_devices = {
             "patient_removal": "patients are not deleted here (their sessions stay in the clinic's record)",
             "device_profile": "a device profile is changed on its device",
             "identifications": "a session is identified on the device that recorded it",
-            "protocols": "protocols are written on the devices (the station shows them)",
         }
         refusals = {role: f"the clinic station shows every device's history; {why}" for role, why in on_devices.items()}
         refusals["sessions"] = STATION_REFUSAL
-        return StoreRoles(self, patients=self, notes=self, refusals=refusals)
+        return StoreRoles(self, patients=self, notes=self, protocols=self, refusals=refusals)
 
     def close(self) -> None:
         """Close the readers."""

@@ -39,6 +39,13 @@ def check_name(name: str) -> str:
     return text
 
 
+def check_settings(settings: object) -> dict[str, Any]:
+    """A protocol's settings: a mapping (the body of a session start)."""
+    if not isinstance(settings, dict):
+        raise InvalidValueError("protocol settings must be a mapping")
+    return settings
+
+
 def check_rating(name: str, value: float | None, *, integer: bool) -> float | int | None:
     if value is None:
         return None
@@ -98,8 +105,7 @@ class ClinicalStore(SampleAppender):
             NotFoundError: ``subject_id`` does not exist.
             InvalidValueError: An empty name or settings that are not a mapping.
         """
-        if not isinstance(settings, dict):
-            raise InvalidValueError("protocol settings must be a mapping")
+        settings = check_settings(settings)
         now, protocol_uuid, name = to_db_time(self.clock()), str(uuid.uuid4()), check_name(name)
         with self._transaction() as conn:
             subject_uuid = _subject_uuid(conn, subject_id)
@@ -132,9 +138,7 @@ class ClinicalStore(SampleAppender):
         if name is not UNSET:
             edits["name"] = check_name(name)
         if settings is not UNSET:
-            if not isinstance(settings, dict):
-                raise InvalidValueError("protocol settings must be a mapping")
-            edits["settings"] = settings
+            edits["settings"] = check_settings(settings)
         if description is not UNSET:
             edits["description"] = str(description)
         now = to_db_time(self.clock())

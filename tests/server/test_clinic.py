@@ -264,5 +264,27 @@ def test_a_protocol_saved_on_the_device_is_shown_by_the_station(device: httpx.Cl
     shown = [p for p in station.get("/api/protocols").json() if p["uuid"] == made["uuid"]]
     assert [(p["name"], p["description"], p["subject_id"]) for p in shown] == [("Warm-up", "shared by all", None)]
     assert station.get(f"/api/protocols/{shown[0]['id']}").json()["settings"] == made["settings"]
-    refused = station.post("/api/protocols", json={"name": "Elsewhere"})
-    assert refused.status_code == 503 and "written on the devices" in refused.text
+
+
+def device_protocols(device: httpx.Client, name: str) -> list[dict[str, object]]:
+    return [p for p in device.get("/api/protocols").json() if p["name"] == name]
+
+
+def test_a_protocol_written_at_the_station_reaches_the_device(device: httpx.Client, station: httpx.Client) -> None:
+    settings = {"trajectory": {"kind": "sine", "duration_s": 30}}
+    r = station.post("/api/protocols", json={"name": "Station plan", "settings": settings})
+    assert r.status_code == 201, r.text
+    made = r.json()
+    mine = wait_for(lambda: device_protocols(device, "Station plan"), what="the station's protocol on the device")
+    assert [(p["uuid"], p["settings"]) for p in mine] == [(made["uuid"], settings)]
+    assert station.post("/api/protocols", json={"name": " ", "settings": settings}).status_code == 422
+
+    changed = station.patch(f"/api/protocols/{made['id']}", json={"description": "5 sets"})
+    assert changed.status_code == 200 and changed.json()["description"] == "5 sets"
+    wait_for(
+        lambda: [p["description"] for p in device_protocols(device, "Station plan")] == ["5 sets"],
+        what="the station's change on the device",
+    )
+    assert station.delete(f"/api/protocols/{made['id']}").status_code == 204
+    assert [p for p in station.get("/api/protocols").json() if p["uuid"] == made["uuid"]] == []
+    wait_for(lambda: not device_protocols(device, "Station plan"), what="the deletion on the device")

@@ -38,18 +38,21 @@ def test_a_read_only_view_fills_no_writing_role_and_says_why(tmp_path: Path) -> 
                 roles.need(getattr(roles, name), name)
 
 
-def test_the_station_writes_patients_and_notes_and_names_the_device_for_the_rest(clinic_url: str) -> None:
+def test_the_station_writes_patients_notes_and_protocols_and_names_the_device_for_the_rest(clinic_url: str) -> None:
     station = StationStore(clinic_url)
     try:
         roles = station.roles()
-        assert roles.patients is station and roles.notes is station
-        assert roles.patients.create_subject("ST-1").code == "ST-1"
+        assert roles.patients is station and roles.notes is station and roles.protocols is station
+        subject = roles.patients.create_subject("ST-1")
+        assert subject.code == "ST-1"
+        saved = roles.protocols.create_protocol("Plan", {"trajectory": {"kind": "sine"}}, subject_id=subject.id)
+        assert (saved.name, saved.subject_id) == ("Plan", subject.id)
         refused = {name: roles.why(name) for name in ROLE_NAMES if getattr(roles, name) is None}
-        assert set(refused) == {"patient_removal", "protocols", "identifications", "device_profile", "sessions"}
+        assert set(refused) == {"patient_removal", "identifications", "device_profile", "sessions"}
         assert refused["sessions"] == STATION_REFUSAL
         assert "identified on the device that recorded it" in refused["identifications"]
-        with pytest.raises(ReadOnlyStoreError, match="protocols are written on the devices"):
-            roles.need(roles.protocols, "protocols")
+        with pytest.raises(ReadOnlyStoreError, match="changed on its device"):
+            roles.need(roles.device_profile, "device_profile")
     finally:
         station.close()
 
