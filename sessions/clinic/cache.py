@@ -21,7 +21,10 @@ import sqlite3
 from collections.abc import Callable
 from typing import Any
 
+from sessions.plant_models import ANTHROPOMETRIC
 from sessions.storage.lww import LwwTable
+from sessions.storage.model_sql import insert_model
+from sessions.storage.shared_tables import STATION_DEVICE
 from sessions.storage.values import dumps_json
 
 SUBJECT_CURSOR = "subjects_revision"
@@ -103,7 +106,7 @@ def _apply_fields(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
     if row is None:
         if clash is not None:
             return False
-        conn.execute(
+        cursor = conn.execute(
             "INSERT INTO subjects (uuid, code, body_mass_kg, height_m, plant_overrides, notes, created_at,"
             " field_times, affected_side, diagnosis) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (
@@ -119,6 +122,9 @@ def _apply_fields(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
                 values.get("diagnosis") or "",
             ),
         )
+        overrides = values["plant_overrides"] or {}
+        provenance = pulled_provenance(remote_times["plant_overrides"]) if overrides else ANTHROPOMETRIC
+        insert_model(conn, int(cursor.lastrowid or 0), dumps_json(overrides), provenance)
         return True
     local_times = json.loads(row[1] or "{}")
     newer = newer_fields(values, remote_times, local_times)
@@ -132,7 +138,18 @@ def _apply_fields(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
             f"UPDATE subjects SET field_times = ?{assignments} WHERE id = ?",
             (dumps_json(times), *stored.values(), row[0]),
         )
+        if "plant_overrides" in newer:  # the model changed elsewhere: a version of it here too
+            insert_model(conn, row[0], stored["plant_overrides"], pulled_provenance(remote_times["plant_overrides"]))
     return True
+
+
+def pulled_provenance(field_time: list[str] | None) -> str:
+    """Provenance of a model version pulled from the clinic: the device that set it, and when."""
+    if not field_time:
+        return "from the clinic"
+    when, device = str(field_time[0])[:10], str(field_time[1])
+    where = "the clinic station" if device == STATION_DEVICE else f"device {device[:8]}"
+    return f"from the clinic: set on {where} on {when}"
 
 
 def newer_fields(values: dict[str, Any], remote_times: dict[str, Any], local_times: dict[str, Any]) -> dict[str, Any]:

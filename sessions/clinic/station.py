@@ -29,10 +29,8 @@ from sessions.storage.checks import check_subject, check_subject_field
 from sessions.storage.clinical_writes import UNSET, check_name, check_notes, check_settings
 from sessions.storage.edit_clock import clinic_stamps
 from sessions.storage.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
+from sessions.storage.shared_tables import STATION_DEVICE
 from sessions.store_roles import StoreRoles
-
-STATION_DEVICE = "station"
-"""The ``device_id`` of edits made at the station."""
 
 STATION_REFUSAL = (
     "this is the clinic's review station: it runs no control loop; sessions are recorded on a device's server"

@@ -3,7 +3,8 @@
 :class:`ModelWriter` is a layer of :class:`~sessions.store.SessionStore` (same writer
 connection, same transactions). Accepting an identification changes the subject's
 overrides and adds the new model version in one transaction, so the subject row and
-its history never disagree.
+its history never disagree; the change is an edit of the patient record, so with a
+clinic database every device's copy (and its controller) follows.
 """
 
 from __future__ import annotations
@@ -13,10 +14,11 @@ from typing import Any
 from sessions.errors import NotFoundError, StoreError
 from sessions.plant_models import IdentificationRecord, IdentificationStatus, SubjectModel
 from sessions.storage.checks import check_overrides
+from sessions.storage.clinic_schema import record_edits
 from sessions.storage.database import Database
 from sessions.storage.model_sql import IDENTIFICATION_COLUMNS, MODEL_COLUMNS, insert_model, model_from_row
 from sessions.storage.sql import require
-from sessions.storage.values import dumps_json, to_db_time, utc_now
+from sessions.storage.values import dumps_json, loads_json, to_db_time, utc_now
 
 FAILED_AT_START = "the server ended before the identification finished"
 
@@ -93,6 +95,11 @@ class ModelWriter(Database):
             if subject_id is None:
                 raise StoreError(f"session {session_id} has no subject whose model could change")
             conn.execute("UPDATE subjects SET plant_overrides = ? WHERE id = ?", (overrides, subject_id))
+            subject_uuid = conn.execute("SELECT uuid FROM subjects WHERE id = ?", (subject_id,)).fetchone()[0]
+            # An edit like any other: every device's copy of the patient, and so its controller, follows.
+            record_edits(
+                conn, subject_uuid, {"plant_overrides": loads_json(overrides, {})}, self.device_id, self.clock()
+            )
             model_id = insert_model(
                 conn,
                 subject_id,

@@ -20,6 +20,9 @@ from __future__ import annotations
 
 from sessions.storage.lww import LwwTable
 
+STATION_DEVICE = "station"
+"""The ``device_id`` of edits made at the clinic's review station."""
+
 SUBJECT_FIELDS = ("code", "body_mass_kg", "height_m", "plant_overrides", "notes", "affected_side", "diagnosis")
 """The fields of a patient record that are edited and merged one by one."""
 

@@ -8,6 +8,7 @@ from sessions.clinic.connection import connect
 from sessions.clinic.reader import ClinicReader
 from sessions.clinic.station import clinic_conflicts, resolve_clinic_conflict
 from sessions.errors import DuplicateSubjectError
+from sessions.plant_models import IdentificationStatus
 from tests.support.clinic import Device, record_sessions
 
 
@@ -145,3 +146,29 @@ def test_a_conflict_ends_when_the_other_record_gives_up_the_code(
     assert patients_of(a) == patients_of(b)
     assert sorted(patients_of(a)) == sorted([str(waiting.uuid), str(b.subject("p2")["uuid"])])
     assert a.subject("P3")["body_mass_kg"] == 70.0
+
+
+def test_a_model_accepted_on_one_device_is_the_patients_model_on_every_device(
+    devices: tuple[Device, Device], clinic_url: str
+) -> None:
+    """The identified model reaches the other device's controller and its model history says where from."""
+    a, b = devices
+    subject = a.store.create_subject("MOD1", body_mass_kg=70.0, height_m=1.75)
+    a.sync()
+    b.sync()
+    record_sessions(a.store, subject.id, 1, 2_000)
+    (session,) = a.store.queries.list_sessions(subject_id=subject.id)
+    session_id = session.id
+    run = a.store.start_identification(session_id, {"reflex": False})
+    a.store.finish_identification(run.id, IdentificationStatus.DONE, result={"fit": "ok"})
+    identified = {"stiffness_nm_rad": 3.1, "coulomb_nm": 0.5}
+    a.store.accept_identification(run.id, identified, "identified from a pendulum test")
+    a.sync()
+    b.sync()
+    on_b = b.store.queries.get_subject_by_code("MOD1")
+    assert on_b.plant_overrides == identified  # what b's controller plans with
+    current = b.store.queries.current_model(on_b.id)
+    assert (current.plant_overrides, current.version) == (identified, 2)
+    assert current.provenance.startswith(f"from the clinic: set on device {a.store.device_id[:8]} on ")
+    with ClinicReader(clinic_url) as clinic:
+        assert clinic.get_subject_by_code("MOD1").plant_overrides == identified
