@@ -124,7 +124,7 @@ def _apply_fields(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
         )
         overrides = values["plant_overrides"] or {}
         provenance = pulled_provenance(remote_times["plant_overrides"]) if overrides else ANTHROPOMETRIC
-        insert_model(conn, int(cursor.lastrowid or 0), dumps_json(overrides), provenance)
+        insert_model(conn, int(cursor.lastrowid or 0), dumps_json(overrides), provenance, sent=False)
         return True
     local_times = json.loads(row[1] or "{}")
     newer = newer_fields(values, remote_times, local_times)
@@ -139,7 +139,8 @@ def _apply_fields(conn: sqlite3.Connection, record: dict[str, Any]) -> bool:
             (dumps_json(times), *stored.values(), row[0]),
         )
         if "plant_overrides" in newer:  # the model changed elsewhere: a version of it here too
-            insert_model(conn, row[0], stored["plant_overrides"], pulled_provenance(remote_times["plant_overrides"]))
+            provenance = pulled_provenance(remote_times["plant_overrides"])
+            insert_model(conn, row[0], stored["plant_overrides"], provenance, sent=False)
     return True
 
 

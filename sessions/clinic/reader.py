@@ -19,16 +19,16 @@ from sessions.models import SessionMetrics
 from sessions.plant_models import IdentificationRecord, SubjectModel
 from sessions.storage.clinical_reads import ClinicalReads
 from sessions.storage.metrics import METRIC_COLUMNS, metrics_from_row, metrics_of
+from sessions.storage.model_sql import IDENTIFICATION_COLUMNS, identification_from_row, model_from_row
 
 
 class ClinicReader(HistoryQueries, ClinicalReads):
     """Read-only history of every device, from the clinic database.
 
     The clinic database holds every device's sessions with their progress measures,
-    patients, protocols and session notes. It does not hold subject model versions or
-    identifications (each session's configuration still names the model it ran with). A
-    session sent without its measures (by a device older than them) has them computed
-    from its samples.
+    patients, protocols, session notes, and the patients' model versions and finished
+    identifications of every device. A session sent without its measures (by a device
+    older than them) has them computed from its samples.
 
     Args:
         conninfo: libpq connection string or URL.
@@ -136,21 +136,40 @@ class ClinicReader(HistoryQueries, ClinicalReads):
         self._period(session_id)
         return metrics_of(self.iter_chunks(session_id))
 
+    _MODEL_SELECT = (
+        "SELECT id, subject_id, row_number() OVER (ORDER BY created_at, id), plant_overrides, provenance,"
+        " source_session_id, identification_id, created_at FROM subject_models WHERE subject_id = ?"
+    )
+
     def subject_models(self, subject_id: int) -> list[SubjectModel]:
-        """None: model versions are kept on the devices. Raises :class:`NotFoundError` for no such subject."""
+        """Every device's versions of a patient's model, oldest first, numbered by time (the last is current)."""
         self.get_subject(subject_id)
-        return []
+        rows = self._all(self._MODEL_SELECT + " ORDER BY created_at, id", (subject_id,))
+        return [model_from_row(r) for r in rows]
 
     def current_model(self, subject_id: int) -> SubjectModel:
-        """Model versions are kept on the devices. Raises :class:`NotFoundError`."""
-        raise NotFoundError("model of subject", subject_id)
+        """The newest version of a patient's model from any device. Raises :class:`NotFoundError`."""
+        models = self.subject_models(subject_id)
+        if not models:
+            raise NotFoundError("model of subject", subject_id)
+        return models[-1]
 
     def get_identification(self, identification_id: int) -> IdentificationRecord:
-        """Identifications are kept on the devices. Raises :class:`NotFoundError`."""
-        raise NotFoundError("identification", identification_id)
+        """One identification a device sent. Raises :class:`NotFoundError`."""
+        row = self._one(
+            f"SELECT {IDENTIFICATION_COLUMNS} FROM identifications AS i WHERE i.id = ?", (identification_id,)
+        )
+        if row is None:
+            raise NotFoundError("identification", identification_id)
+        return identification_from_row(row)
 
     def list_identifications(
         self, *, session_id: int | None = None, subject_id: int | None = None
     ) -> list[IdentificationRecord]:
-        """None: identifications are kept on the devices."""
-        return []
+        """Finished identifications of a session or a patient from every device, oldest first."""
+        column, value = ("i.session_id", session_id) if session_id is not None else ("i.subject_id", subject_id)
+        rows = self._all(
+            f"SELECT {IDENTIFICATION_COLUMNS} FROM identifications AS i WHERE {column} = ? ORDER BY i.created_at, i.id",
+            (value,),
+        )
+        return [identification_from_row(r) for r in rows]

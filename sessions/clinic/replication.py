@@ -8,8 +8,8 @@ first, so that a session's subject is there before the session).
 Merge rules:
 
 - ``ONCE``: written once when finished, never changed afterwards (a session with its
-  samples, events and progress measures); a second copy is recognised by its uuid and
-  ignored.
+  samples, events and progress measures; a finished identification; a model version);
+  a second copy is recognised by its uuid and ignored.
 - ``FIELD_LWW``: edited anywhere; merged per field, the last edit wins, every edit kept
   in the clinic's history table, a taken unique value becomes a conflict
   (:mod:`sessions.storage.lww`). Pulled back to every device.
@@ -40,7 +40,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from sessions.clinic.upload import upload_device_profile, upload_session
+from sessions.clinic.upload_models import upload_identification, upload_model
 from sessions.storage.lww import Edit, LwwTable, push_edits
+from sessions.storage.model_sql import IDENTIFICATION_KIND, MODEL_KIND
 from sessions.storage.shared_tables import NOTES, PROTOCOLS, SUBJECTS
 from sessions.storage.values import loads_json
 
@@ -107,6 +109,14 @@ def _send_sessions(pg: Any, local: sqlite3.Connection, device_id: str, refs: lis
     return sum(upload_session(pg, local, device_id, ref) for ref in refs)
 
 
+def _send_identifications(pg: Any, local: sqlite3.Connection, device_id: str, refs: list[str]) -> int:
+    return sum(upload_identification(pg, local, device_id, ref) for ref in refs)
+
+
+def _send_models(pg: Any, local: sqlite3.Connection, device_id: str, refs: list[str]) -> int:
+    return sum(upload_model(pg, local, device_id, ref) for ref in refs)
+
+
 def _send_profile(pg: Any, local: sqlite3.Connection, device_id: str, refs: list[str]) -> int:
     return int(upload_device_profile(pg, local, device_id))
 
@@ -116,6 +126,8 @@ REPLICATED: tuple[Replicated, ...] = (
     Replicated(PROTOCOLS.kind, "protocols", "uuid", MergeRule.FIELD_LWW, send_lww(PROTOCOLS), batch=500),
     Replicated("device_profile", "device_profile", "device_id", MergeRule.LATEST, _send_profile),
     Replicated("session", "sessions", "uuid", MergeRule.ONCE, _send_sessions),
+    Replicated(IDENTIFICATION_KIND, "identifications", "uuid", MergeRule.ONCE, _send_identifications),
+    Replicated(MODEL_KIND, "subject_models", "uuid", MergeRule.ONCE, _send_models),
     Replicated(NOTES.kind, "session_notes", "uuid", MergeRule.FIELD_LWW, send_lww(NOTES), batch=500),
 )
 """Every replicated kind, in upload order."""

@@ -246,12 +246,48 @@ CREATE TABLE session_metrics (
 (:mod:`sessions.storage.metrics`), sent with the session: the station's progress view
 does not read every sample. A session sent before this table existed has no row."""
 
+_V6 = """
+CREATE TABLE identifications (
+    id bigserial PRIMARY KEY,
+    uuid uuid NOT NULL UNIQUE,
+    device_id uuid NOT NULL REFERENCES devices (device_id),
+    session_id bigint NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+    subject_id bigint REFERENCES subjects (id),
+    status text NOT NULL CHECK (status IN ('done', 'refused', 'failed')),
+    reason text NOT NULL DEFAULT '',
+    options jsonb NOT NULL DEFAULT '{}',
+    result jsonb NOT NULL DEFAULT '{}',
+    created_at timestamptz NOT NULL,
+    finished_at timestamptz
+);
+CREATE INDEX identifications_by_session ON identifications (session_id, id);
+CREATE INDEX identifications_by_subject ON identifications (subject_id, created_at);
+CREATE TABLE subject_models (
+    id bigserial PRIMARY KEY,
+    uuid uuid NOT NULL UNIQUE,
+    device_id uuid NOT NULL REFERENCES devices (device_id),
+    subject_id bigint NOT NULL REFERENCES subjects (id),
+    device_version integer NOT NULL,
+    plant_overrides jsonb NOT NULL DEFAULT '{}',
+    provenance text NOT NULL,
+    source_session_id bigint REFERENCES sessions (id) ON DELETE SET NULL,
+    identification_id bigint REFERENCES identifications (id) ON DELETE SET NULL,
+    created_at timestamptz NOT NULL
+);
+CREATE INDEX subject_models_by_subject ON subject_models (subject_id, created_at, id);
+"""
+"""Every device's model versions of its patients and its finished identifications, sent
+once each: the station shows a patient's model history and passive dynamics across
+devices. A version's number on its device is ``device_version``; the clinic numbers a
+patient's versions by time."""
+
 PG_MIGRATIONS: tuple[PgMigration, ...] = (
     PgMigration(1, "devices, subjects with merge bookkeeping, sessions, events, samples (bytea chunks)", _script(_V1)),
     PgMigration(2, "patients' affected side and diagnosis", _script(_V2)),
     PgMigration(3, "session notes and ratings, merged per field, with their history", _script(_V3)),
     PgMigration(4, "protocols shared by every device, merged per field, with their history", _script(_V4)),
     PgMigration(5, "sessions' progress measures, sent with the session", _script(_V5)),
+    PgMigration(6, "model versions and identifications of every device, sent once", _script(_V6)),
 )
 
 PG_LATEST_VERSION = PG_MIGRATIONS[-1].version

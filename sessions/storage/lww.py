@@ -262,7 +262,8 @@ def resolve_conflict(
 ) -> dict[str, Any]:
     """Resolve a conflict: ``merge`` the record into the other, or ``rename`` it to ``new_value``.
 
-    A merge moves its sessions to the other record and leaves it as an alias
+    A merge moves its sessions, identifications and model versions to the other record
+    and leaves it as an alias
     (``merged_into``), so later uploads naming it land on the other one. A rename is
     recorded as an edit of ``by``.
 
@@ -283,7 +284,8 @@ def resolve_conflict(
             raise NotFoundError(spec.table, other_uuid)
         other_uuid = kept[0]
         other_id = conn.execute(f"SELECT id FROM {spec.table} WHERE uuid = %s", (other_uuid,)).fetchone()[0]
-        conn.execute("UPDATE sessions SET subject_id = %s WHERE subject_id = %s", (other_id, record_id))
+        for table in ("sessions", "identifications", "subject_models"):  # the patient's record follows it
+            conn.execute(f"UPDATE {table} SET subject_id = %s WHERE subject_id = %s", (other_id, record_id))
         conn.execute(
             f"UPDATE {spec.table} SET merged_into = %s, conflict_with = NULL,"
             f" revision = nextval('{spec.revision_sequence}') WHERE id = %s",

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from sessions.errors import SchemaError
 from sessions.storage.clinic_schema import apply_identity_outbox
 from sessions.storage.layout import LAYOUT_VERSION, unpack_chunk
-from sessions.storage.model_sql import create_model_tables
+from sessions.storage.model_sql import apply_model_uuids, create_model_tables
 from sessions.storage.overview import OVERVIEW_STEP_TICKS, compute_entries, pack_entries
 from sessions.storage.shared_schema import apply_shared_notes, apply_shared_protocols
 from sessions.storage.values import to_db_time, utc_now
@@ -274,6 +274,7 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(6, "clinic: device id, UUIDs of subjects and sessions, patient edits, outbox", apply_identity_outbox),
     Migration(7, "clinic: session notes merged per field (field times, note edits)", apply_shared_notes),
     Migration(8, "clinic: protocols shared (UUIDs, field times, protocol edits)", apply_shared_protocols),
+    Migration(9, "clinic: model versions and identifications sent (UUIDs)", apply_model_uuids),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -8,9 +8,11 @@ Parameterised statements only. The writer's side is
 from __future__ import annotations
 
 import sqlite3
+import uuid
 from typing import Any
 
 from sessions.plant_models import ANTHROPOMETRIC, IdentificationRecord, SubjectModel
+from sessions.storage.clinic_schema import queue_item
 from sessions.storage.values import from_db_time, loads_json, to_db_time, utc_now
 
 MODEL_TABLES = """
@@ -91,13 +93,49 @@ def insert_model(
     *,
     source_session_id: int | None = None,
     identification_id: int | None = None,
+    sent: bool = True,
 ) -> int:
-    """Add the next version of a subject's model; its row id."""
+    """Add the next version of a subject's model; its row id.
+
+    ``sent``: queue it for the clinic database (not a version pulled from it).
+    """
     row = conn.execute("SELECT COALESCE(MAX(version), 0) FROM subject_models WHERE subject_id = ?", (subject_id,))
     version = int(row.fetchone()[0]) + 1
+    model_uuid = str(uuid.uuid4())
     cursor = conn.execute(
         "INSERT INTO subject_models (subject_id, version, plant_overrides, provenance, source_session_id,"
-        " identification_id, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
-        (subject_id, version, overrides_json, provenance, source_session_id, identification_id, to_db_time(utc_now())),
+        " identification_id, created_at, uuid) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        (
+            subject_id,
+            version,
+            overrides_json,
+            provenance,
+            source_session_id,
+            identification_id,
+            to_db_time(utc_now()),
+            model_uuid,
+        ),
     )
+    if sent:
+        queue_item(conn, MODEL_KIND, model_uuid)
     return int(cursor.lastrowid or 0)
+
+
+MODEL_KIND = "subject_model"
+"""The outbox kind of a model version (sent once, never changed)."""
+
+IDENTIFICATION_KIND = "identification"
+"""The outbox kind of a finished identification (sent once it is finished)."""
+
+
+def apply_model_uuids(conn: sqlite3.Connection) -> None:
+    """The migration: a uuid for every model version and identification; those there queued for the clinic."""
+    for table in ("subject_models", "identifications"):
+        conn.execute(f"ALTER TABLE {table} ADD COLUMN uuid TEXT")
+        ids = [r[0] for r in conn.execute(f"SELECT id FROM {table}")]
+        conn.executemany(f"UPDATE {table} SET uuid = ? WHERE id = ?", [(str(uuid.uuid4()), i) for i in ids])
+        conn.execute(f"CREATE UNIQUE INDEX {table}_by_uuid ON {table} (uuid)")
+    for (identification_uuid,) in conn.execute("SELECT uuid FROM identifications WHERE status != 'running'").fetchall():
+        queue_item(conn, IDENTIFICATION_KIND, identification_uuid)
+    for (model_uuid,) in conn.execute("SELECT uuid FROM subject_models ORDER BY id").fetchall():
+        queue_item(conn, MODEL_KIND, model_uuid)

@@ -9,14 +9,21 @@ clinic database every device's copy (and its controller) follows.
 
 from __future__ import annotations
 
+import uuid
 from typing import Any
 
 from sessions.errors import NotFoundError, StoreError
 from sessions.plant_models import IdentificationRecord, IdentificationStatus, SubjectModel
 from sessions.storage.checks import check_overrides
-from sessions.storage.clinic_schema import record_edits
+from sessions.storage.clinic_schema import queue_item, record_edits
 from sessions.storage.database import Database
-from sessions.storage.model_sql import IDENTIFICATION_COLUMNS, MODEL_COLUMNS, insert_model, model_from_row
+from sessions.storage.model_sql import (
+    IDENTIFICATION_COLUMNS,
+    IDENTIFICATION_KIND,
+    MODEL_COLUMNS,
+    insert_model,
+    model_from_row,
+)
 from sessions.storage.sql import require
 from sessions.storage.values import dumps_json, loads_json, to_db_time, utc_now
 
@@ -37,9 +44,9 @@ class ModelWriter(Database):
             if row is None:
                 raise NotFoundError("session", session_id)
             cursor = conn.execute(
-                "INSERT INTO identifications (session_id, subject_id, status, options, created_at)"
-                " VALUES (?, ?, 'running', ?, ?)",
-                (session_id, row[0], dumps_json(options), to_db_time(utc_now())),
+                "INSERT INTO identifications (session_id, subject_id, status, options, created_at, uuid)"
+                " VALUES (?, ?, 'running', ?, ?, ?)",
+                (session_id, row[0], dumps_json(options), to_db_time(utc_now()), str(uuid.uuid4())),
             )
         return self.queries.get_identification(int(cursor.lastrowid or 0))
 
@@ -55,21 +62,26 @@ class ModelWriter(Database):
             raise StoreError("an identification cannot be finished as running")
         with self._transaction() as conn:
             require(conn, "identifications", "identification", identification_id)
-            conn.execute(
+            done = conn.execute(
                 "UPDATE identifications SET status = ?, reason = ?, result = ?, finished_at = ?"
-                " WHERE id = ? AND status = 'running'",
+                " WHERE id = ? AND status = 'running' RETURNING uuid",
                 (str(status), reason, dumps_json(result or {}), to_db_time(utc_now()), identification_id),
-            )
+            ).fetchone()
+            if done is not None:
+                queue_item(conn, IDENTIFICATION_KIND, done[0])  # finished: it never changes again
         return self.queries.get_identification(identification_id)
 
     def fail_unfinished_identifications(self, reason: str = FAILED_AT_START) -> int:
         """Mark identifications left ``running`` by a previous process ``failed``; how many."""
         with self._transaction() as conn:
-            cursor = conn.execute(
-                "UPDATE identifications SET status = 'failed', reason = ?, finished_at = ? WHERE status = 'running'",
+            failed = conn.execute(
+                "UPDATE identifications SET status = 'failed', reason = ?, finished_at = ? WHERE status = 'running'"
+                " RETURNING uuid",
                 (reason, to_db_time(utc_now())),
-            )
-        return int(cursor.rowcount)
+            ).fetchall()
+            for (identification_uuid,) in failed:
+                queue_item(conn, IDENTIFICATION_KIND, identification_uuid)
+        return len(failed)
 
     def accept_identification(
         self, identification_id: int, plant_overrides: dict[str, Any], provenance: str

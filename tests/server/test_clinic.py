@@ -18,6 +18,7 @@ from server.settings import Settings
 from sessions import SessionStore
 from testbed.postgres import PASSWORD, PgCluster
 from testbed.servers import ServerThread
+from tests.support.api_client import wait_identified, wait_idle
 from tests.support.clinic import record_sessions, wait_for
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
@@ -168,7 +169,7 @@ def test_station_works_with_the_limited_role_of_the_readme(
     for grant in (
         f"GRANT SELECT ON ALL TABLES IN SCHEMA public TO {role}",
         f"GRANT INSERT, UPDATE ON subjects, subject_history, session_notes, session_note_history TO {role}",
-        f"GRANT UPDATE ON sessions TO {role}",
+        f"GRANT UPDATE ON sessions, identifications, subject_models TO {role}",
         f"GRANT INSERT, UPDATE ON protocols, protocol_history TO {role}",
         f"GRANT USAGE ON ALL SEQUENCES IN SCHEMA public TO {role}",
     ):
@@ -181,6 +182,7 @@ def test_station_works_with_the_limited_role_of_the_readme(
         assert store.update_subject(created.id, notes="limited role").notes == "limited role"
         session_id = store.queries.list_sessions(limit=1)[0].id
         assert store.save_notes(session_id, note="limited role", pain_nrs=2).pain_nrs == 2
+        assert store.create_protocol("Limited", {}, subject_id=created.id).name == "Limited"
         with pytest.raises(LookupError):
             resolve_clinic_conflict(url, str(created.uuid), "merge", None)  # not in conflict: 404
     finally:
@@ -288,3 +290,32 @@ def test_a_protocol_written_at_the_station_reaches_the_device(device: httpx.Clie
     assert station.delete(f"/api/protocols/{made['id']}").status_code == 204
     assert [p for p in station.get("/api/protocols").json() if p["uuid"] == made["uuid"]] == []
     wait_for(lambda: not device_protocols(device, "Station plan"), what="the deletion on the device")
+
+
+def test_the_station_shows_a_patients_model_history_and_passive_dynamics_from_the_device(
+    device: httpx.Client, station: httpx.Client
+) -> None:
+    subject = device.post("/api/subjects", json={"code": "PD-1", "body_mass_kg": 58, "height_m": 1.72}).json()
+    quick = {"hold_s": 0.3, "min_release_s": 1.5, "max_release_s": 6.0, "rest_s": 0.2, "max_lift_speed_rad_s": 3.0}
+    body = {"subject_id": subject["id"], "trials": 1, "min_move_time_s": 0.6, "safety": STALL_TOLERANT_SAFETY, **quick}
+    r = device.post("/api/pendulum-tests", json=body)
+    assert r.status_code == 201, r.text
+    test = r.json()
+    wait_idle(device)
+    run = device.post(f"/api/pendulum-tests/{test['id']}/identifications", json={"scale": "hold"}).json()
+    run = wait_identified(device, run["id"])
+    assert run["status"] == "done", run["reason"]
+    assert device.post(f"/api/identifications/{run['id']}/accept").status_code == 200
+    wait_for(lambda: uploaded(device), what="the upload of the test, its identification and the model")
+    on_station = next(s for s in station.get("/api/subjects").json() if s["code"] == "PD-1")
+    versions = station.get(f"/api/subjects/{on_station['id']}/models").json()
+    local_versions = device.get(f"/api/subjects/{subject['id']}/models").json()
+    assert [(v["version"], v["provenance"], v["current"]) for v in versions] == [
+        (v["version"], v["provenance"], v["current"]) for v in local_versions
+    ]
+    assert versions[-1]["plant"]["K"] == pytest.approx(local_versions[-1]["plant"]["K"])
+    series = station.get(f"/api/subjects/{on_station['id']}/passive-dynamics").json()["series"]
+    local_series = device.get(f"/api/subjects/{subject['id']}/passive-dynamics").json()["series"]
+    assert len(series) == len(local_series) == 1
+    for name in ("K", "B"):
+        assert series[0][name] == pytest.approx(local_series[0][name]), name

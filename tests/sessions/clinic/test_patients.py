@@ -171,4 +171,20 @@ def test_a_model_accepted_on_one_device_is_the_patients_model_on_every_device(
     assert (current.plant_overrides, current.version) == (identified, 2)
     assert current.provenance.startswith(f"from the clinic: set on device {a.store.device_id[:8]} on ")
     with ClinicReader(clinic_url) as clinic:
-        assert clinic.get_subject_by_code("MOD1").plant_overrides == identified
+        in_clinic = clinic.get_subject_by_code("MOD1")
+        assert in_clinic.plant_overrides == identified
+        # The station shows what the device measured: the identification and both model versions, once each.
+        (fit,) = clinic.list_identifications(subject_id=in_clinic.id)
+        assert (fit.status, fit.result, fit.options) == ("done", {"fit": "ok"}, {"reflex": False})
+        assert clinic.list_identifications(session_id=fit.session_id) == [fit]
+        versions = clinic.subject_models(in_clinic.id)
+        assert [(m.version, m.provenance, m.plant_overrides) for m in versions] == [
+            (1, "anthropometric", {}),
+            (2, "identified from a pendulum test", identified),
+        ]
+        assert versions[1].identification_id == fit.id and fit.accepted_model_id == versions[1].id
+        assert clinic.current_model(in_clinic.id) == versions[1]
+    for device in (a, b):
+        device.sync()
+    with ClinicReader(clinic_url) as clinic:
+        assert len(clinic.subject_models(in_clinic.id)) == 2  # b's pulled copies are not sent back
