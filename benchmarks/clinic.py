@@ -293,12 +293,13 @@ def main(argv: list[str] | None = None) -> int:
         record_s = time.perf_counter() - began
         print(f"recorded in {record_s:.0f} s; uploading one device at a time ...", flush=True)
         uploads = upload_all(paths, url, n_samples / RATE_HZ)
-        print("offline edits, then every device reconnects at once ...", flush=True)
+        with ExitStack() as servers:
+            station = servers.enter_context(served("--store", url))
+            device = servers.enter_context(served("--db", str(paths[0])))
+            figures = {"station": query_figures(station, args.requests, rng)}
+            figures["device_baseline"] = query_figures(device, args.requests, rng)
+        print("offline edits, then every device reconnects at once ...", flush=True)  # the servers are gone
         convergence = converge_after_offline_edits(paths, url, args.edits, rng)
-        station = stack.enter_context(served("--store", url))
-        device = stack.enter_context(served("--db", str(paths[0])))
-        figures = {"station": query_figures(station, args.requests, rng)}
-        figures["device_baseline"] = query_figures(device, args.requests, rng)
     if args.keep is None:
         shutil.rmtree(folder, ignore_errors=True)
     worst_upload = min(u["x_realtime"] for u in uploads)
