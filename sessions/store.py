@@ -41,6 +41,7 @@ from sessions.storage.clinical_writes import ClinicalStore
 from sessions.storage.layout import ChunkColumns, unpack_chunk
 from sessions.storage.metrics import metrics_of, write_metrics
 from sessions.storage.model_writes import ModelWriter
+from sessions.storage.shared_tables import NOTES, WITHDRAWN_KIND
 from sessions.storage.sql import (
     NumberedChunk,
     require,
@@ -263,6 +264,10 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
     def delete_session(self, session_id: int) -> None:
         """Delete a session with its samples and events.
 
+        A session the clinic database never got (its upload still queued, or never
+        finished) takes its notes with it there too: they may have gone up alone.
+        A session the clinic has stays there.
+
         Raises:
             NotFoundError: No such session.
             StoreError: It is being recorded right now.
@@ -271,8 +276,23 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
             require(conn, "sessions", "session", session_id)
             if session_id in self._recording:
                 raise StoreError(f"session {session_id} is being recorded")
+            session_uuid, status = conn.execute(
+                "SELECT uuid, status FROM sessions WHERE id = ?", (session_id,)
+            ).fetchone()
+            queued = conn.execute("DELETE FROM outbox WHERE kind = 'session' AND ref = ?", (session_uuid,)).rowcount
+            if queued or status == SessionStatus.RUNNING:
+                self._withdraw_notes(conn, str(session_uuid))
             conn.execute("DELETE FROM sessions WHERE id = ?", (session_id,))
         self._reclaim_space()
+
+    @staticmethod
+    def _withdraw_notes(conn: sqlite3.Connection, session_uuid: str) -> None:
+        """Forget a never-uploaded session's note edits here, and have the clinic drop those it got."""
+        edits = f"SELECT edit_uuid FROM {NOTES.local_edits} WHERE {NOTES.record_column} = ?"
+        conn.execute(f"DELETE FROM outbox WHERE kind = ? AND ref IN ({edits})", (NOTES.kind, session_uuid))
+        gone = conn.execute(f"DELETE FROM {NOTES.local_edits} WHERE {NOTES.record_column} = ?", (session_uuid,))
+        if gone.rowcount:
+            queue_item(conn, WITHDRAWN_KIND, session_uuid)
 
 
 def _chunks(conn: sqlite3.Connection, session_id: int, period_s: float) -> Iterator[ChunkColumns]:

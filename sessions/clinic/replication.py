@@ -15,6 +15,8 @@ Merge rules:
   (:mod:`sessions.storage.lww`). Pulled back to every device.
 - ``LATEST``: one record per device, the newest replaces the one before (the device's
   profile).
+- ``WITHDRAWN``: what went up of a record that never will (the notes of a session
+  deleted on its device before its upload) is taken out again, after everything else.
 
 Field-merged tables are patients, protocols and session notes
 (:mod:`sessions.storage.shared_tables`). A session's notes are a record of their own,
@@ -43,7 +45,7 @@ from sessions.clinic.upload import upload_device_profile, upload_session
 from sessions.clinic.upload_models import upload_identification, upload_model
 from sessions.storage.lww import Edit, LwwTable, push_edits
 from sessions.storage.model_sql import IDENTIFICATION_KIND, MODEL_KIND
-from sessions.storage.shared_tables import NOTES, PROTOCOLS, SUBJECTS
+from sessions.storage.shared_tables import NOTES, PROTOCOLS, SUBJECTS, WITHDRAWN_KIND
 from sessions.storage.values import loads_json
 
 __all__ = ["NOTES", "PROTOCOLS", "PULLED", "REPLICATED", "SUBJECTS", "MergeRule", "Replicated", "send_lww"]
@@ -55,6 +57,7 @@ class MergeRule(enum.StrEnum):
     ONCE = "once"
     FIELD_LWW = "field-lww"
     LATEST = "latest"
+    WITHDRAWN = "withdrawn"
 
 
 Send = Callable[[Any, sqlite3.Connection, str, list[str]], int]
@@ -117,6 +120,20 @@ def _send_models(pg: Any, local: sqlite3.Connection, device_id: str, refs: list[
     return sum(upload_model(pg, local, device_id, ref) for ref in refs)
 
 
+def _send_withdrawals(pg: Any, local: sqlite3.Connection, device_id: str, refs: list[str]) -> int:
+    """Notes of sessions deleted on the device before their upload leave the clinic (not a session it has)."""
+    done = 0
+    with pg.transaction():
+        for session_uuid in refs:
+            for table in (NOTES.history, NOTES.table):
+                column = NOTES.record_column if table == NOTES.history else "uuid"
+                done += pg.execute(
+                    f"DELETE FROM {table} WHERE {column} = %s AND NOT EXISTS (SELECT 1 FROM sessions WHERE uuid = %s)",
+                    (session_uuid, session_uuid),
+                ).rowcount
+    return done
+
+
 def _send_profile(pg: Any, local: sqlite3.Connection, device_id: str, refs: list[str]) -> int:
     return int(upload_device_profile(pg, local, device_id))
 
@@ -129,6 +146,7 @@ REPLICATED: tuple[Replicated, ...] = (
     Replicated(IDENTIFICATION_KIND, "identifications", "uuid", MergeRule.ONCE, _send_identifications),
     Replicated(MODEL_KIND, "subject_models", "uuid", MergeRule.ONCE, _send_models),
     Replicated(NOTES.kind, "session_notes", "uuid", MergeRule.FIELD_LWW, send_lww(NOTES), batch=500),
+    Replicated(WITHDRAWN_KIND, "session_notes", "uuid", MergeRule.WITHDRAWN, _send_withdrawals, batch=100),
 )
 """Every replicated kind, in upload order."""
 

@@ -54,6 +54,10 @@ NOTES = LwwTable(
 )
 """A session's notes and ratings, by the session's uuid."""
 
+WITHDRAWN_KIND = "session_withdrawn"
+"""The outbox kind of a session deleted on its device before it was uploaded: its notes,
+which may have gone up alone, are taken out of the clinic (by the session's uuid)."""
+
 PROTOCOLS = LwwTable(
     table="protocols",
     history="protocol_history",

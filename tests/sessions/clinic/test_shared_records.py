@@ -229,3 +229,30 @@ def test_protocols_follow_a_patient_merged_into_another(devices: tuple[Device, D
     with ClinicReader(clinic_url) as clinic:
         patient = clinic.get_subject_by_code("N-5")
         assert [p.uuid for p in clinic.list_protocols(subject_id=patient.id, shared=False)] == [made.uuid]
+
+
+def test_a_session_deleted_before_its_upload_takes_its_note_out_of_the_clinic(
+    devices: tuple[Device, Device], clinic_url: str
+) -> None:
+    """Its note had gone up alone (notes may precede their session); the session never will."""
+    a, _ = devices
+    subject = a.store.create_subject("N-9", body_mass_kg=70.0, height_m=1.7)
+    kept, dropped = (a.store.create_session(subject.id, {}, controller="APSMC") for _ in range(2))
+    for session_id in (kept, dropped):
+        a.store.save_notes(session_id, note=f"note of {session_id}", pain_nrs=2, therapist_initials="AB")
+    a.sync()
+    dropped_uuid = str(a.store.queries.get_session(dropped).uuid)
+    assert clinic_rows(clinic_url, "SELECT COUNT(*) FROM session_notes") == [(2,)]
+    for session_id in (kept, dropped):
+        a.store.finish_session(session_id, "completed", "done")
+    a.store.save_notes(dropped, note="edited, not sent yet", pain_nrs=3, therapist_initials="AB")
+    a.store.delete_session(dropped)
+    a.sync()
+    where = f"WHERE uuid = '{dropped_uuid}'"
+    assert clinic_rows(clinic_url, f"SELECT COUNT(*) FROM session_notes {where}") == [(0,)]
+    assert clinic_rows(
+        clinic_url, f"SELECT COUNT(*) FROM session_note_history WHERE record_uuid = '{dropped_uuid}'"
+    ) == [(0,)]
+    assert clinic_rows(clinic_url, "SELECT COUNT(*) FROM sessions") == [(1,)]
+    assert clinic_rows(clinic_url, "SELECT note FROM session_notes") == [(f"note of {kept}",)]
+    assert a.store.queries.outbox_counts() == {}
