@@ -26,7 +26,7 @@ from sessions.clinic.schema import migrate_pg
 from sessions.errors import NotFoundError
 from sessions.models import Protocol, SessionNotes, Subject
 from sessions.storage.checks import check_subject, check_subject_field
-from sessions.storage.clinical_writes import UNSET, check_name, check_notes, check_settings
+from sessions.storage.clinical_writes import UNSET, check_name, check_notes, check_settings, protocol_changes
 from sessions.storage.edit_clock import clinic_stamps
 from sessions.storage.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
 from sessions.storage.shared_tables import STATION_DEVICE
@@ -217,13 +217,7 @@ class StationStore:
             InvalidValueError: An empty name or settings that are not a mapping.
         """
         current = self._queries.get_protocol(protocol_id)
-        edits: dict[str, Any] = {}
-        if name is not UNSET:
-            edits["name"] = check_name(name)
-        if settings is not UNSET:
-            edits["settings"] = check_settings(settings)
-        if description is not UNSET:
-            edits["description"] = str(description)
+        edits = protocol_changes(name, settings, description)
         if subject_id is not UNSET:
             edits["subject_uuid"] = self._subject_uuid(subject_id)
         assert current.uuid is not None

@@ -46,6 +46,18 @@ def check_settings(settings: object) -> dict[str, Any]:
     return settings
 
 
+def protocol_changes(name: str, settings: dict[str, Any], description: str) -> dict[str, Any]:
+    """The fields of a protocol a change gives (those not :data:`UNSET`), checked."""
+    edits: dict[str, Any] = {}
+    if name is not UNSET:
+        edits["name"] = check_name(name)
+    if settings is not UNSET:
+        edits["settings"] = check_settings(settings)
+    if description is not UNSET:
+        edits["description"] = str(description)
+    return edits
+
+
 def check_rating(name: str, value: float | None, *, integer: bool) -> float | int | None:
     if value is None:
         return None
@@ -134,13 +146,7 @@ class ClinicalStore(SampleAppender):
             NotFoundError: No such protocol, or no such ``subject_id``.
             InvalidValueError: An empty name or settings that are not a mapping.
         """
-        edits: dict[str, Any] = {}
-        if name is not UNSET:
-            edits["name"] = check_name(name)
-        if settings is not UNSET:
-            edits["settings"] = check_settings(settings)
-        if description is not UNSET:
-            edits["description"] = str(description)
+        edits = protocol_changes(name, settings, description)
         now = to_db_time(self.clock())
         with self._transaction() as conn:
             require(conn, "protocols", "protocol", protocol_id)

@@ -9,6 +9,7 @@ from sessions.clinic.reader import ClinicReader
 from sessions.clinic.station import clinic_conflicts, resolve_clinic_conflict
 from sessions.errors import DuplicateSubjectError
 from sessions.plant_models import IdentificationStatus
+from testbed.clinic_sync import Copy, patient_copy
 from tests.support.clinic import Device, record_sessions
 
 
@@ -96,16 +97,8 @@ def test_conflict_resolved_by_renaming(devices: tuple[Device, Device], clinic_ur
     assert clinic_conflicts(clinic_url) == []
 
 
-SHARED_FIELDS = ("code", "body_mass_kg", "height_m", "notes", "plant_overrides", "affected_side", "diagnosis")
-
-
-def patients_of(device: Device) -> dict[str, tuple[object, ...]]:
-    """Every patient a device holds, by uuid, with its shared fields."""
-    out = {}
-    for s in device.store.queries.list_subjects():
-        record = s.to_dict()
-        out[str(record["uuid"])] = tuple(record[f] for f in SHARED_FIELDS)
-    return out
+def patients_of(device: Device) -> Copy:
+    return patient_copy(device.store.queries)
 
 
 def test_a_merge_gives_every_copy_the_kept_record(devices: tuple[Device, Device], clinic_url: str) -> None:
