@@ -47,8 +47,10 @@ check: $(DEV_STAMP)
 
 # The browser tests run in a pytest process of their own: Playwright's sync API keeps an
 # event loop on the main thread, which later asyncio.run() calls would trip over.
+# The batch kernel is compiled once before the workers start (each would compile it anew).
 test: check
 	bash .ci/install-system-packages.sh
+	$(PY) -m control_core.batch.compile_kernels
 	$(VENV)/bin/pytest -m "not browser" --ignore=tests/browser -n $(TEST_WORKERS) --dist loadfile
 	$(VENV)/bin/pytest -m "browser and not alone" tests/browser -n $(BROWSER_WORKERS) --dist loadfile
 	$(VENV)/bin/pytest -m "browser and alone" tests/browser -n 0
