@@ -194,7 +194,6 @@ export function round5(v) {
   return typeof v === "number" && Number.isFinite(v) ? Number(v.toPrecision(5)) : v;
 }
 
-/** Read an input created by `field`: number (SI), boolean, string, or undefined when empty. */
 const NUMBER = /^[+-]?(\d+([.,]\d*)?|[.,]\d+)(e[+-]?\d+)?$/i;
 
 /**
@@ -230,6 +229,7 @@ export function boundsInUnit(input, ctx) {
   return words.length ? `must be ${words.join(" and ")}` : null;
 }
 
+/** Read an input created by `field`: number (SI), boolean, string, or undefined when empty. */
 export function readInput(input) {
   if (input.type === "checkbox") return input.checked;
   if (isNumberInput(input)) {

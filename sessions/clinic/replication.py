@@ -125,8 +125,7 @@ def _send_withdrawals(pg: Any, local: sqlite3.Connection, device_id: str, refs: 
     done = 0
     with pg.transaction():
         for session_uuid in refs:
-            for table in (NOTES.history, NOTES.table):
-                column = NOTES.record_column if table == NOTES.history else "uuid"
+            for table, column in ((NOTES.history, NOTES.record_column), (NOTES.table, "uuid")):
                 done += pg.execute(
                     f"DELETE FROM {table} WHERE {column} = %s AND NOT EXISTS (SELECT 1 FROM sessions WHERE uuid = %s)",
                     (session_uuid, session_uuid),

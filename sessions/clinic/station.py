@@ -26,7 +26,7 @@ from sessions.clinic.schema import migrate_pg
 from sessions.errors import NotFoundError
 from sessions.models import Protocol, SessionNotes, Subject
 from sessions.storage.checks import check_subject, check_subject_field
-from sessions.storage.clinical_writes import UNSET, check_name, check_notes, check_settings, protocol_changes
+from sessions.storage.clinical_writes import UNSET, check_notes, protocol_changes
 from sessions.storage.edit_clock import clinic_stamps
 from sessions.storage.lww import Edit, LwwTable, list_conflicts, push_edits, resolve_conflict
 from sessions.storage.shared_tables import STATION_DEVICE
@@ -195,8 +195,8 @@ class StationStore:
             NotFoundError: ``subject_id`` does not exist.
             InvalidValueError: An empty name or settings that are not a mapping.
         """
-        values: dict[str, Any] = {"name": check_name(name), "subject_uuid": self._subject_uuid(subject_id)}
-        values |= {"description": str(description), "settings": check_settings(settings), "deleted": False}
+        values = protocol_changes(name, settings, description)
+        values |= {"subject_uuid": self._subject_uuid(subject_id), "deleted": False}
         protocol_uuid = str(uuid.uuid4())
         self._edit(protocol_uuid, values, spec=PROTOCOLS)
         return self._protocol_by_uuid(protocol_uuid)
