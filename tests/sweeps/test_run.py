@@ -15,7 +15,6 @@ from control_core.trajectories import Sine
 from orthosis.cli import main
 from sweeps import parse_config, run_sweep
 from sweeps.parameters import PLANT_FIELDS
-from tests.support import REPO_ROOT
 from tests.support.sweep import SMALL, assert_same_rows
 
 
@@ -133,44 +132,53 @@ def test_cli_refuses_to_mix_sweeps_and_resumes(tmp_path: Path, capsys: pytest.Ca
     assert "another configuration" in capsys.readouterr().err
 
 
-def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(tmp_path: Path) -> None:
-    import os
+def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     import signal
-    import subprocess
-    import sys
-    import time
 
-    # Forty chunks, written over some 2.7 s (quiet). The sweep is paused (SIGSTOP) as soon as
-    # its first chunk is on disk, interrupted while paused, then let go: the interrupt lands
-    # while chunks remain. Ten chunks (0.7 s) were once all written, beside two CPU hogs and
-    # a loaded suite, before this test's poll saw the first.
-    text = (
-        SMALL.replace("cases = 6", "cases = 160")
-        .replace("chunk_size = 2", "chunk_size = 4")
-        .replace("tracking_duration_s = 1.0", "tracking_duration_s = 4.0")
-    )
+    import sweeps.runner
+
+    # A real SIGINT, raised in this process while the second of three chunks is computed (at
+    # that chunk, not at a moment of the clock). Python's default handler would raise inside
+    # the chunk and lose it; the sweep's handler lets the chunk finish and stops after it.
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "the test needs Python's own handler"
+    real_run_chunk = sweeps.runner.run_chunk
+
+    def press_ctrl_c_at_chunk_1(config: object, chunk: int, **kwargs: object) -> object:
+        if chunk == 1:
+            signal.raise_signal(signal.SIGINT)
+        return real_run_chunk(config, chunk, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(sweeps.runner, "run_chunk", press_ctrl_c_at_chunk_1)
     cfg = tmp_path / "sweep.toml"
-    cfg.write_text(text, encoding="utf-8")
+    cfg.write_text(SMALL, encoding="utf-8")
     out = tmp_path / "out"
-    argv = [sys.executable, "-m", "orthosis", "sweep", "--config", str(cfg), "--out", str(out), "--quiet"]
-    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        deadline = time.monotonic() + 120.0
-        while not list((out / "cases").glob("*.parquet")):
-            assert time.monotonic() < deadline and proc.poll() is None, "no chunk was written"
-            time.sleep(0.001)
-        proc.send_signal(signal.SIGSTOP)
-        paused_with = len(list((out / "cases").glob("*.parquet")))
-        proc.send_signal(signal.SIGINT)
-        proc.send_signal(signal.SIGCONT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    kept = len(list((out / "cases").glob("*.parquet")))
-    assert proc.returncode == 130
-    assert f"interrupted: {kept} of 40 chunks kept" in err and "--resume" in err
-    assert paused_with < 40, "every chunk was written before the poll saw one"
-    assert 1 <= kept < 40
-    assert subprocess.run([*argv, "--resume"], env=env, capture_output=True, timeout=120).returncode == 0
-    assert_same_rows(pq.read_table(out / "cases"), run_sweep(parse_config(text), tmp_path / "full").table)
+    argv = ["sweep", "--config", str(cfg), "--out", str(out), "--quiet"]
+    assert main(argv) == 130
+    err = capsys.readouterr().err
+    assert "interrupted: 2 of 3 chunks kept" in err and "--resume" in err
+    assert sorted(p.name for p in (out / "cases").glob("*.parquet")) == ["chunk-00000.parquet", "chunk-00001.parquet"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "the sweep's handler was left in place"
+    monkeypatch.setattr(sweeps.runner, "run_chunk", real_run_chunk)
+    assert main([*argv, "--resume"]) == 0
+    assert_same_rows(pq.read_table(out / "cases"), run_sweep(parse_config(SMALL), tmp_path / "full").table)
+
+
+def test_a_second_ctrl_c_stops_inside_the_chunk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import signal
+
+    import sweeps.runner
+
+    real_run_chunk = sweeps.runner.run_chunk
+
+    def press_twice_at_chunk_0(config: object, chunk: int, **kwargs: object) -> object:
+        signal.raise_signal(signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)
+        return real_run_chunk(config, chunk, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(sweeps.runner, "run_chunk", press_twice_at_chunk_0)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(parse_config(SMALL), tmp_path / "out")
+    assert not list((tmp_path / "out" / "cases").glob("*.parquet"))
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
