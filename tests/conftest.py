@@ -17,6 +17,34 @@ settings.load_profile("suite")
 """Property tests check behaviour, not time: on a busy machine one example may take longer than
 hypothesis's 200 ms default deadline without anything being wrong."""
 
+LONG_FILES = (
+    "tests/server/test_fuzz.py",
+    "tests/server/test_clinic.py",
+    "tests/control_core/runtime/test_process_runner.py",
+    "tests/sessions/clinic/test_faults.py",
+    "tests/server/test_ownership.py",
+    "tests/server/test_lifecycle.py",
+    "tests/server/jobs/test_pendulum_api.py",
+    "tests/sweeps/test_dask.py",
+    "tests/server/test_api.py",
+    "tests/server/test_clinical_records.py",
+    "tests/server/test_wheel.py",
+)
+"""Files that took over 20 s each (quiet, 3 workers), collected first: pytest-xdist hands
+files out in collection order, and the fuzz (over a minute), last in the alphabet, used to
+end the run alone on one worker while the others had nothing left."""
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The long files first, in the order of :data:`LONG_FILES`; the rest keep theirs."""
+    rank = {name: i for i, name in enumerate(LONG_FILES)}
+    root = Path(__file__).resolve().parent.parent
+
+    def key(item: pytest.Item) -> int:
+        return rank.get(item.path.resolve().relative_to(root).as_posix(), len(rank))
+
+    items.sort(key=key)
+
 
 @pytest.fixture
 def store(tmp_path: Path) -> Iterator[SessionStore]:
