@@ -49,6 +49,7 @@ from server.schemas.pendulum import PendulumStart
 from server.schemas.sessions import LimitsPatch, SessionStart
 from server.session_launch import backend_capacity_nm, backend_options, prepare_runner, session_config
 from sessions.models import SessionInfo
+from sessions.status import SessionStatus
 from sessions.store_roles import StoreRoles
 
 log = logging.getLogger("orthosis.server")
@@ -200,6 +201,7 @@ class ControlService:
             trajectory_kind=cfg.kind,
             backend=plan.backend,
             period_s=cfg.period_s,
+            starting=True,
         )
         backend_options = {
             **options,
@@ -222,16 +224,18 @@ class ControlService:
                 estop=LineEstop(line, presses_before) if line is not None else None,
                 on_recorder_error=lambda text: self._recorder_failed(session_id, text),
             )
-        except BaseException:
-            store.delete_session(session_id)
+        except BaseException as exc:
+            store.finish_session(session_id, SessionStatus.REFUSED, f"start refused: {exc}")
             raise
         try:
             runner.start()
         except StartRefusedError as exc:
-            recorder.request_stop()
+            # The row stays, closed with the refusal; a recorder that cannot close it in
+            # time leaves it open, and the next start marks it aborted.
+            recorder.refuse(f"start refused: {exc}")
             recorder.join(5.0)
-            store.delete_session(session_id)
             raise ConflictError(f"start refused: {exc}") from None
+        store.mark_running(session_id)
         gain_limits = cfg.controller.gain_limits if cfg.controller is not None else None
         active = ActiveSession(session_id, runner, recorder, subject, plan, gain_limits, cfg.trajectory)
         self._active = active

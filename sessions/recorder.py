@@ -15,7 +15,9 @@ the recorder tells them apart by type). The recorder
   interval plus one commit);
 - on the END event drains what is left, writes it, then the END event, and finishes
   the session with the status, reason and loop timing of the END event's data; then
-  stops.
+  stops;
+- when its loop refused to start (:meth:`Recorder.refuse`), closes the session
+  ``refused`` with the refusal as its reason (the row stays: nothing undoes a start).
 
 When a write fails (``sqlite3.OperationalError``: disk full, read-only file...) the
 recorder does not raise: it keeps the error text in :attr:`Recorder.error`, sets
@@ -42,7 +44,7 @@ from typing import Any
 
 from control_core.contract import Event, EventKind
 from sessions.models import SessionSummary
-from sessions.status import SessionStatus, StoreEventKind
+from sessions.status import OPEN_STATUSES, SessionStatus, StoreEventKind
 from sessions.storage.assembler import ChunkAssembler
 from sessions.storage.layout import samples_to_block
 from sessions.store import SessionStore
@@ -142,6 +144,7 @@ class Recorder:
         self._pending_since = 0.0
         self._events: list[Event] = []
         self._end: Event | None = None
+        self._refusal: str | None = None
         self._assembler = ChunkAssembler(0.001, chunk_ticks, 0)
         self._summary = SessionSummary()
 
@@ -164,6 +167,11 @@ class Recorder:
         The session is then finished as ``aborted`` ("recorder stopped before the
         session's END event"). Use it when the loop died without sending END.
         """
+        self._stop.set()
+
+    def refuse(self, reason: str) -> None:
+        """The loop refused to start: stop, and close the session ``refused`` with ``reason``."""
+        self._refusal = reason
         self._stop.set()
 
     def join(self, timeout: float | None = None) -> bool:
@@ -317,7 +325,9 @@ class Recorder:
     def _finish(self) -> None:
         end = self._end
         timing: dict[str, Any]
-        if end is None:
+        if end is None and self._refusal is not None:
+            status, reason, timing = SessionStatus.REFUSED, self._refusal, {}
+        elif end is None:
             status, reason, timing = SessionStatus.ABORTED, STOPPED_WITHOUT_END, {}
         else:
             data = end.data or {}
@@ -327,7 +337,7 @@ class Recorder:
                 status = SessionStatus(data.get("status", SessionStatus.COMPLETED))
             except ValueError:
                 status, reason = SessionStatus.FAULTED, f"END event with unknown status; {reason}"
-            if status is SessionStatus.RUNNING:
+            if status in OPEN_STATUSES:
                 status = SessionStatus.FAULTED
         if self.failed.is_set():
             status = SessionStatus.FAULTED

@@ -31,7 +31,7 @@ from sessions.errors import (
     StoreError,
 )
 from sessions.models import SessionInfo, SessionSummary
-from sessions.status import SessionStatus
+from sessions.status import OPEN_STATUSES, SessionStatus
 from sessions.storage.checks import (
     check_period,
     installed_version,
@@ -82,8 +82,14 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
         software_version: str | None = None,
         period_s: float | None = None,
         started_at: datetime | None = None,
+        starting: bool = False,
     ) -> int:
-        """Open a session in status ``running``; returns its id.
+        """Open a session in status ``running`` (``starting`` with ``starting``); returns its id.
+
+        A session start writes its row ``starting``, before its loop runs; the row then
+        becomes ``running`` (:meth:`mark_running`) or is closed ``refused``
+        (:meth:`finish_session`): nothing is deleted to undo a start. A recording made
+        in one piece (an import, a bench) opens its row ``running``.
 
         The searchable columns default to the same-named top-level entries of
         ``config`` when they are not given (``period_s`` finally to the loop's default, ``PERIOD_S``).
@@ -97,6 +103,7 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
             software_version: Defaults to the installed package version.
             period_s: Loop period; ``t_s`` of samples is stored relative to it.
             started_at: Wall-clock start (default: now).
+            starting: Open it ``starting`` (a start whose loop has not run yet).
 
         Raises:
             NotFoundError: ``subject_id`` does not exist.
@@ -117,7 +124,7 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
             *(None if t is None else str(t) for t in texts),
             software_version or str(config.get("software_version") or installed_version()),
             period,
-            str(SessionStatus.RUNNING),
+            str(SessionStatus.STARTING if starting else SessionStatus.RUNNING),
             to_db_time(started_at or utc_now()),
             str(uuid.uuid4()),
         )
@@ -131,6 +138,25 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
             )
         return int(cursor.lastrowid or 0)
 
+    def mark_running(self, session_id: int) -> bool:
+        """A ``starting`` session's loop has started: the row becomes ``running``.
+
+        Returns:
+            False when it was no longer ``starting``: a loop that ended at once (an
+            e-stop pressed during the start) may have had its row closed already.
+
+        Raises:
+            NotFoundError: No such session.
+        """
+        with self._transaction() as conn:
+            require(conn, "sessions", "session", session_id)
+            return bool(
+                conn.execute(
+                    "UPDATE sessions SET status = ? WHERE id = ? AND status = ?",
+                    (str(SessionStatus.RUNNING), session_id, str(SessionStatus.STARTING)),
+                ).rowcount
+            )
+
     def finish_session(
         self,
         session_id: int,
@@ -141,11 +167,11 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
         timing: dict[str, Any] | None = None,
         ended_at: datetime | None = None,
     ) -> SessionInfo:
-        """Close a running session with its final status and summary.
+        """Close an open (starting or running) session with its final status and summary.
 
         Args:
             session_id: The session.
-            status: Any status but ``running``.
+            status: Any status but ``starting`` and ``running``.
             reason: Why it ended (free text: "completed", the fault...).
             summary: The metrics; None computes them from the recorded chunks.
             timing: Loop timing statistics (stored as JSON).
@@ -154,14 +180,14 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
         Raises:
             NotFoundError: No such session.
             StoreError: The session is not running any more.
-            InvalidValueError: ``status`` is ``running`` or unknown.
+            InvalidValueError: ``status`` is ``starting``, ``running`` or unknown.
         """
         try:
             final = SessionStatus(status)
         except ValueError:
             raise InvalidValueError(f"unknown session status {status!r}") from None
-        if final is SessionStatus.RUNNING:
-            raise InvalidValueError("a session cannot be finished as 'running'")
+        if final in OPEN_STATUSES:
+            raise InvalidValueError(f"a session cannot be finished as {str(final)!r}")
         end = to_db_time(ended_at or utc_now())
         with self._transaction() as conn:
             self._finish(conn, session_id, final, reason, summary, timing, end)
@@ -183,7 +209,7 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
         if row is None:
             raise NotFoundError("session", session_id)
         current, period_s, started_at, session_uuid = row
-        if current != SessionStatus.RUNNING:
+        if current not in OPEN_STATUSES:
             raise StoreError(f"session {session_id} is already {current}")
         computed, span_s = summary_from_chunks(conn, session_id, period_s)
         summary = summary or computed
@@ -201,7 +227,7 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
         queue_item(conn, "session", session_uuid)  # a finished session is sent to the clinic
 
     def mark_unfinished_aborted(self, reason: str = ABORTED_REASON) -> list[int]:
-        """Mark every session still ``running`` as ``aborted`` (call once at startup).
+        """Mark every session still open (``starting`` or ``running``) as ``aborted`` (call once at startup).
 
         The samples stay; the summary is recomputed from them and ``ended_at`` is
         estimated as start plus the recorded span. Sessions this store is recording
@@ -211,7 +237,7 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
             The ids of the sessions marked.
         """
         with self._transaction() as conn:
-            ids = [r[0] for r in conn.execute("SELECT id FROM sessions WHERE status = 'running'")]
+            ids = [r[0] for r in conn.execute("SELECT id FROM sessions WHERE status IN ('starting', 'running')")]
             ids = [i for i in ids if i not in self._recording]
             for session_id in ids:
                 self._finish(conn, session_id, SessionStatus.ABORTED, reason, None, None, None)
@@ -280,7 +306,7 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
                 "SELECT uuid, status FROM sessions WHERE id = ?", (session_id,)
             ).fetchone()
             queued = conn.execute("DELETE FROM outbox WHERE kind = 'session' AND ref = ?", (session_uuid,)).rowcount
-            if queued or status == SessionStatus.RUNNING:
+            if queued or status in OPEN_STATUSES:
                 self._withdraw_notes(conn, str(session_uuid))
             conn.execute("DELETE FROM sessions WHERE id = ?", (session_id,))
         self._reclaim_space()

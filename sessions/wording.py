@@ -15,12 +15,14 @@ from typing import Any
 from sessions.angles import deg_or_none, flexion_deg
 
 ENDINGS: dict[str, str] = {
+    "starting": "Starting",
     "running": "Running",
     "completed": "Completed",
     "stopped": "Stopped by the operator",
     "estopped": "Ended by E-STOP",
     "faulted": "Stopped by a safety check",
     "aborted": "Aborted: the software stopped before the session ended",
+    "refused": "Not started: the start was refused (nothing moved)",
 }
 """The title of each session status."""
 
@@ -44,12 +46,14 @@ SIDES: dict[str, str] = {"left": "left side", "right": "right side", "both": "bo
 """A patient's affected side in words."""
 
 ENDINGS_SHORT: dict[str, str] = {
+    "starting": "Starting",
     "running": "Running",
     "completed": "Completed",
     "stopped": "Stopped",
     "estopped": "E-STOPPED",
     "faulted": "Safety stop",
     "aborted": "Aborted",
+    "refused": "Not started",
 }
 """Each session status in a word or two (a table's column, a plot's legend)."""
 

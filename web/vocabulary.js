@@ -35,8 +35,18 @@ function labelOptions(select, name) {
   }
 }
 
+/** Give a select one option per session status the server names (after its first, "all"). */
+function fillStatuses(select) {
+  if (!select) return;
+  while (select.options.length > 1) select.remove(1);
+  for (const status of Object.keys(words.endings)) {
+    select.add(new Option(endingWord(status, { short: true }), status));
+  }
+}
+
 /** The page's selects whose options are the server's words: their labels, once the words are loaded. */
 export function labelPage() {
+  fillStatuses(document.getElementById("f-status"));
   labelOptions(document.getElementById("traj-kind"), exerciseName);
   labelOptions(document.getElementById("ctl-kind"), lawName);
   labelOptions(document.getElementById("f-controller"), (kind) => lawName(kind, { short: true }));

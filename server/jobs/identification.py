@@ -46,7 +46,7 @@ from sessions.models import SessionInfo
 from sessions.plant_models import IdentificationRecord, IdentificationStatus, SubjectModel, identified_provenance
 from sessions.reports.pendulum import PendulumRecord, analyse, out_of_range, precheck
 from sessions.reports.tracking import TRACKING_SOURCE, analyse_tracking
-from sessions.status import SessionStatus
+from sessions.status import OPEN_STATUSES, SessionStatus
 from sessions.store_roles import HistoryStore, IdentificationWriter, StoreRoles
 
 log = logging.getLogger("orthosis.server")
@@ -55,6 +55,7 @@ _REFUSED_STATUSES = {
     SessionStatus.ESTOPPED: "the test was e-stopped",
     SessionStatus.FAULTED: "the test ended in a fault",
     SessionStatus.ABORTED: "the test was aborted (its process ended)",
+    SessionStatus.REFUSED: "the test never started (its start was refused)",
 }
 
 
@@ -124,7 +125,7 @@ class IdentificationService:
                 clinic station): its reason.
         """
         info = pendulum_session(self.store, session_id)
-        if info.status == SessionStatus.RUNNING:
+        if info.status in OPEN_STATUSES:
             raise ConflictError(f"cannot identify: session {session_id} is still running")
         why = _REFUSED_STATUSES.get(SessionStatus(info.status))
         if why is not None:
@@ -153,7 +154,7 @@ class IdentificationService:
                 clinic station): its reason.
         """
         info = tracking_session(self.store, session_id)
-        if info.status == SessionStatus.RUNNING:
+        if info.status in OPEN_STATUSES:
             raise ConflictError(f"cannot identify: session {session_id} is still running")
         if not scipy_available():
             raise UnavailableError("identification needs scipy: install the 'identify' extra")

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sessions.errors import SchemaError
+from sessions.storage.rebuild import STATUSES_V10
 
 _LOCK_KEY = 0x6F7274686F  # "ortho": the advisory lock of migrations
 
@@ -281,6 +282,13 @@ once each: the station shows a patient's model history and passive dynamics acro
 devices. A version's number on its device is ``device_version``; the clinic numbers a
 patient's versions by time."""
 
+_V7 = f"""
+ALTER TABLE sessions DROP CONSTRAINT sessions_status_check;
+ALTER TABLE sessions ADD CONSTRAINT sessions_status_check CHECK (status IN ({STATUSES_V10}));
+"""
+"""A device's session row is written once at its start; a refused start is kept (and sent)
+as ``refused``."""
+
 PG_MIGRATIONS: tuple[PgMigration, ...] = (
     PgMigration(1, "devices, subjects with merge bookkeeping, sessions, events, samples (bytea chunks)", _script(_V1)),
     PgMigration(2, "patients' affected side and diagnosis", _script(_V2)),
@@ -288,6 +296,7 @@ PG_MIGRATIONS: tuple[PgMigration, ...] = (
     PgMigration(4, "protocols shared by every device, merged per field, with their history", _script(_V4)),
     PgMigration(5, "sessions' progress measures, sent with the session", _script(_V5)),
     PgMigration(6, "model versions and identifications of every device, sent once", _script(_V6)),
+    PgMigration(7, "sessions may be 'starting' or 'refused' (a refused start is kept)", _script(_V7)),
 )
 
 PG_LATEST_VERSION = PG_MIGRATIONS[-1].version

@@ -7,7 +7,7 @@ from collections.abc import Iterable, Sequence
 from control_core.contract import Event
 from sessions.errors import NotFoundError, StoreError
 from sessions.models import SessionSummary
-from sessions.status import SessionStatus
+from sessions.status import OPEN_STATUSES
 from sessions.storage.database import Database
 from sessions.storage.layout import pack_chunk, samples_to_block, split_runs
 from sessions.storage.sql import NumberedChunk, insert_chunks, insert_events, summary_from_chunks, write_summary
@@ -26,7 +26,7 @@ class SampleAppender(Database):
 
         Raises:
             NotFoundError: No such session.
-            StoreError: It is not running, or another recorder has it.
+            StoreError: It is not open (starting or running), or another recorder has it.
         """
         with self._lock:
             row = self._conn.execute(
@@ -36,8 +36,8 @@ class SampleAppender(Database):
             ).fetchone()
             if row is None:
                 raise NotFoundError("session", session_id)
-            if row[0] != SessionStatus.RUNNING:
-                raise StoreError(f"session {session_id} is {row[0]}, not running")
+            if row[0] not in OPEN_STATUSES:
+                raise StoreError(f"session {session_id} is {row[0]}, not starting or running")
             if session_id in self._recording:
                 raise StoreError(f"session {session_id} already has a recorder")
             self._recording.add(session_id)

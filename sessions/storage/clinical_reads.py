@@ -14,7 +14,7 @@ from typing import Any, Protocol
 from sessions.errors import NotFoundError
 from sessions.models import Protocol as ProtocolRecord
 from sessions.models import SessionInfo, SessionMetrics, SessionNotes, Subject
-from sessions.status import SessionStatus
+from sessions.status import UNEXERCISED, SessionStatus
 from sessions.storage.layout import ChunkColumns
 from sessions.storage.metrics import METRIC_COLUMNS, metrics_from_row, metrics_of
 from sessions.storage.values import from_db_time, loads_json
@@ -174,5 +174,5 @@ class ClinicalReads:
             sessions.extend(page)
             if len(page) < 1000:
                 break
-        ended = [s for s in reversed(sessions) if str(s.status) != "running"]
+        ended = [s for s in reversed(sessions) if s.status not in UNEXERCISED]
         return [ProgressEntry(s, self.session_metrics(s.id), self.get_notes(s.id)) for s in ended]

@@ -25,6 +25,7 @@ from sessions.storage.clinic_schema import apply_identity_outbox
 from sessions.storage.layout import LAYOUT_VERSION, unpack_chunk
 from sessions.storage.model_sql import apply_model_uuids, create_model_tables
 from sessions.storage.overview import OVERVIEW_STEP_TICKS, compute_entries, pack_entries
+from sessions.storage.rebuild import STATUSES_V3, apply_start_statuses
 from sessions.storage.shared_schema import apply_shared_notes, apply_shared_protocols
 from sessions.storage.values import to_db_time, utc_now
 
@@ -155,7 +156,7 @@ def _v2(conn: sqlite3.Connection) -> None:
 
 _SESSIONS_V3 = _V1_CORE[_V1_CORE.index("CREATE TABLE sessions") : _V1_CORE.index("CREATE TABLE events")].replace(
     "'running', 'completed', 'stopped', 'faulted', 'aborted'",
-    "'running', 'completed', 'stopped', 'estopped', 'faulted', 'aborted'",
+    STATUSES_V3,
 )
 
 _V3_DEVICE = """
@@ -275,6 +276,7 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(7, "clinic: session notes merged per field (field times, note edits)", apply_shared_notes),
     Migration(8, "clinic: protocols shared (UUIDs, field times, protocol edits)", apply_shared_protocols),
     Migration(9, "clinic: model versions and identifications sent (UUIDs)", apply_model_uuids),
+    Migration(10, "sessions written once at their start; refused starts kept", apply_start_statuses, True),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -39,6 +39,11 @@ def test_history_session_page_zoom_compare_and_csv(page: Page, app: App, screens
     expect(table.locator("tbody tr")).to_have_count(1)
     expect(table.locator(f'tr[data-session="{second["id"]}"]')).to_contain_text("PID")
     page.select_option("#f-controller", "")
+    # Every status the server names is offered, in its words (the page lists none of its own).
+    endings = app.http.get("/api/vocabulary").json()["endings"]
+    offered = page.locator("#f-status option").evaluate_all("os => os.map(o => [o.value, o.textContent])")
+    assert offered[1:] == [[status, words["short"]] for status, words in endings.items()]
+    assert {"estopped", "refused"} <= set(endings)
     page.select_option("#f-status", "completed")
     expect(table.locator("tbody tr")).to_have_count(2)
     row = table.locator(f'tr[data-session="{first["id"]}"]')

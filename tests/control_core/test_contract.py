@@ -60,7 +60,7 @@ def test_non_finite_values_become_null_everywhere() -> None:
 
 def test_every_outcome_is_a_session_status_and_the_store_adds_its_own() -> None:
     assert {str(o) for o in Outcome} <= {str(s) for s in SessionStatus}
-    assert {str(s) for s in SessionStatus} - {str(o) for o in Outcome} == {"running", "aborted"}
+    assert {str(s) for s in SessionStatus} - {str(o) for o in Outcome} == {"starting", "running", "aborted", "refused"}
 
 
 def test_description_is_plain_json() -> None:

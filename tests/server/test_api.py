@@ -160,13 +160,20 @@ def test_bad_bodies_answer_422_naming_the_field(client: httpx.Client, subject_id
     assert client.get("/api/status").json()["state"] in ("idle", "faulted", "estopped")
 
 
-def test_refused_start_leaves_no_session(client: httpx.Client, subject_id: int) -> None:
+def test_a_refused_start_is_kept_as_refused_with_its_reason(client: httpx.Client, subject_id: int) -> None:
     before = client.get("/api/sessions").json()["total"]
     # The simulated leg rests near -1.54 rad: outside this narrower range, so the runner refuses.
     body = {"trajectory": {"kind": "hold", "angle_rad": -0.8, "duration_s": 2}, "safety": {"rom_min_rad": -1.2}}
     r = client.post("/api/sessions", json={"subject_id": subject_id, **body})
     assert r.status_code == 409 and "range of motion" in r.json()["detail"]
-    assert client.get("/api/sessions").json()["total"] == before
+    # Nothing is deleted to undo a start: its row, written before the loop ran, is closed refused.
+    listed = client.get("/api/sessions").json()
+    assert listed["total"] == before + 1
+    kept = listed["items"][0]
+    assert kept["status"] == "refused" and "range of motion" in kept["reason"], kept
+    assert kept["summary"]["n_samples"] == 0
+    assert client.get("/api/sessions", params={"status": "refused"}).json()["total"] >= 1
+    assert client.get("/api/status").json()["state"] in ("idle", "faulted", "estopped")
 
 
 def test_missing_things_answer_404(client: httpx.Client) -> None:

@@ -204,6 +204,20 @@ def test_stop_without_end_marks_the_session_aborted(store: SessionStore) -> None
     assert info.summary.n_samples == 700
 
 
+def test_a_refused_start_closes_its_row_refused_with_the_reason(store: SessionStore) -> None:
+    session_id = store.create_session(None, {}, starting=True)
+    assert store.queries.get_session(session_id).status is SessionStatus.STARTING
+    recorder = Recorder(store, session_id, queue.Queue(), queue.Queue())
+    recorder.start()  # a start claims its row before its loop runs
+    recorder.refuse("start refused: the knee is outside the range of motion")
+    assert recorder.join(5.0)
+    info = store.queries.get_session(session_id)
+    assert info.status is SessionStatus.REFUSED
+    assert info.reason == "start refused: the knee is outside the range of motion"
+    assert info.summary.n_samples == 0 and info.ended_at is not None
+    assert recorder.final_status is SessionStatus.REFUSED
+
+
 def test_a_session_has_one_recorder(store: SessionStore) -> None:
     session_id = store.create_session(None, {})
     first = Recorder(store, session_id, queue.Queue())
@@ -214,5 +228,5 @@ def test_a_session_has_one_recorder(store: SessionStore) -> None:
         store.delete_session(session_id)
     first.request_stop()
     assert first.join(5.0)
-    with pytest.raises(StoreError, match="not running"):
+    with pytest.raises(StoreError, match="is aborted, not starting or running"):
         Recorder(store, session_id, queue.Queue()).start()

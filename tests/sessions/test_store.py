@@ -21,10 +21,11 @@ from sessions import (
     StoreError,
     SubjectHasSessionsError,
 )
-from sessions.status import SessionStatus
+from sessions.status import SessionStatus, status_check_sql
 from sessions.storage.connection import connect_reader
 from sessions.storage.layout import LAYOUT_VERSION, pack_chunk, samples_to_block
 from sessions.storage.migrations import LATEST_VERSION, MIGRATIONS, migrate
+from sessions.storage.rebuild import STATUSES_V3, STATUSES_V10
 from testbed.synthetic import sample_block
 
 
@@ -103,6 +104,50 @@ def test_older_file_is_migrated_and_keeps_its_data(tmp_path: Path) -> None:
         lo, hi = plot["tick"][i], plot["tick"][i + 1]
         segment = q[lo : hi + 1]
         assert sorted(plot["q_rad"][i : i + 2]) == [segment.min(), segment.max()]
+
+
+def test_a_file_of_version_9_gains_the_start_statuses_and_keeps_what_refers_to_its_sessions(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "v9.sqlite3"
+    with SessionStore(path) as store:
+        subject = store.create_subject("V9", body_mass_kg=70.0, height_m=1.75)
+        session = store.create_session(subject.id, {"controller": "PID"})
+        store.append_samples(session, sample_block(0, 1500))
+        store.append_events(session, [Event(EventKind.START, 0, 0.0)])
+        store.finish_session(session, SessionStatus.COMPLETED, "ok")
+        store.save_notes(session, note="steady", borg_cr10=3.0)
+    # Back to version 9: its sessions table, with its CHECK, as migration 9 left it.
+    with sqlite3.connect(path, isolation_level=None) as conn:
+        sql = conn.execute("SELECT sql FROM sqlite_master WHERE name = 'sessions'").fetchone()[0]
+        conn.execute("PRAGMA writable_schema = ON")
+        conn.execute(
+            "UPDATE sqlite_master SET sql = ? WHERE name = 'sessions'",
+            (sql.replace(STATUSES_V10, STATUSES_V3),),
+        )
+        conn.execute("PRAGMA writable_schema = OFF")
+        conn.execute("DELETE FROM schema_migrations WHERE version = 10")
+        conn.execute("PRAGMA user_version = 9")
+    with sqlite3.connect(path) as conn, pytest.raises(sqlite3.IntegrityError, match="CHECK"):
+        conn.execute("UPDATE sessions SET status = 'refused'")
+    with SessionStore(path) as store:
+        assert store.migrations_applied == [10]
+        info = store.queries.get_session(session)
+        assert (info.status, info.reason, info.summary.n_samples) == (SessionStatus.COMPLETED, "ok", 1500)
+        assert [str(e.kind) for e in store.queries.list_events(session)] == ["start"]
+        assert store.queries.get_notes(session).note == "steady"
+        assert len(store.queries.get_samples_window(session, 0.0, 10.0)) == 1500
+        refused = store.create_session(subject.id, {}, starting=True)
+        store.finish_session(refused, SessionStatus.REFUSED, "start refused: no motor")
+    with sqlite3.connect(path) as conn:
+        assert conn.execute("PRAGMA foreign_key_check").fetchall() == []
+        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        with pytest.raises(sqlite3.IntegrityError, match="CHECK"):
+            conn.execute("UPDATE sessions SET status = 'bogus'")
+
+
+def test_the_newest_status_check_names_every_status() -> None:
+    assert status_check_sql() == STATUSES_V10, "a new session status needs a migration of both schemas"
 
 
 def test_newer_file_is_refused(tmp_path: Path) -> None:
@@ -310,3 +355,24 @@ def test_mark_unfinished_aborted_keeps_samples_and_summarises(store: SessionStor
     assert store.queries.get_session(live).status is SessionStatus.RUNNING
     store.release_recording(live)
     assert store.mark_unfinished_aborted() == [live]
+
+
+def test_a_start_writes_its_row_once_starting_then_running(store: SessionStore) -> None:
+    session = store.create_session(None, {}, starting=True)
+    assert store.queries.get_session(session).status is SessionStatus.STARTING
+    assert store.mark_running(session) is True
+    assert store.queries.get_session(session).status is SessionStatus.RUNNING
+    assert store.mark_running(session) is False  # once
+    store.finish_session(session, SessionStatus.ESTOPPED, "e-stop")
+    assert store.mark_running(session) is False  # a closed row stays closed
+    assert store.queries.get_session(session).status is SessionStatus.ESTOPPED
+    with pytest.raises(InvalidValueError, match="starting"):
+        store.finish_session(store.create_session(None, {}), SessionStatus.STARTING)
+    with pytest.raises(NotFoundError):
+        store.mark_running(9999)
+
+
+def test_a_start_left_starting_by_a_dead_process_is_marked_aborted(store: SessionStore) -> None:
+    session = store.create_session(None, {}, starting=True)
+    assert store.mark_unfinished_aborted() == [session]
+    assert store.queries.get_session(session).status is SessionStatus.ABORTED

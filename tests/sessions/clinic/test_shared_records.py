@@ -256,3 +256,25 @@ def test_a_session_deleted_before_its_upload_takes_its_note_out_of_the_clinic(
     assert clinic_rows(clinic_url, "SELECT COUNT(*) FROM sessions") == [(1,)]
     assert clinic_rows(clinic_url, "SELECT note FROM session_notes") == [(f"note of {kept}",)]
     assert a.store.queries.outbox_counts() == {}
+
+
+def test_a_refused_start_reaches_the_clinic_as_refused_and_is_no_progress(
+    devices: tuple[Device, Device], clinic_url: str
+) -> None:
+    a, _ = devices
+    subject = a.store.create_subject("R-1", body_mass_kg=70.0, height_m=1.7)
+    done = a.store.create_session(subject.id, {}, controller="APSMC")
+    a.store.finish_session(done, "completed", "done")
+    refused = a.store.create_session(subject.id, {}, controller="APSMC", starting=True)
+    a.store.finish_session(refused, "refused", "start refused: the knee is outside the range of motion")
+    a.sync()
+    refused_uuid = str(a.store.queries.get_session(refused).uuid)
+    assert clinic_rows(clinic_url, f"SELECT status, reason FROM sessions WHERE uuid = '{refused_uuid}'") == [
+        ("refused", "start refused: the knee is outside the range of motion")
+    ]
+    with ClinicReader(clinic_url) as clinic:
+        listed = clinic.list_sessions(subject_id=clinic.get_subject_by_code("R-1").id)
+        assert sorted(str(s.status) for s in listed) == ["completed", "refused"]
+        (entry,) = clinic.progress(clinic.get_subject_by_code("R-1").id)
+        assert str(entry.session.status) == "completed"
+    assert [str(e.session.status) for e in a.store.queries.progress(subject.id)] == ["completed"]
