@@ -205,7 +205,17 @@ export class RunView {
     if (s && s.id === this.patients.deletingId) return; // being deleted: the next choice gets a preview
     const status = $("#preview-status");
     const section = $("#fs-trajectory");
-    if (Object.values(traj).some((v) => typeof v === "number" && Number.isNaN(v))) return;
+    // An emptied or unreadable exercise value: nothing to draw, and the error the Start
+    // button showed at that field stays (a preview's answer clears the section's errors).
+    const unread = $$("#traj-fields input").some((input) => {
+      const v = readInput(input);
+      return !input.closest("[hidden]") && (v === undefined || Number.isNaN(v));
+    });
+    if (unread) {
+      status.textContent = "The preview is drawn once every exercise value is filled in.";
+      status.className = "preview-status bad";
+      return;
+    }
     let res;
     try {
       res = await get(`/api/trajectories/preview${query({ ...traj, subject_id: s?.id, points: 500 })}`, { signal: abort.signal });
@@ -341,6 +351,10 @@ export class RunView {
 
   /** Start the session of the form; returns it, or null (the reason is shown). */
   async start() {
+    // A preview due or on its way would clear the errors shown now: it is dropped (the next
+    // edit asks for one again).
+    this.schedulePreview.cancel();
+    this.cancelPreview();
     clearErrors(this.form);
     const local = this.localErrors();
     if (local.length) {

@@ -93,10 +93,12 @@ export function fmtDate(v) {
 
 export function debounce(fn, ms) {
   let timer = null;
-  return (...args) => {
+  const call = (...args) => {
     clearTimeout(timer);
     timer = setTimeout(() => fn(...args), ms);
   };
+  call.cancel = () => clearTimeout(timer);
+  return call;
 }
 
 /** Human label of a parameter name: "amplitude_rad" -> "Amplitude (rad)". */

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
+import re
 import time
 from typing import TYPE_CHECKING
 from urllib.parse import parse_qs, urlsplit
 
 import pytest
-from playwright.sync_api import Page, Request, expect
+from playwright.sync_api import Error as PlaywrightError
+from playwright.sync_api import Page, Request, Route, expect
 
 from tests.browser.helpers import code, open_advanced, open_run, traj_input, wait_running, without_3d_view
 
@@ -38,6 +41,53 @@ def test_an_emptied_number_is_refused_not_replaced_by_the_preset(page: Page, app
     page.get_by_test_id("start-form").click()
     expect(page.locator('[data-error-for="trajectory.duration_s"]')).to_contain_text("enter a value")
     assert app.session_total() == before
+
+
+def test_the_field_error_of_a_start_stays_when_the_preview_answers(page: Page, app: App) -> None:
+    """An emptied exercise value, Start at once: its error stays at its field.
+
+    The preview asked for by the edit (debounced, 250 ms) came after the click, and its
+    answer cleared the exercise's errors: the page said "correct the fields marked in red"
+    with no field marked. Here the preview of an earlier edit is also held until after the
+    click, then answered.
+    """
+    without_3d_view(page)
+    subject = app.create_subject(code())
+    app.wait_idle()
+    open_run(page, subject)
+    open_advanced(page)
+    before = app.session_total()
+    held: list[Route] = []
+    previews: list[str] = []
+    page.on("request", lambda r: previews.append(r.url) if "/api/trajectories/preview" in r.url else None)
+    page.route(re.compile(r"/api/trajectories/preview"), lambda route: held.append(route))
+    traj_input(page, "amplitude_rad").fill("20")
+    for _ in range(100):
+        if held:
+            break
+        page.wait_for_timeout(50)
+    assert held, "the preview of the amplitude should be on its way"
+    asked = len(previews)
+    traj_input(page, "duration_s").fill("")
+    page.get_by_test_id("start-form").click()  # within the debounce of the edit above
+    error = page.locator('[data-error-for="trajectory.duration_s"]')
+    expect(error).to_contain_text("enter a value")
+    page.unroute(re.compile(r"/api/trajectories/preview"))
+    for route in held:
+        with contextlib.suppress(PlaywrightError):
+            route.continue_()
+    page.wait_for_timeout(1000)  # past the debounce and the answer
+    expect(error).to_contain_text("enter a value")
+    expect(traj_input(page, "duration_s")).to_have_attribute("aria-invalid", "true")
+    page.get_by_test_id("preview").click()
+    expect(page.get_by_test_id("preview-status")).to_contain_text("every exercise value")
+    assert len(previews) == asked, "an exercise with an empty value is not previewed"
+    expect(error).to_contain_text("enter a value")
+    assert app.session_total() == before
+    # Filled again: the preview comes back and the error goes.
+    traj_input(page, "duration_s").fill("10")
+    expect(page.get_by_test_id("preview-status")).to_contain_text("stays within the range of motion")
+    expect(error).to_have_text("")
 
 
 def test_fields_of_another_law_are_hidden_and_not_sent(page: Page, app: App) -> None:
