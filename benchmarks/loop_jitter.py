@@ -44,9 +44,10 @@ import numpy as np
 
 from control_core.actuators.registry import create_actuator
 from control_core.controllers import controller_preset
+from control_core.realtime import request_realtime_priority
 from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import RunConfig, SessionRunner
-from control_core.runtime.timing import DeadlinePacer, request_realtime_priority, set_switch_interval
+from control_core.runtime.timing import DeadlinePacer, set_switch_interval
 from control_core.subject import subject_preset
 from control_core.trajectories import Sine
 

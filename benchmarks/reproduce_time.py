@@ -43,7 +43,8 @@ from pathlib import Path
 t0 = time.perf_counter()
 import orthosis.cli
 t1 = time.perf_counter()
-from paper.experiments import ReproductionConfig, run_all, run_batch, plan_runs, summarise, write_csv
+from paper.experiments import ReproductionConfig, run_all, run_batch, plan_runs, write_csv
+from paper.summary import summarise
 cfg = ReproductionConfig()
 import numba
 from control_core.batch import nb_kernel

@@ -12,9 +12,9 @@ from control_core.actuators.registry import HARDWARE_BACKENDS, UnknownBackendErr
 from control_core.planner import RunPlan
 from control_core.runtime.commands import EstopSignal
 from control_core.runtime.interface import Runner
-from control_core.runtime.loop_core import SAMPLE_QUEUE_SIZE
 from control_core.runtime.process_runner import ProcessSessionRunner
 from control_core.runtime.runner import SessionRunner
+from control_core.runtime.sinks import SAMPLE_QUEUE_SIZE
 from control_core.runtime.timing import freeze_heap
 from control_core.subject import SubjectParams
 from server.errors import ConflictError, field_error

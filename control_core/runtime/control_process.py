@@ -39,12 +39,12 @@ import time
 from typing import Any
 
 from control_core.contract import Event
+from control_core.realtime import request_realtime_priority
 from control_core.runtime.commands import Command, EstopSignal
 from control_core.runtime.config import RunConfig
 from control_core.runtime.interface import StartRefusedError
 from control_core.runtime.ring import SampleRing
 from control_core.runtime.runner import SessionRunner
-from control_core.runtime.timing import request_realtime_priority
 
 TIMING_EVERY_S = 0.5
 """Interval of the child's timing reports."""

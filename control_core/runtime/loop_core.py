@@ -25,18 +25,19 @@ from __future__ import annotations
 import math
 import queue
 from dataclasses import asdict
-from typing import Any, Protocol
+from typing import Any
 
 from control_core.actuators.base import Actuator, ActuatorError, ActuatorReading
 from control_core.contract import Event, EventKind, Outcome, Sample, SampleFlag, gain_limit_names
 from control_core.controllers import GainLimits
-from control_core.reflex import ReflexState, reflex_step
+from control_core.reflex import reflex_step
 from control_core.runtime.commands import Command, CommandKind, EstopSignal, LocalEstop
 from control_core.runtime.config import RunConfig
 from control_core.runtime.exercise import Exercise, ExerciseTick, TrackingExercise
 from control_core.runtime.interface import LoopState
 from control_core.runtime.pendulum_exercise import PendulumExercise
-from control_core.runtime.sample_clock import SampleClock
+from control_core.runtime.sinks import SAMPLE_QUEUE_SIZE, EventSink, SampleSink
+from control_core.runtime.tick_memory import TickMemory
 from control_core.runtime.timebase import TimeBase
 from control_core.runtime.timing import DeadlinePacer, machine_load
 from control_core.safety import (
@@ -48,23 +49,8 @@ from control_core.safety import (
 )
 from control_core.trajectories import min_jerk_shape
 from control_core.validation import ParameterError
-from control_core.wearer import WearerState, wearer_step
-from control_core.wind_down import WindDown, WindDownParams, plan_wind_down
-
-SAMPLE_QUEUE_SIZE = 60_000
-"""Samples a loop may queue ahead of the recorder by default (60 s at 1 kHz)."""
-
-
-class SampleSink(Protocol):
-    """Where the loop puts each tick's sample: never blocks, raises ``queue.Full`` when full."""
-
-    def put_nowait(self, item: Sample, /) -> None: ...
-
-
-class EventSink(Protocol):
-    """Where the loop puts events (rare; must not block for long)."""
-
-    def put(self, item: Event, /) -> None: ...
+from control_core.wearer import wearer_step
+from control_core.wind_down import WindDownParams, plan_wind_down
 
 
 def make_exercise(config: RunConfig) -> Exercise:
@@ -72,45 +58,6 @@ def make_exercise(config: RunConfig) -> Exercise:
     if config.pendulum is not None:
         return PendulumExercise(config.pendulum, config.period_s)
     return TrackingExercise(config)
-
-
-class TickMemory:
-    """What the loop carries from one tick to the next (one thread uses it)."""
-
-    __slots__ = (
-        "clock",
-        "commanded_at",
-        "ending",
-        "ending_authority0",
-        "ending_t0",
-        "gain_limit_active",
-        "last_authority",
-        "last_tau",
-        "now",
-        "overflowing",
-        "recovering_until",
-        "rstate",
-        "t",
-        "tick",
-        "wstate",
-    )
-
-    def __init__(self, period_s: float, *, wall_clock: bool, reflex: ReflexState | None) -> None:
-        self.clock = SampleClock(period_s, wall_clock=wall_clock)
-        self.tick = 0
-        self.t = 0.0
-        self.now = 0.0
-        self.commanded_at = math.nan
-        self.recovering_until = -math.inf
-        self.last_tau = 0.0
-        self.last_authority = 0.0
-        self.gain_limit_active = 0
-        self.overflowing = False
-        self.wstate = WearerState(0.0)
-        self.rstate = reflex
-        self.ending: WindDown | None = None
-        self.ending_t0 = 0.0
-        self.ending_authority0 = 1.0
 
 
 class LoopCore:

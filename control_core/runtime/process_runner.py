@@ -41,8 +41,8 @@ from control_core.runtime.commands import Command, EstopSignal, SharedEstop
 from control_core.runtime.config import RunConfig
 from control_core.runtime.control_process import PARENT_SIGNALS, ChildMessage, control_process_main
 from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
-from control_core.runtime.loop_core import SAMPLE_QUEUE_SIZE
-from control_core.runtime.ring import RING_ROWS, SampleRing, row_sample
+from control_core.runtime.ring import RingReader, SampleRing
+from control_core.runtime.sinks import SAMPLE_QUEUE_SIZE
 from control_core.runtime.snapshot import snapshot_dict
 from control_core.runtime.timing import TimingStats
 from control_core.runtime.watchdog import (
@@ -110,6 +110,7 @@ class ProcessSessionRunner(CommandMethods):
         self._watch = HangWatch(hang_timeout_s, teardown_timeout_s)
         self._ctx = multiprocessing.get_context("spawn")
         self._ring = SampleRing(self._ctx)
+        self._rows = RingReader(self._ring)
         self._estop: EstopSignal = estop if estop is not None else SharedEstop(self._ctx)
         self._cmd_send: multiprocessing.connection.Connection | None = None
         self._evt_recv: multiprocessing.connection.Connection | None = None
@@ -119,16 +120,18 @@ class ProcessSessionRunner(CommandMethods):
         self._state = LoopState.IDLE
         self._safety = config.safety
         self._timing: dict[str, Any] = {}
-        self._read_n = 0
-        self._last_row: Sample | None = None
         self._loop_ended = False
         self.outcome: Outcome | None = None
         self.reason = ""
-        self.dropped_samples = 0
         self.start_angle_rad = float("nan")
         self.motor_released: bool | None = None
         """After the child died: whether the motor confirmed its release (None: not needed)."""
         self.finished = threading.Event()
+
+    @property
+    def dropped_samples(self) -> int:
+        """Samples lost on the way to the queue (the ring overrun, or the queue full)."""
+        return self._rows.dropped
 
     @property
     def hang_timeout_s(self) -> float:
@@ -269,7 +272,7 @@ class ProcessSessionRunner(CommandMethods):
     def snapshot(self) -> dict[str, Any]:
         """The latest tick's state and the loop state (same keys as SessionRunner's)."""
         status = str(self.outcome) if self.outcome is not None else "running"
-        latest = self._ring.latest() or self._last_row
+        latest = self._ring.latest() or self._rows.last
         return snapshot_dict(self._state, status, self.reason, latest, self.dropped_samples)
 
     @property
@@ -280,31 +283,9 @@ class ProcessSessionRunner(CommandMethods):
     # ----- the reader thread ----------------------------------------------------------
 
     def _drain_ring(self) -> None:
-        n = self._ring.written
-        start = self._read_n
-        if n - start > RING_ROWS:
-            self.dropped_samples += n - start - RING_ROWS
-            start = n - RING_ROWS
-        if n == start:
-            return
-        rows = self._ring.read(start, n)
-        put = self.samples.put_nowait
-        full = False
-        sample: Sample | None = None
-        for r in rows:
-            sample = row_sample(r)
-            try:
-                put(sample)
-            except queue.Full:
-                self.dropped_samples += 1
-                full = True
-        if sample is not None:
-            self._last_row = sample
-            if int(sample[_FLAGS]) & SampleFlag.SAFE_STOP and self._state == LoopState.RUNNING:
-                self._state = LoopState.STOPPING
-        if full:
-            self.events.put(Event(EventKind.QUEUE_OVERFLOW, int(rows[-1][0]), rows[-1][1], "sample queue full"))
-        self._read_n = n
+        sample = self._rows.drain(self.samples, self.events)
+        if sample is not None and int(sample[_FLAGS]) & SampleFlag.SAFE_STOP and self._state == LoopState.RUNNING:
+            self._state = LoopState.STOPPING
 
     def _handle(self, message: tuple[Any, ...]) -> None:
         kind = message[0]
@@ -351,7 +332,7 @@ class ProcessSessionRunner(CommandMethods):
         conn = self._evt_recv
         assert conn is not None
         watch = self._watch
-        watch.progressed(self._read_n, time.monotonic())
+        watch.progressed(self._rows.read_n, time.monotonic())
         try:
             while True:
                 try:
@@ -363,7 +344,7 @@ class ProcessSessionRunner(CommandMethods):
                 if ended:
                     return
                 now_s = time.monotonic()
-                watch.progressed(self._read_n, now_s)
+                watch.progressed(self._rows.read_n, now_s)
                 silent_s = watch.hung(now_s, self._ring.written, self._loop_ended)
                 if silent_s is not None:
                     self._kill_hung(silent_s)  # the pipe then reads EOF: _child_died
@@ -399,8 +380,9 @@ class ProcessSessionRunner(CommandMethods):
         released = self._release_motor()
         self.outcome = Outcome.FAULTED
         self.reason = death_reason(code, self._watch.hung_for_s, self._loop_ended) + released
-        tick = self._last_row[0] if self._last_row else 0
-        t = self._last_row[1] if self._last_row else 0.0
+        last = self._rows.last
+        tick = last[0] if last else 0
+        t = last[1] if last else 0.0
         self.events.put(Event(EventKind.SAFETY_TRIP, tick, t, self.reason))
         data = {"status": str(self.outcome), "timing": dict(self._timing), "dropped_samples": self.dropped_samples}
         self.events.put(Event(EventKind.END, tick, t, self.reason, data))

@@ -12,13 +12,14 @@ that loses the oldest rows, and counts them.
 
 from __future__ import annotations
 
+import queue
 from multiprocessing.context import BaseContext
 from multiprocessing.sharedctypes import Synchronized
 from typing import Any
 
 import numpy as np
 
-from control_core.contract import FIELD_INDEX, SAMPLE_FIELDS, Sample
+from control_core.contract import FIELD_INDEX, SAMPLE_FIELDS, Event, EventKind, Sample
 
 RING_ROWS = 65536
 """Ticks the ring holds before the parent must have read them."""
@@ -94,3 +95,46 @@ class RingWriter:
         self._n += 1
         # The row is complete before the counter says so (single writer).
         self._counter.value = self._n
+
+
+class RingReader:
+    """The parent's side: every row the child wrote, once, in order, into a bounded queue.
+
+    Rows overwritten before they were read (the parent fell more than ``RING_ROWS`` behind)
+    and samples a full queue refused are counted in :attr:`dropped`; a refusal also
+    queues one QUEUE_OVERFLOW event per drain. Used by one thread.
+    """
+
+    def __init__(self, ring: SampleRing) -> None:
+        self.ring = ring
+        self.read_n = 0
+        """Rows taken so far (the next row to read)."""
+        self.dropped = 0
+        self.last: Sample | None = None
+        """The newest sample taken (None before the first)."""
+
+    def drain(self, samples: queue.Queue[Sample], events: queue.Queue[Event]) -> Sample | None:
+        """Move the rows written since the last call; the newest of them (None when none)."""
+        n = self.ring.written
+        start = self.read_n
+        if n - start > RING_ROWS:
+            self.dropped += n - start - RING_ROWS
+            start = n - RING_ROWS
+        if n == start:
+            return None
+        rows = self.ring.read(start, n)
+        put = samples.put_nowait
+        full = False
+        sample: Sample | None = None
+        for r in rows:
+            sample = row_sample(r)
+            try:
+                put(sample)
+            except queue.Full:
+                self.dropped += 1
+                full = True
+        self.last = sample
+        if full:
+            events.put(Event(EventKind.QUEUE_OVERFLOW, int(rows[-1][0]), rows[-1][1], "sample queue full"))
+        self.read_n = n
+        return sample

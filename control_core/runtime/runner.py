@@ -45,14 +45,17 @@ from typing import Any
 
 from control_core.actuators.base import Actuator, ActuatorError, ActuatorReading
 from control_core.contract import EventKind, Outcome
+from control_core.realtime import request_realtime_priority
 from control_core.reflex import reflex_init
 from control_core.runtime.commands import Command, EstopSignal
 from control_core.runtime.config import RunConfig
 from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
-from control_core.runtime.loop_core import EventSink, LoopCore, SampleSink, TickMemory, make_exercise
+from control_core.runtime.loop_core import LoopCore, make_exercise
+from control_core.runtime.sinks import EventSink, SampleSink
 from control_core.runtime.snapshot import snapshot_dict
+from control_core.runtime.tick_memory import TickMemory
 from control_core.runtime.timebase import REAL_TIME, TimeBase
-from control_core.runtime.timing import TimingStats, freeze_heap, request_realtime_priority, set_switch_interval
+from control_core.runtime.timing import TimingStats, freeze_heap, set_switch_interval
 from control_core.safety import SafetyLimits
 
 __all__ = ["RunConfig", "SessionRunner", "StartRefusedError", "make_exercise"]

@@ -10,13 +10,8 @@ from control_core.contract import finite_or_none
 from orthosis.reproduce.drawing import draw_figures, figure_workers, finish_figures
 from orthosis.reproduce.report import render_report
 from paper.claims import evaluate_claims
-from paper.experiments import (
-    ProgressCallback,
-    ReproductionConfig,
-    run_all,
-    summarise,
-    write_csv,
-)
+from paper.experiments import ProgressCallback, ReproductionConfig, run_all, write_csv
+from paper.summary import summarise
 
 REPORT_FILE = "report.md"
 RESULTS_FILE = "results.json"

@@ -39,6 +39,7 @@ from dataclasses import asdict, dataclass
 from multiprocessing.process import BaseProcess
 from multiprocessing.sharedctypes import Synchronized
 
+from control_core.realtime import request_realtime_priority
 from control_core.runtime.commands import EstopLine
 from server.estop.listener import EstopListener
 from server.http.origin_policy import HostOriginPolicy
@@ -108,9 +109,7 @@ def estop_process_main(
     """Entry point of the listener's process (see the module docstring)."""
     for signum in (signal.SIGINT, signal.SIGTERM):  # the server stops it, last
         signal.signal(signum, signal.SIG_IGN)
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
-    except (OSError, AttributeError):
+    if not request_realtime_priority(REALTIME_PRIORITY):
         with contextlib.suppress(OSError):
             os.nice(NICE)
 

@@ -4,10 +4,9 @@
 answers every frame addressed to its motor id as the MIT-mode firmware does: the enter,
 exit and set-zero frames, and commands, each with one reply of the current state
 (position, velocity, torque, and in 8-byte replies temperature and error code). In motor
-mode it applies ``tau = kp (p_des - p) + kd (v_des - v) + t_ff`` clamped to the model's
-torque range (and to the plant's actuator limit); outside motor mode it applies none.
-The torque drives the plant of eq. 1 (:func:`control_core.plant.plant_step`) with a
-settable wearer torque.
+mode it applies the MIT law (:mod:`~control_core.actuators.can.mit_law`), also held to the
+plant's actuator limit; outside motor mode none. The torque drives the plant of eq. 1
+(:func:`control_core.plant.plant_step`) with a settable wearer torque.
 
 Plant clock. By default (``step_per_command_s=None``) the plant runs on the wall clock:
 before each frame is handled, and at least every millisecond while idle, the plant
@@ -40,12 +39,10 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import threading
 import time
 import uuid
 from collections import deque
-from typing import NamedTuple
 
 import can
 
@@ -61,32 +58,18 @@ from control_core.actuators.can.codec import (
     unpack_command,
 )
 from control_core.actuators.can.emulator_faults import InjectedFaults
+from control_core.actuators.can.frame_log import FrameLog, FrameRecord
+from control_core.actuators.can.mit_law import mit_field_nm
 from control_core.plant import PlantParams, PlantState, plant_step
+from control_core.realtime import request_realtime_priority
 from control_core.validation import require_finite, require_positive
 
 _log = logging.getLogger(__name__)
 
 _IDLE_TICK_S = 0.001
 _SEND_TIMEOUT_S = 0.01
-_FRAME_LOG_LENGTH = 20_000
 _WIRE_LATENCY_S = 0.0001  # a frame on a 1 Mbit/s bus plus the motor's decoding
 _LATE_FRAME_S = 0.1  # how late this thread may read a frame and still act on it at its time
-
-
-class FrameRecord(NamedTuple):
-    """One frame the emulator received, and its answer.
-
-    Attributes:
-        frame_index: Frames addressed to this motor before it (the driver's ``seq``).
-        command_timestamp_s: The frame's bus timestamp (``time.time()`` when it was sent).
-        reply_data: The answer's data (malformed ones included), None when unanswered.
-        reply_timestamp_s: The answer's bus timestamp, None when unanswered.
-    """
-
-    frame_index: int
-    command_timestamp_s: float
-    reply_data: bytes | None
-    reply_timestamp_s: float | None
 
 
 class AkMotorEmulator:
@@ -190,10 +173,9 @@ class AkMotorEmulator:
         self._temperature_c = temperature_c
         self._outbox: deque[tuple[float, can.Message]] = deque()
         self._last_due_s = 0.0
-        self._frames_received = 0
         self._replies_sent = 0
         self._send_failures = 0
-        self._frame_log: deque[FrameRecord] = deque(maxlen=_FRAME_LOG_LENGTH)
+        self._frame_log = FrameLog()
         self.error: BaseException | None = None
         """The exception that ended the thread, if one did."""
 
@@ -253,7 +235,7 @@ class AkMotorEmulator:
     def frames_received(self) -> int:
         """Frames addressed to this motor so far (their index is the driver's ``seq``)."""
         with self._lock:
-            return self._frames_received
+            return self._frame_log.received
 
     @property
     def replies_sent(self) -> int:
@@ -268,14 +250,9 @@ class AkMotorEmulator:
             return self._send_failures
 
     def frame_record(self, index: int) -> FrameRecord | None:
-        """What happened to frame ``index`` (the last 20 000 frames are kept)."""
+        """What happened to frame ``index`` (the newest 20 000 frames are kept: :mod:`.frame_log`)."""
         with self._lock:
-            for record in reversed(self._frame_log):
-                if record.frame_index == index:
-                    return record
-                if record.frame_index < index:
-                    break
-        return None
+            return self._frame_log.find(index)
 
     def reply_for_frame(self, index: int) -> bytes | None:
         """The answer to frame ``index``, None if it got none (or is too old)."""
@@ -299,12 +276,8 @@ class AkMotorEmulator:
     def _run(self) -> None:
         bus = self._bus
         assert bus is not None
-        if self.realtime_priority is not None and hasattr(os, "sched_setscheduler"):
-            try:  # pid 0: the calling thread, on Linux
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
-                self.realtime_granted = True
-            except OSError:
-                self.realtime_granted = False
+        if self.realtime_priority is not None:
+            self.realtime_granted = request_realtime_priority(self.realtime_priority)
         last_s = time.monotonic()
         wall_offset_s = wall_minus_monotonic_s()
         try:
@@ -348,10 +321,7 @@ class AkMotorEmulator:
             self._field_nm = 0.0
             return 0.0
         d = self.mount_direction
-        field = cmd.kp_nm_rad * (cmd.position_rad - self._motor_position_locked())
-        field += cmd.kd_nm_s_rad * (cmd.velocity_rad_s - d * self._state.velocity_rad_s) + cmd.torque_nm
-        # The model's range in the motor's units, the actuator saturation of the plant at the joint.
-        field = min(max(field, self.ranges.t_min_nm), self.ranges.t_max_nm)
+        field = mit_field_nm(cmd, self._motor_position_locked(), d * self._state.velocity_rad_s, self.ranges)
         self._field_nm = field
         tau = d * self.torque_scale * field
         limit = self.plant.torque_limit_nm
@@ -376,12 +346,10 @@ class AkMotorEmulator:
             return
         sent_s = msg.timestamp
         with self._lock:
-            index = self._frames_received
-            self._frames_received += 1
             data = bytes(msg.data)
             zeroing = time.monotonic() < self._zeroing_until_s
             if self.faults.silent or zeroing or len(data) != 8:
-                self._frame_log.append(FrameRecord(index, sent_s, None, None))
+                self._frame_log.add(sent_s, None)
                 return
             if data == ENTER_MOTOR_MODE:
                 self._motor_mode = True
@@ -400,18 +368,14 @@ class AkMotorEmulator:
                     self._advance(self.step_per_command_s)
             self._applied_torque_nm = self._torque_locked()
             reply = self._reply_locked()
-            if reply is None:
-                self._frame_log.append(FrameRecord(index, sent_s, None, None))
-            else:
-                self._frame_log.append(FrameRecord(index, sent_s, bytes(reply.data), reply.timestamp))
+            self._frame_log.add(sent_s, reply)
+            if reply is not None:
                 delay_s = self.faults.latency_s + (self.zero_silence_s if data == SET_ZERO else 0.0)
                 due_s = max(time.monotonic() + delay_s, self._last_due_s)
                 self._last_due_s = due_s
                 self._outbox.append((due_s, reply))
 
     def _reply_locked(self) -> can.Message | None:
-        if self.faults.take_drop():
-            return None
         data = pack_reply(
             self.ranges,
             self.motor_id,
@@ -420,20 +384,7 @@ class AkMotorEmulator:
             self._field_nm,
             *((self._temperature_c, self.faults.error_code) if self.reply_length == 8 else (None, None)),
         )
-        remote = False
-        length = self.faults.take_malformed()
-        if length is not None:
-            remote = length < 0
-            data = b"" if remote else (data + b"\x00\x00")[:length]
-        return can.Message(
-            arbitration_id=self.reply_id,
-            data=data,
-            is_extended_id=False,
-            is_remote_frame=remote,
-            dlc=8 if remote else len(data),
-            timestamp=time.time(),
-            is_rx=False,
-        )
+        return self.faults.reply(self.reply_id, data)
 
     def _flush(self, bus: can.BusABC) -> None:
         now_s = time.monotonic()

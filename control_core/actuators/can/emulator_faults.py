@@ -18,6 +18,9 @@
 from __future__ import annotations
 
 import threading
+import time
+
+import can
 
 from control_core.validation import require_non_negative
 
@@ -128,3 +131,23 @@ class InjectedFaults:
             length = MALFORMED_LENGTHS[self._malformed_sent % len(MALFORMED_LENGTHS)]
             self._malformed_sent += 1
             return length
+
+    def reply(self, reply_id: int, data: bytes) -> can.Message | None:
+        """The motor's answer ``data`` as the faults let it out: None when dropped, else the
+        frame (cut, or sent as a remote frame, when malformed)."""
+        if self.take_drop():
+            return None
+        remote = False
+        length = self.take_malformed()
+        if length is not None:
+            remote = length < 0
+            data = b"" if remote else (data + b"\x00\x00")[:length]
+        return can.Message(
+            arbitration_id=reply_id,
+            data=data,
+            is_extended_id=False,
+            is_remote_frame=remote,
+            dlc=8 if remote else len(data),
+            timestamp=time.time(),
+            is_rx=False,
+        )
