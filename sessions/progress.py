@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, TypedDict
 
+from control_core.runtime.config import PENDULUM_KIND
 from sessions.angles import deg_or_none, flexion_deg
 from sessions.storage.clinical_reads import ProgressEntry
 
@@ -59,10 +60,15 @@ SERIES: tuple[tuple[str, str, str, str], ...] = (
 
 
 def point_of(entry: ProgressEntry) -> dict[str, Any]:
-    """One session's point: its record in short, its measures (SI and the plotted degrees), its notes."""
+    """One session's point: its record in short, its measures (SI and the plotted degrees), its notes.
+
+    A pendulum test is no exercise: its swing is not a range of motion reached, and it
+    tracks nothing. Its point (``exercise`` false) has none of the :data:`SERIES`; its
+    measures are the passive dynamics, among the extra series.
+    """
     s, m, n = entry.session, entry.metrics, entry.notes
     protocol = s.config.get("protocol") or {}
-    return {
+    point = {
         "session_id": s.id,
         "uuid": s.uuid,
         "device_id": s.device_id,
@@ -84,7 +90,11 @@ def point_of(entry: ProgressEntry) -> dict[str, Any]:
         "pain_nrs": n.pain_nrs,
         "note": n.note,
         "therapist_initials": n.therapist_initials,
+        "exercise": s.trajectory_kind != PENDULUM_KIND,
     }
+    if not point["exercise"]:
+        point.update(dict.fromkeys((key for key, *_ in SERIES), None))
+    return point
 
 
 def progress_answer(

@@ -203,7 +203,16 @@ export async function drawSession(node, main, compare, { mainId, compareId, rang
 /** Small plot of values over dates (progress): `series` = [{name, x (ISO dates), y}]. */
 export async function drawSeries(node, series, title) {
   if (!(await loadPlotly())) return missing(node);
-  const data = series.map((s) => ({ x: s.x, y: s.y, name: plotText(s.name), type: "scatter", mode: "lines+markers", connectgaps: true }));
+  const data = series.map((s) => ({
+    x: s.x,
+    y: s.y,
+    name: plotText(s.name),
+    type: "scatter",
+    mode: "lines+markers",
+    connectgaps: true,
+    ...(s.marker ? { marker: s.marker } : {}),
+    ...(s.text ? { text: s.text.map(plotText), hoverinfo: "x+y+text" } : {}),
+  }));
   const layout = {
     font: FONT,
     title: { text: plotText(title), font: { size: 13 }, x: 0, xanchor: "left" },

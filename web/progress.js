@@ -59,7 +59,16 @@ export class ProgressView {
     for (const panel of PANELS) {
       const node = el("div", { class: "plot", "data-testid": `progress-${panel.keys[0]}` });
       plots.append(node);
-      const series = panel.keys.map((key) => ({ name: labels[key] || key, x: points.map((p) => p.started_at), y: points.map((p) => p[key]) }));
+      // Exercises only (a pendulum test's measures are the passive dynamics below); a session
+      // that did not complete is drawn as a cross, its ending named on hover.
+      const done = points.filter((p) => p.exercise !== false);
+      const series = panel.keys.map((key) => ({
+        name: labels[key] || key,
+        x: done.map((p) => p.started_at),
+        y: done.map((p) => p[key]),
+        text: done.map((p) => endingWord(p.status)),
+        marker: { symbol: done.map((p) => (p.status === "completed" ? "circle" : "x")), size: 8 },
+      }));
       drawSeries(node, series, panel.title);
     }
     this.renderExtra(data.extra_series || []);

@@ -146,6 +146,12 @@ def test_the_bedside_workflow(page: Page, app: App, screenshots: Path) -> None:
     expect(table).to_contain_text("Gentle swing")
     expect(page.locator('[data-testid="progress-rom_deg"] .main-svg').first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
     expect(page.get_by_test_id("progress-extra")).to_contain_text("pendulum test")
+    # Each exercise is a point; one that did not complete (the E-STOP) is a cross, named on hover.
+    points = app.http.get(f"/api/subjects/{subject['id']}/progress").json()["points"]
+    drawn = page.evaluate("() => document.querySelector('[data-testid=\"progress-rom_deg\"]').data[0]")
+    exercises = [p for p in points if p["exercise"]]
+    assert drawn["marker"]["symbol"] == ["circle" if p["status"] == "completed" else "x" for p in exercises]
+    assert "x" in drawn["marker"]["symbol"] and "Ended by E-STOP" in drawn["text"]
     page.screenshot(path=str(screenshots / "36-progress.png"), full_page=True)
     with page.expect_download() as dl:
         page.get_by_test_id("progress-pdf").click()
