@@ -21,13 +21,18 @@ if TYPE_CHECKING:
 pytestmark = pytest.mark.browser
 
 
-def test_an_emptied_number_is_refused_not_replaced_by_the_preset(page: Page, app: App) -> None:
+def _run_form_of_a_new_patient(page: Page, app: App) -> int:
+    """The Run form of a new patient, its advanced part open; the number of sessions so far."""
     without_3d_view(page)
     subject = app.create_subject(code())
     app.wait_idle()
     open_run(page, subject)
     open_advanced(page)
-    before = app.session_total()
+    return app.session_total()
+
+
+def test_an_emptied_number_is_refused_not_replaced_by_the_preset(page: Page, app: App) -> None:
+    before = _run_form_of_a_new_patient(page, app)
     kp = page.locator('[data-path="controller.kp"]')
     kp.fill("")
     page.get_by_test_id("start-form").click()
@@ -51,12 +56,7 @@ def test_the_field_error_of_a_start_stays_when_the_preview_answers(page: Page, a
     with no field marked. Here the preview of an earlier edit is also held until after the
     click, then answered.
     """
-    without_3d_view(page)
-    subject = app.create_subject(code())
-    app.wait_idle()
-    open_run(page, subject)
-    open_advanced(page)
-    before = app.session_total()
+    before = _run_form_of_a_new_patient(page, app)
     held: list[Route] = []
     previews: list[str] = []
     page.on("request", lambda r: previews.append(r.url) if "/api/trajectories/preview" in r.url else None)
@@ -111,12 +111,7 @@ def test_fields_of_another_law_are_hidden_and_not_sent(page: Page, app: App) -> 
 
 def test_a_gain_limit_beyond_its_range_is_refused_at_its_field(page: Page, app: App, console: ConsoleLog) -> None:
     console.allow(r"status of 422")
-    without_3d_view(page)
-    subject = app.create_subject(code())
-    app.wait_idle()
-    open_run(page, subject)
-    open_advanced(page)
-    before = app.session_total()
+    before = _run_form_of_a_new_patient(page, app)
     kp_max = page.locator('[data-path="controller.gain_limits.kp_max"]')
     kp_max.fill("1e12")
     page.get_by_test_id("start-form").click()
