@@ -193,3 +193,26 @@ def test_can_options_from_the_environment_and_the_command_line() -> None:
     }
     with pytest.raises(SettingsError, match="ORTHOSIS_CAN_BITRATE"):
         settings_from_env({"ORTHOSIS_CAN_BITRATE": "fast"})
+
+
+def test_a_start_whose_motor_cannot_be_opened_is_kept_refused(tmp_path: Path) -> None:
+    """The actuator fails before the loop exists (no such CAN interface): the row written
+    for the start stays, closed ``refused`` with the reason, and nothing runs."""
+    from testbed.servers import ServerThread
+
+    settings = Settings(
+        db_path=tmp_path / "no-motor.sqlite3",
+        viewer=False,
+        backend="can",
+        loop_in_process=False,
+        can_options=(("interface", "no-such-interface"), ("channel", "none"), ("motor_id", 1)),
+    )
+    with ServerThread(settings) as srv, httpx.Client(base_url=srv.url, timeout=10) as c:
+        subject = c.post("/api/subjects", json={"code": "NM1", "body_mass_kg": 70, "height_m": 1.75}).json()
+        body = {"subject_id": subject["id"], "trajectory": {"kind": "hold", "angle_rad": -1.0, "duration_s": 2}}
+        r = c.post("/api/sessions", json=body)
+        assert r.status_code == 409, r.text
+        (kept,) = c.get("/api/sessions").json()["items"]
+        assert kept["status"] == "refused" and kept["reason"].startswith("start refused"), kept
+        assert "no-such-interface" in kept["reason"], kept
+        assert c.get("/api/status").json()["state"] == "idle"
