@@ -237,7 +237,9 @@ class SessionStore(SubjectWriter, ModelWriter, ClinicalStore, OutboxWriter):
             The ids of the sessions marked.
         """
         with self._transaction() as conn:
-            ids = [r[0] for r in conn.execute("SELECT id FROM sessions WHERE status IN ('starting', 'running')")]
+            open_ = sorted(OPEN_STATUSES)
+            marks = ", ".join("?" * len(open_))
+            ids = [r[0] for r in conn.execute(f"SELECT id FROM sessions WHERE status IN ({marks})", open_)]
             ids = [i for i in ids if i not in self._recording]
             for session_id in ids:
                 self._finish(conn, session_id, SessionStatus.ABORTED, reason, None, None, None)

@@ -10,8 +10,10 @@ import ast
 from pathlib import Path
 
 from tests.support import REPO_ROOT
+from tests.test_import_graph import ALLOWED
 
-PACKAGES = ("control_core", "sessions", "paper", "sweeps", "server", "orthosis", "testbed", "benchmarks")
+PACKAGES = (*ALLOWED, "benchmarks")
+"""The project's packages (as the import graph knows them) and the benchmarks."""
 MAX_FILE_LINES = 400
 MAX_FUNCTION_LINES = 60
 

@@ -21,7 +21,7 @@ STATUSES_V3 = "'running', 'completed', 'stopped', 'estopped', 'faulted', 'aborte
 STATUSES_V10 = "'starting', 'running', 'completed', 'stopped', 'estopped', 'faulted', 'aborted', 'refused'"
 """The session statuses from migration 10 (a row written ``starting``, a refused start kept).
 
-Frozen, as every migration is; ``tests/sessions/test_migrations.py`` checks that the
+Frozen, as every migration is; ``tests/sessions/test_store.py`` checks that the
 newest list is :func:`sessions.status.status_check_sql`."""
 
 
