@@ -17,20 +17,31 @@ winds down to the resting posture and the torque is released. Per run:
 With ``--gap-ms`` each run also has a reply gap injected in the middle of the exercise
 (the emulated motor stops answering for that long), to show the held output at work.
 
+``--motor`` says where the emulated motor runs: ``thread`` (in the loop's process, the
+backend's default), ``process`` (a process of its own, as the server's sessions run it,
+:mod:`control_core.actuators.can.motor_process`), or ``both`` (each placement
+``--runs`` times, in turn). ``--load N`` starts N CPU-bound programs (processes, not
+threads) beside the runs, the reference included, and ends them afterwards.
+
 ``--reference-runs`` sessions on ``sim`` (no gap) give the same figures for the
 simulated leg in the same run, as the baseline.
 
 Targets: the start step no larger than the steady state's and never above 1 N m; no
-step above 1 N m after a gap. Prints tables and, as the last line, one JSON object.
+step above 1 N m after a gap (on a loaded machine, for the motor in its own process).
+Prints tables and, as the last line, one JSON object (per placement).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import queue
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -50,12 +61,13 @@ GAP_S = 0.0015
 """A sample interval longer than this counts as a gap (a late tick or a stale reading)."""
 
 
-def run_session(backend: str, seconds: float, gap_ms: float) -> dict[str, Any]:
-    """One session on ``backend``; its figures."""
+def run_session(backend: str, seconds: float, gap_ms: float, motor_process: bool = False) -> dict[str, Any]:
+    """One session on ``backend`` (``motor_process``: the emulated motor in a process of its own); its figures."""
     subject = subject_preset("A")
     plant = subject.plant()
     rest = resting_angle_rad(plant)
-    actuator = create_actuator(backend, plant=plant, initial_angle_rad=rest)
+    options = {"motor_process": True} if motor_process else {}
+    actuator = create_actuator(backend, plant=plant, initial_angle_rad=rest, **options)
     config = RunConfig(
         controller=controller_preset("apsmc"),
         trajectory=Sine(duration_s=seconds),
@@ -131,29 +143,24 @@ def _table(runs: list[dict[str, Any]]) -> None:
         print(f"{i:>3}  " + "  ".join(f"{r[c]:>24.3f}" for c in COLUMNS) + f"  {r['outcome']}")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=20)
-    parser.add_argument("--seconds", type=float, default=4.0, help="length of each exercise")
-    parser.add_argument("--gap-ms", type=float, default=5.0, help="reply gap injected mid-exercise (0: none)")
-    parser.add_argument("--reference-runs", type=int, default=5, help="sessions on sim, the baseline of this run")
-    args = parser.parse_args()
-    runs = [run_session("can-emulated", args.seconds, args.gap_ms) for _ in range(args.runs)]
-    reference = [run_session("sim", args.seconds, 0.0) for _ in range(args.reference_runs)]
-    print("can-emulated:")
-    _table(runs)
-    if reference:
-        print("sim (reference, no gap):")
-        _table(reference)
+@contextlib.contextmanager
+def cpu_load(n: int) -> Iterator[None]:
+    """``n`` CPU-bound programs beside the runs, ended afterwards."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        time.sleep(0.5 if n else 0.0)
+        yield
+    finally:
+        for p in hogs:
+            p.kill()
+            p.wait()
+
+
+def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     worst = {c: float(max(r[c] for r in runs)) for c in COLUMNS}
-    summary = {
-        "benchmark": "can_sessions",
-        "runs": args.runs,
-        "seconds": args.seconds,
-        "gap_ms": args.gap_ms,
+    return {
         "worst": worst,
         "median_steady_rms_step_nm": float(np.median([r["steady_rms_step_nm"] for r in runs])),
-        "sim_reference": {c: float(max(r[c] for r in reference)) for c in COLUMNS} if reference else None,
         "outcomes": sorted({r["outcome"] for r in runs}),
         "targets_met": {
             "first_command_within_2_ms": worst["first_command_delay_ms"] <= 2.0,
@@ -162,6 +169,40 @@ def main() -> None:
             "start_step_below_1_nm": worst["start_max_step_nm"] < 1.0,
             "late_step_below_1_nm": worst["late_max_step_nm"] < 1.0,
         },
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=20)
+    parser.add_argument("--seconds", type=float, default=4.0, help="length of each exercise")
+    parser.add_argument("--gap-ms", type=float, default=5.0, help="reply gap injected mid-exercise (0: none)")
+    parser.add_argument("--reference-runs", type=int, default=5, help="sessions on sim, the baseline of this run")
+    parser.add_argument("--motor", choices=("thread", "process", "both"), default="thread", help="default thread")
+    parser.add_argument("--load", type=int, default=0, help="CPU-bound programs beside the runs (default 0)")
+    args = parser.parse_args()
+    placements = ("thread", "process") if args.motor == "both" else (args.motor,)
+    by_placement: dict[str, list[dict[str, Any]]] = {p: [] for p in placements}
+    with cpu_load(args.load):
+        for _ in range(args.runs):
+            for placement in placements:
+                run = run_session("can-emulated", args.seconds, args.gap_ms, motor_process=placement == "process")
+                by_placement[placement].append(run)
+        reference = [run_session("sim", args.seconds, 0.0) for _ in range(args.reference_runs)]
+    for placement, runs in by_placement.items():
+        print(f"can-emulated, motor in its own {placement}:")
+        _table(runs)
+    if reference:
+        print("sim (reference, no gap):")
+        _table(reference)
+    summary = {
+        "benchmark": "can_sessions",
+        "runs": args.runs,
+        "seconds": args.seconds,
+        "gap_ms": args.gap_ms,
+        "load_processes": args.load,
+        "motor": {placement: _summary(runs) for placement, runs in by_placement.items()},
+        "sim_reference": {c: float(max(r[c] for r in reference)) for c in COLUMNS} if reference else None,
     }
     print(json.dumps(summary))
 

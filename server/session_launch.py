@@ -26,12 +26,15 @@ from sessions.store import SessionStore
 def backend_options(
     backend: str, subject: SubjectParams, device: DeviceProfile, can_options: dict[str, Any]
 ) -> dict[str, Any]:
-    """The backend's options for a session of ``subject``: the leg, the device's profile, the bus."""
+    """The backend's options for a session of ``subject``: the leg, the device's profile, the bus
+    (``can-emulated``: its motor in a process of its own)."""
     options: dict[str, Any] = {"plant": subject.plant()}
     if backend in HARDWARE_BACKENDS:
         options.update(device.driver_options())
     if backend == "can":
         options.update(can_options)
+    if backend == "can-emulated":
+        options["motor_process"] = True  # a motor has its own processor: not the loop's interpreter
     return options
 
 

@@ -7,6 +7,8 @@ found it.
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -122,6 +124,56 @@ def test_each_session_writes_a_trace_that_can_be_downloaded(
     stamps = [m.timestamp for m in messages]
     assert stamps == sorted(stamps), "the trace is not in timestamp order"
     assert r.content == files[0].read_bytes()
+
+
+def _motor_processes() -> dict[int, list[int]]:
+    """The emulated motors' processes below this one: pid -> its ancestors up to this process."""
+    found: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            command = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"control_core.actuators.can.motor_process" not in command:
+            continue
+        chain, pid = [], int(entry.name)
+        while pid not in (0, 1, os.getpid()):
+            try:
+                pid = int((Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                break
+            chain.append(pid)
+        if pid == os.getpid():
+            found[int(entry.name)] = chain
+    return found
+
+
+def test_a_session_runs_its_emulated_motor_in_a_process_of_its_own(
+    client: httpx.Client, subject_id: int, srv: ServerThread
+) -> None:
+    """Not a thread of the control process: a real motor's answers do not wait for the loop's interpreter."""
+    hold = {**HOLD, "duration_s": 30.0}
+    r = client.post(
+        "/api/sessions", json={"subject_id": subject_id, "trajectory": hold, "safety": STALL_TOLERANT_SAFETY}
+    )
+    assert r.status_code == 201, r.text
+    while (client.get("/api/status").json().get("t_s") or 0) < 0.3:
+        time.sleep(0.05)
+    motors = _motor_processes()
+    assert len(motors) == 1, motors
+    ((motor, chain),) = motors.items()
+    assert len(chain) == 2, "the motor is not the control process's child"  # motor -> control process -> here
+    os.kill(motor, signal.SIGKILL)  # the motor cut off mid-session
+    deadline = time.monotonic() + 15.0
+    while client.get("/api/status").json()["state"] not in ("idle", "faulted", "estopped"):
+        assert time.monotonic() < deadline, "the session did not end"
+        time.sleep(0.05)
+    session = client.get(f"/api/sessions/{r.json()['id']}").json()
+    assert session["status"] == "faulted", session
+    assert "bus closed" in session["reason"], session["reason"]
+    assert _motor_processes() == {}
 
 
 def test_a_session_without_a_trace_answers_404(client: httpx.Client) -> None:

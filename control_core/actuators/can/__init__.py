@@ -6,8 +6,10 @@
 - :mod:`~control_core.actuators.can.trace`: trace files written with ``can.Logger``;
 - :mod:`~control_core.actuators.can.emulator`: :class:`AkMotorEmulator`, a motor's
   firmware on a python-can ``virtual`` channel;
-- :mod:`~control_core.actuators.can.emulated`: :class:`CanEmulatedActuator`, the
-  ``can-emulated`` backend: the real driver talking to an emulator.
+- :mod:`~control_core.actuators.can.motor_process`: the same emulator in a process of
+  its own, over the two-process bus of :mod:`~control_core.actuators.can.socket_bus`;
+- :mod:`~control_core.actuators.can.emulated`: the ``can-emulated`` backend: the real
+  driver talking to an emulator, in this process or in its own.
 
 Nothing here is imported unless a CAN backend is chosen (see ``actuators.registry``).
 """

@@ -6,37 +6,68 @@ driver on a python-can ``virtual`` channel of its own, with an
 injected through ``emulator.faults``. The driver takes the device profile (model,
 firmware table, calibration) like the ``can`` backend; the emulator's mount, firmware
 and drive are its own (``mount_*`` and ``emulated_*`` options), matching the profile's
-defaults unless a test says otherwise.
+defaults unless a test says otherwise. With ``motor_process=True`` the emulator runs in a
+process of its own (:class:`CanMotorProcessActuator`,
+:mod:`~control_core.actuators.can.motor_process`), as the server's sessions run it.
 """
 
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, Literal, Protocol, overload
 
 from control_core.actuators.base import ActuatorReading
 from control_core.actuators.can.backend import torque_capacity_nm, warn_unknown_options
 from control_core.actuators.can.codec import CURRENT_FIRMWARE
 from control_core.actuators.can.driver import AkMitMotor
 from control_core.actuators.can.emulator import AkMotorEmulator
+from control_core.actuators.can.motor_process import MotorProcess
 from control_core.contract import PERIOD_S
 from control_core.plant import PlantParams
 
-__all__ = ["CanEmulatedActuator", "create", "torque_capacity_nm"]
+__all__ = ["CanEmulatedActuator", "CanMotorProcessActuator", "create", "torque_capacity_nm"]
 
 
-class CanEmulatedActuator(AkMitMotor):
-    """The ``can`` driver talking to its own :class:`AkMotorEmulator`.
+class _EmulatedMotor(Protocol):
+    def start(self) -> None: ...
+    def stop(self) -> None: ...
+    def set_wearer_torque(self, tau_h_nm: float) -> None: ...
 
-    ``start()`` starts the emulator, ``stop()`` stops it too; :meth:`set_wearer_torque`
-    goes to the emulator, which stays reachable as :attr:`emulator` for fault injection.
+
+class _DriverAndMotor(AkMitMotor):
+    """The ``can`` driver with its emulated motor: ``start()`` starts the motor, ``stop()``
+    stops it too, and :meth:`set_wearer_torque` goes to it."""
+
+    name = "can-emulated"
+    _motor: _EmulatedMotor
+
+    def set_wearer_torque(self, tau_h_nm: float) -> None:
+        self._motor.set_wearer_torque(tau_h_nm)
+
+    def _start(self) -> ActuatorReading:
+        self._motor.start()
+        try:
+            return super()._start()
+        except BaseException:
+            self._motor.stop()
+            raise
+
+    def stop(self) -> None:
+        try:
+            super().stop()
+        finally:
+            self._motor.stop()
+
+
+class CanEmulatedActuator(_DriverAndMotor):
+    """The ``can`` driver talking to its own :class:`AkMotorEmulator` in this process.
+
+    The emulator stays reachable as :attr:`emulator` (its state, frame log and faults).
     Other keywords are the driver's (calibration, timeouts, trace).
     """
 
-    name = "can-emulated"
-
     def __init__(self, emulator: AkMotorEmulator, **driver: Any) -> None:
-        self.emulator = emulator
+        self.emulator = self._motor = emulator
         driver.setdefault("model", emulator.model)
         # The frame keeps the stamp the driver took as it sent it, as a bus adapter's
         # hardware stamp would: the emulated motor samples at that instant.
@@ -52,9 +83,6 @@ class CanEmulatedActuator(AkMitMotor):
             **driver,
         )
 
-    def set_wearer_torque(self, tau_h_nm: float) -> None:
-        self.emulator.set_wearer_torque(tau_h_nm)
-
     @property
     def samples_on_wall_clock(self) -> bool:  # type: ignore[override]
         """A command-clocked emulator samples on its plant's clock, like ``sim``."""
@@ -67,19 +95,17 @@ class CanEmulatedActuator(AkMitMotor):
             return sent_mono_s
         return self.emulator.frames_received * step_s
 
-    def _start(self) -> ActuatorReading:
-        self.emulator.start()
-        try:
-            return super()._start()
-        except BaseException:
-            self.emulator.stop()
-            raise
 
-    def stop(self) -> None:
-        try:
-            super().stop()
-        finally:
-            self.emulator.stop()
+class CanMotorProcessActuator(_DriverAndMotor):
+    """The ``can`` driver talking to an emulated motor in a process of its own
+    (:class:`~control_core.actuators.can.motor_process.MotorProcess`, as :attr:`emulator`:
+    faults reach it, its state is not read back), over the socket bus."""
+
+    def __init__(self, emulator: MotorProcess, **driver: Any) -> None:
+        self.emulator = self._motor = emulator
+        driver.setdefault("model", emulator.model)
+        driver.pop("bus_options", None)  # the socket bus has none; it keeps the timestamps
+        super().__init__(bus=emulator.bus, motor_id=emulator.motor_id, reply_id=emulator.reply_id, **driver)
 
 
 _DRIVER_KEYWORDS = (
@@ -94,6 +120,12 @@ _DRIVER_KEYWORDS = (
     "late_horizon_s",
     "use_bus_timestamps",
 )
+
+
+@overload
+def create(*, plant: PlantParams, motor_process: Literal[True], **options: Any) -> CanMotorProcessActuator: ...
+@overload
+def create(*, plant: PlantParams, motor_process: Literal[False] = False, **options: Any) -> CanEmulatedActuator: ...
 
 
 def create(
@@ -113,8 +145,9 @@ def create(
     mount_offset_rad: float | None = None,
     emulated_torque_scale: float | None = None,
     zero_silence_s: float = 1.0,
+    motor_process: bool = False,
     **others: Any,
-) -> CanEmulatedActuator:
+) -> CanEmulatedActuator | CanMotorProcessActuator:
     """Registry factory for ``can-emulated``: an emulator and the driver on its channel.
 
     Args:
@@ -135,6 +168,11 @@ def create(
             driver's profile (``firmware``, ``direction``, ``angle_offset_rad``,
             ``torque_scale``), so the profile is right.
         zero_silence_s: How long the emulated motor is silent after set-zero.
+        motor_process: Run the emulated motor in a process of its own
+            (:mod:`~control_core.actuators.can.motor_process`, wall clock only; faults
+            through ``emulator.faults`` still reach it, its state is not read back), as a
+            real motor has its own processor. The server's sessions do; the default keeps
+            it in this process, where tests read its state and inject faults at once.
         **others: The driver's keywords (see :data:`_DRIVER_KEYWORDS`); anything else is
             logged and ignored.
     """
@@ -142,7 +180,9 @@ def create(
         raise ValueError(f"plant_clock: must be 'wall' or 'command', got {plant_clock!r}")
     driver = {k: v for k, v in others.items() if k in _DRIVER_KEYWORDS}
     warn_unknown_options("can-emulated", {k: v for k, v in others.items() if k not in _DRIVER_KEYWORDS})
-    emulator = AkMotorEmulator(
+    if motor_process and plant_clock == "command":
+        raise ValueError("motor_process: a command-clocked plant runs in the loop's process (plant_clock='wall')")
+    emulator = (MotorProcess if motor_process else AkMotorEmulator)(
         plant,
         model=model,
         firmware=emulated_firmware or driver.get("firmware", CURRENT_FIRMWARE),
@@ -158,6 +198,7 @@ def create(
     )
     capacity = torque_capacity_nm(model=model, **driver)
     wanted = plant.torque_limit_nm if torque_limit_nm is None else torque_limit_nm
-    return CanEmulatedActuator(
-        emulator, model=model, torque_limit_nm=min(wanted, capacity), trace_path=trace_path, **driver
-    )
+    limits = {"model": model, "torque_limit_nm": min(wanted, capacity), "trace_path": trace_path}
+    if isinstance(emulator, MotorProcess):
+        return CanMotorProcessActuator(emulator, **limits, **driver)
+    return CanEmulatedActuator(emulator, **limits, **driver)

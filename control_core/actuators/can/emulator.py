@@ -93,11 +93,10 @@ class AkMotorEmulator:
         max_advance_s: Longest wall-clock time integrated at once.
         substep_s: Longest integration sub-step.
         channel: Virtual channel name; a unique one by default.
-        realtime_priority: When set, the firmware thread asks the OS for SCHED_FIFO at
-            this priority (a real motor does not share the host's CPU; on a busy machine
-            a real-time control thread could otherwise starve the emulator). It only
-            wakes for frames and once a millisecond, so it cannot hog a core. Refusal
-            is not an error (see :attr:`realtime_granted`).
+        realtime_priority: When set, the firmware thread asks for SCHED_FIFO at this
+            priority (a real motor does not share the host's CPU; a real-time control
+            thread could otherwise starve the emulator). It wakes only for frames and
+            once a millisecond. Refusal is not an error (see :attr:`realtime_granted`).
 
     Concurrency: :meth:`start` / :meth:`stop` from one thread; the fault and wearer
     methods and the read-only properties from any thread.
@@ -156,8 +155,7 @@ class AkMotorEmulator:
         self.substep_s = substep_s
         self.channel = channel or f"ak-emulator-{uuid.uuid4().hex}"
         self.realtime_priority = realtime_priority
-        self.realtime_granted = False
-        """Whether the OS granted ``realtime_priority`` to the firmware thread."""
+        self.realtime_granted = False  # whether the OS granted ``realtime_priority`` to the firmware thread
         self._lock = threading.Lock()
         self._stop_event = threading.Event()
         self._thread: threading.Thread | None = None
@@ -181,13 +179,15 @@ class AkMotorEmulator:
 
     # -- life cycle -------------------------------------------------------------------
 
-    def start(self) -> None:
-        """Open the virtual bus and start the firmware thread (once)."""
+    def start(self, bus: can.BusABC | None = None) -> None:
+        """Open the virtual bus, or answer on ``bus`` (shut down with the thread), and start the thread (once)."""
         if self._thread is not None:
             if self._stop_event.is_set():
                 raise RuntimeError("an emulator cannot be restarted")
             return
-        self._bus = can.Bus(interface="virtual", channel=self.channel, ignore_config=True, preserve_timestamps=True)
+        self._bus = bus or can.Bus(
+            interface="virtual", channel=self.channel, ignore_config=True, preserve_timestamps=True
+        )
         self._thread = threading.Thread(target=self._run, name=f"ak-emulator:{self.channel}", daemon=True)
         self._thread.start()
 

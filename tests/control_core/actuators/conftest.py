@@ -1,13 +1,15 @@
-"""Fixtures of the CAN tests: emulated motors on virtual channels of their own, stopped afterwards."""
+"""Fixtures of the CAN tests: emulated motors on virtual channels of their own (or in processes of their
+own), stopped afterwards."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import pytest
 
 from control_core.actuators.can.driver import AkMitMotor
-from control_core.actuators.can.emulated import CanEmulatedActuator
+from control_core.actuators.can.emulated import CanEmulatedActuator, CanMotorProcessActuator
 from control_core.actuators.can.emulated import create as create_emulated
 from control_core.plant import PlantParams
 from control_core.subject import subject_preset
@@ -26,8 +28,20 @@ def cleanup() -> Iterator[list[AkMitMotor]]:
 
 @pytest.fixture
 def emulated(cleanup: list[AkMitMotor]) -> Callable[..., CanEmulatedActuator]:
-    def make(**options: object) -> CanEmulatedActuator:
-        actuator = create_emulated(plant=PLANT, period_s=PERIOD_S, **options)  # type: ignore[arg-type]
+    def make(**options: Any) -> CanEmulatedActuator:
+        actuator = create_emulated(plant=PLANT, period_s=PERIOD_S, motor_process=False, **options)
+        cleanup.append(actuator)
+        return actuator
+
+    return make
+
+
+@pytest.fixture
+def in_own_process(cleanup: list[AkMitMotor]) -> Callable[..., CanMotorProcessActuator]:
+    """The same, with the emulated motor in a process of its own."""
+
+    def make(**options: Any) -> CanMotorProcessActuator:
+        actuator = create_emulated(plant=PLANT, period_s=PERIOD_S, motor_process=True, **options)
         cleanup.append(actuator)
         return actuator
 
