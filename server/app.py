@@ -5,7 +5,7 @@ state: two apps in one process are independent):
 
 1. the :class:`~sessions.store.SessionStore` (sessions found ``running`` from a
    previous process are marked ``aborted``);
-2. the :class:`~server.service.ControlService` (runner and recorder per session);
+2. the :class:`~sessions.control.service.ControlService` (runner and recorder per session);
 3. the :class:`~server.telemetry.TelemetryHub` task (50 Hz WebSocket fan-out);
 4. the :class:`~server.viewer.LegViewer` (viser on loopback, relayed at ``/viser/``).
 
@@ -72,13 +72,13 @@ from server.routes import (
     tracking_identification,
     viser_relay,
 )
-from server.service import ControlService
 from server.settings import Settings
 from server.supervision import EstopWatch, RecorderWatch
 from server.telemetry import TelemetryHub
 from server.viewer import LegViewer
 from server.viewer.view_port import ViewPortServer
 from sessions.clinic.connection import describe
+from sessions.control.service import ControlService
 from sessions.errors import NotFoundError
 from sessions.owner import DatabaseOwner
 from sessions.read_only import ReadOnlyStore

@@ -15,9 +15,9 @@ from starlette.requests import HTTPConnection
 
 from server.jobs.identification import IdentificationService
 from server.jobs.pdfs import PdfJobs
-from server.service import ControlService
 from server.settings import Settings
 from server.telemetry import TelemetryHub
+from sessions.control.service import ControlService
 from sessions.store_roles import (
     ROLE_NAMES,
     DeviceProfileWriter,

@@ -61,16 +61,10 @@ from sessions.errors import (
     StoreError,
     SubjectHasSessionsError,
 )
+from sessions.errors import ConflictError as ConflictError  # 409, raised by routes as the domain does
+from sessions.errors import UnavailableError as UnavailableError  # 503
 
 log = logging.getLogger("orthosis.server")
-
-
-class ConflictError(Exception):
-    """The request is valid but conflicts with the current state (answers 409)."""
-
-
-class UnavailableError(Exception):
-    """The server cannot do this now (read-only history mode...): answers 503."""
 
 
 class BusyError(Exception):

@@ -15,8 +15,8 @@ import asyncio
 import logging
 
 from server.estop.process import EstopProcess
-from server.service import ControlService
 from server.tasks import BackgroundTask
+from sessions.control.service import ControlService
 
 log = logging.getLogger("orthosis.server")
 

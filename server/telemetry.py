@@ -21,8 +21,8 @@ import logging
 import time
 from typing import Any
 
-from server.service import ControlService
 from server.tasks import BackgroundTask
+from sessions.control.service import ControlService
 
 log = logging.getLogger("orthosis.server")
 

@@ -1,7 +1,11 @@
-"""Errors of the session store.
+"""Errors of the sessions domain.
 
-One base, :class:`StoreError`, then one class per thing a caller may want to handle
-differently (a CLI shows the message; an HTTP layer maps them to 404 / 409 / 500).
+The store's: one base, :class:`StoreError`, then one class per thing a caller may want
+to handle differently (a CLI shows the message; an HTTP layer maps them to 404 / 409 /
+500). The device's (:mod:`sessions.control`): :class:`ConflictError` (a session runs, a
+start was refused, the device is held) and :class:`UnavailableError` (nothing may run
+here). A value out of its domain is the core's
+:class:`~control_core.validation.ParameterError`, naming its field.
 """
 
 from __future__ import annotations
@@ -63,3 +67,12 @@ class ReadOnlyStoreError(StoreError):
 
     def __init__(self, why: str = READ_ONLY_REFUSAL) -> None:
         super().__init__(why)
+
+
+class ConflictError(Exception):
+    """What was asked is valid but conflicts with the current state: a session runs, a start
+    was refused (the reason), the device is held by something else (an HTTP layer answers 409)."""
+
+
+class UnavailableError(Exception):
+    """This cannot be done here at all (a read-only history, the clinic station): why (503)."""

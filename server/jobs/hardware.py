@@ -20,7 +20,7 @@ from control_core.actuators.registry import HARDWARE_BACKENDS, create_actuator
 from control_core.contract import finite_or_none
 from control_core.plant import resting_angle_rad
 from server.errors import ConflictError
-from server.service import ControlService
+from sessions.control.service import ControlService
 from sessions.storage.values import to_db_time, utc_now
 from sessions.store_roles import DeviceProfileWriter
 

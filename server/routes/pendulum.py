@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, status
 
+from server import session_requests
 from server.convert import session_out, subject_out
 from server.deps import IdentificationDep, ServiceDep, StoreDep
 from server.errors import WRITE, answers, require_room_to_record, require_writable
@@ -31,7 +32,7 @@ Id = PathId
 )
 def start_pendulum_test(body: PendulumStart, service: ServiceDep) -> dict[str, Any]:
     """Start a pendulum test (a session of kind ``pendulum``); 422 names a refused field."""
-    return session_out(service.start_pendulum(body))
+    return session_out(session_requests.start_pendulum(service, body))
 
 
 @router.get("/pendulum-tests/{session_id}/trials", responses=answers(404, 409, 422, 503))

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query, status
 from pydantic import ValidationError
 
+from server import session_requests
 from server.convert import session_out
 from server.deps import ProtocolsDep, ServiceDep, StoreDep
 from server.errors import WRITE, ConflictError, answers, field_error, require_room_to_record, require_writable
@@ -123,4 +124,6 @@ def start_protocol(
         raise ConflictError(
             f"protocol {protocol.name!r} no longer fits this software: {exc.errors()[0]['msg']}"
         ) from None
-    return session_out(service.start(start, protocol={"id": protocol.id, "name": protocol.name}))
+    return session_out(
+        session_requests.start_session(service, start, protocol={"id": protocol.id, "name": protocol.name})
+    )

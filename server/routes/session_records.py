@@ -8,6 +8,7 @@ from typing import Any
 from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
+from server import session_requests
 from server.convert import event_out, session_out
 from server.deps import NotesDep, PdfDep, ServiceDep, StoreDep
 from server.errors import WRITE, ConflictError, answers, require_room_to_record, require_writable
@@ -95,4 +96,6 @@ def repeat_session(session_id: SessionId, store: StoreDep, service: ServiceDep) 
         raise ConflictError(f"session {session_id} has no recorded request to repeat")
     start = SessionStart.model_validate({**request, "subject_id": info.subject_id})
     protocol = info.config.get("protocol")
-    return session_out(service.start(start, protocol=protocol if isinstance(protocol, dict) else None))
+    return session_out(
+        session_requests.start_session(service, start, protocol=protocol if isinstance(protocol, dict) else None)
+    )

@@ -11,6 +11,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query, status
 from fastapi.responses import FileResponse, StreamingResponse
 
+from server import session_requests
 from server.convert import event_out, session_out
 from server.deps import ServiceDep, SettingsDep, StoreDep
 from server.errors import WRITE, answers, field_error, require_room_to_record, require_writable
@@ -42,7 +43,7 @@ MAX_SESSION_S = 1e9
 )
 def start_session(body: SessionStart, service: ServiceDep) -> dict[str, Any]:
     """Start a session (409 when one runs or the start is refused, 422 naming a bad field)."""
-    return session_out(service.start(body))
+    return session_out(session_requests.start_session(service, body))
 
 
 @router.get("", response_model=SessionList, responses=answers(422, 503))
@@ -119,7 +120,7 @@ async def stop_session(session_id: SessionId, service: ServiceDep) -> StopAnswer
 )
 def patch_limits(session_id: SessionId, body: LimitsPatch, service: ServiceDep) -> dict[str, Any]:
     """Change gain and/or safety limits of the running session; applied at the next tick."""
-    return service.update_limits(session_id, body)
+    return session_requests.update_limits(service, session_id, body)
 
 
 @router.get("/{session_id}/events", responses=answers(404, 422, 503))

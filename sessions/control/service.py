@@ -1,15 +1,18 @@
 """The control service: at most one session at a time, its runner and its recorder.
 
-:class:`ControlService` is the only owner of a :class:`SessionRunner`. It builds one
-from a checked request (:func:`server.build.plan_session`), opens the session row and
-its :class:`~sessions.recorder.Recorder`, and starts the loop. Starting is serialised by
-a lock, so two concurrent starts cannot both succeed: the second sees the first's
-session and answers 409.
+:class:`ControlService` is the only owner of a session's runner. Given a subject, a
+backend and a way to plan the run for them (``plan_for``: a request checked by the
+server, or :func:`control_core.planner.plan_run` called by a script), it plans the run
+against the actuator's capacity, writes the session row once, as ``starting``, opens its
+:class:`~sessions.recorder.Recorder` and starts the loop. Starting is serialised by a
+lock, so two concurrent starts cannot both succeed: the second sees the first's session
+and gets a :class:`~sessions.errors.ConflictError`.
 
-Nothing is half-created: when the actuator cannot be built no row is written; when the
-runner refuses to start (angle outside the range of motion, actuator did not start)
-the recorder is stopped and the row it was given is **deleted** (there was no session,
-only an attempt), and the caller gets the refusal (409 with the reason).
+Nothing is undone by deleting: when the plan or the backend is refused no row is
+written; once the row exists it becomes ``running``, or is closed ``refused`` with the
+reason when the actuator cannot be built or the runner refuses to start (angle outside
+the range of motion, actuator did not start), and the caller gets a ConflictError with
+that reason.
 
 State seen by clients (``idle`` / ``running`` / ``stopping`` / ``faulted`` /
 ``estopped``): a session is ``stopping`` from the end of its exercise (or a trip) until
@@ -28,7 +31,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -42,17 +45,20 @@ from control_core.planner import RunPlan
 from control_core.runtime.commands import EstopLine, LineEstop
 from control_core.runtime.interface import LoopState, StartRefusedError
 from control_core.subject import SubjectParams
-from server.build import plan_session, plan_test, subject_params
-from server.errors import ConflictError, UnavailableError
-from server.live_session import ActiveSession, apply_limits
-from server.schemas.pendulum import PendulumStart
-from server.schemas.sessions import LimitsPatch, SessionStart
-from server.session_launch import backend_capacity_nm, backend_options, prepare_runner, session_config
+from sessions.control.launch import (
+    backend_capacity_nm,
+    backend_options,
+    prepare_runner,
+    session_config,
+    stored_subject,
+)
+from sessions.control.live import ActiveSession, apply_limits
+from sessions.errors import ConflictError, UnavailableError
 from sessions.models import SessionInfo
 from sessions.status import SessionStatus
 from sessions.store_roles import StoreRoles
 
-log = logging.getLogger("orthosis.server")
+log = logging.getLogger("orthosis.sessions")
 
 SHUTDOWN_REASON = "server shutdown"
 """The reason of a session stopped because the server is shutting down."""
@@ -107,40 +113,20 @@ class ControlService:
 
     # ----- start / stop ----------------------------------------------------------------
 
-    def start(self, body: SessionStart, *, protocol: dict[str, Any] | None = None) -> SessionInfo:
-        """Start a session; returns its row.
+    def start(
+        self, subject_id: int, backend: str | None, plan_for: Callable[[SubjectParams, str, float], RunPlan]
+    ) -> SessionInfo:
+        """Start a session of subject ``subject_id`` on ``backend`` (None: the default); returns its row.
 
-        The session's configuration keeps the request as given (``request``, without the
-        patient: what "repeat" starts again) and, when it came from a protocol, that
-        protocol's id and name (``protocol``).
+        ``plan_for(subject, backend, actuator capacity in N m)`` plans the run; what it
+        raises (a refused request) reaches the caller before any row is written.
 
         Raises:
-            ConflictError: A session runs already, or the start was refused.
+            ConflictError: A session runs already, the device is held, or the start was refused.
+            UnavailableError: No session can start here.
             NotFoundError: No such subject.
-            RequestValidationError: The request does not fit the subject.
+            ParameterError: At ``backend``: the backend cannot be built.
         """
-
-        def plan_for(subject: SubjectParams, backend: str, capacity: float) -> RunPlan:
-            plan = plan_session(body, subject, backend, capacity)
-            plan.config_json["request"] = body.model_dump(mode="json", exclude={"subject_id"}, exclude_unset=True)
-            if protocol is not None:
-                plan.config_json["protocol"] = protocol
-            return plan
-
-        return self._start(body.subject_id, body.backend, plan_for)
-
-    def start_pendulum(self, body: PendulumStart) -> SessionInfo:
-        """Start a pendulum test; returns its row (raises as :meth:`start`)."""
-        return self._start(
-            body.subject_id,
-            body.backend,
-            lambda subject, backend, capacity: plan_test(body, subject, backend, capacity),
-        )
-
-    def _start(
-        self, subject_id: int, backend_name: str | None, plan_for: Callable[[SubjectParams, str, float], RunPlan]
-    ) -> SessionInfo:
-        """Plan (``plan_for(subject, backend, actuator capacity)``), open the row, start the loop."""
         if self.read_only:
             raise UnavailableError(self.roles.why("sessions"))
         if not self._start_lock.acquire(timeout=self._lock_timeout_s):
@@ -151,8 +137,8 @@ class ControlService:
             estops_before = self._estops
             presses_before = self.estop_line.presses if self.estop_line is not None else 0
             record = self.store.queries.get_subject(subject_id)
-            subject = subject_params(record.code, record.body_mass_kg, record.height_m, record.plant_overrides)
-            backend = backend_name or self.default_backend
+            subject = stored_subject(record)
+            backend = backend or self.default_backend
             options = backend_options(backend, subject, self.device_profile(), self.can_options)
             capacity = backend_capacity_nm(backend, options)
             plan = plan_for(subject, backend, capacity)
@@ -290,12 +276,17 @@ class ControlService:
             return active.id
         return None
 
-    def update_limits(self, session_id: int, body: LimitsPatch) -> dict[str, Any]:
-        """Change the gain and/or safety limits of the running session (next tick).
+    def update_limits(
+        self,
+        session_id: int,
+        gain_limits: Mapping[str, float] | None = None,
+        safety: Mapping[str, Any] | None = None,
+    ) -> dict[str, Any]:
+        """Change some gain and/or safety limits of the running session (next tick).
 
         Raises:
             ConflictError: The session is not running.
-            RequestValidationError: A limit is refused (loc names it).
+            ParameterError: A limit is refused (its field, e.g. ``gain_limits.kp_max``).
         """
         active = self._active
         if active is None or active.id != session_id or active.runner.state != LoopState.RUNNING:
@@ -304,7 +295,7 @@ class ControlService:
         if active.trajectory is None or active.gain_limits is None:
             raise ConflictError(f"session {session_id} is a pendulum test: its limits are set by its protocol")
         with self._limits_lock:  # each change merges onto the one before it
-            return apply_limits(active, body)
+            return apply_limits(active, gain_limits, safety)
 
     # ----- state -------------------------------------------------------------------------
 

@@ -17,7 +17,9 @@ from control_core.runtime.runner import SessionRunner
 from control_core.runtime.sinks import SAMPLE_QUEUE_SIZE
 from control_core.runtime.timing import freeze_heap
 from control_core.subject import SubjectParams
-from server.errors import ConflictError, field_error
+from control_core.validation import ParameterError
+from sessions.errors import ConflictError
+from sessions.models import Subject
 from sessions.plant_models import SubjectModel
 from sessions.recorder import Recorder
 from sessions.store import SessionStore
@@ -38,12 +40,26 @@ def backend_options(
     return options
 
 
+def stored_subject(record: Subject) -> SubjectParams:
+    """The leg of a stored subject: its anthropometry and its current overrides."""
+    return SubjectParams(
+        code=record.code,
+        body_mass_kg=record.body_mass_kg or 0.0,
+        height_m=record.height_m or 0.0,
+        **record.plant_overrides,
+    )
+
+
 def backend_capacity_nm(backend: str, options: dict[str, Any]) -> float:
-    """The torque the backend can give at the joint with ``options`` (422 at ``backend`` when it cannot be built)."""
+    """The torque the backend can give at the joint with ``options``.
+
+    Raises:
+        ParameterError: At ``backend``: no such backend, or options it cannot be built with.
+    """
     try:
         return torque_capacity_nm(backend, **options)
     except (ValueError, UnknownBackendError) as exc:
-        raise field_error(("body", "backend"), str(exc)) from None
+        raise ParameterError("backend", str(exc)) from None
 
 
 def session_config(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -11,10 +12,7 @@ from control_core.runtime.interface import Runner
 from control_core.safety import SafetyLimits
 from control_core.subject import SubjectParams
 from control_core.trajectories import BaseTrajectory, TrajectoryLimitError, check_trajectory
-from server.build import request_errors
-from server.errors import field_error
-from server.schemas.common import set_fields
-from server.schemas.sessions import LimitsPatch
+from control_core.validation import ParameterError
 from sessions.recorder import Recorder
 
 _LIMIT_NAMES = {"velocity": "velocity_limit_rad_s", "rom_min": "rom_min_rad", "rom_max": "rom_max_rad"}
@@ -34,27 +32,32 @@ class ActiveSession:
 
 
 def check_running_trajectory(active: ActiveSession, safety: SafetyLimits) -> None:
-    """Refuse new limits that the running trajectory would break (422 naming the limit)."""
+    """Refuse new limits that the running trajectory would break (ParameterError at ``safety.<limit>``)."""
     velocity = min(active.subject.velocity_limit_rad_s, safety.velocity_limit_rad_s)
     assert active.trajectory is not None
     try:
         check_trajectory(active.trajectory, safety.rom_min_rad, safety.rom_max_rad, velocity)
     except TrajectoryLimitError as exc:
         name = _LIMIT_NAMES.get(exc.limit, "rom_min_rad")
-        raise field_error(("body", "safety", name), f"the running trajectory {exc.reason}", exc.value) from None
+        raise ParameterError(f"safety.{name}", f"the running trajectory {exc.reason}") from None
 
 
-def apply_limits(active: ActiveSession, body: LimitsPatch) -> dict[str, Any]:
-    """Check both parts of a limits change, then apply them to the running session; the answer."""
+def apply_limits(
+    active: ActiveSession, gain_limits: Mapping[str, float] | None, safety_changes: Mapping[str, Any] | None
+) -> dict[str, Any]:
+    """Check both parts of a limits change (the fields given), then apply them to the running session; the answer.
+
+    Raises:
+        ParameterError: A limit is refused (its field, e.g. ``safety.velocity_limit_rad_s``).
+    """
     session_id = active.id
     runner = active.runner
     # Both parts are checked before either is applied: a refused request changes nothing.
     limits = safety = None
-    with request_errors("body"):
-        if body.gain_limits is not None and active.gain_limits is not None:
-            limits = merge_gain_limits(active.gain_limits, set_fields(body.gain_limits))
-        if body.safety is not None:
-            safety = merge_safety(runner.safety_limits, set_fields(body.safety), active.subject)
+    if gain_limits is not None and active.gain_limits is not None:
+        limits = merge_gain_limits(active.gain_limits, gain_limits)
+    if safety_changes is not None:
+        safety = merge_safety(runner.safety_limits, safety_changes, active.subject)
     if safety is not None:
         check_running_trajectory(active, safety)
     answer: dict[str, Any] = {"id": session_id}
