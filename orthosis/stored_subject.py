@@ -21,6 +21,7 @@ def load_stored_subject(db: Path, code: str) -> tuple[SubjectParams, str]:
         ParameterError: At ``--subject-db`` (no database, an old or newer file) or
             ``--subject`` (no such subject, or values that do not form a subject).
     """
+    from sessions.control.launch import stored_subject
     from sessions.errors import NotFoundError, SchemaError
     from sessions.reader import SessionReader
 
@@ -36,12 +37,7 @@ def load_stored_subject(db: Path, code: str) -> tuple[SubjectParams, str]:
     except NotFoundError:
         raise ParameterError("--subject", f"no subject {code!r} in {path}") from None
     try:
-        subject = SubjectParams(
-            code=record.code,
-            body_mass_kg=record.body_mass_kg or 0.0,
-            height_m=record.height_m or 0.0,
-            **record.plant_overrides,
-        )
+        subject = stored_subject(record)
     except (ParameterError, TypeError) as exc:
         raise ParameterError("--subject", f"subject {code!r} does not form a simulated leg: {exc}") from None
     return subject, provenance
