@@ -65,7 +65,8 @@ class RemoteFaults:
             raise AttributeError(f"{name!r}: a motor in its own process takes only {', '.join(FAULTS)}")
 
         def inject(*args: Any) -> None:
-            self._motor._send(("fault", name, args))
+            if not self._motor._send(("fault", name, args)):
+                raise RuntimeError(f"the fault {name} did not reach the motor's process")
 
         return inject
 
@@ -100,6 +101,8 @@ class MotorProcess:
         self._wearer_nm = 0.0
         self._bus_here, self._bus_there = bus_pair()
         self._ctl_here, self._ctl_there = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._ctl_here.setblocking(False)  # the loop thread sends the wearer's torque: it never waits
+        self._undelivered = 0
         self.bus = SocketBus(self._bus_here, channel=self.channel)
         """The driver's end of the bus."""
         self._proc: subprocess.Popen[bytes] | None = None
@@ -156,7 +159,8 @@ class MotorProcess:
         proc = self._proc
         if proc is not None and proc.poll() is None:
             try:
-                self._send(("stop",))
+                if not self._send(("stop",)):  # its socket is full: the end of it says stop
+                    self._ctl_here.shutdown(socket.SHUT_WR)
                 answer = self._receive(self.stop_timeout_s)
                 if answer is not None and answer[0] == "stopped":
                     self.counters = dict(answer[1])
@@ -178,14 +182,26 @@ class MotorProcess:
         """Set the reported temperature."""
         self._send(("temperature", temperature_c))
 
-    def _send(self, message: tuple[Any, ...]) -> None:
+    def _send(self, message: tuple[Any, ...]) -> bool:
+        """Send ``message`` to the child without waiting; whether it went (or was queued before the start)."""
         if self._proc is None and message[0] != "start":
             self._before_start.append(message)  # carried out before the motor starts
-            return
+            return True
         try:
             self._ctl_here.send(pickle.dumps(message))
-        except OSError as exc:
-            _log.warning("emulated motor process: %s not delivered (%s)", message[0], exc)
+            return True
+        except OSError as exc:  # a full socket (the child is behind) or a child that is gone
+            self._undelivered += 1
+            if self._undelivered == 1:
+                _log.warning(
+                    "emulated motor process: %s not delivered (%s); later misses only counted", message[0], exc
+                )
+            return False
+
+    @property
+    def undelivered(self) -> int:
+        """Messages to the child that could not be sent (its socket full, or the child gone)."""
+        return self._undelivered
 
     def _receive(self, timeout_s: float) -> tuple[Any, ...] | None:
         try:

@@ -207,3 +207,26 @@ def test_what_a_motor_process_cannot_be_is_refused_before_any_process_starts() -
 
     with pytest.raises(ValueError, match="plant_clock='wall'"):
         create(plant=PLANT, plant_clock="command", motor_process=True)
+
+
+def test_the_wearer_torque_never_waits_for_a_motor_that_is_behind() -> None:
+    """The loop thread sends it every tick: a child that reads nothing (stopped here) costs
+    undelivered messages, never a blocked tick."""
+    motor = MotorProcess(PLANT)
+    motor.start()
+    try:
+        assert motor.pid is not None
+        os.kill(motor.pid, signal.SIGSTOP)
+        started = time.monotonic()
+        for _ in range(50_000):  # far more than the socket holds
+            motor.set_wearer_torque(1.0)
+        assert time.monotonic() - started < 5.0
+        assert motor.undelivered > 0
+    finally:
+        if motor.pid is not None:
+            os.kill(motor.pid, signal.SIGCONT)
+        stopping = time.monotonic()
+        motor.stop()
+    assert not motor.running
+    assert time.monotonic() - stopping < motor.stop_timeout_s  # stopped when told, not killed at the timeout
+    assert motor.counters["error"] is None
