@@ -15,8 +15,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, TypedDict
 
+from control_core.angles import deg_or_none, flexion_deg
 from control_core.runtime.config import PENDULUM_KIND
-from sessions.angles import deg_or_none, flexion_deg
 from sessions.storage.clinical_reads import ProgressEntry
 
 

@@ -12,7 +12,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from sessions.angles import deg_or_none, flexion_deg
+from control_core.angles import angle_words, deg_or_none
 
 ENDINGS: dict[str, str] = {
     "starting": "Starting",
@@ -76,16 +76,6 @@ def vocabulary() -> dict[str, Any]:
         "exercises": dict(EXERCISES),
         "sides": dict(SIDES),
     }
-
-
-def angle_words(q_rad: float | None) -> str:
-    """``"46° flexion"``, ``"3° hyperextension"`` or ``"0° (full extension)"``."""
-    if q_rad is None or not math.isfinite(q_rad):
-        return "—"
-    deg = flexion_deg(q_rad)
-    if abs(deg) < 0.5:
-        return "0° (full extension)"
-    return f"{deg:.0f}° flexion" if deg > 0 else f"{-deg:.0f}° hyperextension"
 
 
 def span_deg(span_rad: float | None) -> str:

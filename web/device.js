@@ -3,7 +3,10 @@
 
 import { api, get, post } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
-import { $, el, fmt, fmtRad, parseNumber } from "./util.js";
+import { $, el, fmt, fmtAngle, parseNumber, RAD2DEG, readInput } from "./util.js";
+
+/** A knee angle as the page shows it, with the radians the motor and the profile use. */
+const angleText = (rad) => `${fmtAngle(rad)} (${fmt(rad, 3)} rad)`;
 
 const CHECK_POLL_MS = 200;
 
@@ -34,7 +37,8 @@ export class DeviceView {
     model.value = p.motor_model;
     this.fillFirmware(p.motor_model, p.firmware);
     $("#dev-motor-id").value = p.motor_id;
-    $("#dev-offset").value = p.angle_offset_rad;
+    $("#dev-offset").value = p.angle_offset_rad; // kept whole: a profile saved again must not move the zero
+    $("#dev-offset-words").textContent = `: ${fmtAngle(p.angle_offset_rad)}`;
     $("#dev-direction").value = String(p.direction);
     $("#dev-scale").value = p.torque_scale;
     $("#dev-capacity").textContent = `${fmt(d.torque_capacity_nm, 3)} N m at the joint`;
@@ -74,13 +78,13 @@ export class DeviceView {
   async zero() {
     const root = $("#dev-zero");
     clearErrors(root, "data-derr-for");
-    const pose = parseNumber($("#dev-pose").value) ?? NaN;
+    const pose = readInput($("#dev-pose")) ?? NaN; // degrees of flexion in the field, radians in the request
     const btn = $("#btn-dev-zero");
     btn.disabled = true;
     $("#dev-zero-status").textContent = "Zeroing — hold the leg still (the motor is silent for about a second)…";
     try {
       const out = await post("/api/device/zero", { pose_rad: pose });
-      $("#dev-zero-status").textContent = `Zeroed: the motor now reads ${fmtRad(out.angle_rad)} here.`;
+      $("#dev-zero-status").textContent = `Zeroed: the motor now reads ${angleText(out.angle_rad)} here.`;
       await this.show();
     } catch (err) {
       $("#dev-zero-status").textContent = "";
@@ -128,8 +132,8 @@ export class DeviceView {
     const latest = status.latest;
     $("#dev-check-status").textContent = status.running ? "Reading (zero torque)…" : "";
     if (!latest) return;
-    $("#dev-live-angle").textContent = fmtRad(latest.angle_rad);
-    $("#dev-live-velocity").textContent = `${fmt(latest.velocity_rad_s, 3)} rad/s`;
+    $("#dev-live-angle").textContent = angleText(latest.angle_rad);
+    $("#dev-live-velocity").textContent = `${fmt(latest.velocity_rad_s * RAD2DEG, 1)} °/s`;
     $("#dev-live-temp").textContent = latest.temperature_c == null ? "—" : `${fmt(latest.temperature_c, 1)} °C`;
     $("#dev-live-error").textContent = latest.error_code ? `${latest.error_code} (${latest.error})` : "none";
   }

@@ -3,7 +3,7 @@
 // versions of the subject's model with their provenance (GET /api/subjects/{id}/models).
 
 import { get } from "./api.js";
-import { loadPlotly } from "./plots.js";
+import { dateAxis, loadPlotly } from "./plots.js";
 import { el, fmt, fmtDate } from "./util.js";
 
 const SERIES = [
@@ -44,7 +44,7 @@ async function drawSeries(node, series) {
     xaxis: "x",
     yaxis: i === 0 ? "y" : `y${i + 1}`,
   }));
-  const layout = { margin: { l: 70, r: 15, t: 10, b: 40 }, showlegend: false, grid: { rows: n, columns: 1, pattern: "coupled" } };
+  const layout = { margin: { l: 70, r: 15, t: 10, b: 40 }, showlegend: false, grid: { rows: n, columns: 1, pattern: "coupled" }, xaxis: dateAxis(x) };
   SERIES.forEach(([, label, unit], i) => {
     layout[i === 0 ? "yaxis" : `yaxis${i + 1}`] = { title: { text: unit ? `${label} (${unit})` : label } };
   });
@@ -68,16 +68,17 @@ function drawModels(table, models) {
   table.replaceChildren(el("thead", {}, head), el("tbody", {}, ...rows));
 }
 
-/** Fetch and draw the subject's series and model versions into the card. */
+/** Fetch and draw the subject's series and model versions into the card; the series (oldest first). */
 export async function showProgress(subjectId) {
   const plot = document.getElementById("pd-progress-plot");
   const table = document.getElementById("pd-models");
   if (!subjectId) {
     plot.replaceChildren();
     table.replaceChildren();
-    return;
+    return [];
   }
   const [dynamics, models] = await Promise.all([get(`/api/subjects/${subjectId}/passive-dynamics`), get(`/api/subjects/${subjectId}/models`)]);
   drawSeries(plot, dynamics.series);
   drawModels(table, models);
+  return dynamics.series;
 }

@@ -6,10 +6,11 @@
 // uses only the public API (docs/api.md, "Pendulum tests").
 
 import { ApiError, get, post } from "./api.js";
+import { clearErrors, showErrors } from "./errors.js";
 import { acceptable, acceptIdentification, fitSummary, parameterTable, waitForIdentification } from "./identification.js";
 import { loadPlotly } from "./plots.js";
 import { progressCard, showProgress } from "./passive-dynamics.js";
-import { $, el, fmt, parseNumber } from "./util.js";
+import { $, $$, el, field, flexionDeg, fmt, fmtAngle, readInput } from "./util.js";
 
 const PHASES = ["—", "lift", "hold", "release", "return", "done"];
 const COLORS = ["#1f5fa8", "#c05a00", "#2e7d32", "#6a1b9a", "#ad1457", "#00838f"];
@@ -24,12 +25,30 @@ const EXPLANATION =
   "needs one) to the swings; accepting it makes it the subject's model. The patient must be relaxed; " +
   "E-STOP and Stop work as in every session (a stop during a free swing damps the leg, then releases it).";
 
-function field(id, label, input, hint) {
-  return el("div", { class: "field" }, el("label", { for: id, text: label }), input, hint ? el("div", { class: "hint", text: hint }) : null, el("div", { class: "field-error", dataset: { perrFor: id.replace("pd-", "") } }));
+const LAST_PATIENT_KEY = "orthosis_patient"; // the patient chosen last, on any page
+const NO_TEST = "No pendulum test of this patient yet: check the fields, then press Start test.";
+const START_FLEXION_DEG = 10; // near extension; the swing starts here
+
+// The test's numbers: request path, label, default (in the field's unit), options.
+const TEST_FIELDS = [
+  ["trials", "Trials", 3, { step: "1", hint: "3–5 drops are usual" }],
+  ["start_angle_rad", "Start angle (° flexion)", (-START_FLEXION_DEG * Math.PI) / 180, { unit: "flexion", hint: "near extension (0° is a straight knee)" }],
+  ["hold_s", "Hold before release (s)", 1],
+  ["max_release_s", "Longest release (s)", 10],
+];
+const SAFETY_FIELDS = [
+  ["safety.max_stall_s", "Longest computer stall ridden through (s)", null],
+  ["safety.feedback_timeout_s", "Feedback timeout (s)", null],
+  ["safety.tracking_error_limit_rad", "Tracking error limit (°)", null, { unit: "deg" }],
+];
+
+/** A field of this page: its test id is ``pd-<last part of the path>``. */
+function testField([path, label, value, options = {}]) {
+  return field(path, label, value, { ...options, testid: `pd-${path.split(".").pop()}` });
 }
 
-function numberInput(id, value, step = "any") {
-  return el("input", { id, type: "text", inputmode: step === "1" ? "numeric" : "decimal", autocomplete: "off", value, "data-testid": id });
+function selectField(id, label, select, hint) {
+  return el("div", { class: "field" }, el("label", { for: id, text: label }), select, hint ? el("small", { class: "hint", text: hint }) : null);
 }
 
 export class PendulumView {
@@ -41,11 +60,13 @@ export class PendulumView {
     this.identification = null;
     this.phaseShift = 11;
     this.timer = null;
+    this.shownSubject = null; // the patient whose test (or absence of one) is shown
+    this.livePolls = 0;
   }
 
   build() {
     const root = $("#view-pendulum");
-    const subject = el("select", { id: "pd-subject_id", "data-testid": "pd-subject", onchange: () => this.refreshProgress() });
+    const subject = el("select", { id: "pd-subject_id", "data-testid": "pd-subject", onchange: () => this.patientChanged() });
     const wearer = el("select", { id: "pd-wearer", "data-testid": "pd-wearer" }, el("option", { value: "relaxed", text: "relaxed" }), el("option", { value: "spastic", text: "spastic (stretch reflex)" }));
     const scale = el("select", { id: "pd-scale", "data-testid": "pd-scale" }, el("option", { value: "hold", text: "known torque of the hold" }), el("option", { value: "anthropometric", text: "anthropometric J" }));
     const reflex = el("select", { id: "pd-reflex", "data-testid": "pd-reflex" }, el("option", { value: "auto", text: "auto (when needed)" }), el("option", { value: "yes", text: "yes" }), el("option", { value: "no", text: "no" }));
@@ -59,28 +80,20 @@ export class PendulumView {
         el(
           "div",
           { class: "grid3" },
-          field("pd-subject_id", "Subject", subject),
-          field("pd-trials", "Trials", numberInput("pd-trials", 3, 1), "3–5 drops are usual"),
-          field("pd-start_angle_rad", "Start angle (rad)", numberInput("pd-start_angle_rad", -0.15), "near extension (0)"),
-          field("pd-hold_s", "Hold before release (s)", numberInput("pd-hold_s", 1)),
-          field("pd-max_release_s", "Longest release (s)", numberInput("pd-max_release_s", 10)),
-          field("pd-wearer", "Simulated wearer", wearer, "simulated legs only"),
+          selectField("pd-subject_id", "Patient", subject),
+          ...TEST_FIELDS.map(testField),
+          selectField("pd-wearer", "Simulated wearer", wearer, "simulated legs only"),
         ),
         el(
           "details",
           {},
           el("summary", { text: "Safety limits of the test" }),
           el("p", { class: "hint", text: "Range of motion and velocity during the test are the swing's (the protocol's); the other limits are the session defaults unless changed here." }),
-          el(
-            "div",
-            { class: "grid3" },
-            field("pd-max_stall_s", "Longest computer stall ridden through (s)", numberInput("pd-max_stall_s", "")),
-            field("pd-feedback_timeout_s", "Feedback timeout (s)", numberInput("pd-feedback_timeout_s", "")),
-            field("pd-tracking_error_limit_rad", "Tracking error limit (rad)", numberInput("pd-tracking_error_limit_rad", "")),
-          ),
+          el("div", { class: "grid3" }, ...SAFETY_FIELDS.map(testField)),
         ),
+        el("div", { class: "field-error", "data-error-for": "_general" }),
         el("div", { class: "actions" }, el("button", { type: "button", id: "pd-start", class: "btn-primary", "data-testid": "pd-start", text: "Start test", onclick: () => this.start() })),
-        el("p", { id: "pd-status", class: "hint", "data-testid": "pd-status", "aria-live": "polite", text: "No test loaded." }),
+        el("p", { id: "pd-status", class: "hint", "data-testid": "pd-status", "aria-live": "polite", text: NO_TEST }),
       ),
       el(
         "section",
@@ -93,7 +106,7 @@ export class PendulumView {
         "section",
         { class: "card" },
         el("h2", { text: "Identified model" }),
-        el("div", { class: "grid3" }, field("pd-scale", "Scale (J) from", scale), field("pd-reflex", "Fit a stretch reflex", reflex)),
+        el("div", { class: "grid3" }, selectField("pd-scale", "Scale (J) from", scale), selectField("pd-reflex", "Fit a stretch reflex", reflex)),
         el(
           "div",
           { class: "actions" },
@@ -116,44 +129,70 @@ export class PendulumView {
     } catch {
       /* keep the default */
     }
-    const subjects = await get("/api/subjects");
+    const subjects = await get("/api/subjects?limit=1000");
+    const list = Array.isArray(subjects) ? subjects : subjects.items || [];
     const sel = $("#pd-subject_id");
-    const keep = sel.value;
-    sel.replaceChildren(...subjects.map((s) => el("option", { value: s.id, text: s.code })));
-    if (keep) sel.value = keep;
+    // The patient on this page, else the one chosen last on any page (the Run form's).
+    const keep = sel.value || localStorage.getItem(LAST_PATIENT_KEY);
+    sel.replaceChildren(...list.map((s) => el("option", { value: s.id, text: s.code })));
+    if (keep && list.some((s) => String(s.id) === String(keep))) sel.value = String(keep);
     if (id) await this.load(Number(id));
-    else await this.refreshProgress();
+    else if (this.sessionId === null || this.shownSubject !== sel.value) await this.showLatest();
+  }
+
+  /** The chosen patient changed: remembered for the other pages; their latest test shown. */
+  async patientChanged() {
+    localStorage.setItem(LAST_PATIENT_KEY, $("#pd-subject_id").value);
+    await this.showLatest();
+  }
+
+  /** The chosen patient's latest pendulum test, or none yet; their progress either way. */
+  async showLatest() {
+    const series = await this.refreshProgress();
+    const latest = series?.length ? series[series.length - 1].session_id : null;
+    if (latest) {
+      history.replaceState(null, "", `#/pendulum/${latest}`);
+      await this.load(latest);
+      return;
+    }
+    clearTimeout(this.timer);
+    this.sessionId = null;
+    this.shownSubject = $("#pd-subject_id").value;
+    this.trials = [];
+    this.identification = null;
+    $("#pd-status").textContent = NO_TEST;
+    $("#pd-indices").replaceChildren();
+    $("#pd-params").replaceChildren();
+    $("#pd-fit-status").textContent = "";
+    $("#pd-identify").disabled = true;
+    $("#pd-accept").disabled = true;
+    this.draw();
   }
 
   async refreshProgress() {
     try {
-      await showProgress(Number($("#pd-subject_id").value) || null);
+      return await showProgress(Number($("#pd-subject_id").value) || null);
     } catch (err) {
       $("#pd-status").textContent = err.message;
+      return null;
     }
   }
 
-  clearErrors() {
-    for (const node of document.querySelectorAll("#view-pendulum [data-perr-for]")) node.textContent = "";
-  }
-
   async start() {
-    this.clearErrors();
+    const root = $("#view-pendulum");
+    clearErrors(root);
     const body = { subject_id: Number($("#pd-subject_id").value), wearer: $("#pd-wearer").value };
     const safety = {};
     const notNumbers = [];
-    const read = (names, into) => {
-      for (const name of names) {
-        const v = parseNumber($(`#pd-${name}`).value);
-        if (Number.isNaN(v)) notNumbers.push(name);
-        else if (v !== undefined) into[name] = v;
-      }
-    };
-    read(["trials", "start_angle_rad", "hold_s", "max_release_s"], body);
-    read(["max_stall_s", "feedback_timeout_s", "tracking_error_limit_rad"], safety);
+    for (const input of $$("input[data-path]", root)) {
+      const path = input.dataset.path;
+      const v = readInput(input);
+      if (Number.isNaN(v)) notNumbers.push({ loc: path.split("."), msg: "is not a number" });
+      else if (v !== undefined) (path.startsWith("safety.") ? safety : body)[path.split(".").pop()] = v;
+    }
     if (notNumbers.length) {
-      for (const name of notNumbers) document.querySelector(`#view-pendulum [data-perr-for="${name}"]`).textContent = "is not a number";
-      $("#pd-status").textContent = "Not started: a field is not a number.";
+      showErrors(root, notNumbers);
+      $("#pd-status").textContent = "Not started: correct the fields marked in red.";
       return;
     }
     if (Object.keys(safety).length) body.safety = safety;
@@ -169,17 +208,18 @@ export class PendulumView {
 
   showError(err) {
     if (err instanceof ApiError && err.fieldErrors.length) {
-      for (const item of err.fieldErrors) {
-        const name = item.loc[item.loc.length - 1];
-        const box = document.querySelector(`#view-pendulum [data-perr-for="${name}"]`);
-        if (box) box.textContent = item.msg;
-      }
+      showErrors($("#view-pendulum"), err.fieldErrors);
+      $("#pd-status").textContent = "Not started: correct the fields marked in red.";
+      return;
     }
     $("#pd-status").textContent = err.message;
   }
 
   async load(id) {
     this.sessionId = id;
+    this.shownSubject = null; // until the session names its patient
+    this.livePolls = 0;
+    this.trials = [];
     this.identification = null;
     $("#pd-params").replaceChildren();
     $("#pd-fit-status").textContent = "";
@@ -192,16 +232,19 @@ export class PendulumView {
     const id = this.sessionId;
     const session = await get(`/api/sessions/${id}`);
     if (id !== this.sessionId) return;
-    if (session.status === "running") {
+    if (session.status === "starting" || session.status === "running") {
       const st = await get("/api/status");
       const phase = PHASES[(st.flags >> this.phaseShift) & 7] || "—";
-      $("#pd-status").textContent = `Session ${id} running: ${phase}.`;
+      $("#pd-status").textContent = session.status === "starting" ? `Session ${id} starting…` : `Session ${id} running: ${phase}.`;
       $("#pd-identify").disabled = true;
+      this.livePolls += 1;
+      if (this.livePolls % 4 === 0) await this.drawSoFar(id); // the swings recorded so far, once a second
       this.timer = setTimeout(() => this.poll().catch((e) => this.showError(e)), 250);
       return;
     }
     $("#pd-status").textContent = `Session ${id} ${session.status}${session.reason ? ` — ${session.reason}` : ""}.`;
     if (session.subject_id) $("#pd-subject_id").value = String(session.subject_id);
+    this.shownSubject = $("#pd-subject_id").value;
     await this.refreshProgress();
     const res = await get(`/api/pendulum-tests/${id}/trials`);
     this.trials = res.trials;
@@ -212,32 +255,46 @@ export class PendulumView {
     if (runs.length) this.showIdentification(runs[runs.length - 1]);
   }
 
+  /** The trials recorded so far of a running test (curves only: indices once it has ended). */
+  async drawSoFar(id) {
+    try {
+      const res = await get(`/api/pendulum-tests/${id}/trials?points=200`);
+      if (id !== this.sessionId) return;
+      this.trials = res.trials;
+      await this.draw();
+    } catch {
+      /* the next poll tries again; the record is complete once the test ends */
+    }
+  }
+
   async draw() {
     const node = $("#pd-plot");
     if (!(await loadPlotly())) {
-      node.textContent = "Plot library not available.";
+      node.replaceChildren(el("p", { class: "hint", text: "The swings cannot be drawn: the plot library did not load. The indices below are complete." }));
       return;
     }
+    if (!node.classList.contains("js-plotly-plot")) node.replaceChildren(); // no message left beside the plot
+    const flexion = (qs) => qs.map((q) => flexionDeg(q));
     const data = [];
     this.trials.forEach((t, i) => {
-      data.push({ x: t.t_s, y: t.q_rad, type: "scatter", mode: "lines", name: `trial ${t.trial} measured`, line: { color: COLORS[i % COLORS.length], width: 2 } });
+      data.push({ x: t.t_s, y: flexion(t.q_rad), type: "scatter", mode: "lines", name: `trial ${t.trial} measured`, line: { color: COLORS[i % COLORS.length], width: 2 } });
     });
     const fit = this.identification?.status === "done" ? this.identification.result.fit : [];
     fit.forEach((c) => {
       const i = this.trials.findIndex((t) => t.trial === c.trial);
-      data.push({ x: c.t_s, y: c.q_rad, type: "scatter", mode: "lines", name: `trial ${c.trial} model`, line: { color: COLORS[Math.max(i, 0) % COLORS.length], width: 1.5, dash: "dash" } });
+      data.push({ x: c.t_s, y: flexion(c.q_rad), type: "scatter", mode: "lines", name: `trial ${c.trial} model`, line: { color: COLORS[Math.max(i, 0) % COLORS.length], width: 1.5, dash: "dash" } });
     });
-    const layout = { margin: { l: 55, r: 15, t: 10, b: 40 }, xaxis: { title: { text: "time from release (s)" } }, yaxis: { title: { text: "knee angle (rad)" } }, legend: { orientation: "h" } };
+    const layout = { margin: { l: 55, r: 15, t: 10, b: 40 }, xaxis: { title: { text: "time from release (s)" } }, yaxis: { title: { text: "knee flexion (°)" } }, legend: { orientation: "h" } };
     window.Plotly.react(node, data, layout, { responsive: true, displaylogo: false });
     node.dataset.traces = String(data.length);
   }
 
   drawIndices() {
-    const head = el("tr", {}, ...["trial", "R2", "R2 / 1.6", "reversals", "first period (s)", "settles in (s)", "rest angle (rad)"].map((h) => el("th", { text: h })));
+    const head = el("tr", {}, ...["trial", "R2", "R2 / 1.6", "reversals", "first period (s)", "settles in (s)", "comes to rest at"].map((h) => el("th", { text: h })));
     const rows = this.trials.map((t) => {
       const ix = t.indices;
       if (!ix) return el("tr", {}, el("td", { text: t.trial }), el("td", { colspan: 6, text: t.indices_error || "not available" }));
-      return el("tr", {}, el("td", { text: t.trial }), el("td", { text: fmt(ix.r2, 2), "data-testid": `pd-r2-${t.trial}` }), el("td", { text: fmt(ix.r2_normalised, 2) }), el("td", { text: ix.oscillation_count }), el("td", { text: fmt(ix.first_period_s, 2) }), el("td", { text: fmt(ix.duration_s, 1) }), el("td", { text: fmt(ix.plateau_angle_rad, 3) }));
+      return el("tr", {}, el("td", { text: t.trial }), el("td", { text: fmt(ix.r2, 2), "data-testid": `pd-r2-${t.trial}` }), el("td", { text: fmt(ix.r2_normalised, 2) }), el("td", { text: ix.oscillation_count }), el("td", { text: fmt(ix.first_period_s, 2) }), el("td", { text: fmt(ix.duration_s, 1) }), el("td", { text: fmtAngle(ix.plateau_angle_rad) }));
     });
     $("#pd-indices").replaceChildren(el("thead", {}, head), el("tbody", {}, ...rows));
   }

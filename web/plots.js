@@ -201,6 +201,22 @@ export async function drawSession(node, main, compare, { mainId, compareId, rang
 }
 
 /** Small plot of values over dates (progress): `series` = [{name, x (ISO dates), y}]. */
+const DAY_MS = 86_400_000;
+
+/**
+ * A time axis of sessions over days and weeks: dates on the ticks, the time of day on
+ * hover. Points less than a day apart get a day either side, so one session never reads as
+ * a scale of milliseconds.
+ */
+export function dateAxis(times) {
+  const ms = times.map((t) => Date.parse(t)).filter(Number.isFinite);
+  const axis = { type: "date", tickformat: "%e %b %Y", hoverformat: "%e %b %Y, %H:%M" };
+  if (ms.length && Math.max(...ms) - Math.min(...ms) < DAY_MS) {
+    axis.range = [new Date(Math.min(...ms) - DAY_MS).toISOString(), new Date(Math.max(...ms) + DAY_MS).toISOString()];
+  }
+  return axis;
+}
+
 export async function drawSeries(node, series, title) {
   if (!(await loadPlotly())) return missing(node);
   const data = series.map((s) => ({
@@ -217,7 +233,7 @@ export async function drawSeries(node, series, title) {
     font: FONT,
     title: { text: plotText(title), font: { size: 13 }, x: 0, xanchor: "left" },
     margin: { l: 50, r: 10, t: 34, b: 40 },
-    xaxis: { type: "date" },
+    xaxis: dateAxis(series.flatMap((s) => s.x)),
     showlegend: series.length > 1,
     legend: { orientation: "h", y: -0.25 },
   };

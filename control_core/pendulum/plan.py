@@ -22,11 +22,13 @@ Refusals are :class:`~control_core.validation.ParameterError` naming the request
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import asdict, replace
 from typing import Any
 
 from control_core.actuators.registry import SIMULATED_BACKENDS
+from control_core.angles import angle_text, angle_words
 from control_core.contract import PERIOD_S
 from control_core.pendulum.protocol import PendulumProtocol, feasible_start_angle_rad
 from control_core.planner import (
@@ -71,14 +73,17 @@ def check_start_angle(protocol: PendulumProtocol, subject: SubjectParams, torque
     q0 = protocol.start_angle_rad
     lo, hi = subject.rom_min_rad, subject.rom_max_rad
     if not lo <= q0 <= hi:
-        raise ParameterError("start_angle_rad", f"{q0:.3f} rad is outside the subject's range [{lo:.3f}, {hi:.3f}] rad")
+        raise ParameterError(
+            "start_angle_rad",
+            f"{angle_text(q0)} is outside the patient's range of motion, {angle_words(hi)} to {angle_words(lo)}",
+        )
     plant = subject.plant()
     rest = resting_angle_rad(plant)
     if q0 - rest < MIN_LIFT_RAD:
         raise ParameterError(
             "start_angle_rad",
-            f"{q0:.3f} rad is only {q0 - rest:.3f} rad above the leg's resting angle {rest:.3f} rad "
-            f"(at least {MIN_LIFT_RAD} rad is needed for a swing)",
+            f"{angle_text(q0)} is only {math.degrees(q0 - rest):.0f}° above the leg's resting angle, "
+            f"{angle_words(rest)}: a swing needs a lift of at least {math.degrees(MIN_LIFT_RAD):.0f}°",
         )
     try:
         highest = feasible_start_angle_rad(
@@ -94,8 +99,8 @@ def check_start_angle(protocol: PendulumProtocol, subject: SubjectParams, torque
     if highest < q0 - 1e-9:
         raise ParameterError(
             "start_angle_rad",
-            f"holding the leg at {q0:.3f} rad needs more than {HOLD_FRACTION:.0%} of the torque limit "
-            f"{torque_limit_nm:g} N m; the highest start angle that can be held is {highest:.2f} rad",
+            f"holding the leg at {angle_text(q0)} needs more than {HOLD_FRACTION:.0%} of the torque limit "
+            f"{torque_limit_nm:g} N m; the straightest start that can be held is {angle_text(highest)}",
         )
 
 

@@ -29,6 +29,7 @@ import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+from control_core.angles import angle_text, angle_words
 from control_core.safety import SafetyLimits
 from control_core.trajectories import min_jerk_shape
 from control_core.validation import ParameterError, require_non_negative, require_ordered, require_positive
@@ -101,8 +102,8 @@ class PendulumProtocol:
         if not self.swing_min_rad < self.start_angle_rad < self.swing_max_rad:
             raise ParameterError(
                 "start_angle_rad",
-                f"must lie inside the swing range ({self.swing_min_rad}, {self.swing_max_rad}), "
-                f"got {self.start_angle_rad!r}",
+                f"must lie inside the swing range, {angle_words(self.swing_max_rad)} to "
+                f"{angle_words(self.swing_min_rad)}; got {angle_text(self.start_angle_rad)}",
             )
         for name in ("max_lift_speed_rad_s", "min_move_time_s", "max_release_s", "settle_speed_rad_s"):
             require_positive(name, getattr(self, name))
@@ -237,4 +238,6 @@ def feasible_start_angle_rad(
         if gravity_torque_nm * math.cos(q) + stiffness_nm_rad * (q - rest_angle_rad) <= budget:
             return q
         q -= 0.01
-    raise ParameterError("start_angle_rad", f"no start angle above {lowest:.2f} rad can be held with {budget:.1f} N m")
+    raise ParameterError(
+        "start_angle_rad", f"no start straighter than {angle_text(lowest)} can be held with {budget:.1f} N m"
+    )

@@ -14,11 +14,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sessions.angles import flexion_deg_series
+from control_core.angles import angle_words, flexion_deg_series
 from sessions.models import SessionInfo, SessionMetrics, SessionNotes
 from sessions.reports.literal_text import literal_text
 from sessions.wording import (
-    angle_words,
     config_lines,
     duration_words,
     ending,

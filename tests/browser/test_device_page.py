@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -63,9 +64,17 @@ def test_the_check_shows_live_readings_and_zeroing_updates_the_offset(
     expect(pg.get_by_test_id("dev-live-error")).to_have_text("none")
     expect(pg.get_by_test_id("dev-live-temp")).to_contain_text("°C")
     pg.screenshot(path=str(screenshots / "device.png"), full_page=True)
-    pg.get_by_test_id("dev-pose").fill("-1.2")
+    expect(pg.get_by_test_id("dev-live-angle")).to_contain_text("° flexion")
+    expect(pg.get_by_test_id("dev-pose")).to_have_value("90")  # hanging straight down, in degrees of flexion
+    pg.get_by_test_id("dev-pose").fill("68,75")  # as typed, decimal comma: -1.2 rad
     pg.get_by_test_id("dev-zero").click()
     expect(pg.get_by_test_id("dev-zero-status")).to_contain_text("Zeroed", timeout=15_000)
-    expect(pg.get_by_test_id("dev-offset")).to_have_value("-1.2")
+    expect(pg.get_by_test_id("dev-zero-status")).to_contain_text("69° flexion (-1.2")
+    offset = can_app.http.get("/api/device").json()["profile"]["angle_offset_rad"]
+    assert offset == pytest.approx(-68.75 / 180 * math.pi)
+    expect(pg.get_by_test_id("dev-offset")).to_have_value(str(offset))  # whole, so saving again keeps it
+    expect(pg.get_by_test_id("dev-offset-words")).to_have_text(": 69° flexion")
     expect(pg.get_by_test_id("dev-zeroed")).to_contain_text("last zeroed")
-    assert can_app.http.get("/api/device").json()["profile"]["angle_offset_rad"] == pytest.approx(-1.2)
+    pg.get_by_test_id("dev-save").click()
+    expect(pg.get_by_test_id("notice")).to_contain_text("saved")
+    assert can_app.http.get("/api/device").json()["profile"]["angle_offset_rad"] == offset

@@ -115,7 +115,7 @@ def test_feasible_start_angle_is_lowered_for_a_heavy_leg() -> None:
     assert q < P.start_angle_rad
     assert 22.0 * math.cos(q) + 6.0 * (q + 1.5) <= 0.8 * 18.0
     assert 22.0 * math.cos(q + 0.01) + 6.0 * (q + 0.01 + 1.5) > 0.8 * 18.0
-    with pytest.raises(ParameterError, match="no start angle"):
+    with pytest.raises(ParameterError, match="no start straighter than"):
         feasible_start_angle_rad(P, 200.0, 0.0, -1.5, 18.0)
 
 

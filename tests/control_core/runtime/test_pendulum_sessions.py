@@ -170,10 +170,14 @@ def test_start_angles_that_cannot_be_tested_are_refused_naming_the_field() -> No
     weak = SUBJECT.with_overrides(torque_limit_nm=5.0)
     with pytest.raises(ParameterError) as heavy:
         plan_pendulum(weak, QUICK, backend="sim")
-    assert heavy.value.field == "start_angle_rad" and "highest start angle" in heavy.value.reason
+    assert heavy.value.field == "start_angle_rad" and "the straightest start that can be held is" in heavy.value.reason
     with pytest.raises(ParameterError) as outside:
         _plan(PendulumProtocol(start_angle_rad=0.08))
     assert outside.value.field == "start_angle_rad"
+    # A therapist reads these: degrees of flexion, with the value a script sent beside them.
+    assert "80° flexion (-1.400 rad)" in low.value.reason and "° above the leg's resting angle" in low.value.reason
+    assert "° flexion (" in heavy.value.reason and " rad" not in heavy.value.reason.replace(" rad)", ")")
+    assert "5° hyperextension (0.080 rad)" in outside.value.reason
     with pytest.raises(ParameterError) as wearer:
         _plan(wearer="grumpy")
     assert wearer.value.field == "wearer"

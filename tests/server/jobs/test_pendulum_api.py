@@ -191,9 +191,12 @@ def test_traces_that_cannot_be_identified_are_refused_with_the_reason(
         msg = r.json()["detail"][0]["msg"]
         assert msg.startswith("cannot identify: ") and expected in msg, (expected, msg)
         assert client.get(f"/api/pendulum-tests/{sid}/identifications").json() == []
-    tracking = client.get("/api/sessions", params={"limit": 100}).json()["items"]
-    other = next(s for s in tracking if s["trajectory_kind"] == "hold")
-    assert client.post(f"/api/pendulum-tests/{other['id']}/identifications", json={}).status_code == 409
+    # A tracking session of its own (the test does not lean on another test's session).
+    store = srv.state("store")
+    assert isinstance(store, SessionStore)
+    other = store.create_session(subject_id, {"kind": "hold"}, trajectory_kind="hold", backend="sim", period_s=0.001)
+    store.finish_session(other, "completed", "exercise completed")
+    assert client.post(f"/api/pendulum-tests/{other}/identifications", json={}).status_code == 409
     assert client.get("/api/identifications/99999").status_code == 404
 
 

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from sessions.angles import deg_or_none, flexion_deg, flexion_deg_series
-from sessions.wording import angle_words, span_deg
+from control_core.angles import angle_words, deg_or_none, flexion_deg, flexion_deg_series
+from sessions.wording import span_deg
 
 
 def test_flexion_is_the_negated_angle_in_degrees_for_numbers_and_series() -> None:

@@ -1,8 +1,8 @@
 """Angles as people read them: the plant's radians in degrees, and the knee's angle as flexion.
 
 The plant's angle ``q`` is negative in flexion (the contract's convention); records,
-progress, reports and the PDF show flexion in degrees, positive. One conversion for
-every Python surface (the page has its own, in ``web/util.js``).
+progress, reports, the PDF and the planner's refusals show flexion in degrees, positive.
+One conversion for every Python surface (the page has its own, in ``web/util.js``).
 """
 
 from __future__ import annotations
@@ -29,3 +29,18 @@ def deg_or_none(value: object) -> float | None:
     if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
         return math.degrees(value)
     return None
+
+
+def angle_words(q_rad: float | None) -> str:
+    """``"46° flexion"``, ``"3° hyperextension"`` or ``"0° (full extension)"``."""
+    if q_rad is None or not math.isfinite(q_rad):
+        return "—"
+    deg = flexion_deg(q_rad)
+    if abs(deg) < 0.5:
+        return "0° (full extension)"
+    return f"{deg:.0f}° flexion" if deg > 0 else f"{-deg:.0f}° hyperextension"
+
+
+def angle_text(q_rad: float) -> str:
+    """An angle a clinician reads, with the value a script sends: ``"10° flexion (-0.175 rad)"``."""
+    return f"{angle_words(q_rad)} ({q_rad:.3f} rad)"
