@@ -6,6 +6,8 @@ them processes of their own, never threads of the server), this benchmark runs:
 - the **bare loop**: a single-threaded Python loop in a process of its own at SCHED_FIFO
   50 (sleep, then spin to an absolute deadline: the control loop's pacer, no work), for
   ``--seconds``: what the machine allows a Python loop under that load;
+- with ``--bare-beside``, the bare loop also beside each session (the same minutes, the
+  same stalls of the host), and each session's worst lateness over it;
 - ``--sessions`` sessions of ``--seconds`` through ``orthosis serve --backend sim`` with
   the **default** safety limits (a stall the leg does not allow ends the session), one
   after the other, each read back from the record: its outcome, worst lateness, worst
@@ -175,6 +177,16 @@ def bare_loop(seconds: float) -> dict[str, Any]:
     return result
 
 
+def bare_loop_beside(seconds: float) -> subprocess.Popen[str]:
+    """The bare loop started now, for ``seconds`` (read with :func:`bare_result`)."""
+    return subprocess.Popen([sys.executable, "-c", BARE_LOOP, str(seconds)], stdout=subprocess.PIPE, text=True)
+
+
+def bare_result(proc: subprocess.Popen[str], timeout_s: float) -> dict[str, Any]:
+    result: dict[str, Any] = json.loads(proc.communicate(timeout=timeout_s)[0].strip().splitlines()[-1])
+    return result
+
+
 def one_session(http: httpx.Client, subject_id: int, seconds: float) -> dict[str, Any]:
     body = {"subject_id": subject_id, "trajectory": {"kind": "sine", "duration_s": seconds}}
     r = http.post("/api/sessions", json=body)
@@ -289,12 +301,29 @@ def classify_stalls(perf_data: Path) -> dict[str, Any]:
     }
 
 
+def beside_summary(sessions: list[dict[str, Any]]) -> dict[str, Any]:
+    """Each session's worst lateness over that of the bare loop that ran beside it."""
+    bare = [s["bare_beside"] for s in sessions]
+    ratios = sorted(
+        s["lateness_max_ms"] / s["bare_beside"]["lateness_max_ms"]
+        for s in sessions
+        if s["bare_beside"]["lateness_max_ms"] > 0
+    )
+    return {
+        "bare_beside_worst_ms": round(max(b["lateness_max_ms"] for b in bare), 2),
+        "bare_beside_worst_streak": max(b["worst_missed_streak"] for b in bare),
+        "ratio_beside_median": round(ratios[len(ratios) // 2], 2) if ratios else None,
+        "ratio_beside_worst": round(ratios[-1], 2) if ratios else None,
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--loads", default="cpu2,cpu6,mixed,chromium", help="comma-separated (see the docstring)")
     parser.add_argument("--sessions", type=int, default=20, help="sessions per load (default 20)")
     parser.add_argument("--seconds", type=float, default=30.0, help="length of each session (default 30 s)")
     parser.add_argument("--trace", type=Path, help="trace each load's first session with perf sched into this folder")
+    parser.add_argument("--bare-beside", action="store_true", help="run the bare loop beside every session too")
     opts = parser.parse_args()
     if opts.trace is not None and shutil.which("perf") is None:
         parser.error("--trace: perf not found (Debian's linux-perf: apt-get install linux-perf)")
@@ -320,8 +349,11 @@ def main() -> int:
                         recording = record_sched(opts.trace / f"{kind}.perf.data", opts.seconds)
                         time.sleep(0.5)
                     stolen = stolen_s()
+                    beside = bare_loop_beside(opts.seconds + 1.0) if opts.bare_beside else None
                     sessions.append(one_session(http, subject["id"], opts.seconds))
                     sessions[-1]["cpu_stolen_s"] = round(stolen_s() - stolen, 2)
+                    if beside is not None:
+                        sessions[-1]["bare_beside"] = bare_result(beside, opts.seconds + 60)
                     if recording is not None:
                         recording.wait(timeout=60)
                         sessions[-1]["trace"] = classify_stalls(opts.trace / f"{kind}.perf.data")
@@ -335,6 +367,8 @@ def main() -> int:
                 "worst_missed_streak": max(s["worst_missed_streak"] for s in sessions),
                 "ratio_to_bare": round(worst / bare["lateness_max_ms"], 2) if bare["lateness_max_ms"] > 0 else None,
             }
+            if opts.bare_beside:
+                summary.update(beside_summary(sessions))
             results["loads"][kind] = summary
             print(
                 f"{kind:8} bare {bare['lateness_max_ms']:.2f} ms (streak {bare['worst_missed_streak']}); "
@@ -344,6 +378,13 @@ def main() -> int:
             )
             for s in faulted:
                 print(f"         session {s['id']} {s['status']}: {s['reason']}", flush=True)
+            if opts.bare_beside:
+                print(
+                    f"         bare loop beside the sessions: worst {summary['bare_beside_worst_ms']:.2f} ms "
+                    f"(streak {summary['bare_beside_worst_streak']}); session over its bare loop: "
+                    f"median x{summary['ratio_beside_median']}, worst x{summary['ratio_beside_worst']}",
+                    flush=True,
+                )
             if "trace" in sessions[0]:
                 t = sessions[0]["trace"]
                 print(
