@@ -17,6 +17,8 @@ the app's relay adds (:mod:`server.viewer.gate`).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import math
 import threading
@@ -90,7 +92,10 @@ class LegViewer:
         Raises:
             ViewerGateError: viser's port could not be gated (viser is stopped again).
         """
-        server = viser.ViserServer(host="127.0.0.1", port=self.requested_port, label="Knee orthosis", verbose=False)
+        # viser prints a boxed panel with its own port's URL, whatever ``verbose`` says; beside
+        # the server's one line it read as the address to open. Its port is internal.
+        with contextlib.redirect_stdout(io.StringIO()):
+            server = viser.ViserServer(host="127.0.0.1", port=self.requested_port, label="Knee orthosis", verbose=False)
         self.server = server
         self.port = server.get_port()
         try:

@@ -113,6 +113,9 @@ def test_a_signal_during_a_session_closes_it_as_stopped(tmp_path: Path, sig: sig
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, output
+    # One address to open, the page's: viser's own panel (its internal port) is not printed.
+    assert f"orthosis: http://127.0.0.1:{port}/" in output
+    assert "Websocket" not in output and "╭" not in output, output
     with SessionStore(db) as store:
         info = store.queries.get_session(session["id"])
         assert str(info.status) == "stopped", (info.status, info.reason, output)
