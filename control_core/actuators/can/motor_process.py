@@ -39,7 +39,7 @@ from typing import Any
 
 from control_core.actuators.base import ActuatorInitError
 from control_core.actuators.can.emulator import AkMotorEmulator
-from control_core.actuators.can.socket_bus import SocketBus, bus_pair
+from control_core.actuators.can.socket_bus import SocketBus, packet_pair
 from control_core.plant import PlantParams
 
 __all__ = ["MotorProcess", "RemoteFaults"]
@@ -90,17 +90,14 @@ class MotorProcess:
         checked = AkMotorEmulator(plant, **emulator)  # the same validation, and its defaults to read
         self.model, self.motor_id, self.reply_id = checked.model, checked.motor_id, checked.reply_id
         self.channel = checked.channel
-        self.zero_silence_s = checked.zero_silence_s
-        self.step_per_command_s: float | None = None
         self.faults = RemoteFaults(self)
         self.counters: dict[str, Any] = {}
         """The emulator's counters as the child reported them when it stopped (empty before)."""
         self.start_timeout_s = start_timeout_s
         self.stop_timeout_s = stop_timeout_s
         self._options = {"plant": plant, **emulator, "channel": self.channel}
-        self._wearer_nm = 0.0
-        self._bus_here, self._bus_there = bus_pair()
-        self._ctl_here, self._ctl_there = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._bus_here, self._bus_there = packet_pair()
+        self._ctl_here, self._ctl_there = packet_pair()
         self._ctl_here.setblocking(False)  # the loop thread sends the wearer's torque: it never waits
         self._undelivered = 0
         self.bus = SocketBus(self._bus_here, channel=self.channel)
@@ -118,11 +115,6 @@ class MotorProcess:
     def running(self) -> bool:
         """True while the child runs."""
         return self._proc is not None and self._proc.poll() is None
-
-    @property
-    def wearer_torque_nm(self) -> float:
-        """The wearer's torque last sent."""
-        return self._wearer_nm
 
     def start(self) -> None:
         """Start the child and wait until its motor answers on the bus.
@@ -175,7 +167,6 @@ class MotorProcess:
 
     def set_wearer_torque(self, tau_h_nm: float) -> None:
         """Set the wearer's torque acting on the joint."""
-        self._wearer_nm = tau_h_nm
         self._send(("wearer", tau_h_nm))
 
     def set_temperature(self, temperature_c: float) -> None:

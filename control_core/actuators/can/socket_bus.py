@@ -28,7 +28,7 @@ from typing import Any
 
 import can
 
-__all__ = ["FRAME", "SocketBus", "bus_pair"]
+__all__ = ["FRAME", "SocketBus", "packet_pair"]
 
 FRAME = struct.Struct("<dIBB8s")
 """One frame: timestamp (s, ``time.time()``), arbitration id, flags, data length, data (padded)."""
@@ -36,8 +36,9 @@ FRAME = struct.Struct("<dIBB8s")
 _EXTENDED, _REMOTE, _ERROR = 1, 2, 4
 
 
-def bus_pair() -> tuple[socket.socket, socket.socket]:
-    """A connected pair of sockets, one for each end of a :class:`SocketBus`."""
+def packet_pair() -> tuple[socket.socket, socket.socket]:
+    """A connected pair of ``SOCK_SEQPACKET`` sockets (whole messages, in order): the two ends of
+    a :class:`SocketBus`, or of any other channel between two processes."""
     return socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
 
 
@@ -73,7 +74,7 @@ class SocketBus(can.BusABC):
     """One end of a two-process bus (see the module docstring).
 
     Args:
-        sock: A connected ``SOCK_SEQPACKET`` socket (an end of :func:`bus_pair`); the bus
+        sock: A connected ``SOCK_SEQPACKET`` socket (an end of :func:`packet_pair`); the bus
             owns it and closes it on :meth:`shutdown`.
         channel: A name for the channel, shown in ``channel_info`` and received frames.
 

@@ -19,7 +19,7 @@ import pytest
 from control_core.actuators.base import ActuatorOperationError, ActuatorReading
 from control_core.actuators.can.emulated import CanMotorProcessActuator
 from control_core.actuators.can.motor_process import MotorProcess
-from control_core.actuators.can.socket_bus import FRAME, SocketBus, bus_pair
+from control_core.actuators.can.socket_bus import FRAME, SocketBus, packet_pair
 from control_core.plant import static_torque_nm
 from tests.support import REPO_ROOT
 from tests.support.can_ticks import PLANT, ROOMY_TIMEOUT_S, fresh_flags, run_ticks, start
@@ -28,7 +28,7 @@ from tests.support.can_ticks import PLANT, ROOMY_TIMEOUT_S, fresh_flags, run_tic
 
 
 def _buses() -> tuple[SocketBus, SocketBus]:
-    here, there = bus_pair()
+    here, there = packet_pair()
     return SocketBus(here, channel="a"), SocketBus(there, channel="b")
 
 
@@ -70,7 +70,7 @@ def test_the_other_end_closing_is_an_error_not_silence() -> None:
 
 
 def test_a_packet_that_is_not_a_frame_is_refused() -> None:
-    here, there = bus_pair()
+    here, there = packet_pair()
     bus = SocketBus(here)
     try:
         there.send(b"\x00" * (FRAME.size - 1))
