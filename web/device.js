@@ -3,10 +3,7 @@
 
 import { api, get, post } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
-import { $, el, fmt, fmtAngle, parseNumber, RAD2DEG, readInput } from "./util.js";
-
-/** A knee angle as the page shows it, with the radians the motor and the profile use. */
-const angleText = (rad) => `${fmtAngle(rad)} (${fmt(rad, 3)} rad)`;
+import { $, el, fmt, fmtAngle, fmtAngleRad, fmtDeg, parseNumber, readInput } from "./util.js";
 
 const CHECK_POLL_MS = 200;
 
@@ -84,7 +81,7 @@ export class DeviceView {
     $("#dev-zero-status").textContent = "Zeroing — hold the leg still (the motor is silent for about a second)…";
     try {
       const out = await post("/api/device/zero", { pose_rad: pose });
-      $("#dev-zero-status").textContent = `Zeroed: the motor now reads ${angleText(out.angle_rad)} here.`;
+      $("#dev-zero-status").textContent = `Zeroed: the motor now reads ${fmtAngleRad(out.angle_rad)} here.`;
       await this.show();
     } catch (err) {
       $("#dev-zero-status").textContent = "";
@@ -132,8 +129,8 @@ export class DeviceView {
     const latest = status.latest;
     $("#dev-check-status").textContent = status.running ? "Reading (zero torque)…" : "";
     if (!latest) return;
-    $("#dev-live-angle").textContent = angleText(latest.angle_rad);
-    $("#dev-live-velocity").textContent = `${fmt(latest.velocity_rad_s * RAD2DEG, 1)} °/s`;
+    $("#dev-live-angle").textContent = fmtAngleRad(latest.angle_rad);
+    $("#dev-live-velocity").textContent = `${fmtDeg(latest.velocity_rad_s)}/s`;
     $("#dev-live-temp").textContent = latest.temperature_c == null ? "—" : `${fmt(latest.temperature_c, 1)} °C`;
     $("#dev-live-error").textContent = latest.error_code ? `${latest.error_code} (${latest.error})` : "none";
   }

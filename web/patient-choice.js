@@ -23,6 +23,16 @@ const LIMIT_FIELDS = [
 ];
 const LAST_PATIENT_KEY = "orthosis_patient";
 
+/** The patient chosen last, on any page (the Run form, the Patients list, the pendulum test), or null. */
+export function lastPatient() {
+  return Number(localStorage.getItem(LAST_PATIENT_KEY)) || null;
+}
+
+/** Remember ``id`` as the patient chosen last (every page that picks a patient starts there). */
+export function rememberPatient(id) {
+  localStorage.setItem(LAST_PATIENT_KEY, String(id));
+}
+
 export class PatientChoice {
   constructor({ run, notify }) {
     this.run = run; // the RunView: its preview, its protocols, its onSubjectsChanged
@@ -36,7 +46,7 @@ export class PatientChoice {
     const list = await get("/api/subjects?limit=1000");
     this.subjects = Array.isArray(list) ? list : list.items || [];
     const sel = $("#subject-select");
-    const stored = Number(localStorage.getItem(LAST_PATIENT_KEY)) || null;
+    const stored = lastPatient();
     // The patient chosen last (here, or with "Run" on the Patients page).
     const keep = selectId ?? stored ?? (sel.value ? Number(sel.value) : null);
     sel.replaceChildren(el("option", { value: "", text: this.subjects.length ? "— choose a patient —" : "— no patients yet: create one —" }));
@@ -57,7 +67,7 @@ export class PatientChoice {
   /** The chosen patient changed: summary, plant, protocols, delete control, preview. */
   async changed() {
     const s = this.current();
-    if (s) localStorage.setItem(LAST_PATIENT_KEY, String(s.id));
+    if (s) rememberPatient(s.id);
     $("#patient-summary").textContent = s ? patientLine(s) : "";
     this.showPlant();
     $("#btn-delete-subject").disabled = !s;

@@ -3,7 +3,7 @@
 
 import { ApiError, del, get, patch, post, query } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
-import { deleteRefusal } from "./patient-choice.js";
+import { deleteRefusal, rememberPatient } from "./patient-choice.js";
 import { $, $$, debounce, el, fmtDate, isNumberInput, readInput } from "./util.js";
 import { sideWords } from "./vocabulary.js";
 
@@ -51,7 +51,7 @@ export class PatientsView {
       const actions = el(
         "td",
         { class: "actions" },
-        el("a", { href: "#/run", "data-run": s.id, text: "Run", onclick: () => localStorage.setItem("orthosis_patient", String(s.id)) }),
+        el("a", { href: "#/run", "data-run": s.id, text: "Run", onclick: () => rememberPatient(s.id) }),
         el("a", { href: `#/progress/${s.id}`, text: "Progress" }),
         el("button", { type: "button", class: "btn-small", text: "Edit", onclick: () => this.edit(s) }),
         el("button", { type: "button", class: "btn-small", text: "Delete…", onclick: () => this.remove(s) }),

@@ -10,6 +10,7 @@ import { clearErrors, showErrors } from "./errors.js";
 import { acceptable, acceptIdentification, fitSummary, parameterTable, waitForIdentification } from "./identification.js";
 import { loadPlotly } from "./plots.js";
 import { progressCard, showProgress } from "./passive-dynamics.js";
+import { lastPatient, rememberPatient } from "./patient-choice.js";
 import { $, $$, el, field, flexionDeg, fmt, fmtAngle, readInput } from "./util.js";
 
 const PHASES = ["—", "lift", "hold", "release", "return", "done"];
@@ -25,7 +26,6 @@ const EXPLANATION =
   "needs one) to the swings; accepting it makes it the subject's model. The patient must be relaxed; " +
   "E-STOP and Stop work as in every session (a stop during a free swing damps the leg, then releases it).";
 
-const LAST_PATIENT_KEY = "orthosis_patient"; // the patient chosen last, on any page
 const NO_TEST = "No pendulum test of this patient yet: check the fields, then press Start test.";
 const START_FLEXION_DEG = 10; // near extension; the swing starts here
 
@@ -61,6 +61,7 @@ export class PendulumView {
     this.phaseShift = 11;
     this.timer = null;
     this.shownSubject = null; // the patient whose test (or absence of one) is shown
+    this.progressOf = null; // the patient whose "Over time" card is drawn
     this.livePolls = 0;
   }
 
@@ -133,7 +134,7 @@ export class PendulumView {
     const list = Array.isArray(subjects) ? subjects : subjects.items || [];
     const sel = $("#pd-subject_id");
     // The patient on this page, else the one chosen last on any page (the Run form's).
-    const keep = sel.value || localStorage.getItem(LAST_PATIENT_KEY);
+    const keep = sel.value || lastPatient();
     sel.replaceChildren(...list.map((s) => el("option", { value: s.id, text: s.code })));
     if (keep && list.some((s) => String(s.id) === String(keep))) sel.value = String(keep);
     if (id) await this.load(Number(id));
@@ -142,7 +143,7 @@ export class PendulumView {
 
   /** The chosen patient changed: remembered for the other pages; their latest test shown. */
   async patientChanged() {
-    localStorage.setItem(LAST_PATIENT_KEY, $("#pd-subject_id").value);
+    rememberPatient($("#pd-subject_id").value);
     await this.showLatest();
   }
 
@@ -170,8 +171,11 @@ export class PendulumView {
   }
 
   async refreshProgress() {
+    const subject = $("#pd-subject_id").value;
     try {
-      return await showProgress(Number($("#pd-subject_id").value) || null);
+      const series = await showProgress(Number(subject) || null);
+      this.progressOf = subject;
+      return series;
     } catch (err) {
       $("#pd-status").textContent = err.message;
       return null;
@@ -245,7 +249,8 @@ export class PendulumView {
     $("#pd-status").textContent = `Session ${id} ${session.status}${session.reason ? ` — ${session.reason}` : ""}.`;
     if (session.subject_id) $("#pd-subject_id").value = String(session.subject_id);
     this.shownSubject = $("#pd-subject_id").value;
-    await this.refreshProgress();
+    // A test watched to its end adds a point; another patient's test needs their card.
+    if (this.livePolls > 0 || this.progressOf !== this.shownSubject) await this.refreshProgress();
     const res = await get(`/api/pendulum-tests/${id}/trials`);
     this.trials = res.trials;
     this.draw();

@@ -57,6 +57,11 @@ export function fmtAngle(qRad) {
   return deg > 0 ? `${deg.toFixed(0)}° flexion` : `${(-deg).toFixed(0)}° hyperextension`;
 }
 
+/** A knee angle as people read it, with the radians a motor or a script uses: "69° flexion (-1.200 rad)". */
+export function fmtAngleRad(qRad) {
+  return isNum(qRad) ? `${fmtAngle(qRad)} (${qRad.toFixed(3)} rad)` : "—";
+}
+
 /** An angle difference (error, range) in degrees. */
 export function fmtDeg(rad, digits = 1) {
   return isNum(rad) ? `${(rad * RAD2DEG).toFixed(digits)}°` : "—";
