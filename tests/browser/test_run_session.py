@@ -118,7 +118,7 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
     app.wait_idle()
     open_run(page, subject)
     viser_frame(page)
-    traj_input(page, "duration_s").fill("20")
+    traj_input(page, "duration_s").fill("60")  # outlasts a slow click into the 3D view (below)
     tolerate_machine_stalls(page)
     page.get_by_test_id("start-form").click()
     sid = wait_running(page)
@@ -134,7 +134,9 @@ def test_estop_key_from_the_3d_view_while_requests_pending(page: Page, app: App,
         page.wait_for_timeout(50)
     assert len(hung) >= 3, "the preview requests should be pending"
     # The key works while the embedded 3D view (the viser client) has the focus.
-    page.locator("#viser-frame").click(position={"x": 80, "y": 200})
+    # As in test_viewer_embed: beside two CPU hogs the software-drawn view took over 10 s to
+    # take the click that puts the focus in it (a fresh-clone run failed here); it may take 30 s.
+    page.locator("#viser-frame").click(position={"x": 80, "y": 200}, timeout=30_000)
     assert page.evaluate("() => document.activeElement.id") == "viser-frame"
     from_listener = listener_answers(page)
     page.keyboard.press("Escape")
