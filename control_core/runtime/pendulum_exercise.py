@@ -19,7 +19,8 @@
   bits keep saying where it stopped.
 
 A stale reading holds the last command (the release's zero included), as the tracking
-laws hold their output.
+laws hold their output. The derivative term's low-passed velocity is the protocol's
+(:func:`~control_core.pendulum.controller.filtered_velocity`), in the wind-down too.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from control_core.controllers import ControllerOutput, GainLimits
 from control_core.pendulum.controller import (
     PendulumCommand,
     PendulumState,
+    filtered_velocity,
     hold_torque_nm,
     pendulum_init,
     pendulum_step,
@@ -134,9 +136,12 @@ class PendulumExercise:
             return last._replace(held=True, event=None, finished=False)
         clock.periods_since_last()
         q = clock.on_schedule_rad(reading)
-        full = hold_torque_nm(self.protocol, self.run.model, target[0], target[1], q, reading.velocity_rad_s)
+        state = self._state()
+        velocity = filtered_velocity(state.velocity_rad_s, reading.velocity_rad_s, self._period_s)
+        self.state = state._replace(velocity_rad_s=velocity)
+        full = hold_torque_nm(self.protocol, self.run.model, target[0], target[1], q, velocity)
         torque = authority * full
-        phase = self._state().phase
+        phase = state.phase
         out = self._output(torque, target[0], authority)
         tick = ExerciseTick(target[0], target[1], authority, torque, out, False, phase_flags(phase), False)
         self._last = tick
