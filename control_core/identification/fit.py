@@ -62,6 +62,7 @@ def identify_segments(
         return _regression_only(regression, start, segments, dt, scale_source, options, began)
     fit = refine(start, free, make_windows(segments, dt, options), dt, options)
     _check_vaf(fit.vaf_percent, options)
+    _check_rms(fit.rms_error_rad, options)
     _check_physical(fit.params)
     return _refined_result(fit, regression, scale_source, len(releases), len(segments), began)
 
@@ -168,6 +169,15 @@ def _check_vaf(vaf: float, options: IdentificationOptions) -> None:
         raise IdentificationError(
             f"the model accounts for only {vaf:.1f} % of the angle's variance "
             f"(at least {options.min_vaf_percent:g} % needed): the data do not follow eq. 1"
+        )
+
+
+def _check_rms(rms_rad: float, options: IdentificationOptions) -> None:
+    if not rms_rad <= options.max_rms_error_rad:
+        raise IdentificationError(
+            f"the model misses the recorded angle by {1000 * rms_rad:.1f} mrad (root mean square; at most "
+            f"{1000 * options.max_rms_error_rad:g} mrad accepted): the data do not follow eq. 1 (a slipping "
+            "sensor, a knock or a leg that was not relaxed?)"
         )
 
 

@@ -30,6 +30,12 @@ class IdentificationOptions:
             is often braked before it reverses).
         reversal_threshold_rad: Hysteresis of a direction reversal.
         min_vaf_percent: Smallest variance accounted for accepted.
+        max_rms_error_rad: Largest root-mean-square simulation error accepted. The VAF
+            alone lets through a fit that misses the recording by centimetres at the
+            ankle: a swing's angle varies by a radian, so an encoder slip of 0.05 rad
+            still leaves 99.9 %. A leg that follows eq. 1 leaves the sensor's noise
+            (0.5 mrad on an AK encoder) and the friction the model smooths (about
+            1 mrad with stick-slip friction); 5 mrad is ten times the noise.
         trim_band_rad: A free swing is fitted up to ``trim_margin_s`` after the last
             sample further than this from its final angle (a long quiet tail carries
             no information, only noise and cost).
@@ -55,6 +61,7 @@ class IdentificationOptions:
     min_reversals: int | None = None
     reversal_threshold_rad: float = 0.035
     min_vaf_percent: float = 99.0
+    max_rms_error_rad: float = 0.005
     trim_band_rad: float = 0.005
     trim_margin_s: float = 0.5
     rom_min_rad: float | None = None
@@ -89,6 +96,7 @@ class IdentificationOptions:
             raise ParameterError("min_reversals", f"must be a non-negative integer or None, got {self.min_reversals!r}")
         require_positive("reversal_threshold_rad", self.reversal_threshold_rad)
         require_range("min_vaf_percent", self.min_vaf_percent, 0.0, 100.0)
+        require_positive("max_rms_error_rad", self.max_rms_error_rad)
         require_positive("trim_band_rad", self.trim_band_rad)
         require_positive("trim_margin_s", self.trim_margin_s)
         if self.rom_min_rad is not None and self.rom_max_rad is not None and self.rom_min_rad >= self.rom_max_rad:

@@ -105,16 +105,27 @@ def test_too_few_oscillations_are_refused(spastic: list[PendulumTrialData]) -> N
 
 
 def test_a_fit_with_too_low_a_vaf_is_refused(good: PendulumTrialData) -> None:
-    # The encoder slips by 0.1 rad one second into the swing: no eq. 1 follows that.
+    # The encoder slips by 0.2 rad one second into the swing: no eq. 1 follows that.
     t = good.release.t_s
-    slipped = _release(good, angle_rad=good.release.angle_rad + np.where(t > t[0] + 1.0, 0.1, 0.0))
+    slipped = _release(good, angle_rad=good.release.angle_rad + np.where(t > t[0] + 1.0, 0.2, 0.0))
     _refused([slipped], "accounts for only .* % of the angle's variance")
 
 
+@pytest.mark.parametrize("slip_rad", [0.05, 0.1])
+def test_a_fit_that_misses_the_recording_is_refused_though_its_vaf_passes(
+    good: PendulumTrialData, slip_rad: float
+) -> None:
+    # A smaller slip: the fit bends every value to follow it and still accounts for
+    # 99.7-99.9 % of the variance, with K 3.9 times or 0.7 times the truth.
+    t = good.release.t_s
+    slipped = _release(good, angle_rad=good.release.angle_rad + np.where(t > t[0] + 1.0, slip_rad, 0.0))
+    _refused([slipped], r"misses the recorded angle by \d+\.\d mrad .* at most 5 mrad accepted")
+
+
 def test_a_spastic_swing_fitted_as_passive_is_refused(spastic: list[PendulumTrialData]) -> None:
-    # Allowed past the reversal check, passive eq. 1 can follow the braked swing only by
-    # dropping gravity: the fit is refused rather than reported.
-    _refused(spastic, "drove tau_g to its lower bound", IdentificationOptions(min_reversals=0))
+    # Allowed past the reversal check, passive eq. 1 cannot follow the braked swing: it
+    # misses it by 21 mrad RMS (its VAF passes), and the fit is refused rather than reported.
+    _refused(spastic, "misses the recorded angle by", IdentificationOptions(min_reversals=0))
 
 
 @pytest.mark.parametrize(
