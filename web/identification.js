@@ -32,28 +32,42 @@ export function fitSummary(run) {
   const id = run.result.identification;
   const reflex = run.result.reflex_fitted ? ", with a stretch reflex" : "";
   const accepted = run.accepted_model_id !== null ? " — accepted" : "";
-  return `Fit: VAF ${fmt(id.vaf_percent, 3)} %, scale from the ${id.scale_source}${reflex}${accepted}.`;
+  const leftOut = (run.result.left_out || []).map((r) => ` Left out: ${r}.`).join("");
+  return `Fit: VAF ${fmt(id.vaf_percent, 3)} %, scale from the ${id.scale_source}${reflex}${accepted}.${leftOut}`;
+}
+
+/** "± 0.12" of a standard error (the 95 % interval's half-width), "fixed" for a value held. */
+function interval(stdError) {
+  if (stdError === null || stdError === undefined) return "fixed";
+  const half = 1.96 * Number(stdError);
+  return Number.isFinite(half) ? `± ${half.toPrecision(2)}` : "not determined";
 }
 
 /**
- * The table's head and body: each identified value, its standard error, the model it is
- * compared with (`current`: paper symbols, or null) and the unit.
+ * The table's caption, head and body: each identified value, its 95 % interval, the model
+ * it is compared with (`current`: paper symbols, or null) and the unit. A value the
+ * recording does not pin down is marked, and the caption says why (the server's flags).
  */
 export function parameterTable(run, current, { testid, currentLabel = "current" }) {
   const id = run.result.identification;
-  const head = el("tr", {}, ...["", "identified", "std err", currentLabel, "unit"].map((h) => el("th", { text: h })));
+  const flags = id.flags || [];
+  const caption = flags.length
+    ? el("caption", { class: "warning", "data-testid": `${testid}-flags`, text: `Not pinned down by this recording: ${flags.join("; ")}.` })
+    : null;
+  const flagged = (s) => flags.some((f) => f.startsWith(`${s} `));
+  const head = el("tr", {}, ...["", "identified", "± (95 %)", currentLabel, "unit"].map((h) => el("th", { text: h })));
   const rows = SYMBOLS.filter(([s]) => s in id.params).map(([s, unit]) =>
     el(
       "tr",
-      {},
-      el("th", { text: s }),
+      { class: flagged(s) ? "uncertain" : null },
+      el("th", { text: flagged(s) ? `${s} ⚠` : s }),
       el("td", { text: fmt(id.params[s], 4), "data-testid": `${testid}-${s}` }),
-      el("td", { text: id.std_errors[s] === null ? "fixed" : Number(id.std_errors[s]).toPrecision(2) }),
+      el("td", { text: interval(id.std_errors[s]), "data-testid": `${testid}-interval-${s}` }),
       el("td", { text: current && s in current ? fmt(current[s], 4) : "—", "data-testid": `${testid}-current-${s}` }),
       el("td", { text: unit }),
     ),
   );
-  return [el("thead", {}, head), el("tbody", {}, ...rows)];
+  return [caption, el("thead", {}, head), el("tbody", {}, ...rows)].filter(Boolean);
 }
 
 /** Whether Accept applies: done, not accepted yet, every value within what a subject may have. */

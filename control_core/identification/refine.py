@@ -6,10 +6,13 @@ windows of ``tracking_window_s``, each simulated from the measured (filtered) st
 its start, so that a drifting simulation cannot dominate. The residual is simulated
 minus measured angle over every sample.
 
-Standard errors come from the Jacobian at the solution, ``sqrt(diag(s^2 (J^T J)^-1))``
-with ``s^2`` the residual variance. Simulation errors are strongly correlated in time,
-so these are lower bounds of the real uncertainty; compare trials for a realistic
-spread. The variance accounted for is ``VAF = 100 (1 - var(e) / var(q))`` over the free
+Standard errors come from the Jacobian at the solution. Simulation errors are strongly
+correlated in time (a wrong parameter shifts a whole swing), so the textbook
+``sqrt(diag(s^2 (J^T J)^-1))``, which takes every sample for an independent one, is
+far too small: measured on random legs, its 95 % intervals held the truth in almost
+no case. :func:`block_std_errors` is the sandwich form with the score summed over
+blocks of :data:`STD_ERROR_BLOCK_S` (batch means): correlated errors inside a block
+count once. The variance accounted for is ``VAF = 100 (1 - var(e) / var(q))`` over the free
 swings (over all windows when there is none).
 """
 
@@ -206,6 +209,32 @@ def _stepped(x: FloatArray, j: int, lower: FloatArray, upper: FloatArray) -> tup
     return moved, h
 
 
+STD_ERROR_BLOCK_S = 0.5
+"""Length of the blocks over which the score is summed for the standard errors."""
+
+
+def block_std_errors(jac: FloatArray, residuals: FloatArray, block: int) -> FloatArray:
+    """Standard errors of least squares with errors correlated within ``block`` samples.
+
+    ``cov = (J^T J)^-1 S (J^T J)^-1`` with ``S = sum_b g_b g_b^T`` and ``g_b`` the sum of
+    ``J_t r_t`` over block ``b``; blocks are consecutive samples (a short last block
+    joins the one before). Infinite where ``J^T J`` is singular.
+    """
+    m, n = jac.shape
+    try:
+        bread = np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return np.full(n, np.inf)
+    score = jac * residuals[:, None]
+    edges = list(range(0, m, max(1, block)))
+    if len(edges) > 1 and m - edges[-1] < max(1, block) // 2:
+        edges.pop()
+    sums = np.add.reduceat(score, edges, axis=0)
+    dof = m / max(1, m - n)
+    cov = bread @ (sums.T @ sums) @ bread * dof
+    return np.asarray(np.sqrt(np.clip(np.diag(cov), 0.0, None)), dtype=np.float64)
+
+
 def refine(
     start: dict[str, float],
     free: Sequence[str],
@@ -229,13 +258,8 @@ def refine(
     vaf = vaf_percent(
         np.concatenate([windows[i].measured_rad for i in release]), np.concatenate([simulated[i] for i in release])
     )
-    m, n_unknowns = fit.fun.size, fit.x.size
-    s2 = 2.0 * float(fit.cost) / max(1, m - n_unknowns)
-    try:
-        cov = np.linalg.inv(fit.jac.T @ fit.jac) * s2
-        se = np.sqrt(np.clip(np.diag(cov)[: problem.p], 0.0, None))
-    except np.linalg.LinAlgError:
-        se = np.full(problem.p, np.inf)
+    m = fit.fun.size
+    se = block_std_errors(fit.jac, fit.fun, round(STD_ERROR_BLOCK_S / dt_s))[: problem.p]
     return RefineResult(
         params=params,
         std_errors={n: float(v) for n, v in zip(problem.names, se, strict=True)},

@@ -29,6 +29,39 @@ _PLANT_FIELDS = {
 }
 
 
+CONFIDENT_HALF_WIDTH: dict[str, tuple[float, str]] = {
+    "J": (0.05, "relative"),
+    "tau_g": (0.05, "relative"),
+    "A": (0.20, "relative"),
+    "B": (0.05, "relative"),
+    "K": (0.05, "relative"),
+    "q_r": (0.02, "rad"),
+}
+"""Widest 95 % interval (half-width) of a value a model can be trusted with: 5 % of the
+value (A: 20 %), 0.02 rad for q_r. A wider one is flagged."""
+
+
+def uncertainty_flags(params: dict[str, float], std_errors: dict[str, float | None]) -> list[str]:
+    """A sentence for each value this recording does not pin down (see :data:`CONFIDENT_HALF_WIDTH`).
+
+    A value held fixed (standard error None) is not flagged.
+    """
+    flags = []
+    for name, (limit, kind) in CONFIDENT_HALF_WIDTH.items():
+        se = std_errors.get(name)
+        if se is None or name not in params:
+            continue
+        half = 1.96 * se
+        if not math.isfinite(half):
+            flags.append(f"{name} is not determined by this recording")
+        elif kind == "rad" and half > limit:
+            flags.append(f"{name} uncertain: ± {half:.3f} rad (95 %), more than {limit:g} rad")
+        elif kind == "relative" and half > limit * abs(params[name]):
+            share = half / abs(params[name]) if params[name] else math.inf
+            flags.append(f"{name} uncertain: ± {100 * share:.0f} % (95 %), more than {100 * limit:.0f} %")
+    return flags
+
+
 @dataclass(frozen=True)
 class IdentificationResult:
     """An identified model of eq. 1.
@@ -73,6 +106,11 @@ class IdentificationResult:
             raise ParameterError("params", f"missing {', '.join(missing)}")
 
     @property
+    def flags(self) -> list[str]:
+        """What a reader must know before trusting the values (:func:`uncertainty_flags`)."""
+        return uncertainty_flags(self.params, self.std_errors)
+
+    @property
     def has_reflex(self) -> bool:
         """True when the reflex gain and threshold were fitted."""
         return all(n in self.params for n in REFLEX_NAMES)
@@ -93,6 +131,7 @@ class IdentificationResult:
         return {
             "params": dict(self.params),
             "std_errors": dict(self.std_errors),
+            "flags": self.flags,
             "units": {n: PARAM_UNITS[n] for n in self.params},
             "vaf_percent": self.vaf_percent,
             "scale_source": self.scale_source,

@@ -182,6 +182,7 @@ def _report(
     text.append(f"  {'':<17}{'identified':>12}{'std err':>10}{'current':>10}  unit")
     for name, value, se, cur, unit in parameter_rows(result, current):
         text.append(f"  {name:<17}{value:>12}{se:>10}{cur:>10}  {unit}")
+    text.extend(f"  flag: {flag}" for flag in result.flags)
     if args.out and trials:
         plot_fit(
             result,

@@ -56,6 +56,11 @@ def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Pag
     expect(page.get_by_test_id("pd-plot")).to_have_attribute("data-traces", "4")
     k = float(page.get_by_test_id("pd-id-K").inner_text())
     assert k == pytest.approx(2.0, rel=0.05)
+    # How sure: each value's 95 % interval, and the server's flags (none on this clean test) above the table.
+    ident = app.http.get(f"/api/pendulum-tests/{session_id}/identifications").json()[-1]["result"]["identification"]
+    half_k = float(page.get_by_test_id("pd-id-interval-K").inner_text().removeprefix("± "))
+    assert half_k == pytest.approx(1.96 * ident["std_errors"]["K"], rel=0.05)
+    expect(page.get_by_test_id("pd-id-flags")).to_have_count(1 if ident["flags"] else 0)
     page.screenshot(path=str(screenshots / "pendulum.png"), full_page=True)
     page.get_by_test_id("pd-accept").click()
     expect(fit).to_contain_text("Accepted", timeout=10_000)
