@@ -59,25 +59,31 @@ MAX_FILLED_GAP_PERIODS = 10
 def fill_skipped_ticks(
     columns: Mapping[str, npt.NDArray[Any]], period_s: float, max_gap_periods: int = MAX_FILLED_GAP_PERIODS
 ) -> tuple[dict[str, npt.NDArray[Any]], int]:
-    """The samples on an even grid, short gaps of skipped deadlines filled in; how many were filled.
+    """The samples with each short gap of skipped deadlines filled in; how many were filled.
 
     When the loop skips deadlines (a stall of the machine) the session time jumps by
-    the periods it missed, and a release is no longer evenly sampled. Gaps of at most
-    ``max_gap_periods`` are filled by linear interpolation of the angle, velocity and
-    torque (the flags of the sample before); a longer gap is left, and the
-    identification refuses it.
+    the periods it missed, and a release is no longer evenly sampled. Every gap of at
+    most ``max_gap_periods`` is filled by linear interpolation of the angle, velocity
+    and torque (the flags of the sample before), wherever it lies; a longer gap is left
+    as it is, and only the trial whose hold or release holds it cannot be identified
+    (:func:`uneven_part`). Time running backwards leaves the columns unchanged.
     """
     t = np.asarray(columns["t_s"], dtype=np.float64)
     out = {k: np.asarray(v) for k, v in columns.items()}
     if t.size < 2:
         return out, 0
     steps = np.rint(np.diff(t) / period_s).astype(np.int64)
-    if np.all(steps == 1) or np.any(steps < 1) or np.any(steps > max_gap_periods):
+    if np.any(steps < 1):
         return out, 0
-    ticks = np.concatenate(([0], np.cumsum(steps)))
+    filled_steps = np.where(steps <= max_gap_periods, steps, 1)
+    if np.all(filled_steps == 1):
+        return out, 0
+    ticks = np.concatenate(([0], np.cumsum(filled_steps)))
     grid = np.arange(int(ticks[-1]) + 1)
-    t_grid = t[0] + grid * period_s
     before = np.searchsorted(ticks, grid, side="right") - 1
+    # Time on the grid: from the sample before, plus the periods since it (a long gap
+    # keeps its jump, since it stays one step of the grid).
+    t_grid = t[before] + (grid - ticks[before]) * period_s
     for name, values in columns.items():
         v = np.asarray(values)
         if name in ("q_rad", "qd_rad_s", "tau_nm"):
@@ -86,8 +92,22 @@ def fill_skipped_ticks(
             out[name] = v[before]
     out["t_s"] = t_grid
     if "tick" in out:
-        out["tick"] = np.asarray(columns["tick"])[0] + grid
+        tick = np.asarray(columns["tick"])
+        out["tick"] = tick[before] + (grid - ticks[before])
     return out, int(grid.size - t.size)
+
+
+def uneven_part(trial: PendulumTrialData, period_s: float) -> str | None:
+    """Why a trial cannot be identified after filling (a long gap in its hold or release), or None."""
+    parts = (("hold", trial.known_torque), ("release", trial.release))
+    for name, segment in parts:
+        if segment is None or len(segment) < 2:
+            continue
+        missed = int(np.rint(np.diff(segment.t_s) / period_s).max()) - 1
+        if missed > 0:
+            limit = MAX_FILLED_GAP_PERIODS
+            return f"trial {trial.trial + 1}: {missed} ticks missing in its {name} (at most {limit} are filled)"
+    return None
 
 
 @dataclass(frozen=True)
@@ -113,8 +133,13 @@ class PendulumRecord:
         return SubjectParams(**raw).plant() if isinstance(raw, dict) else None
 
 
-def _trials(record: PendulumRecord, wanted: Sequence[int] | None) -> list[PendulumTrialData]:
-    """The trials whose release ended by the protocol (a release cut by a stop is left out)."""
+def _trials(record: PendulumRecord, wanted: Sequence[int] | None) -> tuple[list[PendulumTrialData], list[str]]:
+    """The trials whose release ended by the protocol and that are evenly sampled, and why others were left out.
+
+    A release cut by a stop is left out silently (the test's ending says so); a trial
+    with a gap too long to fill is left out with its reason, unless it was asked for.
+    """
+    period = float(record.config.get("period_s") or PERIOD_S)
     try:
         trials = pendulum_trials(record.even_columns()[0])
     except ParameterError as exc:
@@ -127,10 +152,18 @@ def _trials(record: PendulumRecord, wanted: Sequence[int] | None) -> list[Pendul
         missing = [n for n in wanted if n not in known]
         if missing:
             raise IdentificationError(f"no complete trial {missing[0]} (complete: {sorted(known)})")
-        return [known[n] for n in wanted]
+        for n in wanted:
+            reason = uneven_part(known[n], period)
+            if reason is not None:
+                raise IdentificationError(f"uneven sampling in {reason}")
+        return [known[n] for n in wanted], []
     if not complete:
         raise IdentificationError("no trial's release ran to its end")
-    return complete
+    left_out = [r for r in (uneven_part(t, period) for t in complete) if r is not None]
+    usable = [t for t in complete if uneven_part(t, period) is None]
+    if not usable:
+        raise IdentificationError(f"uneven sampling in every trial: {'; '.join(left_out)}")
+    return usable, left_out
 
 
 def _stride(n: int, points: int) -> int:
@@ -193,7 +226,7 @@ def precheck(record: PendulumRecord, *, scale: str = "hold", trials: Sequence[in
     """
     from control_core.identification import check_pendulum
 
-    chosen = _trials(record, trials)
+    chosen, _ = _trials(record, trials)
     options = options_for(record, reflex=False)
     check_pendulum(chosen, scale=SCALES[scale], inertia_kgm2=_inertia(record, scale), options=options)
 
@@ -252,7 +285,7 @@ def analyse(
     """
     from sessions.reports.identification import model_swings
 
-    chosen = _trials(record, trials)
+    chosen, left_out = _trials(record, trials)
     result, options = _fit(record, chosen, scale, reflex)
     releases = [t.release for t in chosen]
     curves = []
@@ -278,6 +311,7 @@ def analyse(
         "identification": result.to_dict(),
         "reflex_fitted": result.has_reflex,
         "trials": [t.trial + 1 for t in chosen],
+        "left_out": left_out,
         "indices": indices,
         "r2_mean": float(np.mean(r2)) if r2 else None,
         "fit": curves,

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from control_core.pendulum.protocol import PendulumProtocol
+from control_core.identification import IdentificationError
+from control_core.pendulum.protocol import PendulumPhase, PendulumProtocol
 from control_core.pendulum.simulate import PendulumSimConfig, simulate_pendulum
 from control_core.reflex import SPASTIC_REFLEX
 from control_core.subject import subject_preset
@@ -43,3 +44,38 @@ def test_auto_fits_the_reflex_when_the_passive_model_is_refused() -> None:
     assert proposed["stiffness_nm_rad"] == pytest.approx(params["K"])
     assert out_of_range(proposed) == []
     assert out_of_range({**proposed, "stiffness_nm_rad": 80.0}) == ["stiffness_nm_rad = 80 is outside [0, 50]"]
+
+
+def test_each_short_gap_is_filled_even_beside_a_long_one() -> None:
+    t = np.array([0.0, 0.001, 0.004, 0.005, 0.040, 0.041])
+    cols = {"t_s": t, "q_rad": t * 1000.0, "tick": np.array([0, 1, 4, 5, 40, 41])}
+    out, filled = fill_skipped_ticks(cols, 0.001)
+    assert filled == 2
+    np.testing.assert_allclose(out["t_s"], [0.0, 0.001, 0.002, 0.003, 0.004, 0.005, 0.040, 0.041])
+    np.testing.assert_allclose(out["q_rad"], [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 40.0, 41.0])
+    assert out["tick"].tolist() == [0, 1, 2, 3, 4, 5, 40, 41]
+
+
+def test_a_long_gap_leaves_out_its_trial_only_and_short_gaps_elsewhere_are_filled() -> None:
+    # The stalls seen on can-emulated: 19-24 ticks lost in a lift or a hold, a few in a release.
+    protocol = PendulumProtocol(trials=3, hold_s=0.5, min_release_s=2.0, max_release_s=5.0)
+    rec = simulate_pendulum(protocol, PendulumSimConfig(plant=SUBJECT.plant()))
+    keep = np.ones(len(rec), dtype=bool)
+
+    def drop(trial: int, phase: PendulumPhase, ticks: int) -> None:
+        where = np.flatnonzero((rec.trial == trial) & (rec.phase == phase))
+        keep[where[100 : 100 + ticks]] = False
+
+    drop(0, PendulumPhase.RELEASE, 5)
+    drop(1, PendulumPhase.HOLD, 24)
+    drop(2, PendulumPhase.LIFT, 19)
+    columns = {k: v[keep] for k, v in rec.columns.items()}
+    record = PendulumRecord({"pendulum": protocol.to_dict(), "subject": SUBJECT.to_dict()}, columns)
+    result = analyse(record, reflex=False)
+    assert result["trials"] == [1, 3]
+    assert result["left_out"] == ["trial 2: 24 ticks missing in its hold (at most 10 are filled)"]
+    assert result["filled_samples"] == 5
+    truth = SUBJECT.plant().paper_symbols()
+    assert result["identification"]["params"]["K"] == pytest.approx(truth["K"], rel=0.05)
+    with pytest.raises(IdentificationError, match="uneven sampling in trial 2: 24 ticks missing in its hold"):
+        analyse(record, reflex=False, trials=[2])
