@@ -38,6 +38,7 @@ EXERCISES: dict[str, str] = {
     "sine": "Knee swing",
     "hold": "Hold a position",
     "min_jerk": "Smooth move",
+    "pendulum": "Pendulum test",
     "safety_step": "Safety step test",
 }
 """Clinical names of the trajectory kinds."""
@@ -58,13 +59,15 @@ ENDINGS_SHORT: dict[str, str] = {
 """Each session status in a word or two (a table's column, a plot's legend)."""
 
 LIVE_STATES: dict[str, str] = {
+    "starting": "starting…",
     "idle": "idle",
     "running": "running",
-    "stopping": "stopping",
+    "stopping": "bringing the leg to rest",
     "faulted": "stopped by a safety check",
     "estopped": "E-STOPPED",
 }
-"""The control service's state, as the page's safety bar shows it."""
+"""The control service's state, as the page's safety bar shows it ("starting" is the
+page's own, from a Start until the server has answered it)."""
 
 
 def vocabulary() -> dict[str, Any]:

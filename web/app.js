@@ -209,10 +209,12 @@ async function start() {
 async function guardedStart(starter) {
   const btn = $("#btn-start");
   btn.disabled = true;
+  status.setStarting(true);
   try {
     const session = await starter();
     if (session) began(session);
   } finally {
+    status.setStarting(false);
     btn.disabled = false;
   }
 }
@@ -222,7 +224,7 @@ function began(session) {
   $("#last-session").hidden = true;
   clearNoticeOfOtherSessions(session.id);
   status.setSession(session);
-  status.update({ state: "running", session_id: session.id, reason: "" });
+  status.update({ state: "running", session_id: session.id, reason: "", ending: null, exercise_end_t_s: null, t_s: null });
 }
 
 async function stop() {

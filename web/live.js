@@ -127,6 +127,13 @@ export class StatusView {
     this.connected = false;
     this.session = null; // the session record of state.session_id (patient, exercise)
     this.scope = { view: "run" };
+    this.starting = false; // a Start was pressed and the server has not answered it yet
+  }
+
+  /** From a Start until its answer: the card says the state "starting" and keeps nothing of the last session. */
+  setStarting(starting) {
+    this.starting = starting;
+    this.schedule();
   }
 
   update(state) {
@@ -168,25 +175,49 @@ export class StatusView {
     setTimeout(run, 250);
   }
 
-  /** The state to show: "unknown" while the page has no connection. */
+  /** The state to show: "unknown" while the page has no connection, "starting" from a Start until its answer. */
   shownState() {
     if (!this.connected) return "unknown";
+    if (this.starting) return "starting";
     return this.state?.state || "—";
+  }
+
+  /** Whether this page shows the last session's own ending (the Run page, and that session's page). */
+  showsEndingHere(sessionId) {
+    return this.scope.view === "run" || (this.scope.view === "session" && Number(this.scope.id) === sessionId);
+  }
+
+  /**
+   * The safety bar's state: a safety stop or an E-STOP of the last session is said on the
+   * Run page and on that session's page; elsewhere the device is idle (nothing latches it).
+   */
+  barState(state) {
+    if (ENDED_BADLY.has(state) && !this.showsEndingHere(this.state?.session_id)) return "idle";
+    return state;
+  }
+
+  /** The live card's state: while a session runs, the state; once it has ended, how it ended. */
+  cardWord(state, s) {
+    if (state === "unknown") return "unknown (no connection)";
+    if (state === "idle" && s.ending && this.session?.id === s.session_id) return endingWord(s.ending);
+    return liveStateWord(state);
   }
 
   render() {
     const s = this.state || {};
     const state = this.shownState();
     const running = RUNNING.has(state);
+    const bar = this.barState(state);
     const barState = $("#bar-state");
-    barState.textContent = state === "unknown" ? "state: unknown (no connection)" : `state: ${liveStateWord(state)}`;
-    barState.className = `pill state-${state}`;
+    barState.textContent = bar === "unknown" ? "state: unknown (no connection)" : `state: ${liveStateWord(bar)}`;
+    barState.className = `pill state-${bar}`;
+    barState.title = bar !== state ? `Session #${s.session_id}: ${endingWord(s.ending || state)}` : "";
     $("#bar-elapsed").textContent = running && isNum(s.t_s) ? fmtClock(s.t_s) : "—";
 
     // Values of a session that has ended (or that the page cannot see) stay visible, dimmed.
     $("#status-strip").classList.toggle("stale", !running);
     const st = $("#st-state");
-    st.textContent = state === "unknown" ? "unknown (no connection)" : liveStateWord(state);
+    st.textContent = this.cardWord(state, s);
     st.className = `state-${state}`;
     $("#st-session").textContent = s.session_id ? `#${s.session_id}` : "—";
     $("#st-elapsed").textContent = isNum(s.t_s) ? fmtClock(s.t_s) : "—";
@@ -194,23 +225,26 @@ export class StatusView {
     $("#st-error").textContent = fmtDeg(s.error_rad);
     $("#st-rmse").textContent = fmtDeg(s.rmse_rad);
     $("#st-torque").textContent = isNum(s.tau_nm) ? `${s.tau_nm.toFixed(1)} N·m` : "—";
-    this.renderLiveHead(s, running);
-    this.renderBio(s);
+    this.renderLiveHead(s, state);
+    this.renderBio(s, running);
     this.renderGains(s);
     this.renderTiming(s);
     this.renderFault(s, state);
   }
 
-  renderLiveHead(s, running) {
-    const session = this.session && this.session.id === s.session_id ? this.session : null;
+  renderLiveHead(s, state) {
+    const session = !this.starting && this.session && this.session.id === s.session_id ? this.session : null;
     const traj = session?.config?.trajectory || {};
     const protocol = session?.config?.protocol?.name;
     $("#live-patient").textContent = session?.subject_code || "—";
-    const name = exerciseName(traj.kind);
-    $("#live-exercise").textContent = protocol ? `${name} (${protocol})` : name;
-    const t = isNum(s.t_s) ? s.t_s : null;
+    const name = exerciseName(session?.config?.pendulum ? "pendulum" : traj.kind);
+    $("#live-exercise").textContent = session ? (protocol ? `${name} (${protocol})` : name) : "—";
+    // What the exercise did is counted up to its end: the leg's wind-down is not exercise.
+    const end = isNum(s.exercise_end_t_s) ? s.exercise_end_t_s : null;
+    const t = isNum(s.t_s) ? (end !== null ? Math.min(s.t_s, end) : s.t_s) : null;
     const duration = traj.duration_s;
-    $("#live-remaining").textContent = running && t !== null && isNum(duration) ? fmtClock(Math.max(0, duration - t)) : "—";
+    const left = state === "running" && end === null && t !== null && isNum(duration);
+    $("#live-remaining").textContent = left ? fmtClock(Math.max(0, duration - t)) : "—";
     let reps = "—";
     if (traj.kind === "sine" && isNum(traj.period_s) && isNum(duration) && t !== null) {
       const total = Math.floor(duration / traj.period_s + 1e-9);
@@ -221,9 +255,13 @@ export class StatusView {
     $("#live-reps").textContent = session ? reps : "—";
   }
 
-  renderBio(s) {
-    $("#bio-angle").textContent = isNum(s.q_rad) ? `${flexionDeg(s.q_rad).toFixed(0)}°` : "—";
-    $("#bio-target").textContent = isNum(s.q_des_rad) ? `${flexionDeg(s.q_des_rad).toFixed(0)}°` : "—";
+  renderBio(s, running) {
+    // Once the loop has ended nothing measures the knee: its last reading is shown as such.
+    const bio = $("#bio-angle").closest(".bio-numbers");
+    bio?.classList.toggle("stale", !running && !this.starting);
+    $("#bio-angle").title = running ? "" : "last reading (no session runs)";
+    $("#bio-angle").textContent = isNum(s.q_rad) && !this.starting ? `${flexionDeg(s.q_rad).toFixed(0)}°` : "—";
+    $("#bio-target").textContent = isNum(s.q_des_rad) && !this.starting ? `${flexionDeg(s.q_des_rad).toFixed(0)}°` : "—";
     const safety = this.session?.config?.safety || {};
     const lo = isNum(safety.rom_max_rad) ? flexionDeg(safety.rom_max_rad) : 0;
     const hi = isNum(safety.rom_min_rad) ? flexionDeg(safety.rom_min_rad) : 120;
@@ -267,8 +305,7 @@ export class StatusView {
   /** The banner of a session that ended badly: on the Run page, and on that session's page. */
   renderFault(s, state) {
     const fault = $("#fault-banner");
-    const here = this.scope.view === "run" || (this.scope.view === "session" && Number(this.scope.id) === s.session_id);
-    if (ENDED_BADLY.has(state) && here) {
+    if (ENDED_BADLY.has(state) && this.showsEndingHere(s.session_id) && !this.starting) {
       fault.textContent = `Session #${s.session_id ?? ""}: ${endingWord(state)} — ${s.reason || "no reason given"}`;
       fault.dataset.session = String(s.session_id ?? "");
       fault.hidden = false;

@@ -12,6 +12,7 @@ import { loadPlotly } from "./plots.js";
 import { progressCard, showProgress } from "./passive-dynamics.js";
 import { lastPatient, rememberPatient } from "./patient-choice.js";
 import { $, $$, el, field, flexionDeg, fmt, fmtAngle, readInput } from "./util.js";
+import { exerciseName } from "./vocabulary.js";
 
 const PHASES = ["—", "lift", "hold", "release", "return", "done"];
 const COLORS = ["#1f5fa8", "#c05a00", "#2e7d32", "#6a1b9a", "#ad1457", "#00838f"];
@@ -72,7 +73,7 @@ export class PendulumView {
     const scale = el("select", { id: "pd-scale", "data-testid": "pd-scale" }, el("option", { value: "hold", text: "known torque of the hold" }), el("option", { value: "anthropometric", text: "anthropometric J" }));
     const reflex = el("select", { id: "pd-reflex", "data-testid": "pd-reflex" }, el("option", { value: "auto", text: "auto (when needed)" }), el("option", { value: "yes", text: "yes" }), el("option", { value: "no", text: "no" }));
     root.replaceChildren(
-      el("h1", { id: "pendulum-h", text: "Pendulum test" }),
+      el("h1", { id: "pendulum-h", "data-exercise": "pendulum", text: exerciseName("pendulum") }),
       el("p", { class: "hint", "data-testid": "pd-explanation", text: EXPLANATION }),
       el(
         "section",

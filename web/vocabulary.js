@@ -44,11 +44,12 @@ function fillStatuses(select) {
   }
 }
 
-/** The page's selects whose options are the server's words: their labels, once the words are loaded. */
+/** The page's selects whose options are the server's words, and what names an exercise kind (`data-exercise`): their labels, once the words are loaded. */
 export function labelPage() {
   fillStatuses(document.getElementById("f-status"));
   labelOptions(document.getElementById("traj-kind"), exerciseName);
   labelOptions(document.getElementById("ctl-kind"), lawName);
   labelOptions(document.getElementById("f-controller"), (kind) => lawName(kind, { short: true }));
   for (const id of ["ns-side", "pf-side"]) labelOptions(document.getElementById(id), sideWords);
+  for (const node of document.querySelectorAll("[data-exercise]")) node.textContent = exerciseName(node.dataset.exercise);
 }

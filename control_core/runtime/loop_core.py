@@ -37,6 +37,7 @@ from control_core.runtime.exercise import Exercise, ExerciseTick, TrackingExerci
 from control_core.runtime.interface import LoopState
 from control_core.runtime.pendulum_exercise import PendulumExercise
 from control_core.runtime.sinks import SAMPLE_QUEUE_SIZE, EventSink, SampleSink
+from control_core.runtime.snapshot import ENDING_EVENTS
 from control_core.runtime.tick_memory import TickMemory
 from control_core.runtime.timebase import TimeBase
 from control_core.runtime.timing import DeadlinePacer, machine_load
@@ -108,8 +109,11 @@ class LoopCore:
         self.stalls_ridden = 0
         self.worst_stall_s = 0.0
         self.start_angle_rad = math.nan
+        self.exercise_end_t_s: float | None = None
 
     def _emit(self, kind: str, tick: int, t_s: float, reason: str = "", **data: Any) -> None:
+        if kind in ENDING_EVENTS and self.exercise_end_t_s is None:
+            self.exercise_end_t_s = t_s
         self.events.put(Event(kind=kind, tick=tick, t_s=t_s, reason=reason, data=data))
 
     def _trip(self, loop: TickMemory, reason: str, outcome: Outcome, kind: EventKind | None) -> None:

@@ -43,7 +43,7 @@ from control_core.runtime.control_process import PARENT_SIGNALS, ChildMessage, c
 from control_core.runtime.interface import CommandMethods, LoopState, StartRefusedError
 from control_core.runtime.ring import RingReader, SampleRing
 from control_core.runtime.sinks import SAMPLE_QUEUE_SIZE
-from control_core.runtime.snapshot import snapshot_dict
+from control_core.runtime.snapshot import ENDING_EVENTS, snapshot_dict
 from control_core.runtime.timing import TimingStats
 from control_core.runtime.watchdog import (
     HANG_TIMEOUT_S,
@@ -118,6 +118,7 @@ class ProcessSessionRunner(CommandMethods):
         self._reader: threading.Thread | None = None
         self._send_lock = threading.Lock()
         self._state = LoopState.IDLE
+        self.exercise_end_t_s: float | None = None
         self._safety = config.safety
         self._timing: dict[str, Any] = {}
         self._loop_ended = False
@@ -273,7 +274,7 @@ class ProcessSessionRunner(CommandMethods):
         """The latest tick's state and the loop state (same keys as SessionRunner's)."""
         status = str(self.outcome) if self.outcome is not None else "running"
         latest = self._ring.latest() or self._rows.last
-        return snapshot_dict(self._state, status, self.reason, latest, self.dropped_samples)
+        return snapshot_dict(self._state, status, self.reason, latest, self.dropped_samples, self.exercise_end_t_s)
 
     @property
     def child_pid(self) -> int | None:
@@ -284,7 +285,8 @@ class ProcessSessionRunner(CommandMethods):
 
     def _drain_ring(self) -> None:
         sample = self._rows.drain(self.samples, self.events)
-        if sample is not None and int(sample[_FLAGS]) & SampleFlag.SAFE_STOP and self._state == LoopState.RUNNING:
+        bringing_to_rest = SampleFlag.SAFE_STOP | SampleFlag.WIND_DOWN
+        if sample is not None and int(sample[_FLAGS]) & bringing_to_rest and self._state == LoopState.RUNNING:
             self._state = LoopState.STOPPING
 
     def _handle(self, message: tuple[Any, ...]) -> None:
@@ -298,6 +300,8 @@ class ProcessSessionRunner(CommandMethods):
 
     def _take_event(self, event: Event) -> Event:
         """Follow the loop's outcome from its events; END gets the parent's counters."""
+        if event.kind in ENDING_EVENTS and self.exercise_end_t_s is None:
+            self.exercise_end_t_s = event.t_s
         if event.kind == EventKind.END:
             # Every sample the child wrote precedes its END: hand them over first.
             self._drain_ring()

@@ -173,7 +173,7 @@ class SessionRunner(LoopCore, CommandMethods):
         """The latest tick's state (angles, torque, gains, flags) and the loop state."""
         reason = self.reason or self.supervisor.reason
         status = str(self.outcome) if self.outcome is not None else "running"
-        return snapshot_dict(self._state, status, reason, self._snapshot, self.dropped_samples)
+        return snapshot_dict(self._state, status, reason, self._snapshot, self.dropped_samples, self.exercise_end_t_s)
 
     # ----- the loop thread: start and end ---------------------------------------------
 

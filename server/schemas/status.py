@@ -80,6 +80,12 @@ class StatusOut(BaseModel):
     reason: str = ""
     rmse_rad: float | None = None
     dropped_samples: int = 0
+    exercise_end_t_s: float | None = Field(
+        None, description="Session time the exercise ended at (a stop, its completion or a safety stop); null before"
+    )
+    ending: Literal["completed", "stopped", "estopped", "faulted"] | None = Field(
+        None, description="How the last session ended, once it has (null while one runs or before any)"
+    )
     timing: TimingOut = Field(default_factory=TimingOut)
     backend: str
     recorder_ok: bool = True

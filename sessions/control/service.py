@@ -335,7 +335,10 @@ class ControlService:
         state = self.state()
         out: dict[str, Any] = {"state": state, "session_id": a.id if a else None}
         if a is None:
-            out.update(flags=0, gain_limits_active=[], reason="", rmse_rad=None, dropped_samples=0)
+            out.update(
+                flags=0, gain_limits_active=[], reason="", rmse_rad=None, dropped_samples=0, exercise_end_t_s=None
+            )
+            out["ending"] = None
             return out
         snap = a.runner.snapshot()
         flags = int(snap.get("flags", 0))
@@ -345,6 +348,8 @@ class ControlService:
         out["gain_limits_active"] = gain_limit_names(flags)
         out["reason"] = snap.get("reason") or snap.get("safety_reason") or ""
         out["rmse_rad"] = finite_or_none(a.recorder.summary.rmse_rad)
+        out["exercise_end_t_s"] = finite_or_none(snap.get("exercise_end_t_s"))
+        out["ending"] = str(a.runner.outcome) if state not in ("running", "stopping") and a.runner.outcome else None
         out["dropped_samples"] = int(snap.get("dropped_samples", 0))
         out["recorder_ok"] = not a.recorder.failed.is_set()
         return out

@@ -103,3 +103,50 @@ def test_a_store_that_records_nothing_refuses_every_start(store: SessionStore) -
     service = ControlService(StoreRoles.history_only(store, "the clinic station records no session"), "sim")
     with pytest.raises(UnavailableError, match="clinic station"):
         service.start(subject, None, _hold(1.0))
+
+
+def _states_until_idle(service: ControlService, timeout_s: float = 30.0) -> list[dict[str, object]]:
+    """Each change of (state, exercise_end_t_s, ending) of the live state, until the session has ended."""
+    seen: list[dict[str, object]] = []
+    deadline = time.monotonic() + timeout_s
+    while True:
+        live = service.live_state()
+        key = {k: live[k] for k in ("state", "exercise_end_t_s", "ending")}
+        if not seen or seen[-1] != key:
+            seen.append({**key, "t_s": live.get("t_s")})
+            seen[-1].pop("t_s")
+        if not service.busy and live["state"] == "idle":
+            return seen
+        assert time.monotonic() < deadline, seen
+        time.sleep(0.01)
+
+
+def test_after_a_stop_the_state_says_the_leg_is_brought_to_rest_and_then_how_it_ended(
+    store: SessionStore, service: ControlService
+) -> None:
+    # The page said "running" with time left for the 6-8 s the leg took to come to rest.
+    subject = store.create_subject("S04", body_mass_kg=70.0, height_m=1.75).id
+    info = service.start(subject, None, _hold(30.0))
+    while (service.live_state().get("t_s") or 0.0) < 1.0:
+        time.sleep(0.02)
+    service.stop(info.id)
+    seen = _states_until_idle(service)
+    states = [s["state"] for s in seen]
+    assert states[0] in ("running", "stopping")
+    assert "stopping" in states and states[-1] == "idle"
+    assert states.index("stopping") < len(states) - 1
+    stopping = [s for s in seen if s["state"] == "stopping"]
+    # "stopping" from the request on; the exercise's end time once the loop has taken it.
+    end_t = stopping[-1]["exercise_end_t_s"]
+    assert isinstance(end_t, float) and 1.0 <= end_t < 5.0
+    assert all(s["ending"] is None for s in stopping)
+    assert seen[-1] == {"state": "idle", "exercise_end_t_s": end_t, "ending": "stopped"}
+
+
+def test_a_completed_session_says_completed_once_at_rest(store: SessionStore, service: ControlService) -> None:
+    subject = store.create_subject("S05", body_mass_kg=70.0, height_m=1.75).id
+    service.start(subject, None, _hold(1.0))
+    seen = _states_until_idle(service)
+    assert "stopping" in [s["state"] for s in seen]
+    assert seen[-1]["ending"] == "completed"
+    assert seen[-1]["exercise_end_t_s"] == pytest.approx(1.0, abs=0.01)
