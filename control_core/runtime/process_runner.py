@@ -1,11 +1,9 @@
 """The control loop in a child process of its own, behind the same interface.
 
-Inside a server process the loop thread shares the interpreter lock with the web
-server, the viewer and the recorder. A thread of normal priority that holds the lock
-and is then preempted (by a browser, a compiler, anything else on a 2-core machine)
-stalls the real-time thread behind it; measured in the server with a browser attached:
-hundreds of missed ticks and streaks of tens of milliseconds. In a child process the
-loop thread has the interpreter to itself and its SCHED_FIFO priority works as meant.
+In a server process the loop thread would share the interpreter lock with the web
+server, the viewer and the recorder: a preempted thread holding it stalls the loop
+(measured with a browser attached: hundreds of missed ticks, streaks of tens of ms).
+In a child process the loop has the interpreter, and its SCHED_FIFO priority, alone.
 
 :class:`ProcessSessionRunner` is a :class:`~control_core.runtime.interface.Runner`. The
 child (:mod:`~control_core.runtime.control_process`) runs an ordinary
@@ -13,14 +11,12 @@ child (:mod:`~control_core.runtime.control_process`) runs an ordinary
 
 - samples cross in the shared-memory ring (:mod:`~control_core.runtime.ring`), read here
   by a reader thread that feeds the bounded samples queue;
-- events and timing figures come over a pipe (rare, small);
-- commands go over another pipe;
-- the e-stop is a shared-memory signal the loop reads at every tick
-  (:class:`~control_core.runtime.commands.SharedEstop`): it travels that one way only,
-  so it never waits for any thread of either process to be scheduled.
+- events and timing figures come over a pipe (rare, small), commands go over another;
+- the e-stop is a shared-memory signal the loop reads every tick (``SharedEstop`` of
+  :mod:`~control_core.runtime.commands`): it never waits for a thread of either process.
 
-If the child dies, or hangs, the reader thread ends the session as faulted and releases
-the motor when the backend's motor outlives the child (:mod:`~control_core.runtime.watchdog`).
+If the child dies or hangs, the reader thread ends the session as faulted and releases the
+motor when it outlives the child (:mod:`~control_core.runtime.watchdog`).
 """
 
 from __future__ import annotations
@@ -285,8 +281,8 @@ class ProcessSessionRunner(CommandMethods):
 
     def _drain_ring(self) -> None:
         sample = self._rows.drain(self.samples, self.events)
-        bringing_to_rest = SampleFlag.SAFE_STOP | SampleFlag.WIND_DOWN
-        if sample is not None and int(sample[_FLAGS]) & bringing_to_rest and self._state == LoopState.RUNNING:
+        resting = SampleFlag.SAFE_STOP | SampleFlag.WIND_DOWN  # the leg is being brought to rest
+        if sample is not None and int(sample[_FLAGS]) & resting and self._state == LoopState.RUNNING:
             self._state = LoopState.STOPPING
 
     def _handle(self, message: tuple[Any, ...]) -> None:
