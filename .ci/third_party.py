@@ -38,7 +38,7 @@ PURPOSES = {
     "plotly": "the page's interactive plots (its JavaScript bundle)",
     "psycopg": "the clinic's PostgreSQL database (extra `clinic`)",
     "scipy": "fitting the leg's model in identification, and the sweep's statistics",
-    "numba": "the compiled batch simulator of the sweeps (extra `sweep`)",
+    "numba": "the sweeps' batch simulator and the identification's model simulation (extras `sweep`, `identify`)",
     "pyarrow": "the sweeps' Parquet datasets (extra `sweep`)",
     "dask": "running sweeps on a cluster (extra `sweep`)",
     "distributed": "the Dask cluster's scheduler and workers (extra `sweep`)",

@@ -7,8 +7,9 @@ The parameter vector is :data:`PARAM_NAMES` (SI units), optionally followed by
 :mod:`control_core.reflex`; its delay and activation time stay fixed). The simulator
 is semi-implicit Euler with ``substeps`` steps per sample, the torque held over each
 sample, and the reflex stepped once per sample on the simulated state, as in the
-offline pendulum session. Sample ``k`` of the output is the angle at ``t_k``, before
-the torque of sample ``k`` acts.
+offline pendulum session (the loops: :mod:`control_core.identification.simulator`).
+Sample ``k`` of the output is the angle at ``t_k``, before the torque of sample ``k``
+acts.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 import numpy.typing as npt
 
+from control_core.identification.simulator import simulate
 from control_core.reflex import ReflexParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -99,76 +101,20 @@ def simulate_angles(
         The angles; a diverging candidate's remaining samples are set to
         :data:`DIVERGED_RAD`.
     """
-    taus = torque_nm.tolist()
+    h = dt_s / substeps
+    coefficients = (
+        1.0 / params["J"],
+        params["tau_g"],
+        params["A"],
+        params["B"],
+        params["K"],
+        params["q_r"],
+        h,
+        1.0 / coulomb_smoothing_rad_s,
+    )
     if reflex is None:
-        return _simulate_passive(params, q0_rad, v0_rad_s, taus, dt_s, substeps, coulomb_smoothing_rad_s)
-    rparams = reflex_with(reflex, params["reflex_gain"], params["reflex_threshold"])
-    return _simulate_reflex(params, rparams, q0_rad, v0_rad_s, taus, dt_s, substeps, coulomb_smoothing_rad_s)
-
-
-def _simulate_passive(
-    params: dict[str, float], q0: float, v0: float, taus: list[float], dt_s: float, substeps: int, eps: float
-) -> FloatArray:
-    inv_j = 1.0 / params["J"]
-    tau_g, a_c, b, k, q_r = params["tau_g"], params["A"], params["B"], params["K"], params["q_r"]
-    h = dt_s / substeps
-    inv_eps = 1.0 / eps
-    cos, tanh = math.cos, math.tanh
-    out = [DIVERGED_RAD] * len(taus)
-    q, v = float(q0), float(v0)
-    for i, u in enumerate(taus):
-        if not abs(q) < DIVERGED_RAD:
-            break
-        out[i] = q
-        for _ in range(substeps):
-            v += h * inv_j * (u - tau_g * cos(q) - a_c * tanh(v * inv_eps) - b * v - k * (q - q_r))
-            q += h * v
-    return np.asarray(out, dtype=np.float64)
-
-
-def _simulate_reflex(
-    params: dict[str, float],
-    reflex: ReflexParams,
-    q0: float,
-    v0: float,
-    taus: list[float],
-    dt_s: float,
-    substeps: int,
-    eps: float,
-) -> FloatArray:
-    """The passive loop plus :func:`control_core.reflex.reflex_step`, inlined.
-
-    The delay line is a ring buffer here instead of the step function's tuple; the
-    arithmetic is the same (a test holds the two against each other).
-    """
-    inv_j = 1.0 / params["J"]
-    tau_g, a_c, b, k, q_r = params["tau_g"], params["A"], params["B"], params["K"], params["q_r"]
-    h = dt_s / substeps
-    inv_eps = 1.0 / eps
-    cos, tanh = math.cos, math.tanh
-    gain, threshold, cap = reflex.gain_nm_s_rad, reflex.threshold_rad_s, reflex.max_torque_nm
-    decay = math.exp(-dt_s / reflex.activation_time_s) if reflex.activation_time_s > 0.0 else 0.0
-    n_delay = reflex.delay_ticks(dt_s)
-    ring = [0.0] * n_delay
-    head = 0
-    activation = 0.0
-    out = [DIVERGED_RAD] * len(taus)
-    q, v = float(q0), float(v0)
-    for i, u in enumerate(taus):
-        if not abs(q) < DIVERGED_RAD:
-            break
-        out[i] = q
-        if n_delay:
-            delayed = ring[head]
-            ring[head] = -v
-            head = head + 1 if head + 1 < n_delay else 0
-        else:
-            delayed = -v
-        excess = delayed - threshold
-        drive = min(gain * excess, cap) if excess > 0.0 else 0.0
-        activation = drive + (activation - drive) * decay
-        u += activation
-        for _ in range(substeps):
-            v += h * inv_j * (u - tau_g * cos(q) - a_c * tanh(v * inv_eps) - b * v - k * (q - q_r))
-            q += h * v
-    return np.asarray(out, dtype=np.float64)
+        return simulate(coefficients, None, 0, q0_rad, v0_rad_s, torque_nm, substeps, DIVERGED_RAD)
+    r = reflex_with(reflex, params["reflex_gain"], params["reflex_threshold"])
+    decay = math.exp(-dt_s / r.activation_time_s) if r.activation_time_s > 0.0 else 0.0
+    drive = (r.gain_nm_s_rad, r.threshold_rad_s, r.max_torque_nm, decay)
+    return simulate(coefficients, drive, r.delay_ticks(dt_s), q0_rad, v0_rad_s, torque_nm, substeps, DIVERGED_RAD)
