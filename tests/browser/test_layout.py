@@ -1,0 +1,66 @@
+"""The layout at a tablet's 1024x768 and a laptop's 1280x800: nothing overlaps, the state is always visible.
+
+Measured by bounding boxes in chromium, with the longest words the bar can show (the
+leg being brought to rest after a stop).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pytest
+from playwright.sync_api import Page, expect
+
+from tests.browser.helpers import code, open_run, wait_running, without_3d_view
+from tests.support.runtime import STALL_TOLERANT_SAFETY
+
+if TYPE_CHECKING:
+    from tests.browser.conftest import App
+
+pytestmark = pytest.mark.browser
+
+SIZES = [(1024, 768), (1280, 800)]
+
+BAR_OVERLAPS = """() => {
+  const boxes = [...document.querySelectorAll(
+    '#safety-bar .title, #safety-bar nav a, #safety-bar .bar-status > :not([hidden]), #safety-bar .bar-buttons button'
+  )].map((el) => [el.id || el.textContent.trim().slice(0, 24), el.getBoundingClientRect()]);
+  const bad = [];
+  for (let i = 0; i < boxes.length; i++) for (let j = i + 1; j < boxes.length; j++) {
+    const [a, ra] = boxes[i], [b, rb] = boxes[j];
+    const x = Math.min(ra.right, rb.right) - Math.max(ra.left, rb.left);
+    const y = Math.min(ra.bottom, rb.bottom) - Math.max(ra.top, rb.top);
+    if (x > 0.5 && y > 0.5) bad.push(`${a} / ${b}`);
+  }
+  const lines = [...document.querySelectorAll('#safety-bar nav a, #bar-state')].filter(
+    (el) => el.getClientRects().length > 1 || el.getBoundingClientRect().height > 2 * parseFloat(getComputedStyle(el).lineHeight || 20)
+  ).map((el) => `${el.textContent.trim()} wraps`);
+  const bar = document.getElementById('safety-bar').getBoundingClientRect();
+  return { bad: [...bad, ...lines], barHeight: bar.height, width: document.documentElement.scrollWidth };
+}"""
+
+
+@pytest.mark.parametrize(("width", "height"), SIZES)
+def test_the_safety_bar_holds_one_row_without_overlap_while_the_leg_is_brought_to_rest(
+    page: Page, app: App, width: int, height: int, screenshots: Path
+) -> None:
+    without_3d_view(page)
+    page.set_viewport_size({"width": width, "height": height})
+    subject = app.create_subject(code())
+    open_run(page, subject)
+    idle = page.evaluate(BAR_OVERLAPS)
+    assert idle["bad"] == [], idle
+    body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 20}, "safety": STALL_TOLERANT_SAFETY}
+    r = app.http.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    sid = wait_running(page)
+    assert app.http.post(f"/api/sessions/{sid}/stop").status_code == 202
+    expect(page.get_by_test_id("bar-state")).to_contain_text("bringing the leg to rest", timeout=5_000)
+    resting = page.evaluate(BAR_OVERLAPS)
+    page.screenshot(path=str(screenshots / f"layout-{width}x{height}-bringing-to-rest.png"))
+    assert resting["bad"] == [], resting
+    assert resting["barHeight"] <= idle["barHeight"] + 1, (idle, resting)
+    assert resting["width"] <= width, resting  # no sideways scrolling
+    expect(page.get_by_test_id("bar-state")).to_be_in_viewport(ratio=1.0)
+    app.wait_idle()
