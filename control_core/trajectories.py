@@ -61,10 +61,13 @@ Window = tuple[float, float]
 
 @dataclass(frozen=True, slots=True)
 class Sine:
-    """q_d = centre + amplitude sin(2 pi t / period)."""
+    """q_d = centre + amplitude sin(2 pi t / period).
 
-    centre_rad: float = -0.8
-    amplitude_rad: float = 0.6
+    The defaults are a clinician's round numbers: 45 deg of flexion, +-35 deg.
+    """
+
+    centre_rad: float = -math.radians(45.0)
+    amplitude_rad: float = math.radians(35.0)
     period_s: float = 1.0
     duration_s: float = 10.0
     kind: str = "sine"
@@ -129,9 +132,9 @@ class SafetyStep:
 
 @dataclass(frozen=True, slots=True)
 class Hold:
-    """A constant angle."""
+    """A constant angle (by default 45 deg of flexion)."""
 
-    angle_rad: float = -0.8
+    angle_rad: float = -math.radians(45.0)
     duration_s: float = 10.0
     kind: str = "hold"
 
@@ -172,8 +175,8 @@ class MinimumJerk:
     1.875 |end - start| / move_time.
     """
 
-    start_rad: float = -1.2
-    end_rad: float = -0.4
+    start_rad: float = -math.radians(70.0)
+    end_rad: float = -math.radians(25.0)
     move_time_s: float = 2.0
     start_time_s: float = 0.0
     duration_s: float = 4.0

@@ -166,10 +166,15 @@ def against_motion_wearer(wearer: WearerParams, trajectory: BaseTrajectory) -> W
     return dataclasses.replace(wearer, direction=-1.0 if velocity > 0 else 1.0)
 
 
+PAPER_CENTRE_RAD = -0.8
+PAPER_AMPLITUDE_RAD = 0.6
+"""The paper's sine (centre and amplitude; the clinical defaults of :class:`Sine` are round degrees)."""
+
+
 def plan_runs(config: ReproductionConfig) -> list[RunSpec]:
     """Every run of the reproduction, in order."""
-    tracking = Sine(duration_s=config.tracking_duration_s)
-    disturbance = Sine(duration_s=config.disturbance_duration_s)
+    tracking = Sine(PAPER_CENTRE_RAD, PAPER_AMPLITUDE_RAD, duration_s=config.tracking_duration_s)
+    disturbance = Sine(PAPER_CENTRE_RAD, PAPER_AMPLITUDE_RAD, duration_s=config.disturbance_duration_s)
     safety = dataclasses.replace(config.safety_trajectory, duration_s=config.safety_duration_s)
     against = against_motion_wearer(PAPER_DISTURBANCE, disturbance)
     specs: list[RunSpec] = []

@@ -35,10 +35,10 @@ export const EXERCISE_FIELDS = {
 
 
 const FALLBACK_TRAJECTORIES = {
-  sine: { centre_rad: -0.8, amplitude_rad: 0.6, period_s: 1.0, duration_s: 10.0 },
+  sine: { centre_rad: -Math.PI / 4, amplitude_rad: (35 * Math.PI) / 180, period_s: 1.0, duration_s: 10.0 },
   safety_step: { centre_rad: -0.8, amplitude_rad: 0.6, period_s: 1.0, switch_time_s: 2.5, final_rad: -0.2, duration_s: 5.0 },
-  hold: { angle_rad: -0.8, duration_s: 10.0 },
-  min_jerk: { start_rad: -1.2, end_rad: -0.4, move_time_s: 2.0, start_time_s: 0.0, duration_s: 4.0 },
+  hold: { angle_rad: -Math.PI / 4, duration_s: 10.0 },
+  min_jerk: { start_rad: (-70 * Math.PI) / 180, end_rad: (-25 * Math.PI) / 180, move_time_s: 2.0, start_time_s: 0.0, duration_s: 4.0 },
 };
 
 export class RunView {

@@ -29,8 +29,16 @@ def _numeric_velocity(traj: object, t: float, h: float = 1e-6) -> float:
     return (traj.position(t + h) - traj.position(t - h)) / (2 * h)  # type: ignore[attr-defined]
 
 
+def test_the_defaults_are_round_clinical_degrees() -> None:
+    # The page shows its defaults in degrees: they were radian values (45.8, 34.4 deg).
+    assert math.degrees(-Sine().centre_rad) == pytest.approx(45.0, abs=1e-12)
+    assert math.degrees(Sine().amplitude_rad) == pytest.approx(35.0, abs=1e-12)
+    assert math.degrees(-Hold().angle_rad) == pytest.approx(45.0, abs=1e-12)
+    assert [round(math.degrees(-a), 9) for a in (MinimumJerk().start_rad, MinimumJerk().end_rad)] == [70.0, 25.0]
+
+
 def test_sine_values() -> None:
-    s = Sine()  # the paper's: -0.8 + 0.6 sin(2 pi t / 1 s)
+    s = Sine(-0.8, 0.6)  # the paper's: -0.8 + 0.6 sin(2 pi t / 1 s)
     np.testing.assert_allclose([s.position(t) for t in (0, 0.25, 0.5, 0.75)], [-0.8, -0.2, -0.8, -1.4], atol=1e-12)
     np.testing.assert_allclose(s.velocity(0.0), 0.6 * 2 * math.pi, rtol=1e-12)
     for t in (0.1, 0.37, 0.9):
@@ -38,8 +46,8 @@ def test_sine_values() -> None:
 
 
 def test_safety_step_values() -> None:
-    s = SafetyStep()
-    sine = Sine()
+    s = SafetyStep()  # the paper's safety test, from its sine
+    sine = Sine(-0.8, 0.6)
     for t in (0.0, 1.3, 2.49):
         assert s.position(t) == sine.position(t) and s.velocity(t) == sine.velocity(t)
     assert s.position(2.5) == -0.2 and s.position(4.0) == -0.2 and s.velocity(3.0) == 0.0

@@ -78,7 +78,7 @@ spread = 0.2
 """
     row = run_sweep(parse_config(text), tmp_path / "out").table.to_pylist()[1]
     plant = PlantParams(**{field: row[f"plant.{symbol}"] for symbol, field in PLANT_FIELDS.items()})
-    traj = Sine(duration_s=1.0)
+    traj = Sine(row["trajectory.centre_rad"], row["trajectory.amplitude_rad"], duration_s=1.0)  # the paper's sine
     ref = simulate(plant, controller_preset("apsmc"), traj, initial_velocity_rad_s=traj.velocity(0.0))
     assert row["tracking.rmse_rad"] == pytest.approx(ref.rmse_rad(), abs=1e-12)
     assert row["tracking.final_kp"] == pytest.approx(float(ref["kp"][-1]), rel=1e-9)
