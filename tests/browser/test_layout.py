@@ -33,9 +33,10 @@ BAR_OVERLAPS = """() => {
     const y = Math.min(ra.bottom, rb.bottom) - Math.max(ra.top, rb.top);
     if (x > 0.5 && y > 0.5) bad.push(`${a} / ${b}`);
   }
-  const lines = [...document.querySelectorAll('#safety-bar nav a, #bar-state')].filter(
-    (el) => el.getClientRects().length > 1 || el.getBoundingClientRect().height > 2 * parseFloat(getComputedStyle(el).lineHeight || 20)
-  ).map((el) => `${el.textContent.trim()} wraps`);
+  const tall = (el) => el.getBoundingClientRect().height > 2 * parseFloat(getComputedStyle(el).lineHeight || 20);
+  const lines = [...document.querySelectorAll('#safety-bar nav a, #bar-state')]
+    .filter((el) => el.getClientRects().length > 1 || tall(el))
+    .map((el) => `${el.textContent.trim()} wraps`);
   const bar = document.getElementById('safety-bar').getBoundingClientRect();
   return { bad: [...bad, ...lines], barHeight: bar.height, width: document.documentElement.scrollWidth };
 }"""
@@ -51,7 +52,8 @@ def test_the_safety_bar_holds_one_row_without_overlap_while_the_leg_is_brought_t
     open_run(page, subject)
     idle = page.evaluate(BAR_OVERLAPS)
     assert idle["bad"] == [], idle
-    body = {"subject_id": subject["id"], "trajectory": {"kind": "sine", "duration_s": 20}, "safety": STALL_TOLERANT_SAFETY}
+    trajectory = {"kind": "sine", "duration_s": 20}
+    body = {"subject_id": subject["id"], "trajectory": trajectory, "safety": STALL_TOLERANT_SAFETY}
     r = app.http.post("/api/sessions", json=body)
     assert r.status_code == 201, r.text
     sid = wait_running(page)
