@@ -111,6 +111,7 @@ export class Telemetry {
 }
 
 const RUNNING = new Set(["running", "stopping"]);
+const ASSIST_HOLD_MS = 1500; // a capped torque is said for this long (telemetry samples it at 50 Hz)
 const ENDED_BADLY = new Set(["faulted", "estopped"]);
 
 /**
@@ -226,6 +227,7 @@ export class StatusView {
     $("#st-rmse").textContent = fmtDeg(s.rmse_rad);
     $("#st-torque").textContent = isNum(s.tau_nm) ? `${s.tau_nm.toFixed(1)} N·m` : "—";
     this.renderLiveHead(s, state);
+    this.renderAssistance(s, state);
     this.renderBio(s, running);
     this.renderGains(s);
     this.renderTiming(s);
@@ -253,6 +255,21 @@ export class StatusView {
       reps = `${t >= (traj.start_time_s || 0) + (traj.move_time_s || 0) ? 1 : 0} of 1`;
     }
     $("#live-reps").textContent = session ? reps : "—";
+  }
+
+  /** "At its assistance limit" while the torque was capped within the last 1.5 s of the exercise. */
+  renderAssistance(s, state) {
+    const now = performance.now();
+    if (state === "running" && s.at_assistance_limit) this.cappedAt = now;
+    const shown = state === "running" && this.cappedAt !== undefined && now - this.cappedAt < ASSIST_HOLD_MS;
+    $("#live-assist").hidden = !shown;
+    if (shown && !this.assistTimer) {
+      // Rendered again once the hold has passed, to hide it when no message comes.
+      this.assistTimer = setTimeout(() => {
+        this.assistTimer = null;
+        this.schedule();
+      }, ASSIST_HOLD_MS);
+    }
   }
 
   renderBio(s, running) {

@@ -124,6 +124,14 @@ export class RunView {
     this.showAssistance();
   }
 
+  /** The law's largest assistance torque F as typed (proxy laws), or undefined (a PID law, or unreadable). */
+  assistanceTorque() {
+    const input = this.input("controller.force_limit_nm");
+    if (!input || input.closest("[hidden]")) return undefined;
+    const v = readInput(input);
+    return Number.isFinite(v) && v > 0 ? v : undefined;
+  }
+
   /** Assistance: the share of the preset's largest assistance torque F (proxy laws). */
   applyAssistance() {
     const share = $("#assistance").value;
@@ -218,7 +226,8 @@ export class RunView {
     }
     let res;
     try {
-      res = await get(`/api/trajectories/preview${query({ ...traj, subject_id: s?.id, points: 500 })}`, { signal: abort.signal });
+      const force = this.assistanceTorque();
+      res = await get(`/api/trajectories/preview${query({ ...traj, subject_id: s?.id, points: 500, force_limit_nm: force })}`, { signal: abort.signal });
     } catch (err) {
       if (seq !== this.previewSeq || abort.signal.aborted) return;
       clearErrors(section);
@@ -236,9 +245,18 @@ export class RunView {
     this.previewLost = false;
     clearErrors(section);
     const rom = s?.limits ? [s.limits.rom_min_rad, s.limits.rom_max_rad] : [res.rom_min_rad, res.rom_max_rad];
-    if (res.ok) {
+    const need = res.assistance;
+    if (res.ok && need && !need.enough) {
+      // Allowed, but the leg cannot follow it: said before Start, not found out after.
+      status.textContent =
+        `The chosen assistance (${fmt(need.available_nm, 1)} N·m) cannot move ${s ? `${s.code}'s leg` : "the leg"} along this exercise: ` +
+        `it needs up to ${fmt(need.needed_nm, 1)} N·m. Choose more assistance, or a smaller or slower movement.`;
+      status.className = "preview-status warn";
+      status.dataset.assistance = "short";
+    } else if (res.ok) {
       status.textContent = `The planned motion stays within the range of motion${s ? ` of ${s.code}` : " (no patient chosen: default range)"}.`;
       status.className = "preview-status ok";
+      delete status.dataset.assistance;
     } else {
       const e = res.error || {};
       const label = e.field ? (EXERCISE_FIELDS[e.field]?.[0] || labelFor(e.field)) : "";
@@ -402,8 +420,14 @@ export class RunView {
   bindForm() {
     $("#ctl-preset").addEventListener("change", () => this.applyControllerPreset());
     $("#ctl-kind").addEventListener("change", () => this.showControllerKind());
-    $("#assistance").addEventListener("change", () => this.applyAssistance());
-    this.input("controller.force_limit_nm").addEventListener("input", () => this.showAssistance());
+    $("#assistance").addEventListener("change", () => {
+      this.applyAssistance();
+      this.schedulePreview();
+    });
+    this.input("controller.force_limit_nm").addEventListener("input", () => {
+      this.showAssistance();
+      this.schedulePreview();
+    });
     this.showControllerKind();
     $("#traj-kind").addEventListener("focus", () => this.rememberTrajectory());
     $("#traj-kind").addEventListener("change", () => {

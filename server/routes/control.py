@@ -11,6 +11,7 @@ from fastapi import APIRouter, Query, Request, status
 from pydantic import ConfigDict, Field
 
 from control_core.actuators.registry import backend_names
+from control_core.assistance import subject_assistance_need
 from control_core.contract import contract_description
 from control_core.controllers import CONTROLLER_PRESETS
 from control_core.planner import check_trajectory_fits
@@ -83,6 +84,9 @@ class PreviewQuery(TrajectoryBody):
 
     subject_id: int | None = Field(None, ge=1, le=MAX_ID)
     points: int = Field(500, ge=2, le=20000)
+    force_limit_nm: float | None = Field(
+        None, gt=0.0, le=1000.0, description="The law's largest assistance torque F (proxy laws); none: torque limit"
+    )
 
 
 @router.get("/trajectories/preview", responses=answers(404, 422, 503))
@@ -91,9 +95,11 @@ def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[st
 
     422 for parameters that are not valid at all; ``ok: false`` with the field and the
     reason when the trajectory is valid but leaves the range of motion or is too fast.
-    The fade-in from the leg's angle at start is not included.
+    The fade-in from the leg's angle at start is not included. ``assistance`` says
+    whether the assistance (``force_limit_nm``, within the subject's torque limit) can
+    move the subject's leg along it (:mod:`control_core.assistance`).
     """
-    given = query.model_dump(exclude_unset=True, exclude={"subject_id", "points"})
+    given = query.model_dump(exclude_unset=True, exclude={"subject_id", "points", "force_limit_nm"})
     traj = request_trajectory(TrajectoryBody.model_validate(given), "query")
     if query.subject_id is not None:
         record = store.queries.get_subject(query.subject_id)
@@ -115,4 +121,5 @@ def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[st
         "velocity_limit_rad_s": subject.velocity_limit_rad_s,
         "ok": error is None,
         "error": error,
+        "assistance": subject_assistance_need(subject, traj, query.force_limit_nm).to_dict(),
     }

@@ -83,6 +83,7 @@ class StatusOut(BaseModel):
     exercise_end_t_s: float | None = Field(
         None, description="Session time the exercise ended at (a stop, its completion or a safety stop); null before"
     )
+    at_assistance_limit: bool = Field(False, description="The latest tick's torque was capped at the assistance limit")
     ending: Literal["completed", "stopped", "estopped", "faulted"] | None = Field(
         None, description="How the last session ended, once it has (null while one runs or before any)"
     )

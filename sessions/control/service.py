@@ -40,7 +40,7 @@ from control_core.actuators.profile import DeviceProfile
 from control_core.actuators.registry import (
     HARDWARE_BACKENDS,
 )
-from control_core.contract import Outcome, finite_or_none, gain_limit_names
+from control_core.contract import Outcome, SampleFlag, finite_or_none, gain_limit_names
 from control_core.planner import RunPlan
 from control_core.runtime.commands import EstopLine, LineEstop
 from control_core.runtime.interface import LoopState, StartRefusedError
@@ -335,9 +335,8 @@ class ControlService:
         state = self.state()
         out: dict[str, Any] = {"state": state, "session_id": a.id if a else None}
         if a is None:
-            out.update(
-                flags=0, gain_limits_active=[], reason="", rmse_rad=None, dropped_samples=0, exercise_end_t_s=None
-            )
+            out.update(flags=0, gain_limits_active=[], reason="", rmse_rad=None, dropped_samples=0)
+            out.update(exercise_end_t_s=None, at_assistance_limit=False)
             out["ending"] = None
             return out
         snap = a.runner.snapshot()
@@ -345,6 +344,7 @@ class ControlService:
         for name in ("t_s", "q_des_rad", "q_rad", "qd_rad_s", "error_rad", "tau_nm", "kp", "ki", "kd"):
             out[name] = finite_or_none(snap.get(name))
         out["flags"] = flags
+        out["at_assistance_limit"] = bool(flags & SampleFlag.TORQUE_SATURATED)
         out["gain_limits_active"] = gain_limit_names(flags)
         out["reason"] = snap.get("reason") or snap.get("safety_reason") or ""
         out["rmse_rad"] = finite_or_none(a.recorder.summary.rmse_rad)

@@ -317,3 +317,20 @@ def test_the_torque_fade_in_is_chosen_per_session_and_recorded(client: httpx.Cli
     assert not any(on for t, on in ramp if t > 0.51)
     r = client.post("/api/sessions", json={"subject_id": subject_id, "authority_fade_s": 0})
     assert r.status_code == 422 and "authority_fade_s" in r.text
+
+
+def test_the_preview_says_whether_the_assistance_can_move_the_patients_leg(client: httpx.Client) -> None:
+    # At "Moderate (50 %)" (F 9 N m) a 1 s swing of +-35 deg ran at 20 deg RMSE, unannounced.
+    r = client.post("/api/subjects", json={"code": "ASSIST1", "body_mass_kg": 64, "height_m": 1.76})
+    sid = r.json()["id"]
+    swing = {"kind": "sine", "subject_id": sid, "points": 50}
+    weak = client.get("/api/trajectories/preview", params={**swing, "force_limit_nm": "9"}).json()["assistance"]
+    assert weak["enough"] is False
+    assert weak["available_nm"] == 9.0 and 12.0 < weak["needed_nm"] < 18.0
+    full = client.get("/api/trajectories/preview", params={**swing, "force_limit_nm": "18"}).json()["assistance"]
+    assert full["enough"] is True and full["needed_nm"] == weak["needed_nm"]
+    # Above the subject's torque limit the limit is what the session gets.
+    capped = client.get("/api/trajectories/preview", params={**swing, "force_limit_nm": "500"}).json()["assistance"]
+    assert capped["available_nm"] == 18.0
+    bad = client.get("/api/trajectories/preview", params={**swing, "force_limit_nm": "-1"})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"][-1] == "force_limit_nm"
