@@ -41,7 +41,10 @@ class SubjectHasSessionsError(StoreError):
     """A subject still has sessions and ``cascade=True`` was not given."""
 
     def __init__(self, subject_id: int, n_sessions: int) -> None:
-        super().__init__(f"subject {subject_id} has {n_sessions} session(s); delete them first or pass cascade=True")
+        super().__init__(
+            f"subject {subject_id} has {n_sessions} recorded session(s), which are kept: a subject with sessions "
+            "is not deleted (the API's cascade=true deletes its sessions too)"
+        )
         self.subject_id = subject_id
         self.n_sessions = n_sessions
 

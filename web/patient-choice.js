@@ -147,8 +147,7 @@ export class PatientChoice {
     showGeneral($("#fs-subject"), "", "data-derror-for");
     if (!s) return;
     this.deleteId = s.id;
-    $("#delete-subject-question").textContent =
-      `Delete patient ${s.code}? This cannot be undone. A patient with recorded sessions is not deleted: the records are kept.`;
+    $("#delete-subject-question").textContent = deleteQuestion(s);
     $("#delete-subject").hidden = false;
     $("#btn-cancel-delete-subject").focus();
   }
@@ -216,10 +215,17 @@ function showSubjectErrors(root, err, attr, pathAttr) {
 }
 
 /** Why a patient was not deleted, in words. */
+/** The question before a patient is deleted (the Run page's and the Patients page's). */
+export function deleteQuestion(s) {
+  return `Delete patient ${s.code}? This cannot be undone. A patient with recorded sessions is not deleted: the records are kept.`;
+}
+
 export function deleteRefusal(s, err) {
   if (err instanceof ApiError && err.status === 409) {
-    return `${s.code} was not deleted: a patient with recorded sessions cannot be deleted, so that the clinical ` +
-      `records are kept (server: ${err.message}).`;
+    const n = /has (\d+) recorded session/.exec(err.message)?.[1];
+    const count = n ? ` (${n} recorded session${n === "1" ? "" : "s"})` : "";
+    return `${s.code} was not deleted${count}: a patient with recorded sessions cannot be deleted, so that the ` +
+      "clinical records are kept.";
   }
   if (err instanceof ApiError && err.status === 404) return `${s.code} no longer exists (deleted elsewhere).`;
   return `${s.code} was not deleted: ${err.message}`;

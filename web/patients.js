@@ -3,7 +3,7 @@
 
 import { ApiError, del, get, patch, post, query } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
-import { deleteRefusal, rememberPatient } from "./patient-choice.js";
+import { deleteQuestion, deleteRefusal, rememberPatient } from "./patient-choice.js";
 import { $, $$, debounce, el, fmtDate, isNumberInput, readInput } from "./util.js";
 import { sideWords } from "./vocabulary.js";
 
@@ -69,6 +69,9 @@ export class PatientsView {
       );
     }
     $("#patients-count").textContent = `${this.items.length} patient${this.items.length === 1 ? "" : "s"}`;
+    const open = this.items.find((x) => x.id === this.confirmingId);
+    if (open) this.remove(open, { focus: false });
+    else this.confirmingId = null;
   }
 
   edit(s) {
@@ -108,23 +111,29 @@ export class PatientsView {
     }
   }
 
-  async remove(s) {
+  async remove(s, { focus = true } = {}) {
     // Asked in the page: a browser dialog would block the page's script, E-STOP included.
     const form = $("#patient-form");
     form.hidden = true;
+    this.confirmingId = s.id; // kept open when the list is drawn again meanwhile
     const row = $(`#patients-table tr[data-patient="${s.id}"] td.actions`);
+    const cancel = () => {
+      this.confirmingId = null;
+      this.render();
+    };
     const confirm = el(
       "span",
       { class: "confirm-inline" },
-      `Delete ${s.code}? `,
+      `${deleteQuestion(s)} `,
       el("button", { type: "button", class: "btn-danger", text: "Delete", onclick: () => this.confirmRemove(s) }),
-      el("button", { type: "button", class: "btn-small", text: "Cancel", onclick: () => this.render() }),
+      el("button", { type: "button", class: "btn-small", text: "Cancel", onclick: cancel }),
     );
     row.replaceChildren(confirm);
-    confirm.querySelector(".btn-small").focus();
+    if (focus) confirm.querySelector(".btn-small").focus();
   }
 
   async confirmRemove(s) {
+    this.confirmingId = null;
     try {
       await del(`/api/subjects/${s.id}`);
       this.notify(`Patient ${s.code} deleted.`);

@@ -98,7 +98,8 @@ def test_delete_subject_asks_first_and_keeps_subjects_with_sessions(
     refusal = page.get_by_test_id("subject-delete-error")
     expect(refusal).to_contain_text(f"{recorded['code']} was not deleted")
     expect(refusal).to_contain_text("a patient with recorded sessions cannot be deleted")
-    expect(refusal).to_contain_text("has 1 session(s)")  # the server's message
+    expect(refusal).to_contain_text("(1 recorded session)")  # counted by the server
+    expect(refusal).not_to_contain_text("cascade")  # the API's option is not the therapist's
     expect(chooser.locator("option", has_text=recorded["code"])).to_have_count(1)
     expect(page.locator("#subject-select option:checked")).to_contain_text(recorded["code"])
     page.screenshot(path=str(screenshots / "10-delete-subject-refused.png"))
@@ -108,3 +109,26 @@ def test_delete_subject_asks_first_and_keeps_subjects_with_sessions(
     assert len(deletes) == 2, deletes
     assert not any("cascade" in url for url in deletes), deletes
     assert dialogs == []
+
+
+def test_the_patients_page_asks_in_full_and_refuses_in_clinical_words(
+    page: Page, app: App, console: ConsoleLog
+) -> None:
+    # It asked only "Delete KO-0999?", and its refusal said "pass cascade=True".
+    console.allow(r"Failed to load resource: the server responded with a status of 409")  # the refusal itself
+    without_3d_view(page)
+    recorded = app.create_subject(code())
+    app.run_session(recorded["id"], duration_s=1.0)
+    page.goto("/#/patients")
+    page.wait_for_selector("html[data-ready]")
+    page.get_by_test_id("patient-search").fill(recorded["code"])
+    expect(page.get_by_test_id("patients-table").locator("tbody tr")).to_have_count(1)  # the search has applied
+    row = page.get_by_test_id("patients-table").locator("tbody tr", has_text=recorded["code"])
+    row.get_by_role("button", name="Delete…").click()
+    expect(row).to_contain_text(f"Delete patient {recorded['code']}? This cannot be undone.")
+    expect(row).to_contain_text("A patient with recorded sessions is not deleted")
+    row.get_by_role("button", name="Delete", exact=True).click()
+    notice = page.get_by_test_id("notice")
+    expect(notice).to_contain_text(f"{recorded['code']} was not deleted (1 recorded session)")
+    expect(notice).not_to_contain_text("cascade")
+    assert app.http.get(f"/api/subjects/{recorded['id']}").status_code == 200
