@@ -78,7 +78,8 @@ def _report_inputs(store: HistoryStore, session_id: int) -> tuple[Any, ...]:
     info = q.get_session(session_id)
     events = [event_out(e) for e in q.list_events(session_id)]
     samples = q.get_samples_decimated(session_id, REPORT_POINTS).columns
-    return info, q.get_notes(session_id), events, samples, q.session_metrics(session_id)
+    subject = None if info.subject_id is None else q.get_subject(info.subject_id).to_dict()
+    return info, q.get_notes(session_id), events, samples, q.session_metrics(session_id), subject
 
 
 @router.post(

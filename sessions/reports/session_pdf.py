@@ -9,7 +9,7 @@ from __future__ import annotations
 import io
 import math
 import textwrap
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -18,6 +18,7 @@ from control_core.angles import angle_words, flexion_deg_series
 from sessions.models import SessionInfo, SessionMetrics, SessionNotes
 from sessions.reports.literal_text import literal_text
 from sessions.wording import (
+    SIDES,
     config_lines,
     duration_words,
     ending,
@@ -46,7 +47,11 @@ def _text_block(
 
 
 def summary_lines(info: SessionInfo, metrics: SessionMetrics) -> list[str]:
-    """The summary in words (also used by the page's tests of the report)."""
+    """The summary in words (also used by the page's tests of the report).
+
+    The control law's gains are the engineer's, not the report's: they stay on the
+    session's page under "Gains and loop health".
+    """
     s = info.summary
     rom = metrics.rom_rad
     lines = [
@@ -61,11 +66,6 @@ def summary_lines(info: SessionInfo, metrics: SessionMetrics) -> list[str]:
         f"Assistance torque: peak {_fmt(metrics.peak_abs_torque_nm, 'N·m')},"
         f" mean {_fmt(metrics.mean_abs_torque_nm, 'N·m')}",
     ]
-    if metrics.final_kp is not None:
-        lines.append(
-            f"Gains at the end: Kp {metrics.final_kp:.0f}, Ki {_fmt(metrics.final_ki, '')},"
-            f" Kd {_fmt(metrics.final_kd, '')}"
-        )
     return lines
 
 
@@ -76,11 +76,13 @@ def session_figure(
     events: Sequence[dict[str, Any]],
     samples: dict[str, np.ndarray],
     metrics: SessionMetrics,
+    subject: Mapping[str, Any] | None = None,
 ) -> Figure:
     """The report's page as a figure.
 
     Args:
         info: The session.
+        subject: The patient (``Subject.to_dict()``: its affected side and diagnosis), if known.
         notes: The therapist's notes and ratings.
         events: The events as the API gives them (with ``t_s`` and ``text``).
         samples: Decimated columns (``t_s``, ``q_des_rad``, ``q_rad``, ``tau_nm``).
@@ -92,8 +94,11 @@ def session_figure(
     end = ending(str(info.status), info.reason)
     protocol = (info.config.get("protocol") or {}).get("name") or "—"
     fig.text(0.06, 0.965, "Knee orthosis — session report", fontsize=15, weight="bold", va="top")
+    side = SIDES.get(str((subject or {}).get("affected_side") or ""), "—")
+    diagnosis = textwrap.shorten(str((subject or {}).get("diagnosis") or "—"), 70, placeholder="…")
     head = [
         f"Patient: {info.subject_code or '—'}     Session #{info.id}     {info.started_at.strftime('%Y-%m-%d %H:%M')}",
+        f"Affected: {side}     Diagnosis: {diagnosis}",
         f"Protocol: {protocol}",
         f"Outcome: {end['title']}" + (f" — {end['detail']}" if end["detail"] else ""),
     ]
@@ -150,6 +155,7 @@ def session_pdf(
     events: Sequence[dict[str, Any]],
     samples: dict[str, np.ndarray],
     metrics: SessionMetrics,
+    subject: Mapping[str, Any] | None = None,
 ) -> bytes:
     """The session report as PDF bytes (:func:`session_figure`, rendered): for a worker process."""
-    return figure_pdf(session_figure(info, notes, events, samples, metrics))
+    return figure_pdf(session_figure(info, notes, events, samples, metrics, subject))

@@ -150,8 +150,11 @@ def test_the_session_report_reads_back(client: httpx.Client, patient: dict[str, 
         "Borg CR10",
         "Session started",
         "Signature",
+        "Affected: ",  # the side and diagnosis were left out
+        "ACL repair",
     ):
         assert expected in text, (expected, text)
+    assert "Kp " not in text and "Gains at the end" not in text  # the engineer's values stay on the page
     assert image.shape[0] > 800 and image.shape[1] > 500
     assert (image[..., :3] < 128).mean() > 0.005  # something is drawn (text, plots)
 
