@@ -117,3 +117,44 @@ def defaults(preset: str) -> dict[str, float]:
         }
     )
     return out
+
+
+LABELS: dict[str, str] = {
+    "plant.J": "Inertia of shank and orthosis J (kg m²)",
+    "plant.tau_g": "Gravity torque τg (N·m)",
+    "plant.A": "Dry friction A (N·m)",
+    "plant.B": "Viscous friction B (N·m·s/rad)",
+    "plant.K": "Passive stiffness K (N·m/rad)",
+    "plant.q_r": "Rest angle of the stiffness q_r (rad)",
+    "nonideal.actuator_delay_s": "Actuator delay (s)",
+    "nonideal.torque_bandwidth_hz": "Torque bandwidth of the motor (Hz)",
+    "nonideal.velocity_noise_rad_s": "Noise of the measured speed (rad/s)",
+    "nonideal.angle_noise_rad": "Noise of the measured angle (rad)",
+    "nonideal.orthosis_friction_nm": "Friction of the orthosis (N·m)",
+    "nonideal.orthosis_breakaway_nm": "Breakaway friction of the orthosis (N·m)",
+    "nonideal.backlash_rad": "Backlash of the gear (rad)",
+    "nonideal.can_drop_probability": "Share of CAN replies lost",
+    "nonideal.can_latency_s": "CAN reply delay (s)",
+    "nonideal.can_jitter_s": "CAN reply jitter (s)",
+    "nonideal.can_reply_timeout_s": "CAN reply time-out (s)",
+    "nonideal.random_bursts_per_s": "Wearer's random muscle bursts (per s)",
+    "nonideal.random_burst_max_mv": "Largest random burst (mV of EMG)",
+    "nonideal.random_burst_width_s": "Length of a random burst (s)",
+    "encoder.counts_per_rev": "Encoder counts per revolution",
+    "encoder.velocity_cutoff_hz": "Speed filter cut-off (Hz; 0: none)",
+    "controller.kp": "Initial gain Kp (N·m/rad)",
+    "controller.ki": "Initial gain Ki",
+    "controller.kd": "Initial gain Kd (N·m·s/rad)",
+    "controller.h_s": "Proxy time constant H (s)",
+    "controller.force_limit_nm": "Largest assistance torque F (N·m)",
+    "controller.lambda_kp": "Adaptation rate of Kp",
+    "controller.lambda_ki": "Adaptation rate of Ki",
+    "controller.lambda_kd": "Adaptation rate of Kd",
+    "trajectory.centre_rad": "Middle of the swing (rad)",
+    "trajectory.amplitude_rad": "Swing amplitude (rad)",
+    "trajectory.period_s": "One repetition (s)",
+    "trajectory.switch_time_s": "Safety step: time of the step (s)",
+    "trajectory.final_rad": "Safety step: angle after the step (rad)",
+    "wearer.max_torque_nm": "Wearer's push: largest torque (N·m)",
+}
+"""Each parameter in words, with its unit (the values are SI, as the sweep takes them)."""

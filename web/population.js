@@ -95,8 +95,10 @@ class PopulationView {
   }
 
   addParam(name, dist = "uniform", a = "", b = "") {
-    const names = Object.keys(this.options?.parameters?.default || {}).filter((n) => !n.startsWith("plant."));
-    const pick = el("select", { class: "pop-pname", "aria-label": "Parameter" }, ...names.map((n) => el("option", { value: n }, n)));
+    const known = this.options?.parameters?.default || {};
+    const names = Object.keys(known).filter((n) => !n.startsWith("plant."));
+    const label = (n) => known[n]?.label || n;
+    const pick = el("select", { class: "pop-pname", "aria-label": "Parameter" }, ...names.map((n) => el("option", { value: n }, label(n))));
     pick.value = name || names[0] || "";
     const kind = el("select", { class: "pop-pdist", "aria-label": "Distribution" }, ...Object.keys(DISTS).map((d) => el("option", { value: d }, d)));
     kind.value = dist;
@@ -113,8 +115,8 @@ class PopulationView {
       const path = `parameters.${pick.value}`;
       pick.setAttribute("data-path", path);
       slot.setAttribute("data-error-for", path);
-      a1.setAttribute("aria-label", `${pick.value} ${ka}`);
-      b1.setAttribute("aria-label", `${pick.value} ${kb || ""}`);
+      a1.setAttribute("aria-label", `${label(pick.value)} ${ka}`);
+      b1.setAttribute("aria-label", `${label(pick.value)} ${kb || ""}`);
     };
     pick.addEventListener("change", sync);
     kind.addEventListener("change", sync);

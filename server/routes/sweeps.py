@@ -26,16 +26,23 @@ def _sweeps(request: Request) -> SweepService:
 
 @router.get("/options", responses=answers(503))
 def options() -> dict[str, Any]:
-    """What a sweep can vary (names, domains, defaults), its laws and tests; 503 without the extra."""
+    """What a sweep can vary (names, labels in words, domains, defaults), its laws and tests; 503 without the extra."""
     require_extra()
     from sweeps.config import SWEEP_KEYS, TESTS
-    from sweeps.parameters import defaults, domains
+    from sweeps.parameters import LABELS, defaults, domains
 
     known = {}
     for preset in ("default", "paper"):
         values = defaults(preset)
         known[preset] = {
-            name: {"min": d.lo, "max": d.hi, "lo_open": d.lo_open, "integer": d.integer, "default": values.get(name)}
+            name: {
+                "label": LABELS[name],
+                "min": d.lo,
+                "max": d.hi,
+                "lo_open": d.lo_open,
+                "integer": d.integer,
+                "default": values.get(name),
+            }
             for name, d in domains(preset).items()
         }
     return {"parameters": known, "sweep": SWEEP_KEYS, "tests": list(TESTS), "sensitivity": not missing_modules(True)}

@@ -19,6 +19,10 @@ def test_a_small_sweep_from_the_page(page: Page, app: App, console: ConsoleLog, 
     expect(pg.get_by_test_id("pop-subject")).to_contain_text("Subject A (paper)")
     rows = pg.locator(".pop-param")
     expect(rows).to_have_count(2)
+    # Each parameter in words with its unit, not its dotted name ("nonideal.actuator_delay_s").
+    expect(rows.first.locator(".pop-pname option:checked")).to_have_text("Actuator delay (s)")
+    names = rows.first.locator(".pop-pname option").all_text_contents()
+    assert names and not [n for n in names if "." in n or "_" in n], names
     console.allow("422")
     pg.get_by_test_id("pop-cases").fill("8")
     rows.first.locator(".pop-pb").fill("-0.001")  # actuator delay: max below min
