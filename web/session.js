@@ -104,17 +104,26 @@ export class SessionView {
       ["Tracking error (RMSE)", fmtDeg(sum.rmse_rad, 2)],
       ["Largest error", fmtDeg(sum.max_abs_error_rad, 2)],
       ["Peak assistance", isNum(sum.max_abs_torque_nm) ? `${sum.max_abs_torque_nm.toFixed(1)} N·m` : "—"],
+    ];
+    // The engineer's part, folded away: the law, the model's values, the loop's ticks.
+    const engineering = [
       ["Control law", (s.controller || "").toUpperCase()],
       ["Model", modelLine(s.config?.model)],
       ["Samples", sum.n_samples ?? "—"],
     ];
     const t = sum.timing;
-    if (t && t.ticks) rows.push(["Loop", `${t.ticks} ticks, ${t.missed_ticks ?? 0} missed, ${fmt(t.achieved_rate_hz, 0)} Hz`]);
+    if (t && t.ticks) engineering.push(["Loop", `${t.ticks} ticks, ${t.missed_ticks ?? 0} missed, ${fmt(t.achieved_rate_hz, 0)} Hz`]);
+    const item = ([k, v]) => el("div", {}, el("dt", { text: k }), el("dd", { text: v ?? "—", "data-testid": `sum-${k.toLowerCase().replace(/[^a-z]+/g, "-")}` }));
     const dl = $("#session-summary");
-    dl.replaceChildren();
-    for (const [k, v] of rows) {
-      dl.append(el("div", {}, el("dt", { text: k }), el("dd", { text: v ?? "—", "data-testid": `sum-${k.toLowerCase().replace(/[^a-z]+/g, "-")}` })));
-    }
+    dl.replaceChildren(
+      ...rows.map(item),
+      el(
+        "details",
+        { class: "wide", "data-testid": "session-engineering" },
+        el("summary", { text: "Engineering: control law, model, loop" }),
+        el("dl", { class: "kv small" }, ...engineering.map(item)),
+      ),
+    );
   }
 
   renderNotes(n) {

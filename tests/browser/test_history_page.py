@@ -58,6 +58,12 @@ def test_history_session_page_zoom_compare_and_csv(page: Page, app: App, screens
     expect(page).to_have_url(re.compile(rf"#/session/{first['id']}$"))
     expect(page.get_by_test_id("sum-outcome")).to_have_text("Completed")
     expect(page.get_by_test_id("sum-tracking-error-rmse-")).to_contain_text("°")
+    # The engineer's values (the loop's ticks, the law, the model's J and tau_g) are folded away.
+    expect(page.get_by_test_id("sum-loop")).to_be_hidden()
+    expect(page.get_by_test_id("sum-control-law")).to_be_hidden()
+    page.get_by_test_id("session-engineering").locator("summary").click()
+    expect(page.get_by_test_id("sum-loop")).to_contain_text("ticks")
+    expect(page.get_by_test_id("sum-loop")).to_be_visible()
     expect(page.get_by_test_id("session-config")).to_contain_text("APSMC")
     events = page.get_by_test_id("events-table")
     expect(events).to_contain_text("Session started")
