@@ -83,7 +83,7 @@ export class ProgressView {
     for (const s of extra) {
       const node = el("div", { class: "plot", "data-testid": `progress-extra-${s.key}` });
       box.append(node);
-      drawSeries(node, [{ name: s.label, x: s.points.map((p) => p.started_at), y: s.points.map((p) => p.value) }], `${s.label} (${s.unit})`);
+      drawSeries(node, [{ name: s.label, x: s.points.map((p) => p.started_at), y: s.points.map((p) => p.value) }], s.unit ? `${s.label} (${s.unit})` : s.label);
     }
   }
 

@@ -83,6 +83,11 @@ def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Pag
     # The session's record names the model it ran with.
     page.goto(f"/#/session/{series[0]['session_id']}")
     expect(page.get_by_test_id("sum-model")).to_contain_text("version 1, anthropometric", timeout=10_000)
+    # The patient's progress draws the test's R2 titled without an empty unit ("R2 (pendulum test) ()").
+    page.goto(f"/#/progress/{subject['id']}")
+    r2_plot = page.get_by_test_id("progress-extra-r2")
+    expect(r2_plot.locator(".gtitle")).to_be_visible(timeout=PLOT_TIMEOUT_MS)
+    assert not (r2_plot.locator(".gtitle").text_content() or "").strip().endswith("()")
 
 
 def test_the_test_is_for_the_current_patient_in_degrees_and_refused_in_degrees(
