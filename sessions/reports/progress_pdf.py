@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from sessions.reports.literal_text import literal_text
 from sessions.reports.session_pdf import A4_IN, figure_pdf
-from sessions.wording import ENDINGS, EXERCISES, SIDES
+from sessions.wording import ENDINGS_SHORT, EXERCISES, SIDES
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -99,7 +99,7 @@ def _table(fig: Figure, points: Sequence[dict[str, Any]], *, y: float) -> None:
         what = textwrap.shorten(
             p.get("protocol") or EXERCISES.get(p.get("trajectory_kind") or "", "—"), 26, placeholder="…"
         )
-        outcome = textwrap.shorten(ENDINGS.get(p["status"], p["status"]), 23, placeholder="…")
+        outcome = textwrap.shorten(ENDINGS_SHORT.get(p["status"], p["status"]), 23, placeholder="…")
         borg = "—" if p.get("borg_cr10") is None else f"{p['borg_cr10']:g}"
         pain = "—" if p.get("pain_nrs") is None else str(p["pain_nrs"])
         line = f"{p['started_at'][:16].replace('T', ' '):17} {what:26} {outcome:23} {rom:>5}   {borg:>5}  {pain:>4}"

@@ -168,6 +168,20 @@ def test_the_progress_report_reads_back(client: httpx.Client, patient: dict[str,
     assert image.shape[0] > 800
 
 
+def test_the_progress_report_names_each_ending_whole(client: httpx.Client) -> None:
+    # A session stopped by a safety check was listed as "Stopped by a safety…".
+    other = client.post("/api/subjects", json={"code": "P-R02", "body_mass_kg": 70, "height_m": 1.75}).json()
+    wait_idle(client)
+    safety = {**STALL_TOLERANT_SAFETY, "tracking_error_limit_rad": 0.002}  # trips within the first ticks
+    r = client.post("/api/sessions", json={"subject_id": other["id"], **SETTINGS, "safety": safety})
+    assert r.status_code == 201, r.text
+    assert finished(client, r.json()["id"])["status"] == "faulted"
+    pdf = client.get(f"/api/subjects/{other['id']}/progress.pdf", params={"since": "2000-01-01"})
+    assert pdf.status_code == 200, pdf.text
+    text, _ = pdf_text_and_png(pdf.content)
+    assert "Safety stop" in text and "Stopped by a safety…" not in text, text
+
+
 def test_the_csv_carries_the_error_and_its_metadata(client: httpx.Client, patient: dict[str, Any]) -> None:
     sid = client.get(f"/api/subjects/{patient['id']}").json()["last_session"]["id"]
     lines = client.get(f"/api/sessions/{sid}/export.csv").text.splitlines()
