@@ -8,6 +8,7 @@ import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { drawSession, onTimeZoom } from "./plots.js";
 import { SessionIdentification } from "./session-identify.js";
 import { $, el, fmt, fmtClock, fmtDate, fmtDeg, fmtDuration, isNum } from "./util.js";
+import { endingWord, exerciseName } from "./vocabulary.js";
 
 const MAX_FULL_WINDOW_S = 120; // 120 000 samples at 1 kHz
 const BORG = ["0", "0.5", "1", "2", "3", "4", "5", "6", "7", "8", "9", "10"];
@@ -192,7 +193,11 @@ export class SessionView {
     sel.replaceChildren(el("option", { value: "", text: "— none —" }));
     for (const s of items) {
       if (s.id === this.id) continue;
-      sel.append(el("option", { value: s.id, text: `#${s.id} ${s.subject_code ?? ""} ${(s.controller || "").toUpperCase()} ${s.trajectory_kind || ""} (${s.status})` }));
+      // "#12 KO-01 · 24 Dec 14:05 · Knee swing · E-STOPPED": a clinician's words, as in the history.
+      const when = s.started_at ? fmtDate(s.started_at).slice(0, 16) : "";
+      const what = s.config?.protocol?.name || exerciseName(s.trajectory_kind);
+      const parts = [`#${s.id}`, s.subject_code ?? "", when, what, endingWord(s.status, { short: true })].filter(Boolean);
+      sel.append(el("option", { value: s.id, text: parts.join(" · ") }));
     }
   }
 

@@ -85,7 +85,10 @@ def test_history_session_page_zoom_compare_and_csv(page: Page, app: App, screens
     page.evaluate("() => Plotly.relayout('session-plot', {'xaxis.autorange': true})")
     expect(resolution).to_have_attribute("data-mode", "overview")
 
-    # Overlay of a second session.
+    # Overlay of a second session, chosen by its patient, date, exercise and ending in words.
+    choice = page.locator(f'#compare-select option[value="{second["id"]}"]')
+    expect(choice).to_contain_text("Completed")
+    assert "(completed)" not in choice.inner_text() and "APSMC" not in choice.inner_text()
     page.select_option("#compare-select", str(second["id"]))
     page.wait_for_function("() => document.getElementById('session-plot').data.length === 14")
     names = page.evaluate("() => document.getElementById('session-plot').data.map(t => t.name)")
