@@ -58,6 +58,17 @@ PURPOSES = {
 }
 
 
+VENDORED = [
+    (
+        "`tests/browser/vendor/axe.min.js` (npm `axe-core`)",
+        "4.14.1",
+        "MPL-2.0",
+        "the accessibility checks of every page (injected by tests/browser/test_accessibility.py)",
+    ),
+]
+"""Third-party files kept in the repository itself, outside the lock."""
+
+
 def normalise(name: str) -> str:
     return name.lower().replace("_", "-").replace(".", "-")
 
@@ -164,6 +175,17 @@ def render(lock_path: Path) -> str:
             purpose = "needed by " + ", ".join(users) if users else "needed by the project"
         licence = licence_of(name, version).replace("|", "/")
         lines.append(f"| {name} | {version} | {licence} | {install_of[name]} | {purpose} |")
+    lines += [
+        "",
+        "## Not from the lock",
+        "",
+        "| file | version | licence | install | used for |",
+        "|---|---|---|---|---|",
+        *(
+            f"| {path} | {version} | {licence} | tests only | {purpose} |"
+            for path, version, licence, purpose in VENDORED
+        ),
+    ]
     return "\n".join(lines) + "\n"
 
 

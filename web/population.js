@@ -324,7 +324,7 @@ class PopulationView {
     const box = $("#pop-hists", this.root);
     box.replaceChildren();
     for (const [metric, m] of Object.entries(values.metrics || {})) {
-      const node = el("div", { class: "plot", style: "height: 260px", "data-testid": `pop-hist-${metric}`, role: "img", "aria-label": `Histogram of ${m.label} per law` });
+      const node = el("div", { class: "plot", style: "height: 260px", "data-testid": `pop-hist-${metric}`, role: "figure", "aria-label": `Histogram of ${m.label} per law` });
       box.append(node);
       if (!ready) {
         node.textContent = "Plot library not available (the server should serve /vendor/plotly.min.js).";

@@ -116,11 +116,13 @@ export class SessionView {
     if (t && t.ticks) engineering.push(["Loop", `${t.ticks} ticks, ${t.missed_ticks ?? 0} missed, ${fmt(t.achieved_rate_hz, 0)} Hz`]);
     const item = ([k, v]) => el("div", {}, el("dt", { text: k }), el("dd", { text: v ?? "—", "data-testid": `sum-${k.toLowerCase().replace(/[^a-z]+/g, "-")}` }));
     const dl = $("#session-summary");
-    dl.replaceChildren(
-      ...rows.map(item),
+    dl.replaceChildren(...rows.map(item));
+    // After the list, not in it: a definition list holds its terms only.
+    dl.parentElement.querySelector("[data-testid=session-engineering]")?.remove();
+    dl.after(
       el(
         "details",
-        { class: "wide", "data-testid": "session-engineering" },
+        { "data-testid": "session-engineering" },
         el("summary", { text: "Engineering: control law, model, loop" }),
         el("dl", { class: "kv small" }, ...engineering.map(item)),
       ),
