@@ -49,6 +49,20 @@ def viser_frame(page: Page) -> Frame:
         time.sleep(0.1)
 
 
+def every_page(subject_id: int, session_id: int) -> tuple[str, ...]:
+    """The route of every page, with a patient's progress and a session's record."""
+    return (
+        "#/run",
+        "#/patients",
+        "#/history",
+        f"#/session/{session_id}",
+        f"#/progress/{subject_id}",
+        "#/device",
+        "#/pendulum",
+        "#/population",
+    )
+
+
 def open_run(page: Page, subject: dict | None = None) -> None:
     """The Run page, ready and live; ``subject`` chosen when given."""
     page.goto("/#/run")

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import pytest
 from playwright.sync_api import Page
 
-from tests.browser.helpers import code, without_3d_view
+from tests.browser.helpers import code, every_page, without_3d_view
 
 if TYPE_CHECKING:
     from tests.browser.conftest import App
@@ -35,16 +35,7 @@ def test_no_page_has_a_critical_or_serious_violation(page: Page, app: App) -> No
     subject = app.create_subject(code())
     done = app.run_session(subject["id"], duration_s=1.0)
     found = {}
-    for route in (
-        "#/run",
-        "#/patients",
-        "#/history",
-        f"#/session/{done['id']}",
-        f"#/progress/{subject['id']}",
-        "#/device",
-        "#/pendulum",
-        "#/population",
-    ):
+    for route in every_page(subject["id"], done["id"]):
         page.goto(f"/{route}")
         page.wait_for_selector("html[data-ready]")
         page.wait_for_timeout(500)  # the view's data drawn

@@ -8,7 +8,15 @@ from typing import TYPE_CHECKING
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.helpers import PLOT_TIMEOUT_MS, code, estop_not_covered, open_run, wait_running, without_3d_view
+from tests.browser.helpers import (
+    PLOT_TIMEOUT_MS,
+    code,
+    estop_not_covered,
+    every_page,
+    open_run,
+    wait_running,
+    without_3d_view,
+)
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 if TYPE_CHECKING:
@@ -48,14 +56,7 @@ def test_estop_is_on_top_on_every_page(page: Page, app: App, width: int, height:
     page.set_viewport_size({"width": width, "height": height})
     subject = app.create_subject(code())
     done = app.run_session(subject["id"], duration_s=1.0)
-    for route in (
-        "#/run",
-        "#/patients",
-        "#/history",
-        f"#/session/{done['id']}",
-        f"#/progress/{subject['id']}",
-        "#/device",
-    ):
+    for route in every_page(subject["id"], done["id"]):
         page.goto(f"/{route}")
         page.wait_for_selector("html[data-ready]")
         expect(page.get_by_test_id("estop")).to_be_in_viewport(ratio=1.0)
