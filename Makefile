@@ -14,6 +14,9 @@ DEV_STAMP := $(VENV)/.dev-stamp
 TEST_WORKERS ?= 3
 BROWSER_WORKERS ?= 2
 
+# One BLAS thread, as the orthosis command sets for itself (orthosis/__init__.py): the
+# tests run the server inside pytest, and a fork while OpenBLAS's threads were busy hung.
+export OPENBLAS_NUM_THREADS := 1
 export UV_PROJECT_ENVIRONMENT := $(VENV)
 export UV_PYTHON_DOWNLOADS := never
 export UV_PYTHON := $(PYTHON)

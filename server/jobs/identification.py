@@ -93,6 +93,10 @@ MAX_QUEUED = 4
 """Identifications queued or running at once (each is seconds to minutes of CPU)."""
 
 
+SHUTDOWN_WAIT_S = 60.0
+"""Longest wait at shutdown for the fit that is running (a spastic fit takes seconds)."""
+
+
 class IdentificationService:
     """Starts identifications, runs them on a worker thread, accepts their results.
 
@@ -109,6 +113,9 @@ class IdentificationService:
         self._pending: set[int] = set()
         """Sessions with an identification queued or running (one each at most)."""
         self._pending_lock = threading.Lock()
+        self._idle = threading.Condition()
+        self._running = 0
+        """Fits running now (0 or 1): shutdown waits for them."""
         failed = roles.identifications.fail_unfinished_identifications() if roles.identifications else 0
         if failed:
             log.warning("%d identification(s) left running by a previous process marked failed", failed)
@@ -189,10 +196,15 @@ class IdentificationService:
             self._pending.discard(session_id)
 
     def _run_then_release(self, session_id: int, run_id: int, job: Callable[[], dict[str, Any]]) -> None:
+        with self._idle:
+            self._running += 1
         try:
             self._run(run_id, job)
         finally:
             self._release(session_id)
+            with self._idle:
+                self._running -= 1
+                self._idle.notify_all()
 
     def _tracking_job(self, info: SessionInfo, delay_ticks: int, base: dict[str, Any]) -> dict[str, Any]:
         """Read the session's samples and fit (on the worker: a long session takes a while to read)."""
@@ -255,6 +267,18 @@ class IdentificationService:
         """Wait until the fits queued so far have run (for tests and shutdown)."""
         self._pool.submit(lambda: None).result(timeout=timeout_s)
 
-    def shutdown(self) -> None:
-        """Stop taking fits; a running one is left to finish (its thread is not waited on)."""
+    def shutdown(self, timeout_s: float = SHUTDOWN_WAIT_S) -> bool:
+        """Stop taking fits, drop the queued ones and wait for a running one (up to ``timeout_s``).
+
+        No fit may outlive the server: a fit left running in its thread was inside a
+        BLAS call when the process next forked (a PostgreSQL ``pg_ctl`` in the tests),
+        and the fork hung for good (OpenBLAS's fork handler waits for its threads).
+        The queued fits stay recorded as running and are marked failed at the next
+        start. False when the running fit did not end in time (it is logged).
+        """
         self._pool.shutdown(wait=False, cancel_futures=True)
+        with self._idle:
+            ended = self._idle.wait_for(lambda: self._running == 0, timeout_s)
+        if not ended:
+            log.warning("an identification was still running %.0f s after the server was asked to stop", timeout_s)
+        return ended
