@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -123,7 +124,11 @@ class PendulumRecord:
         return PendulumProtocol(**raw) if isinstance(raw, dict) else None
 
     def even_columns(self) -> tuple[dict[str, npt.NDArray[Any]], int]:
-        """The columns with short gaps of skipped deadlines filled in (:func:`fill_skipped_ticks`)."""
+        """The columns with short gaps of skipped deadlines filled in (:func:`fill_skipped_ticks`), made once."""
+        return self._even
+
+    @cached_property
+    def _even(self) -> tuple[dict[str, npt.NDArray[Any]], int]:
         return fill_skipped_ticks(self.columns, float(self.config.get("period_s") or PERIOD_S))
 
     @property
@@ -159,8 +164,9 @@ def _trials(record: PendulumRecord, wanted: Sequence[int] | None) -> tuple[list[
         return [known[n] for n in wanted], []
     if not complete:
         raise IdentificationError("no trial's release ran to its end")
-    left_out = [r for r in (uneven_part(t, period) for t in complete) if r is not None]
-    usable = [t for t in complete if uneven_part(t, period) is None]
+    reasons = [uneven_part(t, period) for t in complete]
+    left_out = [r for r in reasons if r is not None]
+    usable = [t for t, r in zip(complete, reasons, strict=True) if r is None]
     if not usable:
         raise IdentificationError(f"uneven sampling in every trial: {'; '.join(left_out)}")
     return usable, left_out
