@@ -1,11 +1,11 @@
-"""The fitted model's simulation loops, compiled by numba when it is installed.
+"""The fitted model's simulation loop, compiled by numba when it is installed.
 
 The refinement simulates every segment hundreds of times (each Jacobian column is a
 simulation of every window); in plain Python a 3-trial spastic test took 5-25 s, most
-of it in these loops. Each loop is written once, over plain floats and sequences: with
-numba (the ``identify`` extra) it runs compiled on arrays, without it the same source
-runs as Python on lists. :func:`control_core.identification.model.simulate_angles` is
-the entry point.
+of it in this loop. It is written once, over plain floats and sequences, for the
+passive model and the one with a reflex: with numba (the ``identify`` extra) it runs
+compiled on arrays, without it the same source runs as Python on lists.
+:func:`control_core.identification.model.simulate_angles` is the entry point.
 """
 
 from __future__ import annotations
@@ -20,30 +20,7 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 
 
-def passive_loop(
-    coefficients: Sequence[float],
-    q0: float,
-    v0: float,
-    taus: Sequence[float],
-    substeps: int,
-    out: MutableSequence[float],
-    diverged: float,
-) -> None:
-    """Fill ``out`` with the angle at each sample; ``coefficients`` = (1/J, tau_g, A, B, K, q_r, h, 1/eps)."""
-    inv_j, tau_g, a_c, b = coefficients[0], coefficients[1], coefficients[2], coefficients[3]
-    k, q_r, h, inv_eps = coefficients[4], coefficients[5], coefficients[6], coefficients[7]
-    q, v = q0, v0
-    for i in range(len(taus)):
-        if not abs(q) < diverged:
-            break
-        out[i] = q
-        u = taus[i]
-        for _ in range(substeps):
-            v += h * inv_j * (u - tau_g * math.cos(q) - a_c * math.tanh(v * inv_eps) - b * v - k * (q - q_r))
-            q += h * v
-
-
-def reflex_loop(
+def model_loop(
     coefficients: Sequence[float],
     reflex: Sequence[float],
     n_delay: int,
@@ -55,11 +32,13 @@ def reflex_loop(
     ring: MutableSequence[float],
     diverged: float,
 ) -> None:
-    """The passive loop plus :func:`control_core.reflex.reflex_step`, inlined.
+    """Fill ``out`` with the angle at each sample: eq. 1 plus :func:`control_core.reflex.reflex_step`, inlined.
 
-    ``reflex`` = (gain, threshold, cap, decay per sample); ``ring`` holds ``n_delay``
-    zeros (the delay line as a ring buffer instead of the step function's tuple; the
-    arithmetic is the same, and a test holds the two against each other).
+    ``coefficients`` = (1/J, tau_g, A, B, K, q_r, h, 1/eps); ``reflex`` = (gain,
+    threshold, cap, decay per sample), all zero for the passive model (its torque is
+    then exactly 0); ``ring`` holds ``n_delay`` zeros (the delay line as a ring buffer
+    instead of the step function's tuple; the arithmetic is the same, and a test holds
+    the two against each other).
     """
     inv_j, tau_g, a_c, b = coefficients[0], coefficients[1], coefficients[2], coefficients[3]
     k, q_r, h, inv_eps = coefficients[4], coefficients[5], coefficients[6], coefficients[7]
@@ -86,11 +65,14 @@ def reflex_loop(
             q += h * v
 
 
-_compiled: tuple[Callable[..., None], Callable[..., None]] | bool | None = None
+PASSIVE = (0.0, 0.0, 0.0, 0.0)
+"""The reflex of the passive model: no gain, no torque."""
+
+_compiled: Callable[..., None] | bool | None = None
 
 
-def _compiled_loops() -> tuple[Callable[..., None], Callable[..., None]] | None:
-    """The loops compiled by numba (cached on disk), or None without numba."""
+def _compiled_loop() -> Callable[..., None] | None:
+    """The loop compiled by numba (cached on disk), or None without numba."""
     global _compiled
     if _compiled is None:
         try:
@@ -98,8 +80,8 @@ def _compiled_loops() -> tuple[Callable[..., None], Callable[..., None]] | None:
         except ImportError:
             _compiled = False
         else:
-            _compiled = (njit(cache=True)(passive_loop), njit(cache=True)(reflex_loop))
-    return _compiled if isinstance(_compiled, tuple) else None
+            _compiled = njit(cache=True)(model_loop)
+    return None if isinstance(_compiled, bool) else _compiled
 
 
 def simulate(
@@ -112,25 +94,18 @@ def simulate(
     substeps: int,
     diverged: float,
 ) -> FloatArray:
-    """The angle at each sample (``diverged`` from where a candidate diverged on)."""
-    loops = _compiled_loops()
-    n = len(torque_nm)
-    if loops is not None:
-        out_array = np.full(n, diverged)
+    """The angle at each sample (``diverged`` from where a candidate diverged on); ``reflex`` None: passive."""
+    drive = PASSIVE if reflex is None else reflex
+    delay = 0 if reflex is None else n_delay
+    loop = _compiled_loop()
+    if loop is not None:
+        out_array = np.full(len(torque_nm), diverged)
         taus = np.ascontiguousarray(torque_nm, dtype=np.float64)
-        coef = np.asarray(coefficients, dtype=np.float64)
-        if reflex is None:
-            loops[0](coef, float(q0), float(v0), taus, substeps, out_array, diverged)
-        else:
-            ring_array = np.zeros(max(1, n_delay))
-            rflx = np.asarray(reflex, dtype=np.float64)
-            loops[1](coef, rflx, n_delay, float(q0), float(v0), taus, substeps, out_array, ring_array, diverged)
+        coef, rflx = np.asarray(coefficients, dtype=np.float64), np.asarray(drive, dtype=np.float64)
+        loop(coef, rflx, delay, float(q0), float(v0), taus, substeps, out_array, np.zeros(max(1, delay)), diverged)
         return out_array
-    out: list[Any] = [diverged] * n
-    taus_list = torque_nm.tolist()
-    if reflex is None:
-        passive_loop(coefficients, float(q0), float(v0), taus_list, substeps, out, diverged)
-    else:
-        ring = [0.0] * n_delay
-        reflex_loop(coefficients, reflex, n_delay, float(q0), float(v0), taus_list, substeps, out, ring, diverged)
+    out: list[Any] = [diverged] * len(torque_nm)
+    model_loop(
+        coefficients, drive, delay, float(q0), float(v0), torque_nm.tolist(), substeps, out, [0.0] * delay, diverged
+    )
     return np.asarray(out, dtype=np.float64)

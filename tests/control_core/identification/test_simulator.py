@@ -25,10 +25,10 @@ PARAMS = {
 def test_compiled_and_python_loops_agree(monkeypatch: pytest.MonkeyPatch, reflex: object) -> None:
     torque = np.concatenate([np.full(500, 2.0), np.zeros(4500)])
     kwargs = {"substeps": 2, "reflex": reflex}
-    assert simulator._compiled_loops() is not None  # numba is installed with the identify extra
+    assert simulator._compiled_loop() is not None  # numba is installed with the identify extra
     compiled = simulate_angles(PARAMS, -0.2, 0.0, torque, 0.001, **kwargs)  # type: ignore[arg-type]
     monkeypatch.setattr(simulator, "_compiled", False)
-    assert simulator._compiled_loops() is None
+    assert simulator._compiled_loop() is None
     python = simulate_angles(PARAMS, -0.2, 0.0, torque, 0.001, **kwargs)  # type: ignore[arg-type]
     np.testing.assert_allclose(compiled, python, rtol=0, atol=1e-12)
     assert np.ptp(python) > 0.5  # the leg swings
