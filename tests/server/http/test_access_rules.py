@@ -132,10 +132,14 @@ def test_wrong_logins_are_slowed_down_with_429_and_the_right_token_never_is(toke
         assert {r.status_code for r in spoofed} == {429}
         # The e-stop listener keeps its own buckets (its own process), and the e-stop is
         # never refused to a client with the right token.
-        listener = [
-            httpx.post(token_srv.estop_url, headers={"authorization": f"Bearer wrong-{i}"}).status_code
-            for i in range(limiter.burst + 2)
-        ]
+        # One connection for the guesses, as for the server's above: a new client for each
+        # (httpx.post) took over a second apiece beside two CPU-bound programs, as long as
+        # the bucket takes to refill one guess, and no guess was ever refused.
+        with httpx.Client() as guesser:
+            listener = [
+                guesser.post(token_srv.estop_url, headers={"authorization": f"Bearer wrong-{i}"}).status_code
+                for i in range(limiter.burst + 2)
+            ]
         # (The bucket refills at 1 a second: on a slow machine one late guess may be a 401.)
         assert listener[: limiter.burst] == [401] * limiter.burst and 429 in listener[limiter.burst :]
         assert httpx.post(token_srv.estop_url, headers=right).status_code == 202
