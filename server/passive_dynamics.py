@@ -8,6 +8,7 @@ the other parameters and the reflex threshold when a reflex was fitted.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -97,13 +98,17 @@ def passive_dynamics(store: HistoryStore, subject_id: int) -> dict[str, Any]:
     return {"subject_id": subject_id, "series": series}
 
 
-PROGRESS_SERIES: tuple[tuple[str, str, str], ...] = (
-    ("r2", "Relaxation index R2 (pendulum test)", ""),
-    ("K", "Passive stiffness K", "N·m/rad"),
-    ("B", "Passive damping B", "N·m·s/rad"),
-    ("reflex_threshold_rad_s", "Stretch-reflex threshold", "rad/s"),
+PER_RAD_TO_PER_DEG = math.pi / 180.0
+"""A value per radian (N·m/rad) as the same value per degree (N·m/°)."""
+
+PROGRESS_SERIES: tuple[tuple[str, str, str, str, float], ...] = (
+    ("r2", "r2", "Relaxation index R2 (pendulum test)", "", 1.0),
+    ("stiffness_nm_per_deg", "K", "Passive stiffness", "N·m/°", PER_RAD_TO_PER_DEG),
+    ("damping_nm_s_per_deg", "B", "Passive damping", "N·m·s/°", PER_RAD_TO_PER_DEG),
+    ("reflex_threshold_deg_s", "reflex_threshold_rad_s", "Stretch-reflex threshold", "°/s", 1.0 / PER_RAD_TO_PER_DEG),
 )
-"""The pendulum test's measures in a patient's progress: key of the series above, label, unit."""
+"""The pendulum test's measures in a patient's progress, in a clinician's units (degrees):
+key in the progress, key of the series above (SI), label, unit, the factor from SI."""
 
 
 def progress_series(
@@ -112,9 +117,14 @@ def progress_series(
     """The passive-dynamics measures as series of a patient's progress (an ``ExtraSeriesSource`` given ``store``)."""
     tests = passive_dynamics(store, subject_id)["series"]
     out: list[ExtraSeries] = []
-    for key, label, unit in PROGRESS_SERIES:
+    for key, source, label, unit, factor in PROGRESS_SERIES:
         points = [
-            SeriesPoint(session_id=t["session_id"], started_at=t["started_at"] or "", value=t[key]) for t in tests
+            SeriesPoint(
+                session_id=t["session_id"],
+                started_at=t["started_at"] or "",
+                value=None if t[source] is None else t[source] * factor,
+            )
+            for t in tests
         ]
         if any(p["value"] is not None for p in points):
             out.append(ExtraSeries(key=key, label=label, unit=unit, group="passive_dynamics", points=points))

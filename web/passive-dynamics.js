@@ -1,16 +1,28 @@
-// The subject's passive dynamics over time, on the pendulum-test page: R2, K, B and the
-// reflex threshold of each test (GET /api/subjects/{id}/passive-dynamics) and the
-// versions of the subject's model with their provenance (GET /api/subjects/{id}/models).
+// The subject's passive dynamics over time, on the pendulum-test page: R2, stiffness,
+// damping and the reflex threshold of each test (GET /api/subjects/{id}/passive-dynamics,
+// in SI) and the versions of the subject's model with their provenance
+// (GET /api/subjects/{id}/models), both shown in a clinician's units (degrees).
 
 import { get } from "./api.js";
 import { dateAxis, loadPlotly } from "./plots.js";
-import { el, fmt, fmtDate } from "./util.js";
+import { el, fmt, fmtDate, flexionDeg, isNum, RAD2DEG } from "./util.js";
+
+/** A value per radian as the same value per degree (N·m/rad → N·m/°). */
+const perDeg = (v) => (isNum(v) ? v / RAD2DEG : null);
 
 const SERIES = [
   ["r2", "R2", "", (e) => e.r2],
-  ["K", "K", "N m/rad", (e) => e.K],
-  ["B", "B", "N m s/rad", (e) => e.B],
-  ["reflex", "reflex threshold", "rad/s", (e) => e.reflex_threshold_rad_s],
+  ["stiffness", "stiffness", "N·m/°", (e) => perDeg(e.K)],
+  ["damping", "damping", "N·m·s/°", (e) => perDeg(e.B)],
+  ["reflex", "reflex threshold", "°/s", (e) => (isNum(e.reflex_threshold_rad_s) ? e.reflex_threshold_rad_s * RAD2DEG : null)],
+];
+
+/** The model versions' columns: heading and the value shown from the plant (SI, paper symbols). */
+const MODEL_COLUMNS = [
+  ["leg inertia (kg·m²)", (p) => fmt(p.J, 3)],
+  ["stiffness (N·m/°)", (p) => fmt(perDeg(p.K), 3)],
+  ["damping (N·m·s/°)", (p) => fmt(perDeg(p.B), 4)],
+  ["rest angle (° flexion)", (p) => (isNum(p.q_r) ? fmt(flexionDeg(p.q_r), 1) : "—")],
 ];
 
 /** The card's content: the plot node and the model-versions table. */
@@ -19,7 +31,7 @@ export function progressCard() {
     "section",
     { class: "card" },
     el("h2", { text: "Over time" }),
-    el("p", { class: "hint", text: "One point per pendulum test of the subject (completed or stopped); K, B and the reflex threshold come from the test's accepted identification, else its latest one." }),
+    el("p", { class: "hint", text: "One point per pendulum test of the subject (completed or stopped); stiffness, damping and the reflex threshold come from the test's accepted identification, else its latest one." }),
     el("div", { id: "pd-progress-plot", class: "plot", style: "height: 420px", "data-testid": "pd-progress-plot" }),
     el("h3", { text: "Model versions" }),
     el("table", { id: "pd-models", class: "table", "data-testid": "pd-models" }),
@@ -53,7 +65,7 @@ async function drawSeries(node, series) {
 }
 
 function drawModels(table, models) {
-  const head = el("tr", {}, ...["version", "provenance", "since", "J", "K", "B", "q_r", ""].map((h) => el("th", { text: h })));
+  const head = el("tr", {}, ...["version", "provenance", "since", ...MODEL_COLUMNS.map(([h]) => h), ""].map((h) => el("th", { text: h })));
   const rows = models.map((m) =>
     el(
       "tr",
@@ -61,7 +73,7 @@ function drawModels(table, models) {
       el("td", { text: m.version }),
       el("td", { text: m.provenance }),
       el("td", { text: fmtDate(m.created_at) }),
-      ...["J", "K", "B", "q_r"].map((s) => el("td", { text: m.plant ? fmt(m.plant[s], 4) : "—" })),
+      ...MODEL_COLUMNS.map(([, show]) => el("td", { text: m.plant ? show(m.plant) : "—" })),
       el("td", { text: m.current ? "current" : "" }),
     ),
   );

@@ -139,8 +139,9 @@ const ROWS = [
   { key: "angle", title: "flexion (°)" },
   { key: "error", title: "error (°)" },
   { key: "torque", title: "assistance (N·m)" },
-  { key: "gains", title: "Kp" },
 ];
+/** The controller's gains: an engineer's panel, drawn on request under the others. */
+const GAINS_ROW = { key: "gains", title: "Kp" };
 
 function errorOf(s) {
   if (Array.isArray(s.error_rad)) return s.error_rad;
@@ -149,17 +150,21 @@ function errorOf(s) {
   return qd.map((v, i) => v - q[i]);
 }
 
-function traces(s, { label, dash, colors }) {
+function traces(s, { label, dash, colors, gains }) {
   const t = s.t_s || [];
   const mk = (y, name, axis, color, extra = {}) => ({
     x: t, y, name: plotText(`${label}${name}`), type: "scatter", mode: "lines", yaxis: axis,
     line: { color, width: 1.4, dash }, legendgroup: label, ...extra,
   });
-  return [
+  const clinical = [
     mk(flex(s.q_des_rad), "target", "y", colors.des),
     mk(flex(s.q_rad), "knee", "y", colors.q),
     mk(deg(errorOf(s)), "error", "y2", colors.err),
     mk(s.tau_nm || [], "torque", "y3", colors.tau),
+  ];
+  if (!gains) return clinical;
+  return [
+    ...clinical,
     mk(s.kp || [], "Kp", "y4", colors.kp),
     mk(s.ki || [], "Ki", "y5", colors.ki),
     mk(s.kd || [], "Kd", "y5", colors.kd),
@@ -169,13 +174,17 @@ function traces(s, { label, dash, colors }) {
 const MAIN = { des: "#7a7a7a", q: "#1f5fa8", err: "#b3261e", tau: "#2e7d32", kp: "#6a1b9a", ki: "#ef6c00", kd: "#00838f" };
 const OTHER = { des: "#9e9e9e", q: "#ff6f00", err: "#6d4c41", tau: "#c2185b", kp: "#283593", ki: "#9e9d24", kd: "#4e342e" };
 
-/** The session figure: 4 stacked panels sharing the time axis. */
-export async function drawSession(node, main, compare, { mainId, compareId, range } = {}) {
+/**
+ * The session figure: the knee against its target, the error and the assistance, stacked
+ * on one time axis; with `gains`, the controller's gains in a fourth panel below them.
+ */
+export async function drawSession(node, main, compare, { mainId, compareId, range, gains = false } = {}) {
   if (!(await loadPlotly())) return missing(node);
-  const data = traces(main, { label: compare ? `#${mainId} ` : "", colors: MAIN });
-  if (compare) data.push(...traces(compare, { label: `#${compareId} `, dash: "dash", colors: OTHER }));
+  const data = traces(main, { label: compare ? `#${mainId} ` : "", colors: MAIN, gains });
+  if (compare) data.push(...traces(compare, { label: `#${compareId} `, dash: "dash", colors: OTHER, gains }));
+  const rows = gains ? [...ROWS, GAINS_ROW] : ROWS;
   const gap = 0.04;
-  const h = (1 - gap * (ROWS.length - 1)) / ROWS.length;
+  const h = (1 - gap * (rows.length - 1)) / rows.length;
   const domain = (i) => {
     const top = 1 - i * (h + gap);
     return [Math.max(0, top - h), top];
@@ -183,17 +192,16 @@ export async function drawSession(node, main, compare, { mainId, compareId, rang
   const layout = {
     font: FONT,
     margin: { l: 60, r: 60, t: 10, b: 40 },
-    height: 720,
+    height: 180 * rows.length,
     uirevision: "session",
     hovermode: "x unified",
     legend: { orientation: "h", y: -0.08 },
-    xaxis: { title: { text: "time (s)" }, anchor: "y4", ...(range ? { range, autorange: false } : { autorange: true }) },
-    yaxis: { domain: domain(0), title: { text: ROWS[0].title } },
-    yaxis2: { domain: domain(1), title: { text: ROWS[1].title } },
-    yaxis3: { domain: domain(2), title: { text: ROWS[2].title } },
-    yaxis4: { domain: domain(3), title: { text: ROWS[3].title } },
-    yaxis5: { overlaying: "y4", side: "right", title: { text: "Ki, Kd" } },
+    xaxis: { title: { text: "time (s)" }, anchor: `y${rows.length}`, ...(range ? { range, autorange: false } : { autorange: true }) },
   };
+  rows.forEach((row, i) => {
+    layout[i === 0 ? "yaxis" : `yaxis${i + 1}`] = { domain: domain(i), title: { text: row.title } };
+  });
+  if (gains) layout.yaxis5 = { overlaying: "y4", side: "right", title: { text: "Ki, Kd" } };
   node._drawing = true;
   return Promise.resolve(window.Plotly.react(node, data, layout, CONFIG)).finally(() => {
     node._drawing = false;

@@ -1,8 +1,8 @@
 // A patient's progress across sessions (#/progress/ID): range of motion reached, tracking
-// error, assistance torque and the gains at the end of each session, plotted over dates,
-// and the measures other parts add (`extra_series`: the pendulum test's passive dynamics),
-// each in its own plot under "Passive dynamics". The progress report (PDF) covers the
-// chosen date range.
+// error and assistance torque, plotted over dates (the controller's gains at the end of
+// each session folded under "Engineering"), and the measures other parts add
+// (`extra_series`: the pendulum test's passive dynamics), each in its own plot under
+// "Passive dynamics". The progress report (PDF) covers the chosen date range.
 
 import { get, query } from "./api.js";
 import { drawSeries } from "./plots.js";
@@ -13,7 +13,7 @@ const PANELS = [
   { title: "Range of motion reached (°)", keys: ["rom_deg"] },
   { title: "Tracking error, RMSE (°)", keys: ["rmse_deg"] },
   { title: "Assistance torque (N·m)", keys: ["peak_torque_nm", "mean_torque_nm"] },
-  { title: "Gains at the end of each session", keys: ["final_kp", "final_ki", "final_kd"] },
+  { title: "Gains at the end of each session", keys: ["final_kp", "final_ki", "final_kd"], engineering: true },
 ];
 
 export class ProgressView {
@@ -56,20 +56,30 @@ export class ProgressView {
     $("#progress-empty").hidden = points.length > 0;
     const plots = $("#progress-plots");
     plots.replaceChildren();
-    for (const panel of PANELS) {
-      const node = el("div", { class: "plot", "data-testid": `progress-${panel.keys[0]}` });
-      plots.append(node);
-      // Exercises only (a pendulum test's measures are the passive dynamics below); a session
-      // that did not complete is drawn as a cross, its ending named on hover.
-      const done = points.filter((p) => p.exercise !== false);
-      const series = panel.keys.map((key) => ({
+    // Exercises only (a pendulum test's measures are the passive dynamics below); a session
+    // that did not complete is drawn as a cross, its ending named on hover.
+    const done = points.filter((p) => p.exercise !== false);
+    const seriesOf = (panel) =>
+      panel.keys.map((key) => ({
         name: labels[key] || key,
         x: done.map((p) => p.started_at),
         y: done.map((p) => p[key]),
         text: done.map((p) => endingWord(p.status)),
         marker: { symbol: done.map((p) => (p.status === "completed" ? "circle" : "x")), size: 8 },
       }));
-      drawSeries(node, series, panel.title);
+    for (const panel of PANELS) {
+      const node = el("div", { class: "plot", "data-testid": `progress-${panel.keys[0]}` });
+      if (!panel.engineering) {
+        plots.append(node);
+        drawSeries(node, seriesOf(panel), panel.title);
+        continue;
+      }
+      // An engineer's panel: drawn once opened (a plot drawn folded away has no width).
+      const folded = el("details", { "data-testid": "progress-engineering" }, el("summary", { text: `Engineering: ${panel.title.toLowerCase()}` }), node);
+      folded.addEventListener("toggle", () => {
+        if (folded.open) drawSeries(node, seriesOf(panel), panel.title);
+      });
+      plots.append(folded);
     }
     this.renderExtra(data.extra_series || []);
     this.renderTable(points);

@@ -30,12 +30,16 @@ export class SessionView {
     this.compareOverview = null;
     this.range = null;
     this.zoomSeq = 0;
+    this.drawn = null; // [main, compare] as last drawn (the overview or a zoomed window)
     this.identification = new SessionIdentification({ notify });
   }
 
   bind() {
     this.identification.bind();
     $("#compare-select").addEventListener("change", () => this.setCompare($("#compare-select").value));
+    $("#plot-gains").addEventListener("change", () => {
+      if (this.drawn) this.draw(...this.drawn);
+    });
     const borg = $("#notes-borg");
     borg.replaceChildren(el("option", { value: "", text: "— not asked —" }), ...BORG.map((v) => el("option", { value: v, text: BORG_WORDS[v] ? `${v} (${BORG_WORDS[v]})` : v })));
     const pain = $("#notes-pain");
@@ -52,6 +56,7 @@ export class SessionView {
     this.compareId = null;
     this.compareOverview = null;
     this.compareLoaded = null;
+    this.drawn = null;
     $("#session-h").textContent = `Session #${this.id}`;
     $("#csv-link").href = `/api/sessions/${this.id}/export.csv`;
     $("#csv-link").setAttribute("download", `session-${this.id}.csv`);
@@ -211,7 +216,9 @@ export class SessionView {
 
   async draw(main = this.overview, compare = this.compareOverview) {
     const node = $("#session-plot");
-    await drawSession(node, main, compare, { mainId: this.id, compareId: this.compareId, range: this.range });
+    this.drawn = [main, compare];
+    const gains = $("#plot-gains").checked;
+    await drawSession(node, main, compare, { mainId: this.id, compareId: this.compareId, range: this.range, gains });
     onTimeZoom(node, (range) => this.zoom(range));
     const n = (main.t_s || []).length;
     const of = isNum(main.source_samples) ? ` of ${main.source_samples} samples` : "";

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import textwrap
 from collections.abc import Sequence
-from datetime import datetime
+from datetime import datetime, timedelta
 from typing import TYPE_CHECKING, Any
 
 from sessions.reports.literal_text import literal_text
@@ -23,14 +23,14 @@ PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("Range of motion reached (°)", ("rom_deg",)),
     ("Tracking error, RMSE (°)", ("rmse_deg",)),
     ("Assistance torque (N·m)", ("peak_torque_nm", "mean_torque_nm")),
-    ("Gains at the end of each session", ("final_kp", "final_ki", "final_kd")),
 )
+"""The clinical panels, one row each (the controller's gains are an engineer's: not printed)."""
 TABLE_ROWS = 14
 
 
 @literal_text
 def progress_figure(answer: dict[str, Any], *, since: str | None = None, until: str | None = None) -> Figure:
-    """The report's page: header, the four panels (and the extra measures), the sessions' table."""
+    """The report's page: header, the panels, the extra measures side by side (each in its unit), the table."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=A4_IN)
@@ -50,35 +50,48 @@ def progress_figure(answer: dict[str, Any], *, since: str | None = None, until: 
         fig.text(0.06, 0.935 - 0.019 * i, line, fontsize=10, va="top")
     dates = [datetime.fromisoformat(p["started_at"]) for p in points]
     extra = [s for s in answer.get("extra_series", []) if s.get("points")]
-    panels = list(PANELS) + ([("Passive dynamics", ())] if extra else [])
-    n = len(panels)
-    top, bottom = 0.86, 0.36
-    height = (top - bottom) / n - 0.035
-    for i, (title, keys) in enumerate(panels):
-        ax = fig.add_axes((0.1, top - (i + 1) * (height + 0.035) + 0.035, 0.84, height))
-        if keys:
-            for key in keys:
-                _series(ax, dates, [p.get(key) for p in points], labels.get(key, key))
-        else:
-            for s in extra:
-                when = [datetime.fromisoformat(p["started_at"]) for p in s["points"]]
-                _series(ax, when, [p["value"] for p in s["points"]], f"{s['label']} ({s['unit']})")
-        ax.set_title(title, fontsize=8.5, loc="left")
-        ax.tick_params(labelsize=7)
+    rows = len(PANELS) + (1 if extra else 0)
+    top, bottom, gap = 0.86, 0.36, 0.035
+    height = (top - bottom) / rows - gap
+
+    def axes(row: int, title: str, column: int = 0, columns: int = 1) -> Axes:
+        from matplotlib.dates import AutoDateLocator, DateFormatter
+
+        width = (0.84 - 0.06 * (columns - 1)) / columns
+        title_room = 0.0 if columns == 1 else 0.015  # a title of two lines
+        y = top - (row + 1) * (height + gap) + gap
+        ax = fig.add_axes((0.1 + column * (width + 0.06), y, width, height - title_room))
+        ax.set_title(title, fontsize=8.5 if columns == 1 else 7.5, loc="left")
+        ax.tick_params(labelsize=7 if columns == 1 else 6)
+        ax.xaxis.set_major_locator(AutoDateLocator(minticks=2, maxticks=8 if columns == 1 else 3))  # type: ignore[no-untyped-call]
+        ax.xaxis.set_major_formatter(DateFormatter("%d %b"))  # type: ignore[no-untyped-call]
         ax.grid(alpha=0.3)
-        if (len(keys) > 1 or not keys) and ax.get_legend_handles_labels()[0]:
+        return ax
+
+    for i, (title, keys) in enumerate(PANELS):
+        ax = axes(i, title)
+        for key in keys:
+            _series(ax, dates, [p.get(key) for p in points], labels.get(key, key))
+        if len(keys) > 1 and ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=6.5, loc="best")
-    fig.autofmt_xdate(rotation=20)
+    for j, s in enumerate(extra):
+        when = [datetime.fromisoformat(p["started_at"]) for p in s["points"]]
+        title = f"{s['label']} ({s['unit']})" if s["unit"] else s["label"]
+        ax = axes(len(PANELS), textwrap.fill(title, 24), j, len(extra))
+        _series(ax, when, [p["value"] for p in s["points"]], s["label"])
     _table(fig, points, y=0.32)
     fig.text(0.06, 0.045, "Signature: ______________________________     Date: ______________", fontsize=10)
     return fig
 
 
 def _series(ax: Axes, dates: Sequence[datetime], values: Sequence[float | None], label: str) -> None:
+    """Plot one measure over dates; points less than a day apart get a day either side (a scale of days)."""
     pairs = [(d, v) for d, v in zip(dates, values, strict=True) if v is not None]
     if pairs:
         when: list[Any] = [d for d, _ in pairs]
         ax.plot(when, [v for _, v in pairs], "o-", ms=3, lw=1, label=label)
+        if max(when) - min(when) < timedelta(days=1):
+            ax.set_xlim(min(when) - timedelta(days=1), max(when) + timedelta(days=1))
 
 
 def _table(fig: Figure, points: Sequence[dict[str, Any]], *, y: float) -> None:

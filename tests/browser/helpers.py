@@ -119,6 +119,12 @@ def estop_not_covered(page: Page) -> list[str]:
 
 
 PLOT_TIMEOUT_MS = 30_000
+
+AXIS_TITLES = """(id) => {
+  const l = document.getElementById(id).layout;
+  return Object.keys(l).filter((k) => k.startsWith("yaxis")).sort().map((k) => l[k].title.text);
+}"""
+"""JavaScript for ``page.evaluate(AXIS_TITLES, plot_id)``: the titles of a drawn plot's y axes, in order."""
 """Longest wait for a plot: plotly.js (4.8 MB) is loaded once the page knows no session runs
 and evaluated in 0.7-1.8 s on a quiet machine, several seconds beside busy programs (its
 speed is the page benchmark's figure, not these tests')."""

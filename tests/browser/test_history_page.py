@@ -10,6 +10,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.browser.helpers import (
+    AXIS_TITLES,
     PLOT_TIMEOUT_MS,
     code,
     without_3d_view,
@@ -72,8 +73,15 @@ def test_history_session_page_zoom_compare_and_csv(page: Page, app: App, screens
     expect(plot.locator(".main-svg").first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
     resolution = page.get_by_test_id("plot-resolution")
     expect(resolution).to_have_attribute("data-mode", "overview")
-    n_traces = page.evaluate("() => document.getElementById('session-plot').data.length")
-    assert n_traces == 7
+    traces = "() => document.getElementById('session-plot').data.map(t => t.name)"
+    # The knee against its target, the error and the assistance; the gains are an engineer's.
+    assert page.evaluate(traces) == ["target", "knee", "error", "torque"]
+    assert page.evaluate(AXIS_TITLES, "session-plot") == ["flexion (°)", "error (°)", "assistance (N·m)"]
+    page.get_by_test_id("plot-gains").check()
+    page.wait_for_function("() => document.getElementById('session-plot').data.length === 7")
+    assert page.evaluate(traces)[4:] == ["Kp", "Ki", "Kd"]
+    page.get_by_test_id("plot-gains").uncheck()
+    page.wait_for_function("() => document.getElementById('session-plot').data.length === 4")
 
     # Zoom: the window is fetched at full resolution (1 kHz: ~300 samples in 0.3 s).
     page.evaluate("() => Plotly.relayout('session-plot', {'xaxis.range[0]': 0.5, 'xaxis.range[1]': 0.8})")
@@ -90,7 +98,7 @@ def test_history_session_page_zoom_compare_and_csv(page: Page, app: App, screens
     expect(choice).to_contain_text("Completed")
     assert "(completed)" not in choice.inner_text() and "APSMC" not in choice.inner_text()
     page.select_option("#compare-select", str(second["id"]))
-    page.wait_for_function("() => document.getElementById('session-plot').data.length === 14")
+    page.wait_for_function("() => document.getElementById('session-plot').data.length === 8")
     names = page.evaluate("() => document.getElementById('session-plot').data.map(t => t.name)")
     assert any(n.startswith(f"#{second['id']} ") for n in names)
     page.evaluate("() => window.scrollTo(0, 0)")

@@ -9,7 +9,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.browser.conftest import App, ConsoleLog
-from tests.browser.helpers import PLOT_TIMEOUT_MS, code, open_run
+from tests.browser.helpers import AXIS_TITLES, PLOT_TIMEOUT_MS, code, open_run
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 pytestmark = pytest.mark.browser
@@ -77,6 +77,12 @@ def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Pag
     expect(page.get_by_test_id("pd-model-1")).to_contain_text("anthropometric")
     expect(page.get_by_test_id("pd-model-2")).to_contain_text("identified from session")
     expect(page.get_by_test_id("pd-model-2")).to_contain_text("current")
+    # In a clinician's units: per degree, degrees of flexion, degrees per second.
+    head = page.get_by_test_id("pd-models").locator("thead").inner_text()
+    assert "stiffness (N·m/°)" in head and "rest angle (° flexion)" in head and "rad" not in head, head
+    axes = page.evaluate(AXIS_TITLES, "pd-progress-plot")
+    assert "stiffness (N·m/°)" in axes and "reflex threshold (°/s)" in axes, axes
+    assert not any("rad" in a for a in axes), axes
     series = app.http.get(f"/api/subjects/{subject['id']}/passive-dynamics").json()["series"]
     assert len(series) == 1 and series[0]["accepted"]
     assert series[0]["K"] == pytest.approx(k, rel=1e-3)
@@ -88,6 +94,8 @@ def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Pag
     r2_plot = page.get_by_test_id("progress-extra-r2")
     expect(r2_plot.locator(".gtitle")).to_be_visible(timeout=PLOT_TIMEOUT_MS)
     assert not (r2_plot.locator(".gtitle").text_content() or "").strip().endswith("()")
+    stiffness = page.get_by_test_id("progress-extra-stiffness_nm_per_deg")
+    expect(stiffness.locator(".gtitle")).to_have_text("Passive stiffness (N·m/°)", timeout=PLOT_TIMEOUT_MS)
 
 
 def test_the_test_is_for_the_current_patient_in_degrees_and_refused_in_degrees(

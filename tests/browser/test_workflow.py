@@ -152,9 +152,15 @@ def test_the_bedside_workflow(page: Page, app: App, screenshots: Path) -> None:
     exercises = [p for p in points if p["exercise"]]
     assert drawn["marker"]["symbol"] == ["circle" if p["status"] == "completed" else "x" for p in exercises]
     assert "x" in drawn["marker"]["symbol"] and "Ended by E-STOP" in drawn["text"]
+    # The controller's gains are an engineer's: folded away, drawn once opened.
+    gains = page.get_by_test_id("progress-final_kp")
+    expect(gains).to_be_hidden()
+    page.get_by_test_id("progress-engineering").locator("summary").click()
+    expect(gains.locator(".main-svg").first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
     page.screenshot(path=str(screenshots / "36-progress.png"), full_page=True)
     with page.expect_download() as dl:
         page.get_by_test_id("progress-pdf").click()
     text = "\n".join(p.extract_text() for p in pypdf.PdfReader(dl.value.path() or "").pages)
     assert "progress report" in text and patient in text and "Total knee replacement" in text
     assert re.search(r"Gentle swing", text)
+    assert "Gains at the end" not in text and "Kp" not in text  # the engineer's values stay on the page

@@ -165,6 +165,7 @@ def test_the_progress_report_reads_back(client: httpx.Client, patient: dict[str,
     text, image = pdf_text_and_png(r.content)
     for expected in ("progress report", "P-R01", "ACL repair", "Range of motion reached", "Swing 2 s"):
         assert expected in text, (expected, text)
+    assert "Gains at the end" not in text and "Kp" not in text  # the engineer's values stay on the page
     assert image.shape[0] > 800
 
 

@@ -7,6 +7,7 @@ same protocol through the CAN driver and the emulated motor.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator
 from dataclasses import replace
@@ -125,10 +126,13 @@ def test_a_test_is_identified_accepted_and_the_next_session_runs_with_the_new_mo
     (point,) = [p for p in series if p["session_id"] == sid]
     assert point["accepted"] and point["r2"] == pytest.approx(1.4, abs=0.05)
     assert point["K"] == pytest.approx(params["K"]) and point["B"] == pytest.approx(params["B"])
-    # The same measures in the patient's progress, as series of its passive dynamics.
+    # The same measures in the patient's progress, as series of its passive dynamics, per degree.
     extra = {s["key"]: s for s in client.get(f"/api/subjects/{subject_id}/progress").json()["extra_series"]}
-    assert {"r2", "K", "B"} <= set(extra) and extra["K"]["group"] == "passive_dynamics"
-    assert [p["value"] for p in extra["K"]["points"] if p["session_id"] == sid] == [pytest.approx(params["K"])]
+    stiffness, damping = extra["stiffness_nm_per_deg"], extra["damping_nm_s_per_deg"]
+    assert "r2" in extra and stiffness["group"] == "passive_dynamics"
+    assert (stiffness["unit"], damping["unit"]) == ("N·m/°", "N·m·s/°")
+    at = [p["value"] for p in stiffness["points"] if p["session_id"] == sid]
+    assert at == [pytest.approx(params["K"] * math.pi / 180)]
     # The next session records the model it runs with: the identified one.
     body = {"subject_id": subject_id, "trajectory": {"kind": "hold", "angle_rad": -1.3, "duration_s": 0.2}}
     nxt = client.post("/api/sessions", json={**body, "safety": STALL_TOLERANT_SAFETY})
