@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import time
 import uuid
+from pathlib import Path
 
 from playwright.sync_api import Frame, Locator, Page, Response, expect
 
@@ -131,6 +132,26 @@ speed is the page benchmark's figure, not these tests')."""
 
 ESTOP_REASONS = ("e-stop (operator, e-stop port)", "e-stop (operator)")
 """The page sends E-STOP to the e-stop port and the main port at once: whichever reaches the loop first names it."""
+
+
+AXE = Path(__file__).parent / "vendor" / "axe.min.js"
+"""axe-core 4.14.1 (Deque Systems, MPL-2.0; its licence beside it), from npm's package
+``axe-core-4.14.1.tgz`` (sha256 e6b0ce02b84d892e2e33e403485e7f3d6c29e2be6df65daf44d89ba564139745),
+injected as it is."""
+
+
+def serious_violations(page: Page) -> list[str]:
+    """axe-core's critical and serious violations on the page as it is now ("rule (impact): nodes")."""
+    if not page.evaluate("() => typeof window.axe !== 'undefined'"):
+        page.add_script_tag(path=str(AXE))
+    return page.evaluate(
+        """async () => {
+          const result = await axe.run(document, { resultTypes: ["violations"] });
+          return result.violations
+            .filter((v) => v.impact === "critical" || v.impact === "serious")
+            .map((v) => `${v.id} (${v.impact}): ${v.nodes.slice(0, 3).map((n) => n.target.join(" ")).join(" | ")}`);
+        }"""
+    )
 
 
 def listener_answers(page: Page) -> list[int]:

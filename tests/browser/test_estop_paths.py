@@ -18,7 +18,7 @@ import pytest
 from playwright.sync_api import Browser, Page, expect
 
 from tests.browser.conftest import App, ConsoleLog, open_page, run_app
-from tests.browser.helpers import code, open_run, wait_running, without_3d_view
+from tests.browser.helpers import code, open_run, serious_violations, wait_running, without_3d_view
 from tests.support.processes import pid_listening_on
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
@@ -125,6 +125,7 @@ def test_an_estop_that_neither_path_confirms_raises_the_full_screen_alarm(
             alarm = page.get_by_test_id("estop-alarm")
             expect(alarm).to_be_visible(timeout=5_000)  # 1 s on the page's clock; the figure is a benchmark's
             expect(page.get_by_test_id("estop-alarm-text")).to_contain_text("hardware stop")
+            assert serious_violations(page) == []  # axe-core, on the alarm as raised
             # The E-STOP button stays usable above the alarm.
             assert page.get_by_test_id("estop").is_enabled()
             page.get_by_test_id("estop").click(timeout=2_000)
