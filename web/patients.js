@@ -5,7 +5,7 @@ import { ApiError, del, get, patch, post, query } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { deleteQuestion, deleteRefusal, rememberPatient } from "./patient-choice.js";
 import { $, $$, debounce, el, fmtDate, isNumberInput, readInput } from "./util.js";
-import { sideWords } from "./vocabulary.js";
+import { endingWord, sideWords } from "./vocabulary.js";
 
 
 export class PatientsView {
@@ -46,7 +46,7 @@ export class PatientsView {
     if (!this.items.length) body.append(el("tr", {}, el("td", { colspan: 5, class: "empty", text: "No patient matches." })));
     for (const s of this.items) {
       const last = s.last_session
-        ? el("a", { href: `#/session/${s.last_session.id}`, text: `${fmtDate(s.last_session.started_at).slice(0, 16)} (${s.last_session.status})` })
+        ? el("a", { href: `#/session/${s.last_session.id}`, text: `${fmtDate(s.last_session.started_at).slice(0, 16)} · ${endingWord(s.last_session.status, { short: true })}` })
         : "none yet";
       const actions = el(
         "td",

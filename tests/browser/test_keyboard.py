@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from typing import TYPE_CHECKING
 
 import pytest
@@ -57,3 +58,74 @@ def test_a_session_is_set_started_stopped_and_estopped_from_the_keyboard(page: P
     page.keyboard.press("Escape")  # E-STOP from wherever the focus is
     expect(page.get_by_test_id("bar-state")).to_contain_text("E-STOPPED", timeout=5_000)
     assert app.wait_idle()["state"] == "estopped"
+
+
+def focused(page: Page) -> str:
+    """The focused element's text or value, for a failure message."""
+    return page.evaluate("() => document.activeElement?.outerHTML.slice(0, 120) || 'nothing'")
+
+
+def test_the_records_are_kept_from_the_keyboard(page: Page, app: App) -> None:
+    """A new patient, the history filtered to a session, its notes saved and its gains shown, its
+    patient's progress: with Tab, the arrows, Enter and Space only."""
+    without_3d_view(page)
+    subject = app.create_subject(code())
+    done = app.run_session(subject["id"], duration_s=1.0)
+    open_run(page)
+    page.locator("body").focus()
+
+    # Patients: a new one, typed into the form and saved with Enter.
+    tab_to(page, 'nav a[data-nav="patients"]')
+    page.keyboard.press("Enter")
+    expect(page).to_have_url(re.compile(r"#/patients$"))
+    page.wait_for_selector("#patients-table tbody tr")
+    # Its last session in words (it read "(completed)").
+    row = page.locator(f'#patients-table tr:has-text("{subject["code"]}")')
+    expect(row).to_contain_text("Completed")
+    assert "(completed)" not in row.inner_text()
+    tab_to(page, "#btn-add-patient")
+    page.keyboard.press("Enter")
+    expect(page.locator("#pf-code")).to_be_focused()  # the form opens where typing starts
+    new_code = code()
+    page.keyboard.type(new_code)
+    tab_to(page, "#pf-mass")
+    page.keyboard.press("Control+A")
+    page.keyboard.type("72,5")  # a decimal comma, as typed
+    page.keyboard.press("Enter")
+    expect(page.get_by_test_id("notice")).to_contain_text(f"Patient {new_code} created")
+    created = [s for s in app.http.get("/api/subjects").json() if s["code"] == new_code]
+    assert [s["body_mass_kg"] for s in created] == [72.5]
+
+    # History: filtered by its ending, the session opened from its link.
+    tab_to(page, 'nav a[data-nav="history"]')
+    page.keyboard.press("Enter")
+    expect(page).to_have_url(re.compile(r"#/history$"))
+    tab_to(page, "#f-status")
+    for _ in range(12):  # the arrows move through the endings to "Completed"
+        if page.locator("#f-status").input_value() == "completed":
+            break
+        page.keyboard.press("ArrowDown")
+    assert page.locator("#f-status").input_value() == "completed", focused(page)
+    link = f'#history-table tr[data-session="{done["id"]}"] a'
+    page.wait_for_selector(link)
+    tab_to(page, link)
+    page.keyboard.press("Enter")
+    expect(page).to_have_url(re.compile(rf"#/session/{done['id']}$"))
+    page.wait_for_selector("html[data-ready]")
+
+    # The session's notes, saved with Enter on the button; the gains shown with Space.
+    tab_to(page, "#notes-note")
+    page.keyboard.type("Walked in without crutches.")
+    tab_to(page, '[data-testid="save-notes"]')
+    page.keyboard.press("Enter")
+    expect(page.get_by_test_id("notice")).to_contain_text(f"Notes of session #{done['id']} saved")
+    assert app.http.get(f"/api/sessions/{done['id']}/notes").json()["note"] == "Walked in without crutches."
+    tab_to(page, "#plot-gains")
+    page.keyboard.press("Space")
+    page.wait_for_function("() => document.getElementById('session-plot').data?.length === 7")
+
+    # The patient's progress, from the session's link to it.
+    tab_to(page, "#progress-link")
+    page.keyboard.press("Enter")
+    expect(page.get_by_test_id("progress-title")).to_have_text(f"Progress of {subject['code']}")
+    expect(page.get_by_test_id("progress-table").locator(f'tr[data-session="{done["id"]}"]')).to_be_visible()
