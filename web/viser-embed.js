@@ -3,6 +3,7 @@
 // - passes the Escape key to the dashboard as E-STOP (the dashboard's page cannot listen
 //   inside a frame of another origin; it sends the E-STOP itself);
 // - hides viser's notices (the dashboard says what matters: connection, state);
+// - keeps viser's desktop layout in a narrow frame (its panel folded, not over the leg);
 // - caps the frame rate when the dashboard asks (`?orthosisFps=N`): software WebGL
 //   otherwise draws as fast as the CPU allows, beside the control loop.
 // It runs before viser's own scripts. Nothing here can start or change a session.
@@ -25,6 +26,24 @@
   const style = document.createElement("style");
   style.textContent = '[class*="Notifications-root"], [class*="mantine-Notification"] { display: none !important; }';
   document.documentElement.append(style);
+
+  // ---- the desktop layout at any frame width. Below 36em (576 px) viser takes its mobile
+  // layout: a bottom sheet that opens expanded over the leg and that no server command folds
+  // (the frame is 457 px wide at 1024×768). Width queries answer "no" in the embedded view.
+  const matchMedia = window.matchMedia.bind(window);
+  window.matchMedia = (query) =>
+    /max-width/.test(query)
+      ? {
+          matches: false,
+          media: query,
+          onchange: null,
+          addListener: () => {},
+          removeListener: () => {},
+          addEventListener: () => {},
+          removeEventListener: () => {},
+          dispatchEvent: () => false,
+        }
+      : matchMedia(query);
 
   // ---- frame rate cap.
   const fps = Number(params.get("orthosisFps"));

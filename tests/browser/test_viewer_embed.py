@@ -145,7 +145,12 @@ def skin_pixels(shot: bytes) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     return rows, cols, (height, width)
 
 
-def test_the_view_is_framed_on_the_leg_with_its_panel_folded(page: Page, app: App, screenshots: Path) -> None:
+@pytest.mark.parametrize(("width", "height"), [(1024, 768), (1280, 800)])
+def test_the_view_is_framed_on_the_leg_with_its_panel_folded(
+    page: Page, app: App, screenshots: Path, width: int, height: int
+) -> None:
+    """At a tablet's 1024×768 and a laptop's 1280×800 (at 1024 the panel covered the leg)."""
+    page.set_viewport_size({"width": width, "height": height})
     with_3d_view(page)
     open_run(page)
     frame = viser_frame(page)
@@ -155,13 +160,14 @@ def test_the_view_is_framed_on_the_leg_with_its_panel_folded(page: Page, app: Ap
     # The scene arrives over the view's websocket and is drawn in software: on a busy
     # machine that takes seconds, so the test waits for the leg to be drawn.
     deadline = time.monotonic() + 30
+    path = screenshots / f"23-3d-view-{width}x{height}.png"
     while True:
-        shot = page.locator("#viser-frame").screenshot(path=str(screenshots / "23-3d-view.png"), timeout=30_000)
-        rows, cols, (height, width) = skin_pixels(shot)
+        shot = page.locator("#viser-frame").screenshot(path=str(path), timeout=30_000)
+        rows, cols, (shot_h, shot_w) = skin_pixels(shot)
         if len(rows) > 300 or time.monotonic() > deadline:
             break
         page.wait_for_timeout(500)
     assert len(rows) > 300, "the leg is not in view"
     # The whole leg (thigh, shank, foot) inside the frame, not cut at an edge.
-    assert rows.min() > 2 and rows.max() < height - 3, (rows.min(), rows.max(), height)
-    assert cols.min() > 2 and cols.max() < width - 3, (cols.min(), cols.max(), width)
+    assert rows.min() > 2 and rows.max() < shot_h - 3, (rows.min(), rows.max(), shot_h)
+    assert cols.min() > 2 and cols.max() < shot_w - 3, (cols.min(), cols.max(), shot_w)
