@@ -1,9 +1,10 @@
-"""Live uPlot panels and the status line of the 3D view.
+"""Live uPlot panels and the status line of the 3D view, in a clinician's words and units.
 
 The panels show a rolling window (``window_s``, 10 s by default) of the states the
-viewer thread samples from the runner's snapshot (30 Hz): desired and measured angle,
-tracking error, torque and the three gains. Each :meth:`LivePlots.push` sends whole
-arrays (a few hundred points), so it runs at a lower rate than the scene update.
+viewer thread samples from the runner's snapshot (30 Hz): the knee's flexion against
+its target and the tracking error (degrees), the assistance torque (N·m), and, folded
+under "Engineering", the three gains. Each :meth:`LivePlots.push` sends whole arrays
+(a few hundred points), so it runs at a lower rate than the scene update.
 """
 
 from __future__ import annotations
@@ -17,7 +18,10 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from sessions.wording import ENDINGS, LIVE_STATES
+
 _FIELDS = ("t_s", "q_des_rad", "q_rad", "error_rad", "tau_nm", "kp", "ki", "kd")
+_RAD2DEG = 180.0 / math.pi
 
 
 def _num(value: Any) -> float:
@@ -32,26 +36,25 @@ def _series(label: str, stroke: str, scale: str = "y", dash: tuple[float, ...] |
 
 
 def status_markdown(live: Mapping[str, Any]) -> str:
-    """The status line: session state, time, RMSE and loop health."""
+    """The status line in words: the session's state, its time and its tracking error in degrees.
+
+    The loop's health (rate, lateness) is an engineer's: it is on the dashboard, under
+    "Engineering", not here.
+    """
     state = str(live.get("state", "idle"))
     sid = live.get("session_id")
-    parts = [f"**{state.upper()}**" + (f" · session {sid}" if sid is not None else "")]
+    words = LIVE_STATES.get(state, state)
+    parts = [f"**{words[:1].upper()}{words[1:]}**" + (f" · session {sid}" if sid is not None else "")]
     t = live.get("t_s")
     if isinstance(t, (int, float)) and state in ("running", "stopping"):
-        parts.append(f"t = {t:.1f} s")
+        parts.append(f"{t:.0f} s")
     rmse = live.get("rmse_rad")
-    if isinstance(rmse, (int, float)):
-        parts.append(f"RMSE {1000 * rmse:.1f} mrad")
-    timing = live.get("timing") or {}
-    if timing.get("ticks"):
-        parts.append(
-            f"loop {timing.get('achieved_rate_hz', 0):.0f} Hz, p99 late {timing.get('lateness_p99_us', 0):.0f} us, "
-            f"missed {timing.get('missed_ticks', 0)}"
-        )
-    reason = live.get("reason")
+    if isinstance(rmse, (int, float)) and math.isfinite(rmse):
+        parts.append(f"tracking error (RMSE) {rmse * _RAD2DEG:.1f}°")
     line = " · ".join(parts)
-    if reason and state != "running":
-        line += f"  \nlast: {reason}"
+    ending = live.get("ending")
+    if state not in ("running", "stopping") and isinstance(ending, str) and ending in ENDINGS:
+        line += f"  \nlast session: {ENDINGS[ending]}"
     return line + "  \n_view only: sessions are run from the dashboard_"
 
 
@@ -70,24 +73,24 @@ class LivePlots:
         self.window_s = window_s
         self._rows: deque[tuple[float, ...]] = deque(maxlen=max_points)
         self._dirty = False
-        self.status = gui.add_markdown("**IDLE**")
+        self.status = gui.add_markdown("**Idle**")
         empty = self._columns()
         axes_y: tuple[uplot.Axis, ...] = ({}, {"size": 60})
         self.angle = gui.add_uplot(
             (empty[0], empty[1], empty[2]),
             (
                 {"label": "t (s)"},
-                _series("desired (rad)", "#2ca02c", dash=(6, 4)),
-                _series("measured (rad)", "#1f77b4"),
+                _series("target (° flexion)", "#2ca02c", dash=(6, 4)),
+                _series("knee (° flexion)", "#1f77b4"),
             ),
-            title="Knee angle",
+            title="Knee flexion",
             scales={"x": {"time": False}},
             axes=axes_y,
             aspect=2.0,
         )
         self.error = gui.add_uplot(
             (empty[0], empty[3]),
-            ({"label": "t (s)"}, _series("error (rad)", "#d62728")),
+            ({"label": "t (s)"}, _series("error (°)", "#d62728")),
             title="Tracking error",
             scales={"x": {"time": False}},
             axes=axes_y,
@@ -95,32 +98,42 @@ class LivePlots:
         )
         self.torque = gui.add_uplot(
             (empty[0], empty[4]),
-            ({"label": "t (s)"}, _series("torque (N m)", "#9467bd")),
-            title="Torque",
+            ({"label": "t (s)"}, _series("assistance (N·m)", "#9467bd")),
+            title="Assistance torque",
             scales={"x": {"time": False}},
             axes=axes_y,
             aspect=2.5,
         )
-        self.gains = gui.add_uplot(
-            (empty[0], empty[5], empty[6], empty[7]),
-            (
-                {"label": "t (s)"},
-                _series("Kp", "#ff7f0e", "kp"),
-                _series("Ki", "#17becf", "kikd"),
-                _series("Kd", "#8c564b", "kikd"),
-            ),
-            title="Gains (Kp left, Ki and Kd right)",
-            scales={"x": {"time": False}, "kp": {"auto": True}, "kikd": {"auto": True}},
-            axes=({}, {"scale": "kp", "size": 60}, {"scale": "kikd", "side": 1, "size": 50, "grid": {"show": False}}),
-            aspect=2.0,
-        )
+        with gui.add_folder("Engineering: the controller's gains", expand_by_default=False):
+            self.gains = gui.add_uplot(
+                (empty[0], empty[5], empty[6], empty[7]),
+                (
+                    {"label": "t (s)"},
+                    _series("Kp", "#ff7f0e", "kp"),
+                    _series("Ki", "#17becf", "kikd"),
+                    _series("Kd", "#8c564b", "kikd"),
+                ),
+                title="Gains (Kp left, Ki and Kd right)",
+                scales={"x": {"time": False}, "kp": {"auto": True}, "kikd": {"auto": True}},
+                axes=(
+                    {},
+                    {"scale": "kp", "size": 60},
+                    {"scale": "kikd", "side": 1, "size": 50, "grid": {"show": False}},
+                ),
+                aspect=2.0,
+            )
         self._status_text = ""
 
     def _columns(self) -> list[np.ndarray]:
+        """The window's columns, angles as shown: flexion and error in degrees (flexion = −q)."""
         if not self._rows:
             return [np.zeros(0, dtype=np.float64) for _ in _FIELDS]
         block = np.asarray(self._rows, dtype=np.float64)
-        return [np.ascontiguousarray(block[:, i]) for i in range(len(_FIELDS))]
+        columns = [np.ascontiguousarray(block[:, i]) for i in range(len(_FIELDS))]
+        columns[1] = -columns[1] * _RAD2DEG
+        columns[2] = -columns[2] * _RAD2DEG
+        columns[3] = columns[3] * _RAD2DEG
+        return columns
 
     def clear(self) -> None:
         """Forget the window (a new session starts)."""
