@@ -4,7 +4,7 @@
 import { ApiError, del, get, patch, post } from "./api.js";
 import { clearErrors, showErrors, showGeneral } from "./errors.js";
 import { $, $$, el, field, fmtDate, readInput, round5 } from "./util.js";
-import { sideWords } from "./vocabulary.js";
+import { endingWord, sideWords } from "./vocabulary.js";
 
 // Paper symbols of the derived plant -> the subject override that replaces each.
 const PLANT_FIELDS = [
@@ -231,12 +231,12 @@ export function deleteRefusal(s, err) {
   return `${s.code} was not deleted: ${err.message}`;
 }
 
-/** "left side · ACL repair · last session 2026-12-16 (completed)" */
+/** "left side · ACL repair · last session 2026-12-16 10:05 (#7, Completed)" */
 export function patientLine(s) {
   const parts = [];
   if (s.affected_side) parts.push(sideWords(s.affected_side));
   if (s.diagnosis) parts.push(s.diagnosis);
-  parts.push(s.last_session ? `last session ${fmtDate(s.last_session.started_at).slice(0, 16)} (#${s.last_session.id}, ${s.last_session.status})` : "no session yet");
+  parts.push(s.last_session ? `last session ${fmtDate(s.last_session.started_at).slice(0, 16)} (#${s.last_session.id}, ${endingWord(s.last_session.status, { short: true })})` : "no session yet");
   return parts.join(" · ");
 }
 

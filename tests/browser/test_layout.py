@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.helpers import code, open_run, wait_running, without_3d_view
+from tests.browser.helpers import code, every_page, open_run, wait_running, without_3d_view
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 if TYPE_CHECKING:
@@ -66,3 +66,67 @@ def test_the_safety_bar_holds_one_row_without_overlap_while_the_leg_is_brought_t
     assert resting["width"] <= width, resting  # no sideways scrolling
     expect(page.get_by_test_id("bar-state")).to_be_in_viewport(ratio=1.0)
     app.wait_idle()
+
+
+SPILLS = """() => {
+  const visible = (el) => el.getClientRects().length > 0 && getComputedStyle(el).visibility !== 'hidden';
+  const scrolls = (el) => ['auto', 'scroll'].includes(getComputedStyle(el).overflowX);
+  const name = (el) => el.id || el.dataset.testid || el.tagName.toLowerCase() + '.' + el.className;
+  const bad = [];
+  const cards = [...document.querySelectorAll('main .card')].filter(visible);
+  for (const card of cards) {
+    const box = card.getBoundingClientRect();
+    for (const el of card.querySelectorAll('*')) {
+      if (!visible(el)) continue;
+      // A table in its scrolling wrapper may be wider than the card: it scrolls inside it.
+      let inner = el.parentElement, scrolled = false;
+      while (inner && inner !== card) { if (scrolls(inner)) { scrolled = true; break; } inner = inner.parentElement; }
+      if (scrolled) continue;
+      const r = el.getBoundingClientRect();
+      if (r.width && (r.right > box.right + 1 || r.left < box.left - 1)) {
+        const by = Math.max(r.right - box.right, box.left - r.left).toFixed(0);
+        bad.push(`${name(el)} spills out of ${name(card)} by ${by} px`);
+      }
+    }
+  }
+  for (let i = 0; i < cards.length; i++) for (let j = i + 1; j < cards.length; j++) {
+    if (cards[i].contains(cards[j]) || cards[j].contains(cards[i])) continue;
+    const a = cards[i].getBoundingClientRect(), b = cards[j].getBoundingClientRect();
+    const x = Math.min(a.right, b.right) - Math.max(a.left, b.left);
+    const y = Math.min(a.bottom, b.bottom) - Math.max(a.top, b.top);
+    if (x > 0.5 && y > 0.5) bad.push(`${name(cards[i])} overlaps ${name(cards[j])}`);
+  }
+  return { bad: bad.slice(0, 12), width: document.documentElement.scrollWidth };
+}"""
+
+
+@pytest.mark.parametrize(("width", "height"), SIZES)
+def test_every_page_fits_without_spilling_or_overlap(
+    page: Page, app: App, width: int, height: int, screenshots: Path
+) -> None:
+    """Each page at both sizes, with a patient and a recorded session: nothing spills out of its
+    card, no card overlaps another, no sideways scrolling, the state in view; a screenshot each."""
+    without_3d_view(page)
+    page.set_viewport_size({"width": width, "height": height})
+    subject = app.create_subject(code())
+    done = app.run_session(subject["id"], duration_s=1.0)
+    open_run(page, subject)  # the patient chosen: its preview drawn on the Run page
+    # Its last session in words (it read "(#1, completed)").
+    expect(page.get_by_test_id("patient-summary")).to_contain_text(f"(#{done['id']}, Completed)")
+    found = {}
+    for route in every_page(subject["id"], done["id"]):
+        page.goto(f"/{route}")
+        page.wait_for_selector("html[data-ready]")
+        page.wait_for_timeout(700)  # the view's data and plots drawn
+        layout = page.evaluate(SPILLS)
+        bar = page.evaluate(BAR_OVERLAPS)
+        name = route.strip("#/").split("/")[0]
+        page.screenshot(path=str(screenshots / f"page-{name}-{width}x{height}.png"), full_page=True)
+        problems = layout["bad"] + bar["bad"]
+        if layout["width"] > width:
+            problems.append(f"scrolls sideways: {layout['width']} px")
+        if not page.get_by_test_id("bar-state").is_visible():
+            problems.append("the state is not shown")
+        if problems:
+            found[route] = problems
+    assert found == {}, found
