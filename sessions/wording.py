@@ -182,12 +182,16 @@ def exercise_lines(trajectory: Mapping[str, Any]) -> list[tuple[str, str]]:
     return lines
 
 
-def config_lines(config: Mapping[str, Any]) -> list[dict[str, str]]:
-    """A session's configuration as ``{"section", "label", "value"}`` lines, in words."""
-    out: list[dict[str, str]] = []
+def config_lines(config: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """A session's configuration as ``{"section", "label", "value", "engineering"}`` lines, in words.
 
-    def add(section: str, label: str, value: str) -> None:
-        out.append({"section": section, "label": label, "value": value})
+    ``engineering`` marks what an engineer reads (the control law, its starting gains): the
+    page folds those lines away and the report leaves them out.
+    """
+    out: list[dict[str, Any]] = []
+
+    def add(section: str, label: str, value: str, *, engineering: bool = False) -> None:
+        out.append({"section": section, "label": label, "value": value, "engineering": engineering})
 
     for label, value in exercise_lines(config.get("trajectory") or {}):
         add("Exercise", label, value)
@@ -195,13 +199,15 @@ def config_lines(config: Mapping[str, Any]) -> list[dict[str, str]]:
     if isinstance(protocol, Mapping) and protocol.get("name"):
         add("Exercise", "Protocol", str(protocol["name"]))
     ctl = config.get("controller") or {}
-    add("Assistance", "Control law", LAWS.get(str(ctl.get("kind", "")), str(ctl.get("kind", "—"))))
+    law = LAWS.get(str(ctl.get("kind", "")), str(ctl.get("kind", "—")))
+    add("Assistance", "Control law", law, engineering=True)
     add("Assistance", "Largest assistance torque", _num(ctl.get("force_limit_nm"), "N·m", 1))
     add("Assistance", "Torque limit", _num(config.get("torque_limit_nm"), "N·m", 1))
     add(
         "Assistance",
         "Starting gains",
         f"Kp {_num(ctl.get('kp'), '', 0)}, Ki {_num(ctl.get('ki'), '', 1)}, Kd {_num(ctl.get('kd'), '', 1)}",
+        engineering=True,
     )
     safety = config.get("safety") or {}
     if "rom_min_rad" in safety and "rom_max_rad" in safety:

@@ -172,14 +172,16 @@ export class SessionView {
     const box = $("#session-config");
     box.replaceChildren();
     const sections = new Map();
-    for (const line of lines) {
+    for (const line of lines.filter((l) => !l.engineering)) {
       if (!sections.has(line.section)) sections.set(line.section, []);
       sections.get(line.section).push(line);
     }
-    for (const [title, items] of sections) {
-      const dl = el("dl", { class: "kv small" });
-      for (const item of items) dl.append(el("div", {}, el("dt", { text: item.label }), el("dd", { text: item.value })));
-      box.append(el("h3", { text: title }), dl);
+    const list = (items) => el("dl", { class: "kv small" }, ...items.map((item) => el("div", {}, el("dt", { text: item.label }), el("dd", { text: item.value }))));
+    for (const [title, items] of sections) box.append(el("h3", { text: title }), list(items));
+    // The engineer's lines (the control law, its starting gains), folded.
+    const engineering = lines.filter((l) => l.engineering);
+    if (engineering.length) {
+      box.append(el("details", { "data-testid": "config-engineering" }, el("summary", { text: "Engineering: control law and starting gains" }), list(engineering)));
     }
     const pre = el("pre", { class: "raw-config", text: JSON.stringify(raw, null, 2) });
     box.append(el("details", {}, el("summary", { text: "Full record (engineering)" }), pre));

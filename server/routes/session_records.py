@@ -49,7 +49,7 @@ def put_notes(session_id: SessionId, body: NotesBody, notes: NotesDep) -> dict[s
 
 
 @router.get("/{session_id}/configuration", response_model=list[ConfigLine], responses=answers(404, 422, 503))
-def get_configuration(session_id: SessionId, store: StoreDep) -> list[dict[str, str]]:
+def get_configuration(session_id: SessionId, store: StoreDep) -> list[dict[str, Any]]:
     """The session's configuration in words (exercise, assistance, safety, session)."""
     return config_lines(store.queries.get_session(session_id).config)
 

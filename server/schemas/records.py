@@ -75,3 +75,5 @@ class ConfigLine(BaseModel):
     section: str
     label: str
     value: str
+    engineering: bool = False
+    """An engineer's line (the control law, its starting gains): folded on the page, not in the report."""

@@ -103,7 +103,7 @@ def session_figure(
         f"Outcome: {end['title']}" + (f" — {end['detail']}" if end["detail"] else ""),
     ]
     y = _text_block(fig, 0.06, 0.935, head, size=10, step=0.019)
-    settings = [f"{line['label']}: {line['value']}" for line in config_lines(info.config)[:8]]
+    settings = [f"{line['label']}: {line['value']}" for line in config_lines(info.config) if not line["engineering"]]
     y = _text_block(fig, 0.06, y - 0.005, [*summary_lines(info, metrics), *settings[:6]], size=8.5)
     _plots(fig, samples, top=y - 0.01)
     y = 0.385

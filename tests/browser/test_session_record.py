@@ -38,10 +38,15 @@ def test_events_and_configuration_are_shown_in_words(page: Page, app: App, recor
     text = events.inner_text()
     assert "{" not in text and '"' not in text, text  # no raw JSON
     config = page.get_by_test_id("session-config")
-    expect(config).to_contain_text("Control law")
     expect(config).to_contain_text("Exercise")
+    expect(config).to_contain_text("Largest assistance torque")
     visible = config.inner_text()
     assert not SNAKE_CASE.findall(visible), SNAKE_CASE.findall(visible)
+    # The control law and its starting gains are an engineer's: folded (they read in front).
+    assert "Starting gains" not in visible and "Kp " not in visible, visible
+    page.get_by_test_id("config-engineering").locator("summary").click()
+    expect(page.get_by_test_id("config-engineering")).to_contain_text("Starting gains")
+    expect(page.get_by_test_id("config-engineering")).to_contain_text("Control law")
 
 
 def test_the_csv_has_the_error_and_its_metadata(page: Page, app: App, recorded: dict) -> None:
