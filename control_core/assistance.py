@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from control_core.planner import session_torque_limit_nm
 from control_core.plant import PlantParams
 from control_core.subject import SubjectParams
 from control_core.trajectories import BaseTrajectory
@@ -81,8 +82,13 @@ def assistance_need(plant: PlantParams, trajectory: BaseTrajectory, available_nm
 
 
 def subject_assistance_need(
-    subject: SubjectParams, trajectory: BaseTrajectory, force_limit_nm: float | None
+    subject: SubjectParams,
+    trajectory: BaseTrajectory,
+    force_limit_nm: float | None,
+    actuator_torque_limit_nm: float | None = None,
 ) -> AssistanceNeed:
-    """:func:`assistance_need` for a subject: ``force_limit_nm`` (the law's F) within the subject's torque limit."""
-    limit = subject.torque_limit_nm if force_limit_nm is None else min(force_limit_nm, subject.torque_limit_nm)
+    """:func:`assistance_need` for a subject: ``force_limit_nm`` (the law's F) within the session's
+    torque limit, the smaller of the subject's and the actuator's (an AK60-6 gives 15 N·m)."""
+    session_limit = session_torque_limit_nm(subject, actuator_torque_limit_nm)
+    limit = session_limit if force_limit_nm is None else min(force_limit_nm, session_limit)
     return assistance_need(subject.plant(), trajectory, limit)

@@ -90,14 +90,15 @@ class PreviewQuery(TrajectoryBody):
 
 
 @router.get("/trajectories/preview", responses=answers(404, 422, 503))
-def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[str, Any]:
+def preview(store: StoreDep, service: ServiceDep, query: Annotated[PreviewQuery, Query()]) -> dict[str, Any]:
     """The planned desired angle, and whether it fits the subject's limits.
 
     422 for parameters that are not valid at all; ``ok: false`` with the field and the
     reason when the trajectory is valid but leaves the range of motion or is too fast.
     The fade-in from the leg's angle at start is not included. ``assistance`` says
-    whether the assistance (``force_limit_nm``, within the subject's torque limit) can
-    move the subject's leg along it (:mod:`control_core.assistance`).
+    whether the assistance (``force_limit_nm``, within the session's torque limit: the
+    subject's and the default backend's) can move the subject's leg along it
+    (:mod:`control_core.assistance`).
     """
     given = query.model_dump(exclude_unset=True, exclude={"subject_id", "points", "force_limit_nm"})
     traj = request_trajectory(TrajectoryBody.model_validate(given), "query")
@@ -121,5 +122,7 @@ def preview(store: StoreDep, query: Annotated[PreviewQuery, Query()]) -> dict[st
         "velocity_limit_rad_s": subject.velocity_limit_rad_s,
         "ok": error is None,
         "error": error,
-        "assistance": subject_assistance_need(subject, traj, query.force_limit_nm).to_dict(),
+        "assistance": subject_assistance_need(
+            subject, traj, query.force_limit_nm, service.torque_capacity_nm(subject)
+        ).to_dict(),
     }

@@ -140,8 +140,7 @@ class ControlService:
             subject = stored_subject(record)
             backend = backend or self.default_backend
             options = backend_options(backend, subject, self.device_profile(), self.can_options)
-            capacity = backend_capacity_nm(backend, options)
-            plan = plan_for(subject, backend, capacity)
+            plan = plan_for(subject, backend, backend_capacity_nm(backend, options))
             if self.busy:
                 raise ConflictError(f"session {self._active.id if self._active else '?'} is running; stop it first")
             with self.exclusive("a session"):
@@ -171,6 +170,15 @@ class ControlService:
     def device_profile(self) -> DeviceProfile:
         """This device's profile as stored."""
         return self.store.device_profile()
+
+    def torque_capacity_nm(self, subject: SubjectParams, backend: str | None = None) -> float:
+        """The torque ``backend`` (the default one) gives at the joint for ``subject``, as a session gets it.
+
+        Raises:
+            ParameterError: At ``backend``: no such backend, or options it cannot be built with.
+        """
+        backend = backend or self.default_backend
+        return backend_capacity_nm(backend, backend_options(backend, subject, self.device_profile(), self.can_options))
 
     def _launch(
         self, subject_id: int, subject: SubjectParams, plan: RunPlan, options: dict[str, Any], presses_before: int

@@ -108,6 +108,11 @@ def test_an_ak60_6_session_runs_at_the_smaller_limit_and_says_so(client: httpx.C
     assert config["torque_limits_nm"]["actuator"] == pytest.approx(15.0)
     assert config["torque_limits_nm"]["subject"] == pytest.approx(18.0)
     assert config["device"]["motor_model"] == "AK60-6"
+    # The preview's assistance check counts the motor's limit too: at "Full" (F 18 N m) it
+    # said 18 N m were available where the AK60-6 gives 15.
+    swing = {"kind": "sine", "subject_id": subject_id, "points": 50, "force_limit_nm": "18"}
+    assistance = client.get("/api/trajectories/preview", params=swing).json()["assistance"]
+    assert assistance["available_nm"] == pytest.approx(15.0)
 
 
 def test_each_session_writes_a_trace_that_can_be_downloaded(
