@@ -14,6 +14,7 @@ from typing import Any
 
 from fastapi.exceptions import RequestValidationError
 
+from control_core.identification.intervals import Z_95
 from control_core.runtime.config import PENDULUM_KIND
 from server.build import subject_params
 from server.jobs.identification import load_record
@@ -79,11 +80,18 @@ def passive_dynamics(store: HistoryStore, subject_id: int) -> dict[str, Any]:
             "reflex_threshold_rad_s": None,
             "reflex_gain_nm_s_rad": None,
             "vaf_percent": None,
+            "half_widths_95": {},
+            "flags": [],
         }
         chosen = _chosen(by_session.get(info.id, []))
         if chosen is not None:
             ident = chosen.result.get("identification") or {}
             params = dict(ident.get("params") or {})
+            errors = ident.get("std_errors") or {}
+            entry.update(
+                half_widths_95={k: None if errors.get(k) is None else Z_95 * errors[k] for k in params},
+                flags=list(ident.get("flags") or []),
+            )
             entry.update(
                 identification_id=chosen.id,
                 accepted=chosen.accepted_model_id is not None,
@@ -94,6 +102,7 @@ def passive_dynamics(store: HistoryStore, subject_id: int) -> dict[str, Any]:
             )
         entry["K"] = (entry["params"] or {}).get("K")
         entry["B"] = (entry["params"] or {}).get("B")
+        entry["half_widths_95"]["reflex_threshold_rad_s"] = entry["half_widths_95"].pop("reflex_threshold", None)
         series.append(entry)
     return {"subject_id": subject_id, "series": series}
 
@@ -118,14 +127,16 @@ def progress_series(
     tests = passive_dynamics(store, subject_id)["series"]
     out: list[ExtraSeries] = []
     for key, source, label, unit, factor in PROGRESS_SERIES:
-        points = [
-            SeriesPoint(
+        points = []
+        for t in tests:
+            half = t["half_widths_95"].get(source)
+            point = SeriesPoint(
                 session_id=t["session_id"],
                 started_at=t["started_at"] or "",
                 value=None if t[source] is None else t[source] * factor,
             )
-            for t in tests
-        ]
+            point["half_width_95"] = None if half is None else half * factor
+            points.append(point)
         if any(p["value"] is not None for p in points):
             out.append(ExtraSeries(key=key, label=label, unit=unit, group="passive_dynamics", points=points))
     return out

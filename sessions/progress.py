@@ -13,7 +13,7 @@ the page's "Passive dynamics" part and in the report.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, TypedDict
+from typing import Any, NotRequired, TypedDict
 
 from control_core.angles import deg_or_none, flexion_deg
 from control_core.runtime.config import PENDULUM_KIND
@@ -21,11 +21,13 @@ from sessions.storage.clinical_reads import ProgressEntry
 
 
 class SeriesPoint(TypedDict):
-    """One value of a series: the session it belongs to, its start, the value."""
+    """One value of a series: the session it belongs to, its start, the value, and (when the
+    value is an estimate) the half-width of its 95 % interval, in the series' unit."""
 
     session_id: int
     started_at: str
     value: float | None
+    half_width_95: NotRequired[float | None]
 
 
 class ExtraSeries(TypedDict):

@@ -4,17 +4,20 @@
 // (GET /api/subjects/{id}/models), both shown in a clinician's units (degrees).
 
 import { get } from "./api.js";
-import { dateAxis, loadPlotly } from "./plots.js";
+import { dateAxis, intervalBars, loadPlotly } from "./plots.js";
 import { el, fmt, fmtDate, flexionDeg, isNum, RAD2DEG } from "./util.js";
 
 /** A value per radian as the same value per degree (N·m/rad → N·m/°). */
 const perDeg = (v) => (isNum(v) ? v / RAD2DEG : null);
 
+const perSecondDeg = (v) => (isNum(v) ? v * RAD2DEG : null);
+
+/** Each row: key, label, unit, the value shown, its 95 % interval's half-width (none for R2). */
 const SERIES = [
-  ["r2", "R2", "", (e) => e.r2],
-  ["stiffness", "stiffness", "N·m/°", (e) => perDeg(e.K)],
-  ["damping", "damping", "N·m·s/°", (e) => perDeg(e.B)],
-  ["reflex", "reflex threshold", "°/s", (e) => (isNum(e.reflex_threshold_rad_s) ? e.reflex_threshold_rad_s * RAD2DEG : null)],
+  ["r2", "R2", "", (e) => e.r2, () => null],
+  ["stiffness", "stiffness", "N·m/°", (e) => perDeg(e.K), (e) => perDeg(e.half_widths_95?.K)],
+  ["damping", "damping", "N·m·s/°", (e) => perDeg(e.B), (e) => perDeg(e.half_widths_95?.B)],
+  ["reflex", "reflex threshold", "°/s", (e) => perSecondDeg(e.reflex_threshold_rad_s), (e) => perSecondDeg(e.half_widths_95?.reflex_threshold_rad_s)],
 ];
 
 /** The model versions' columns: heading and the value shown from the plant (SI, paper symbols). */
@@ -31,7 +34,7 @@ export function progressCard() {
     "section",
     { class: "card" },
     el("h2", { text: "Over time" }),
-    el("p", { class: "hint", text: "One point per pendulum test of the subject (completed or stopped); stiffness, damping and the reflex threshold come from the test's accepted identification, else its latest one." }),
+    el("p", { class: "hint", text: "One point per pendulum test of the subject (completed or stopped); stiffness, damping and the reflex threshold come from the test's accepted identification, else its latest one, with their 95 % intervals as bars." }),
     el("div", { id: "pd-progress-plot", class: "plot", style: "height: 420px", "data-testid": "pd-progress-plot" }),
     el("h3", { text: "Model versions" }),
     el("table", { id: "pd-models", class: "table", "data-testid": "pd-models" }),
@@ -46,9 +49,10 @@ async function drawSeries(node, series) {
   const x = series.map((e) => e.started_at);
   const text = series.map((e) => `session ${e.session_id}`);
   const n = SERIES.length;
-  const data = SERIES.map(([, label, , pick], i) => ({
+  const data = SERIES.map(([, label, , pick, half], i) => ({
     x,
     y: series.map((e) => pick(e) ?? null),
+    ...(series.some((e) => isNum(half(e))) ? { error_y: intervalBars(series.map(half)) } : {}),
     text,
     type: "scatter",
     mode: "lines+markers",

@@ -225,6 +225,11 @@ export function dateAxis(times) {
   return axis;
 }
 
+/** Plotly's error bars for 95 % half-widths (a value without one gets no bar, never a bar of 0). */
+export function intervalBars(halfWidths) {
+  return { type: "data", array: halfWidths.map((h) => (h === null || h === undefined ? NaN : h)), visible: true, thickness: 1.2, width: 4 };
+}
+
 export async function drawSeries(node, series, title) {
   if (!(await loadPlotly())) return missing(node);
   const data = series.map((s) => ({
@@ -236,6 +241,7 @@ export async function drawSeries(node, series, title) {
     connectgaps: true,
     ...(s.marker ? { marker: s.marker } : {}),
     ...(s.text ? { text: s.text.map(plotText), hoverinfo: "x+y+text" } : {}),
+    ...(s.errors ? { error_y: intervalBars(s.errors) } : {}),
   }));
   const layout = {
     font: FONT,

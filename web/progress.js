@@ -93,7 +93,10 @@ export class ProgressView {
     for (const s of extra) {
       const node = el("div", { class: "plot", "data-testid": `progress-extra-${s.key}` });
       box.append(node);
-      drawSeries(node, [{ name: s.label, x: s.points.map((p) => p.started_at), y: s.points.map((p) => p.value) }], s.unit ? `${s.label} (${s.unit})` : s.label);
+      // An identified value with its 95 % interval (from the test's fit).
+      const errors = s.points.some((p) => isNum(p.half_width_95)) ? s.points.map((p) => p.half_width_95) : null;
+      const series = { name: s.label, x: s.points.map((p) => p.started_at), y: s.points.map((p) => p.value), errors };
+      drawSeries(node, [series], s.unit ? `${s.label} (${s.unit})` : s.label);
     }
   }
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -83,6 +84,9 @@ def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Pag
     axes = page.evaluate(AXIS_TITLES, "pd-progress-plot")
     assert "stiffness (N·m/°)" in axes and "reflex threshold (°/s)" in axes, axes
     assert not any("rad" in a for a in axes), axes
+    # The stiffness with its 95 % interval as a bar, per degree.
+    bars = page.evaluate("() => document.getElementById('pd-progress-plot').data[1].error_y.array")
+    assert bars == [pytest.approx(1.96 * ident["std_errors"]["K"] * math.pi / 180, rel=1e-6)]
     series = app.http.get(f"/api/subjects/{subject['id']}/passive-dynamics").json()["series"]
     assert len(series) == 1 and series[0]["accepted"]
     assert series[0]["K"] == pytest.approx(k, rel=1e-3)

@@ -12,8 +12,8 @@ import math
 import numpy as np
 from scipy.signal import lfilter
 
+from control_core.identification.intervals import uncertainty_flags
 from control_core.identification.refine import block_std_errors
-from control_core.identification.result import uncertainty_flags
 from sessions.reports.pendulum import analyse
 from testbed.sensor_conditions import CONDITIONS, random_legs, recorded_test
 

@@ -133,6 +133,11 @@ def test_a_test_is_identified_accepted_and_the_next_session_runs_with_the_new_mo
     assert (stiffness["unit"], damping["unit"]) == ("N·m/°", "N·m·s/°")
     at = [p["value"] for p in stiffness["points"] if p["session_id"] == sid]
     assert at == [pytest.approx(params["K"] * math.pi / 180)]
+    # With the fit's 95 % interval, in the same unit.
+    se_k = run["result"]["identification"]["std_errors"]["K"]
+    assert point["half_widths_95"]["K"] == pytest.approx(1.96 * se_k)
+    halves = [p["half_width_95"] for p in stiffness["points"] if p["session_id"] == sid]
+    assert halves == [pytest.approx(1.96 * se_k * math.pi / 180)]
     # The next session records the model it runs with: the identified one.
     body = {"subject_id": subject_id, "trajectory": {"kind": "hold", "angle_rad": -1.3, "duration_s": 0.2}}
     nxt = client.post("/api/sessions", json={**body, "safety": STALL_TOLERANT_SAFETY})
