@@ -1,10 +1,10 @@
 """The safety supervisor: per-tick checks and the one safe stop they all lead to.
 
 Checks, every tick (:meth:`SafetySupervisor.check`): range of motion with a margin,
-joint velocity, tracking error, feedback missing or stale for longer than
-``feedback_timeout_s``, non-finite numbers (angle, velocity, target, controller
-torque, gains), a motor error code, a stall of the loop longer than the leg allows,
-e-stop.
+joint speed (over the last :data:`SPEED_WINDOW_CHECKS` checks), tracking error, feedback
+missing or stale for longer than ``feedback_timeout_s``, non-finite numbers (angle,
+velocity, target, controller torque, gains), a motor error code, a stall of the loop
+longer than the leg allows, e-stop.
 
 **Stalls.** When the computer stalls the loop, the motor keeps its last command until
 the next one (an AK motor holds it; so does the simulated leg). What a stall may cost
@@ -37,6 +37,7 @@ Torque written is also clamped by the actuator to its limit, whatever was comput
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -55,6 +56,21 @@ def exceeding(value: float, limit: float, digits: int) -> str:
         if abs(float(text)) > limit:
             return text
     return repr(value)
+
+
+SPEED_WINDOW_CHECKS = 10
+"""The speed the velocity check and the stall budget use is the angle's change over this many
+checks (10 ms at 1 kHz), not one tick's difference: 5 mrad of encoder noise is 7 rad/s of noise
+on a 1 ms difference (past a 12 rad/s limit within the first second), 0.7 rad/s over 10 ms. A
+real overspeed is seen a few milliseconds later: the knee's acceleration is bounded."""
+SPEED_WINDOW_S = 0.010
+"""The shortest time the speed is taken over (the window before it has filled, and a floor)."""
+
+
+def windowed_speed_rad_s(angle_rad: float, now_s: float, old_angle_rad: float, old_s: float) -> float:
+    """The knee's speed from ``old_angle_rad`` at ``old_s`` to ``angle_rad`` at ``now_s``, over
+    at least :data:`SPEED_WINDOW_S` (one definition for the supervisor and the batch kernels)."""
+    return (angle_rad - old_angle_rad) / max(now_s - old_s, SPEED_WINDOW_S)
 
 
 MAX_STALL_LIMIT_S = 1.0
@@ -211,6 +227,8 @@ class SafetySupervisor:
         self._trip_time_s = 0.0
         self._torque_at_trip_nm = 0.0
         self._last_fresh_s: float | None = None
+        self._angles: deque[tuple[float, float]] = deque(maxlen=SPEED_WINDOW_CHECKS)
+        """``(time, angle)`` of the last checks, for the windowed speed."""
 
     def start_check(self, angle_rad: float) -> str | None:
         """Reason to refuse a start at ``angle_rad``, or None when it may start."""
@@ -270,16 +288,17 @@ class SafetySupervisor:
                 f"angle {angle_rad:.3f} rad left the range of motion "
                 f"[{lim.rom_min_rad:.3f}, {lim.rom_max_rad:.3f}] rad (margin {lim.rom_margin_rad} rad)"
             )
-        if abs(velocity_rad_s) > lim.velocity_limit_rad_s:
-            shown = exceeding(velocity_rad_s, lim.velocity_limit_rad_s, 2)
+        old_s, old_angle_rad = self._angles[0] if self._angles else (now_s, angle_rad)
+        self._angles.append((now_s, angle_rad))
+        speed = windowed_speed_rad_s(angle_rad, now_s, old_angle_rad, old_s)
+        if abs(speed) > lim.velocity_limit_rad_s:
+            shown = exceeding(speed, lim.velocity_limit_rad_s, 2)
             return f"velocity {shown} rad/s above the limit {lim.velocity_limit_rad_s} rad/s"
         error = q_des_rad - angle_rad
         if abs(error) > lim.tracking_error_limit_rad:
             shown = exceeding(error, lim.tracking_error_limit_rad, 3)
             return f"tracking error {shown} rad above the limit {lim.tracking_error_limit_rad} rad"
-        self.stall_budget_s = (
-            lim.stall_budget_s(angle_rad, velocity_rad_s) if self._leg_moves_in_stall else lim.max_stall_s
-        )
+        self.stall_budget_s = lim.stall_budget_s(angle_rad, speed) if self._leg_moves_in_stall else lim.max_stall_s
         return None
 
     def trip(self, reason: str, now_s: float, last_torque_nm: float, *, estop: bool = False) -> bool:

@@ -26,6 +26,7 @@ from control_core.batch.arrays import (
     WearerArrays,
 )
 from control_core.batch.result import RAW_SERIES, Accumulators
+from control_core.safety import SPEED_WINDOW_CHECKS
 
 N_SERIES = len(RAW_SERIES)
 
@@ -120,7 +121,7 @@ def _metrics(
             fa[F_WIN_DEV] = max(fa[F_WIN_DEV], abs(e - ref_e[pair_slot, k]))
 
 
-S_TRIPPED, S_TRIP_T, S_TAU_TRIP, S_LAST_FRESH, S_LAST_TAU = range(5)
+S_TRIPPED, S_TRIP_T, S_TAU_TRIP, S_LAST_FRESH, S_LAST_TAU, S_CHECKS = range(6)
 """Entries of the kernel's supervisor state row."""
 
 
@@ -139,11 +140,13 @@ def _wearer(w: WearerArrays, i: int, t: float, act: FloatArray) -> tuple[float, 
 @njit(cache=True, inline="always")
 def _supervise(
     sf: SafetyArrays, i: int, t: float, st: FloatArray, fresh: bool, q_des: float, tau: float, g: FloatArray,
-    sv: FloatArray, ia: IntArray,
+    sv: FloatArray, ia: IntArray, ring: FloatArray,
 ) -> float:  # fmt: skip
     """Check, trip and safe stop of one tick; returns the torque to write."""
     if sf.enabled[i] and sv[S_TRIPPED] == 0.0:
-        reason = parts.check(sf, i, t, sv[S_LAST_FRESH], st[2], st[3], fresh, q_des, tau, g[0] + g[1] + g[2])
+        speed = parts.windowed_speed(ring, int(sv[S_CHECKS]), t, st[2])
+        sv[S_CHECKS] += 1.0
+        reason = parts.check(sf, i, t, sv[S_LAST_FRESH], st[2], st[3], speed, fresh, q_des, tau, g[0] + g[1] + g[2])
         if fresh or math.isnan(sv[S_LAST_FRESH]):
             sv[S_LAST_FRESH] = t
         if reason > 0:
@@ -211,7 +214,8 @@ def _run_rows(
         g = np.empty(3)
         g[0], g[1], g[2] = c.kp[i], c.ki[i], c.kd[i]
         buf, lag, drives, act = np.zeros(buf_size), np.zeros(1), np.zeros(substeps), np.zeros(2)
-        sv = np.zeros(5)
+        sv = np.zeros(6)
+        ring = np.zeros((SPEED_WINDOW_CHECKS, 2))
         sv[S_TRIP_T] = math.nan
         sv[S_LAST_FRESH] = math.nan
         fa, ia = _fresh_accumulators()
@@ -224,7 +228,7 @@ def _run_rows(
             tau, proxy, bits, saturated = parts.law(c, i, mem, g, q_des - st[2], st[2], q_des, dt_s)
             tau_h, emg_mv = _wearer(w, i, t, act)
             active = sv[S_TRIPPED] == 0.0
-            tau = _supervise(sf, i, t, st, fresh, q_des, tau, g, sv, ia)
+            tau = _supervise(sf, i, t, st, fresh, q_des, tau, g, sv, ia, ring)
             e = q_des - q
             if active:
                 _accumulate(m, fa, ia, i, k, t, e, q, st[3], tau, tau_h, saturated, fresh, bits, g, ref_e, pair_slot[i])

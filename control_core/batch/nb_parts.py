@@ -17,6 +17,7 @@ from control_core.batch.arrays import (
     TRAJ_MIN_JERK,
     TRAJ_SAFETY_STEP,
     ControlArrays,
+    FloatArray,
     PlantArrays,
     SafetyArrays,
     TrajArrays,
@@ -30,6 +31,7 @@ from control_core.batch.codes import (
     REASON_TRACKING_ERROR,
     REASON_VELOCITY,
 )
+from control_core.safety import SPEED_WINDOW_S
 
 TWO_PI = 2.0 * math.pi
 
@@ -218,12 +220,14 @@ def check(
     last_fresh: float,
     q: float,
     v: float,
+    speed: float,
     fresh: bool,
     q_des: float,
     tau: float,
     gains_sum: float,
 ) -> int:
-    """:meth:`~control_core.safety.SafetySupervisor.check`: the first failing reason, 0 if none."""
+    """:meth:`~control_core.safety.SafetySupervisor.check`: the first failing reason, 0 if none
+    (``speed``: the windowed speed, :func:`windowed_speed`)."""
     if not fresh and not math.isnan(last_fresh) and now - last_fresh > s.feedback_timeout[i]:
         return REASON_STALE_FEEDBACK
     if not (math.isfinite(q) and math.isfinite(v)):
@@ -232,11 +236,27 @@ def check(
         return REASON_NON_FINITE_CONTROL
     if q < s.rom_lo[i] or q > s.rom_hi[i]:
         return REASON_RANGE_OF_MOTION
-    if abs(v) > s.velocity[i]:
+    if abs(speed) > s.velocity[i]:
         return REASON_VELOCITY
     if abs(q_des - q) > s.tracking[i]:
         return REASON_TRACKING_ERROR
     return 0
+
+
+@njit(cache=True, inline="always")
+def windowed_speed(ring: FloatArray, checks: int, t: float, q: float) -> float:
+    """:func:`~control_core.safety.windowed_speed_rad_s` over the last checks, kept in ``ring``
+    (``(time, angle)`` rows, :data:`~control_core.safety.SPEED_WINDOW_CHECKS` of them; ``checks``
+    made so far); records this check in it."""
+    n = ring.shape[0]
+    if checks == 0:
+        old_t, old_q = t, q
+    else:
+        j = 0 if checks < n else checks % n
+        old_t, old_q = ring[j, 0], ring[j, 1]
+    ring[checks % n, 0] = t
+    ring[checks % n, 1] = q
+    return (q - old_q) / max(t - old_t, SPEED_WINDOW_S)
 
 
 @njit(cache=True, inline="always")

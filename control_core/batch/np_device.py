@@ -15,6 +15,7 @@ from control_core.batch.codes import (
     REASON_TRACKING_ERROR,
     REASON_VELOCITY,
 )
+from control_core.safety import SPEED_WINDOW_CHECKS, SPEED_WINDOW_S
 
 
 def plant_substeps(
@@ -71,13 +72,46 @@ def lagged_drives(
 
 
 class Supervision(NamedTuple):
-    """Supervisor memory: trip flags and times, torque at the trip, last fresh feedback, reason."""
+    """Supervisor memory: trip flags and times, torque at the trip, last fresh feedback, reason,
+    and the last checks' times and angles (``(SPEED_WINDOW_CHECKS, n)`` rings, ``checks`` made)."""
 
     tripped: BoolArray
     trip_t: FloatArray
     tau_trip: FloatArray
     last_fresh: FloatArray
     reason: IntArray
+    ring_t: FloatArray
+    ring_q: FloatArray
+    checks: int
+
+    @staticmethod
+    def start(n: int) -> Supervision:
+        """Nothing checked yet, for ``n`` cases."""
+        return Supervision(
+            np.zeros(n, np.bool_),
+            np.full(n, np.nan),
+            np.zeros(n),
+            np.full(n, np.nan),
+            np.zeros(n, np.int64),
+            np.zeros((SPEED_WINDOW_CHECKS, n)),
+            np.zeros((SPEED_WINDOW_CHECKS, n)),
+            0,
+        )
+
+
+def windowed_speed(sup: Supervision, now_s: float, q: FloatArray) -> FloatArray:
+    """:func:`~control_core.safety.windowed_speed_rad_s` over the last checks (the rings); records
+    this check in them (every case is checked at every tick: a tripped one is not read again)."""
+    n, c = sup.ring_t.shape[0], sup.checks
+    if c == 0:
+        old_t, old_q = np.full_like(q, now_s), q
+    else:
+        j = 0 if c < n else c % n
+        old_t, old_q = sup.ring_t[j].copy(), sup.ring_q[j].copy()
+    sup.ring_t[c % n] = now_s
+    sup.ring_q[c % n] = q
+    with np.errstate(invalid="ignore"):
+        return (q - old_q) / np.maximum(now_s - old_t, SPEED_WINDOW_S)
 
 
 def supervise(
@@ -94,6 +128,8 @@ def supervise(
 ) -> Supervision:
     """:meth:`~control_core.safety.SafetySupervisor.check` and ``trip`` over arrays."""
     armed = s.enabled & ~sup.tripped
+    speed = windowed_speed(sup, now_s, q)
+    sup = sup._replace(checks=sup.checks + 1)
     last_fresh = np.where(fresh | np.isnan(sup.last_fresh), now_s, sup.last_fresh)
     with np.errstate(invalid="ignore"):
         conditions = [
@@ -101,7 +137,7 @@ def supervise(
             ~(np.isfinite(q) & np.isfinite(v)),
             ~(np.isfinite(q_des) & np.isfinite(tau) & np.isfinite(gains_sum)),
             (q < s.rom_lo) | (q > s.rom_hi),
-            np.abs(v) > s.velocity,
+            np.abs(speed) > s.velocity,
             np.abs(q_des - q) > s.tracking,
         ]
     codes = [
@@ -116,7 +152,7 @@ def supervise(
     new = armed & (reason > 0)
     if not np.any(new):
         return sup._replace(last_fresh=last_fresh)
-    return Supervision(
+    return sup._replace(
         tripped=sup.tripped | new,
         trip_t=np.where(new, now_s, sup.trip_t),
         tau_trip=np.where(new, np.where(np.isfinite(last_tau), last_tau, 0.0), sup.tau_trip),

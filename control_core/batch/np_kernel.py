@@ -145,9 +145,7 @@ def run(pk: Packed, n_steps: int, dt_s: float, substeps: int, record: IntArray) 
     s = Sense(m0, np.zeros(n), m0, np.zeros(n), np.ones(n), q.copy())
     st = laws.LawState(np.zeros(n), np.zeros(n), np.zeros(n), gains0)
     act_main, act_opp = np.zeros(n), np.zeros(n)
-    sup = dev.Supervision(
-        np.zeros(n, np.bool_), np.full(n, np.nan), np.zeros(n), np.full(n, np.nan), np.zeros(n, np.int64)
-    )
+    sup = dev.Supervision.start(n)
     safety_on = bool(np.any(pk.safety.enabled))
     can = sn.stale.size > 1
     delay_buf = np.zeros((int(sn.delay_steps.max(initial=0)) + 1, n))

@@ -36,10 +36,11 @@ class NonIdealities:
             the command and the joint (0: ideal, the command acts at once). Its state
             advances at every plant sub-step.
         velocity_noise_rad_s: Standard deviation of Gaussian noise on the velocity
-            estimate (seen by the supervisor's velocity check and the safe stop's
-            damping; the laws differentiate the angle themselves).
+            estimate (seen by the safe stop's damping; the laws differentiate the angle
+            themselves, the supervisor's velocity check takes the sensed angle's change
+            over :data:`~control_core.safety.SPEED_WINDOW_CHECKS` ticks).
         angle_noise_rad: Standard deviation of Gaussian noise on the sensed angle,
-            before quantisation (seen by the laws).
+            before quantisation (seen by the laws and the supervisor).
         orthosis_friction_nm: Kinetic Coulomb friction of the orthosis' own joint,
             modelled stick-slip (Karnopp), on top of the plant's friction.
         orthosis_breakaway_nm: Static (breakaway) level of that friction; 0 means the

@@ -5,9 +5,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
-from control_core.safety import SafetyLimits, SafetySupervisor, exceeding
+from control_core.safety import SPEED_WINDOW_CHECKS, SafetyLimits, SafetySupervisor, exceeding
 from control_core.validation import ParameterError, domains
 
 LIMITS = SafetyLimits(rom_min_rad=-1.5, rom_max_rad=0.0, rom_margin_rad=0.05)
@@ -46,7 +47,6 @@ def test_a_quiet_tick_passes() -> None:
     [
         ({"angle_rad": -1.56}, "left the range of motion"),
         ({"angle_rad": 0.051}, "left the range of motion"),
-        ({"velocity_rad_s": -8.5}, "velocity -8.50 rad/s above the limit"),
         ({"q_des_rad": 0.0, "angle_rad": -0.85}, "tracking error 0.850 rad above the limit"),
         ({"angle_rad": math.nan}, "non-finite feedback"),
         ({"velocity_rad_s": math.inf}, "non-finite feedback"),
@@ -61,9 +61,46 @@ def test_each_check_trips_with_its_reason(changes: dict[str, float], reason: str
 
 
 def test_the_margin_lets_a_small_overrun_through() -> None:
-    sup = SafetySupervisor(LIMITS)
-    assert check(sup, angle_rad=-1.54, q_des_rad=-1.5) is None
-    assert check(sup, angle_rad=0.04, q_des_rad=0.0) is None
+    assert check(SafetySupervisor(LIMITS), angle_rad=-1.54, q_des_rad=-1.5) is None
+    assert check(SafetySupervisor(LIMITS), angle_rad=0.04, q_des_rad=0.0) is None
+
+
+def run_checks(sup: SafetySupervisor, angles: np.ndarray, dt_s: float = 0.001) -> tuple[int, str] | None:
+    """Check a leg at ``angles`` (one per tick), its velocity the backward difference; the first trip."""
+    for k, q in enumerate(angles):
+        v = 0.0 if k == 0 else (q - angles[k - 1]) / dt_s
+        found = check(sup, now_s=k * dt_s, angle_rad=float(q), velocity_rad_s=float(v), q_des_rad=float(q))
+        if found is not None:
+            return k, found
+    return None
+
+
+def test_an_overspeed_trips_with_the_speed_in_its_reason() -> None:
+    angles = -0.2 - 8.5 * 0.001 * np.arange(60)  # 8.5 rad/s toward extension's other end
+    tripped = run_checks(SafetySupervisor(LIMITS), angles)
+    assert tripped is not None and "velocity -8.50 rad/s above the limit" in tripped[1], tripped
+    assert tripped[0] <= SPEED_WINDOW_CHECKS  # within the window: 10 ms at 1 kHz
+
+
+def test_an_overspeed_reached_by_accelerating_is_seen_within_a_few_milliseconds() -> None:
+    # From rest at 1000 rad/s^2 (far beyond what a held command gives the knee): 8 rad/s at 8 ms.
+    t = 0.001 * np.arange(100)
+    tripped = run_checks(SafetySupervisor(LIMITS), -0.2 - 0.5 * 1000.0 * t**2)
+    assert tripped is not None and "velocity" in tripped[1]
+    assert 8 < tripped[0] <= 8 + SPEED_WINDOW_CHECKS // 2 + 1, tripped  # the window's half: 5 ms late
+
+
+@pytest.mark.parametrize("swing_rad_s", [0.0, 3.0])
+def test_five_mrad_of_encoder_noise_does_not_trip_the_velocity_check(swing_rad_s: float) -> None:
+    """A leg still, or swinging at 3 rad/s, read with 5 mrad of noise for 60 s: its one-tick
+    velocity is far past the 8 rad/s limit again and again, its speed over 10 ms is not."""
+    rng = np.random.default_rng(5)
+    t = 0.001 * np.arange(60_000)
+    true = -0.8 + 0.5 * np.sin(swing_rad_s / 0.5 * t)
+    noisy = true + rng.normal(0.0, 0.005, t.size)
+    assert np.count_nonzero(np.abs(np.diff(noisy)) / 0.001 > LIMITS.velocity_limit_rad_s) > 1000
+    sup = SafetySupervisor(dataclasses.replace(LIMITS, tracking_error_limit_rad=1.0))
+    assert run_checks(sup, noisy) is None
 
 
 def test_motor_error_is_named_by_the_backend() -> None:

@@ -206,3 +206,20 @@ def test_reproduction_runs_are_the_same_with_and_without_the_compiled_kernel(mon
     for b, s in zip(batched, scalar, strict=True):
         np.testing.assert_allclose(b["q_true_rad"], s["q_true_rad"], atol=TOLERANCE_RAD, rtol=0)
         assert b.gain_limit_hits == s.gain_limit_hits
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_five_mrad_of_angle_noise_does_not_trip_the_supervisor(backend: str) -> None:
+    """The velocity check takes the angle's change over 10 ms, in the batch kernels as in the
+    supervisor: 5 mrad of noise (7 rad/s on a one-tick difference) trips nothing."""
+    plant = subject_preset("A").plant()
+    sine = Sine(duration_s=5.0)
+    noisy = NonIdealities(angle_noise_rad=0.005)
+    cases = [
+        BatchCase(plant, controller_preset("apsmc"), sine, nonideal=noisy, safety=SafetyLimits(), noise_group=g)
+        for g in range(4)
+    ]
+    cases = [replace(c, initial_velocity_rad_s=sine.velocity(0.0)) for c in cases]
+    res = simulate_batch(cases, duration_s=5.0, backend=backend)
+    reasons = [REASON_NAMES[int(r)] for r in res.metrics["trip_reason"]]
+    assert "velocity" not in reasons, reasons

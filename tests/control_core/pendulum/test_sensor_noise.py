@@ -41,3 +41,11 @@ def test_the_recorded_velocity_stays_the_measured_one() -> None:
     record, _ = recorded_test(leg, Condition(noise_rad=NOISE_RAD))
     q, qd = np.asarray(record.columns["q_rad"]), np.asarray(record.columns["qd_rad_s"])
     np.testing.assert_allclose(qd[1:], np.diff(q) / 0.001, atol=1e-9)
+
+
+def test_five_mrad_of_noise_does_not_fault_the_test() -> None:
+    """With 5 mrad of angle noise every test faulted at once: the one-tick velocity (7 rad/s of
+    noise) passed the supervisor's limit. It now checks the speed over 10 ms."""
+    for leg in random_legs(3, seed=4):
+        _, facts = recorded_test(leg, Condition(noise_rad=0.005))  # raises unless the test completed
+        assert facts["samples"] > 10_000, leg.subject.code
