@@ -40,9 +40,13 @@ def settle_readings(actuator: CanEmulatedActuator, torque_nm: float, ticks: int)
 def test_a_matching_profile_reads_and_drives_the_joint(emulated: Callable[..., CanEmulatedActuator]) -> None:
     act = emulated(initial_angle_rad=-1.2, reply_timeout_s=0.02, **MOUNT, **PROFILE)
     assert act.torque_limit_nm == pytest.approx(0.75 * 18.0)  # the drive's capacity at the joint
+    # Someone holds the leg at the pose until it is read: unheld, it fell on the wall clock
+    # before the first reading (1.1 mrad once on a busy machine).
+    hold = static_torque_nm(PLANT, -1.2)
+    act.set_wearer_torque(hold)
     first = act.start()
     assert first.angle_rad == pytest.approx(-1.2, abs=1e-3)
-    hold = static_torque_nm(PLANT, -1.2)
+    act.set_wearer_torque(0.0)  # let go: the motor holds it
     angles = settle_readings(act, hold, 200)
     # The joint torque asked for is the one the emulated joint gets (through the mirrored drive).
     assert act.emulator.applied_torque_nm == pytest.approx(hold, abs=0.02)
@@ -54,6 +58,7 @@ def test_a_profile_with_the_wrong_direction_reads_a_mirrored_leg(
     emulated: Callable[..., CanEmulatedActuator],
 ) -> None:
     act = emulated(initial_angle_rad=-1.2, reply_timeout_s=0.02, **MOUNT, **{**PROFILE, "direction": 1})
+    act.set_wearer_torque(static_torque_nm(PLANT, -1.2))  # held at the pose, as above
     reading = act.start()
     # The motor reads -(q - 0.3) = 1.5; read with +1: 1.5 + 0.3 = 1.8 instead of -1.2.
     assert reading.angle_rad == pytest.approx(1.8, abs=1e-3)
