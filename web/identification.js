@@ -33,7 +33,8 @@ export function fitSummary(run) {
   const reflex = run.result.reflex_fitted ? ", with a stretch reflex" : "";
   const accepted = run.accepted_model_id !== null ? " — accepted" : "";
   const leftOut = (run.result.left_out || []).map((r) => ` Left out: ${r}.`).join("");
-  return `Fit: VAF ${fmt(id.vaf_percent, 3)} %, scale from the ${id.scale_source}${reflex}${accepted}.${leftOut}`;
+  const delay = id.delay_estimated ? ` The torque acted ${id.actuator_delay_ticks} ms after it was written (estimated).` : "";
+  return `Fit: VAF ${fmt(id.vaf_percent, 3)} %, scale from the ${id.scale_source}${reflex}${accepted}.${leftOut}${delay}`;
 }
 
 /** "± 0.12" of a standard error (the 95 % interval's half-width), "fixed" for a value held. */

@@ -50,6 +50,10 @@ class IdentificationResult:
         fit_time_s: Wall-clock time of the identification.
         release_start_velocities_rad_s: Fitted velocity at the release of each free
             swing, in the order given (empty when only the regression ran).
+        actuator_delay_ticks: Ticks between writing a torque and its acting that the fit
+            assumed.
+        delay_estimated: True when that delay was not told but estimated (the best of
+            those tried).
     """
 
     params: dict[str, float]
@@ -63,6 +67,8 @@ class IdentificationResult:
     nfev: int = 0
     fit_time_s: float = 0.0
     release_start_velocities_rad_s: tuple[float, ...] = ()
+    actuator_delay_ticks: int = 0
+    delay_estimated: bool = False
 
     def __post_init__(self) -> None:
         if self.scale_source not in SCALE_SOURCES:
@@ -110,4 +116,6 @@ class IdentificationResult:
             "nfev": self.nfev,
             "fit_time_s": self.fit_time_s,
             "release_start_velocities_rad_s": list(self.release_start_velocities_rad_s),
+            "actuator_delay_ticks": self.actuator_delay_ticks,
+            "delay_estimated": self.delay_estimated,
         }

@@ -56,7 +56,13 @@ def add_parser(subparsers: SubParsers) -> argparse.ArgumentParser:
     p.add_argument("--scale", choices=SCALE_CHOICES, default="hold", help="where the scale (J) comes from")
     p.add_argument("--inertia", type=float, default=None, metavar="KGM2", help="J for --scale anthropometric")
     p.add_argument("--reflex", action="store_true", help="also fit a stretch reflex (gain and threshold)")
-    p.add_argument("--delay-ticks", type=int, default=0, metavar="N", help="actuator delay in loop ticks")
+    p.add_argument(
+        "--delay-ticks",
+        type=int,
+        default=None,
+        metavar="N",
+        help="actuator delay in loop ticks (a tracking session: estimated when not given; a pendulum test: 0)",
+    )
     p.add_argument("--tracking", action="store_true", help="the session is a tracking session (torque known)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=run_identify)
@@ -126,7 +132,7 @@ def _identify(args: argparse.Namespace, config: dict[str, Any], columns: dict[st
     if args.tracking:
         result = identify_tracking(columns, actuator_delay_ticks=args.delay_ticks, options=options)
         return _report(args, result, [], [], current, options)
-    trials = _select(pendulum_trials(columns, actuator_delay_ticks=args.delay_ticks), args.trial)
+    trials = _select(pendulum_trials(columns, actuator_delay_ticks=args.delay_ticks or 0), args.trial)
     inertia = None
     if args.scale == "anthropometric":
         inertia = args.inertia if args.inertia is not None else (current.inertia_kgm2 if current else None)

@@ -206,7 +206,7 @@ class IdentificationService:
                 self._running -= 1
                 self._idle.notify_all()
 
-    def _tracking_job(self, info: SessionInfo, delay_ticks: int, base: dict[str, Any]) -> dict[str, Any]:
+    def _tracking_job(self, info: SessionInfo, delay_ticks: int | None, base: dict[str, Any]) -> dict[str, Any]:
         """Read the session's samples and fit (on the worker: a long session takes a while to read)."""
         record = load_record(self.store, info)
         return analyse_tracking(record, actuator_delay_ticks=delay_ticks, base_overrides=base)

@@ -65,7 +65,12 @@ class IdentifyBody(Body):
 class TrackingIdentifyBody(Body):
     """``POST /api/sessions/{id}/identifications``: a tracking session identified alone."""
 
-    actuator_delay_ticks: int = Field(0, ge=0, le=50, description="Loop ticks between writing a torque and its acting")
+    actuator_delay_ticks: int | None = Field(
+        None,
+        ge=0,
+        le=50,
+        description="Loop ticks between writing a torque and its acting; null: estimated from the session (0-10)",
+    )
 
 
 class IdentificationOut(BaseModel):

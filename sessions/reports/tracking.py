@@ -23,13 +23,14 @@ TRACKING_SOURCE = "tracking"
 
 
 def analyse_tracking(
-    record: PendulumRecord, *, actuator_delay_ticks: int = 0, base_overrides: Mapping[str, Any] | None = None
+    record: PendulumRecord, *, actuator_delay_ticks: int | None = None, base_overrides: Mapping[str, Any] | None = None
 ) -> dict[str, Any]:
     """The identified model of a tracking session and what accepting it would set.
 
     Args:
         record: The session's configuration and samples.
-        actuator_delay_ticks: Ticks between writing a torque and its acting.
+        actuator_delay_ticks: Ticks between writing a torque and its acting; None: estimated
+            (:func:`~control_core.identification.identify_tracking`).
         base_overrides: The subject's overrides, which the identified values replace.
 
     Raises:

@@ -111,6 +111,7 @@ def test_the_leg_is_identified_from_the_session_and_accepted(
     text = status.inner_text()
     assert status.get_attribute("data-state") == "done", text
     expect(status).to_contain_text("scale from the tracking session")
+    expect(status).to_contain_text("The torque acted 0 ms after it was written (estimated).")
     # The simulated leg is the patient's current model: the identified values match it.
     for name in ("J", "tau_g", "B", "K"):
         identified = float(page.get_by_test_id(f"sid-id-{name}").inner_text())

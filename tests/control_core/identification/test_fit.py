@@ -57,6 +57,16 @@ def tracking_b() -> dict[str, np.ndarray]:
     return columns_from_rows(rows_from_simulation(result))
 
 
+@pytest.fixture(scope="module")
+def tracking_b_realistic() -> dict[str, np.ndarray]:
+    """The same session on the AK encoder (16470 counts per turn), its angle read with 0.5 mrad of noise."""
+    traj = FadeIn(Sine(centre_rad=-0.8, amplitude_rad=0.5, period_s=1.5, duration_s=8.0), start_angle_rad=-0.8)
+    result = simulate(PLANT_B, controller_preset("pid"), traj, encoder=EncoderParams(counts_per_rev=16470))
+    columns = columns_from_rows(rows_from_simulation(result))
+    noise = np.random.default_rng(1).normal(0.0, 0.0005, len(columns["q_rad"]))
+    return {**columns, "q_rad": np.asarray(columns["q_rad"]) + noise}
+
+
 def test_regression_recovers_exact_parameters_from_exact_data() -> None:
     # No encoder quantisation, no noise, a finely integrated truth. The default filter
     # window (51 ms) is sized for quantised angles; on exact data a short one removes
@@ -109,6 +119,33 @@ def test_identification_from_a_tracking_session_alone(tracking_b: dict[str, np.n
     assert_close(fit.params, PLANT_B, rel=0.01, rel_a=0.03, q_r_rad=0.01)
     rows = list(zip(*(tracking_b[name].tolist() for name in tracking_b), strict=True))
     assert identify_tracking(rows).params == pytest.approx(fit.params)
+
+
+def acting_late(columns: dict[str, np.ndarray], ticks: int) -> dict[str, np.ndarray]:
+    """The session as recorded by a device whose torque acts ``ticks`` after it is written: the
+    written torque column leads the one the leg received by ``ticks``."""
+    out = {name: np.asarray(col)[: len(col) - ticks].copy() for name, col in columns.items()}
+    out["tau_nm"] = np.asarray(columns["tau_nm"])[ticks:].copy()
+    return out
+
+
+@pytest.mark.parametrize("ticks", [0, 2, 5])
+def test_the_delay_of_a_tracking_session_is_estimated(tracking_b: dict[str, np.ndarray], ticks: int) -> None:
+    found = identify_tracking(acting_late(tracking_b, ticks), actuator_delay_ticks=None)
+    assert (found.actuator_delay_ticks, found.delay_estimated) == (ticks, True)
+    assert_close(found.params, PLANT_B, rel=0.01, rel_a=0.03, q_r_rad=0.01)
+
+
+def test_a_delay_estimated_on_a_noisy_coarse_encoder(tracking_b_realistic: dict[str, np.ndarray]) -> None:
+    # Told nothing (0 assumed) on a leg driven 2 ms late, q_r and B came out off (0.02-0.04 rad, 5.6 %).
+    late = acting_late(tracking_b_realistic, 2)
+    assumed = identify_tracking(late)
+    found = identify_tracking(late, actuator_delay_ticks=None)
+    assert (assumed.actuator_delay_ticks, assumed.delay_estimated) == (0, False)
+    assert found.actuator_delay_ticks == 2
+    t = truth(PLANT_B)
+    for name in ("B", "K", "q_r"):
+        assert abs(found.params[name] - t[name]) < abs(assumed.params[name] - t[name]), name
 
 
 def test_a_tracking_session_can_fix_the_scale_of_free_swings(tracking_b: dict[str, np.ndarray]) -> None:

@@ -88,13 +88,15 @@ def test_a_tracking_session_is_identified_and_accepted(client: httpx.Client, sub
     assert r.status_code == 202, r.text
     started = r.json()
     assert started["status"] == "running" and started["session_id"] == tracked
-    assert started["options"] == {"source": "tracking", "scale": "tracking session", "actuator_delay_ticks": 0}
+    # No delay told: estimated from the session (the simulated leg's torque acts at once).
+    assert started["options"] == {"source": "tracking", "scale": "tracking session", "actuator_delay_ticks": None}
     run = wait_identified(client, started["id"])
     assert run["status"] == "done", run["reason"]
     result = run["result"]
     assert result["source"] == "tracking"
     ident = result["identification"]
     assert ident["scale_source"] == "tracking session" and ident["vaf_percent"] > 99.9
+    assert (ident["actuator_delay_ticks"], ident["delay_estimated"]) == (0, True)
     params = ident["params"]
     # The core's tolerance for a tracking session (tests/control_core/identification).
     for name in ("J", "tau_g", "B", "K"):
