@@ -6,6 +6,7 @@ leg being brought to rest after a stop).
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -78,6 +79,9 @@ SPILLS = """() => {
     const box = card.getBoundingClientRect();
     for (const el of card.querySelectorAll('*')) {
       if (!visible(el)) continue;
+      // A fixed overlay (the patient view) is placed on the page, not in its card.
+      const fixed = (e) => e && getComputedStyle(e).position === 'fixed';
+      if (fixed(el) || fixed(el.closest('.bio'))) continue;
       // A table in its scrolling wrapper may be wider than the card: it scrolls inside it.
       let inner = el.parentElement, scrolled = false;
       while (inner && inner !== card) { if (scrolls(inner)) { scrolled = true; break; } inner = inner.parentElement; }
@@ -97,6 +101,21 @@ SPILLS = """() => {
     if (x > 0.5 && y > 0.5) bad.push(`${name(cards[i])} overlaps ${name(cards[j])}`);
   }
   return { bad: bad.slice(0, 12), width: document.documentElement.scrollWidth };
+}"""
+
+
+OVER_THE_VIEW = """() => {
+  const view = document.querySelector('.bio').getBoundingClientRect();
+  const bad = [];
+  for (const fx of [0.05, 0.3, 0.5, 0.7, 0.95]) for (const fy of [0.05, 0.3, 0.5, 0.7, 0.95]) {
+    const x = view.left + fx * view.width, y = view.top + fy * view.height;
+    const top = document.elementFromPoint(x, y);
+    if (!top || !top.closest('.bio, #btn-patient-view, #banners')) {
+      const what = top ? top.outerHTML.slice(0, 60) : 'nothing';
+      bad.push(`${x.toFixed(0)},${y.toFixed(0)}: ${what} over the patient view`);
+    }
+  }
+  return bad.slice(0, 6);
 }"""
 
 
@@ -129,4 +148,15 @@ def test_every_page_fits_without_spilling_or_overlap(
             problems.append("the state is not shown")
         if problems:
             found[route] = problems
+    # The Run page's patient view (the preview plot was drawn over it).
+    page.goto("/#/run")
+    page.wait_for_selector("html[data-ready]")
+    page.get_by_test_id("patient-view").click()
+    expect(page.locator("body")).to_have_class(re.compile("patient-view"))
+    page.wait_for_timeout(500)
+    layout = page.evaluate(SPILLS)
+    page.screenshot(path=str(screenshots / f"page-patient-view-{width}x{height}.png"))
+    covered = page.evaluate(OVER_THE_VIEW)
+    if layout["bad"] or layout["width"] > width or covered:
+        found["#/run (patient view)"] = [*layout["bad"], *covered, f"width {layout['width']} px"]
     assert found == {}, found
