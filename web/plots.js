@@ -219,9 +219,14 @@ const DAY_MS = 86_400_000;
 export function dateAxis(times) {
   const ms = times.map((t) => Date.parse(t)).filter(Number.isFinite);
   const axis = { type: "date", tickformat: "%e %b %Y", hoverformat: "%e %b %Y, %H:%M" };
-  if (ms.length && Math.max(...ms) - Math.min(...ms) < DAY_MS) {
-    axis.range = [new Date(Math.min(...ms) - DAY_MS).toISOString(), new Date(Math.max(...ms) + DAY_MS).toISOString()];
+  if (!ms.length) return axis;
+  let [lo, hi] = [Math.min(...ms), Math.max(...ms)];
+  if (hi - lo < DAY_MS) {
+    [lo, hi] = [lo - DAY_MS, hi + DAY_MS];
+    axis.range = [new Date(lo).toISOString(), new Date(hi).toISOString()];
   }
+  // Over a fortnight or less, a tick a day: plotly's half-day ticks read "25 Dec 2026" twice.
+  if (hi - lo <= 14 * DAY_MS) axis.dtick = DAY_MS;
   return axis;
 }
 

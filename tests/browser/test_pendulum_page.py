@@ -75,6 +75,7 @@ def test_a_pendulum_test_runs_is_identified_and_accepted_from_the_page(page: Pag
     # One test on the time axis: dates on the ticks, never a scale of milliseconds.
     ticks = page.locator("#pd-progress-plot .xtick text").all_text_contents()
     assert ticks and all(re.fullmatch(r"\s*\d{1,2} \w{3} \d{4}", t) for t in ticks), ticks
+    assert len(set(ticks)) == len(ticks), ticks  # a tick a day: "25 Dec 2026" read twice
     expect(page.get_by_test_id("pd-model-1")).to_contain_text("anthropometric")
     expect(page.get_by_test_id("pd-model-2")).to_contain_text("identified from session")
     expect(page.get_by_test_id("pd-model-2")).to_contain_text("current")
