@@ -20,7 +20,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from playwright.sync_api import Browser, ConsoleMessage, Page, Playwright, sync_playwright
+from playwright.sync_api import Browser, ConsoleMessage, Page, Playwright, expect, sync_playwright
 
 from testbed.servers import free_port, port_in_use
 from tests.support import REPO_ROOT
@@ -283,12 +283,19 @@ def console() -> ConsoleLog:
     return ConsoleLog()
 
 
+PAGE_TIMEOUT_MS = 10_000
+"""How long a page's action, and an ``expect`` without a timeout of its own, waits. Beside two
+CPU-bound programs, the pendulum page once took over 5 s (the ``expect`` default) to list
+its patients after a navigation."""
+expect.set_options(timeout=PAGE_TIMEOUT_MS)
+
+
 @contextlib.contextmanager
 def open_page(browser: Browser, base_url: str, console: ConsoleLog) -> Iterator[Page]:
     """A page in a fresh context; fails if the page logged an unexpected error."""
     context = browser.new_context(base_url=base_url, viewport={"width": 1400, "height": 1000}, accept_downloads=True)
     pg = context.new_page()
-    pg.set_default_timeout(10_000)
+    pg.set_default_timeout(PAGE_TIMEOUT_MS)
     pg.on("console", console.on_console)
     pg.on("pageerror", lambda exc: console.errors.append(f"page error: {exc}"))
     try:
