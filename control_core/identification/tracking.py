@@ -39,6 +39,9 @@ def rows_from_simulation(result: SimulationResult) -> list[tuple[Any, ...]]:
 MAX_DELAY_TICKS = 10
 """Longest delay between a written torque and its acting that a fit told none looks for (10 ms
 at 1 kHz; an AK motor on a loaded bus answers within 1-2)."""
+DELAY_SEARCH_PATIENCE = 2
+"""The search stops after this many delays in a row fit worse than the best one (the error
+grows on either side of the true delay): a leg without delay costs 3 fits, not 11."""
 
 
 def identify_tracking(
@@ -52,8 +55,9 @@ def identify_tracking(
     Args:
         samples: Sample columns by ``SAMPLE_FIELDS`` name, or sample tuples.
         actuator_delay_ticks: Ticks between writing a torque and its acting; None: not
-            known, estimated. Each delay from 0 to :data:`MAX_DELAY_TICKS` is fitted and the
-            one whose model follows the recorded angle best (least RMS error) is kept; the
+            known, estimated. Delays from 0 up to :data:`MAX_DELAY_TICKS` are fitted (until
+            :data:`DELAY_SEARCH_PATIENCE` in a row fit worse than the best) and the one
+            whose model follows the recorded angle best (least RMS error) is kept; the
             result says which (``actuator_delay_ticks``, ``delay_estimated``). Told
             nothing, a fit assuming none on a leg driven 1-2 ms late had q_r 0.02-0.04 rad off.
         options: Checks, filter and fit settings.
@@ -68,6 +72,7 @@ def identify_tracking(
     began = time.perf_counter()
     best: IdentificationResult | None = None
     refusal: IdentificationError | None = None
+    worse = 0  # delays fitted in a row since the best, each following the angle less well
     for delay in range(MAX_DELAY_TICKS + 1):
         try:
             result = _fit(columns, delay, options)
@@ -75,7 +80,11 @@ def identify_tracking(
             refusal = refusal or exc
             continue
         if best is None or result.rms_error_rad < best.rms_error_rad:
-            best = replace(result, actuator_delay_ticks=delay, delay_estimated=True)
+            best, worse = replace(result, actuator_delay_ticks=delay, delay_estimated=True), 0
+        else:
+            worse += 1
+            if worse == DELAY_SEARCH_PATIENCE:
+                break  # the error grows away from the best delay: no need to fit the rest
     if best is None:
         assert refusal is not None
         raise refusal

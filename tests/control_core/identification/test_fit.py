@@ -17,6 +17,7 @@ from control_core.identification import (
     identify_tracking,
     rows_from_simulation,
     simulate_angles,
+    tracking,
 )
 from control_core.identification.regression import regress
 from control_core.pendulum import PendulumProtocol, PendulumSimConfig, simulate_pendulum
@@ -134,6 +135,21 @@ def test_the_delay_of_a_tracking_session_is_estimated(tracking_b: dict[str, np.n
     found = identify_tracking(acting_late(tracking_b, ticks), actuator_delay_ticks=None)
     assert (found.actuator_delay_ticks, found.delay_estimated) == (ticks, True)
     assert_close(found.params, PLANT_B, rel=0.01, rel_a=0.03, q_r_rad=0.01)
+
+
+def test_the_delay_search_stops_once_the_fit_gets_worse(
+    tracking_b: dict[str, np.ndarray], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fitted: list[int] = []
+    fit = tracking._fit
+
+    def counted(columns: dict[str, np.ndarray], delay: int, options: IdentificationOptions) -> IdentificationResult:
+        fitted.append(delay)
+        return fit(columns, delay, options)
+
+    monkeypatch.setattr(tracking, "_fit", counted)
+    assert identify_tracking(tracking_b, actuator_delay_ticks=None).actuator_delay_ticks == 0
+    assert fitted == [0, 1, 2]  # not the 11 delays up to MAX_DELAY_TICKS
 
 
 def test_a_delay_estimated_on_a_noisy_coarse_encoder(tracking_b_realistic: dict[str, np.ndarray]) -> None:

@@ -81,7 +81,9 @@ def test_stop_answers_at_once_while_sixteen_reports_are_asked_for(
 
 
 def test_one_identification_per_session_is_queued_and_the_rest_wait(client: httpx.Client, long_session: int) -> None:
-    answers = [client.post(f"/api/sessions/{long_session}/identifications") for _ in range(200)]
+    # The delay told: the queue is tested here, not the delay's estimate (a fit per delay tried).
+    told = {"actuator_delay_ticks": 0}
+    answers = [client.post(f"/api/sessions/{long_session}/identifications", json=told) for _ in range(200)]
     accepted = [a for a in answers if a.status_code == 202]
     refused = [a for a in answers if a.status_code == 429]
     assert len(accepted) + len(refused) == 200, {a.status_code for a in answers}
