@@ -18,10 +18,10 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from control_core.angles import flexion_deg_series
 from sessions.wording import ENDINGS, LIVE_STATES
 
 _FIELDS = ("t_s", "q_des_rad", "q_rad", "error_rad", "tau_nm", "kp", "ki", "kd")
-_RAD2DEG = 180.0 / math.pi
 
 
 def _num(value: Any) -> float:
@@ -50,7 +50,7 @@ def status_markdown(live: Mapping[str, Any]) -> str:
         parts.append(f"{t:.0f} s")
     rmse = live.get("rmse_rad")
     if isinstance(rmse, (int, float)) and math.isfinite(rmse):
-        parts.append(f"tracking error (RMSE) {rmse * _RAD2DEG:.1f}°")
+        parts.append(f"tracking error (RMSE) {math.degrees(rmse):.1f}°")
     line = " · ".join(parts)
     ending = live.get("ending")
     if state not in ("running", "stopping") and isinstance(ending, str) and ending in ENDINGS:
@@ -130,9 +130,9 @@ class LivePlots:
             return [np.zeros(0, dtype=np.float64) for _ in _FIELDS]
         block = np.asarray(self._rows, dtype=np.float64)
         columns = [np.ascontiguousarray(block[:, i]) for i in range(len(_FIELDS))]
-        columns[1] = -columns[1] * _RAD2DEG
-        columns[2] = -columns[2] * _RAD2DEG
-        columns[3] = columns[3] * _RAD2DEG
+        columns[1] = flexion_deg_series(columns[1])
+        columns[2] = flexion_deg_series(columns[2])
+        columns[3] = np.degrees(columns[3])
         return columns
 
     def clear(self) -> None:
