@@ -2,8 +2,9 @@
 
 Steps: check every segment (:mod:`~control_core.identification.checks`), regress on
 filtered derivatives (:mod:`~control_core.identification.regression`), refine by
-simulation error (:mod:`~control_core.identification.refine`), refuse a fit whose VAF
-is below ``min_vaf_percent``.
+simulation error (:mod:`~control_core.identification.refine`) with smooth and with
+stick-slip friction (:func:`refine_friction`), refuse a fit whose VAF is below
+``min_vaf_percent``.
 """
 
 from __future__ import annotations
@@ -17,9 +18,17 @@ import numpy as np
 
 from control_core.identification.checks import check_release, check_torque_segment
 from control_core.identification.errors import IdentificationError
+from control_core.identification.intervals import Z_95
 from control_core.identification.model import LOWER_BOUNDS, PARAM_NAMES, REFLEX_NAMES, UPPER_BOUNDS
 from control_core.identification.options import IdentificationOptions
-from control_core.identification.refine import RefineResult, make_windows, refine, simulate_windows, vaf_percent
+from control_core.identification.refine import (
+    RefineResult,
+    Window,
+    make_windows,
+    refine,
+    simulate_windows,
+    vaf_percent,
+)
 from control_core.identification.regression import regress
 from control_core.identification.result import SCALE_SOURCES, IdentificationResult
 from control_core.pendulum.recorded import PendulumTrialData, Segment
@@ -60,11 +69,85 @@ def identify_segments(
         free += list(REFLEX_NAMES)
     if not options.refine:
         return _regression_only(regression, start, segments, dt, scale_source, options, began)
-    fit = refine(start, free, make_windows(segments, dt, options), dt, options)
+    fit, friction = refine_friction(start, free, make_windows(segments, dt, options), dt, options)
+    if friction == "stick-slip" and scale_source == "known-torque segment":
+        fit = with_hold_friction_band(fit, scale)
     _check_vaf(fit.vaf_percent, options)
     _check_rms(fit.rms_error_rad, options)
     _check_physical(fit.params)
-    return _refined_result(fit, regression, scale_source, len(releases), len(segments), began)
+    result = _refined_result(fit, regression, scale_source, len(releases), len(segments), began)
+    return replace(result, friction_model=friction)
+
+
+SCALED_NAMES: tuple[str, ...] = ("J", "tau_g", "A", "B", "K", "reflex_gain")
+"""The values the scale multiplies (a free swing fixes them only relative to J)."""
+
+
+def with_hold_friction_band(fit: RefineResult, holds: Sequence[Segment]) -> RefineResult:
+    """``fit`` with standard errors that cover the scale a still hold leaves open.
+
+    A joint with static friction held still by a torque ``tau`` is held as well by any
+    torque within A of it: the holds fix the scale only to within ``u = A / mean|tau|``.
+    Each scaled value's 95 % interval is widened to reach ``u`` of it
+    (``Z_95 se' = hypot(Z_95 se, u |value|)``).
+    """
+    torque = float(np.mean(np.abs(np.concatenate([h.torque_nm for h in holds])))) if holds else 0.0
+    if not torque > 0.0:
+        return fit
+    share = fit.params["A"] / torque
+    widened = dict(fit.std_errors)
+    for name in SCALED_NAMES:
+        if name in widened:
+            widened[name] = math.hypot(widened[name], share * abs(fit.params[name]) / Z_95)
+    return replace(fit, std_errors=widened)
+
+
+HOPELESS_RMS_FACTOR = 2.0
+"""A smooth fit that misses the recording by more than this many times ``max_rms_error_rad``
+is not refitted with stick-slip friction: the two models differ near rest only, by about
+1 mrad on the benchmark's legs, so the stick-slip fit could not be accepted either (a
+spastic swing fitted as passive misses by 20 mrad)."""
+
+
+def refine_friction(
+    start: dict[str, float],
+    free: Sequence[str],
+    windows: Sequence[Window],
+    dt_s: float,
+    options: IdentificationOptions,
+) -> tuple[RefineResult, str]:
+    """The refinement with the friction model of ``options``, and the model kept.
+
+    With ``friction_model="either"`` the smooth model is fitted first, then (unless the
+    smooth fit is hopeless, :data:`HOPELESS_RMS_FACTOR`) the stick-slip one twice: from
+    the smooth fit's values and from ``start``. A sticking joint makes the error a
+    stepped function of the values, and either start alone could stop in a minimum
+    that is not the best (on one random leg: K +16 % from the smooth fit's values, +4 %
+    from the regression, at nearly the same error). The fit with the smallest
+    simulation error is kept, and each standard error grows so that the 95 % interval
+    also reaches the values of the other fits (``Z_95 se' = hypot(Z_95 se, largest
+    |difference|)``): a real joint's friction near rest is neither model exactly, and how
+    far the answer moves between fits the recording hardly tells apart is part of how
+    sure it is. A recording of a joint whose friction is smooth pays for it in wider
+    intervals.
+    """
+    if options.friction_model != "either":
+        return refine(start, free, windows, dt_s, options), options.friction_model
+    smooth = refine(start, free, windows, dt_s, replace(options, friction_model="smooth"))
+    if not smooth.rms_error_rad <= HOPELESS_RMS_FACTOR * options.max_rms_error_rad:
+        return smooth, "smooth"
+    sticking = replace(options, friction_model="stick-slip")
+    fits = [
+        (smooth, "smooth"),
+        (refine(smooth.params, free, windows, dt_s, sticking), "stick-slip"),
+        (refine(start, free, windows, dt_s, sticking), "stick-slip"),
+    ]
+    kept, name = min(fits, key=lambda f: f[0].rms_error_rad)
+    widened = {
+        n: math.hypot(se, max(abs(kept.params[n] - f.params[n]) for f, _ in fits) / Z_95)
+        for n, se in kept.std_errors.items()
+    }
+    return replace(kept, std_errors=widened), name
 
 
 def check_segments(

@@ -2,6 +2,10 @@
 
 ``J q'' = -tau_g cos q - A tanh(q'/eps) - B q' - K (q - q_r) + tau + tau_reflex``
 
+or, with stick-slip friction (:data:`FRICTION_MODELS`), ``A sgn(q')`` while the joint
+moves and a joint that sticks when it slows below a small speed while the net torque
+is within A (as :func:`control_core.plant.plant_step` with ``stick_slip``).
+
 The parameter vector is :data:`PARAM_NAMES` (SI units), optionally followed by
 :data:`REFLEX_NAMES` (gain in N m s/rad and threshold in rad/s of the reflex of
 :mod:`control_core.reflex`; its delay and activation time stay fixed). The simulator
@@ -63,6 +67,11 @@ UPPER_BOUNDS: dict[str, float] = {
     "reflex_threshold": 5.0,
 }
 
+FRICTION_MODELS: tuple[str, ...] = ("smooth", "stick-slip")
+"""The model's Coulomb friction near rest: ``smooth`` (``A tanh(q'/eps)``, a joint that
+creeps towards its rest) or ``stick-slip`` (a joint that stops and sticks short of it,
+as a real joint with static friction does)."""
+
 DIVERGED_RAD = 1e3
 """Angle magnitude at which a candidate model counts as diverged (the rest is filled)."""
 
@@ -82,6 +91,7 @@ def simulate_angles(
     substeps: int = 1,
     coulomb_smoothing_rad_s: float = 0.02,
     reflex: ReflexParams | None = None,
+    stick_velocity_rad_s: float = 0.0,
 ) -> FloatArray:
     """Simulated angle at every sample of a segment.
 
@@ -96,6 +106,9 @@ def simulate_angles(
         coulomb_smoothing_rad_s: eps of ``tanh(q'/eps)``.
         reflex: Reflex whose delay and activation are used (gain and threshold from
             ``params``); None for the passive model.
+        stick_velocity_rad_s: 0 for the smooth friction ``A tanh(q'/eps)``; above 0,
+            stick-slip friction: below this speed the joint sticks while the net torque
+            is within A.
 
     Returns:
         The angles; a diverging candidate's remaining samples are set to
@@ -111,6 +124,7 @@ def simulate_angles(
         params["q_r"],
         h,
         1.0 / coulomb_smoothing_rad_s,
+        stick_velocity_rad_s,
     )
     if reflex is None:
         return simulate(coefficients, None, 0, q0_rad, v0_rad_s, torque_nm, substeps, DIVERGED_RAD)

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from control_core.identification.model import FRICTION_MODELS
 from control_core.reflex import ReflexParams
 from control_core.validation import ParameterError, require_non_negative, require_positive, require_range
+
+FRICTION_CHOICES: tuple[str, ...] = (*FRICTION_MODELS, "either")
+"""Values of :attr:`IdentificationOptions.friction_model`."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -16,6 +20,16 @@ class IdentificationOptions:
         sg_window_s: Savitzky-Golay window for q' and q'' of the regression.
         sg_polyorder: Savitzky-Golay polynomial order.
         coulomb_smoothing_rad_s: eps of ``tanh(q'/eps)``, the model's sgn(q').
+        friction_model: The model's friction near rest, one of :data:`FRICTION_CHOICES`:
+            ``smooth`` or ``stick-slip`` (:data:`~control_core.identification.model.FRICTION_MODELS`),
+            or ``either``: both are fitted and the fit that follows the recording
+            best is kept, with standard errors that include how far the other fits
+            lie (:func:`control_core.identification.fit.refine_friction`). A real
+            joint sticks short of its rest, which the smooth model can only explain by
+            moving K and q_r (K up to 360 % off on random legs), while the stick-slip
+            model misfits a joint whose friction is smooth.
+        stick_velocity_rad_s: Speed below which the stick-slip model's joint sticks
+            while the net torque is within A.
         substeps: Integration steps per sample of the simulation-error model.
         refine: Run the simulation-error refinement (False: regression only).
         max_nfev: Budget of model evaluations of the refinement.
@@ -52,6 +66,8 @@ class IdentificationOptions:
     sg_window_s: float = 0.051
     sg_polyorder: int = 3
     coulomb_smoothing_rad_s: float = 0.02
+    friction_model: str = "either"
+    stick_velocity_rad_s: float = 0.005
     substeps: int = 2
     refine: bool = True
     max_nfev: int = 100
@@ -83,6 +99,11 @@ class IdentificationOptions:
         if isinstance(self.sg_polyorder, bool) or not 2 <= self.sg_polyorder <= 6:
             raise ParameterError("sg_polyorder", f"must be an integer in [2, 6], got {self.sg_polyorder!r}")
         require_positive("coulomb_smoothing_rad_s", self.coulomb_smoothing_rad_s)
+        if self.friction_model not in FRICTION_CHOICES:
+            raise ParameterError(
+                "friction_model", f"must be one of {', '.join(FRICTION_CHOICES)}, got {self.friction_model!r}"
+            )
+        require_positive("stick_velocity_rad_s", self.stick_velocity_rad_s)
         for name in ("substeps", "max_nfev"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

@@ -115,6 +115,7 @@ def _sim_window(
         substeps=options.substeps,
         coulomb_smoothing_rad_s=options.coulomb_smoothing_rad_s,
         reflex=options.reflex if options.fit_reflex else None,
+        stick_velocity_rad_s=options.stick_velocity_rad_s if options.friction_model == "stick-slip" else 0.0,
     )
 
 

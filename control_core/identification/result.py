@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from control_core.identification.intervals import uncertainty_flags
-from control_core.identification.model import PARAM_NAMES, PARAM_UNITS, REFLEX_NAMES, reflex_with
+from control_core.identification.model import FRICTION_MODELS, PARAM_NAMES, PARAM_UNITS, REFLEX_NAMES, reflex_with
 from control_core.plant import PlantParams
 from control_core.reflex import ReflexParams
 from control_core.validation import ParameterError
@@ -54,6 +54,9 @@ class IdentificationResult:
             assumed.
         delay_estimated: True when that delay was not told but estimated (the best of
             those tried).
+        friction_model: The model's friction near rest that was kept
+            (:data:`~control_core.identification.model.FRICTION_MODELS`); when both were
+            fitted, the standard errors include the distance to the other one's values.
     """
 
     params: dict[str, float]
@@ -69,8 +72,13 @@ class IdentificationResult:
     release_start_velocities_rad_s: tuple[float, ...] = ()
     actuator_delay_ticks: int = 0
     delay_estimated: bool = False
+    friction_model: str = "smooth"
 
     def __post_init__(self) -> None:
+        if self.friction_model not in FRICTION_MODELS:
+            raise ParameterError(
+                "friction_model", f"must be one of {', '.join(FRICTION_MODELS)}, got {self.friction_model!r}"
+            )
         if self.scale_source not in SCALE_SOURCES:
             raise ParameterError(
                 "scale_source", f"must be one of {', '.join(SCALE_SOURCES)}, got {self.scale_source!r}"
@@ -118,4 +126,5 @@ class IdentificationResult:
             "release_start_velocities_rad_s": list(self.release_start_velocities_rad_s),
             "actuator_delay_ticks": self.actuator_delay_ticks,
             "delay_estimated": self.delay_estimated,
+            "friction_model": self.friction_model,
         }

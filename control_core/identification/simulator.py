@@ -34,14 +34,17 @@ def model_loop(
 ) -> None:
     """Fill ``out`` with the angle at each sample: eq. 1 plus :func:`control_core.reflex.reflex_step`, inlined.
 
-    ``coefficients`` = (1/J, tau_g, A, B, K, q_r, h, 1/eps); ``reflex`` = (gain,
+    ``coefficients`` = (1/J, tau_g, A, B, K, q_r, h, 1/eps, v_stick); ``reflex`` = (gain,
     threshold, cap, decay per sample), all zero for the passive model (its torque is
     then exactly 0); ``ring`` holds ``n_delay`` zeros (the delay line as a ring buffer
     instead of the step function's tuple; the arithmetic is the same, and a test holds
-    the two against each other).
+    the two against each other). ``v_stick`` 0 is the smooth friction ``A tanh(q'/eps)``;
+    above 0 it is the stick-slip friction of :func:`control_core.plant.plant_step`
+    (Karnopp: below ``v_stick`` the joint sticks while the net torque is within A).
     """
     inv_j, tau_g, a_c, b = coefficients[0], coefficients[1], coefficients[2], coefficients[3]
     k, q_r, h, inv_eps = coefficients[4], coefficients[5], coefficients[6], coefficients[7]
+    v_stick = coefficients[8]
     gain, threshold, cap, decay = reflex[0], reflex[1], reflex[2], reflex[3]
     head = 0
     activation = 0.0
@@ -61,7 +64,17 @@ def model_loop(
         activation = drive + (activation - drive) * decay
         u = taus[i] + activation
         for _ in range(substeps):
-            v += h * inv_j * (u - tau_g * math.cos(q) - a_c * math.tanh(v * inv_eps) - b * v - k * (q - q_r))
+            if v_stick > 0.0:
+                applied = u - tau_g * math.cos(q) - k * (q - q_r)
+                if abs(v) < v_stick and abs(applied) <= a_c:
+                    v = 0.0
+                else:
+                    friction = a_c if (v if v != 0.0 else applied) > 0.0 else -a_c
+                    moved = v + h * inv_j * (applied - friction - b * v)
+                    # Friction cannot reverse the motion within one step.
+                    v = 0.0 if v != 0.0 and v * moved < 0.0 and abs(applied) <= a_c else moved
+            else:
+                v += h * inv_j * (u - tau_g * math.cos(q) - a_c * math.tanh(v * inv_eps) - b * v - k * (q - q_r))
             q += h * v
 
 

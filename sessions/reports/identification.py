@@ -95,11 +95,13 @@ def model_swings(
 ) -> list[npt.NDArray[np.float64]]:
     """The fitted model's angle at every sample of each free swing (from its measured start).
 
-    Each swing starts at its fitted release velocity when the fit gives one per swing.
+    Each swing starts at its fitted release velocity when the fit gives one per swing,
+    with the friction model the fit kept.
     """
     from control_core.identification.refine import make_windows, simulate_windows
 
     starts = result.release_start_velocities_rad_s
+    options = replace(options, friction_model=result.friction_model)
     out = []
     for k, seg in enumerate(releases):
         dt = seg.duration_s / max(1, len(seg) - 1)

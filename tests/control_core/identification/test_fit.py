@@ -89,7 +89,9 @@ def test_least_squares_recovers_the_parameters_through_the_encoder(trials_a: lis
     assert fit.n_segments == 4 and fit.n_samples > 4000 and fit.nfev > 0
     for name in ("J", "tau_g", "A", "B", "K", "q_r"):
         se = fit.std_errors[name]
-        assert se is not None and 0.0 < se < 0.01 * max(1.0, abs(fit.params[name]))
+        assert se is not None and 0.0 < se < math.inf
+        assert abs(fit.params[name] - truth(PLANT_A)[name]) <= 1.96 * se, name
+    assert fit.flags == []  # every interval is narrow enough to trust the value
     # The refinement improves on the regression where the regression is weakest.
     assert abs(fit.params["K"] - PLANT_A.stiffness_nm_rad) < abs(fit.regression["K"] - PLANT_A.stiffness_nm_rad)
 

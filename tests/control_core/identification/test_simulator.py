@@ -21,10 +21,16 @@ PARAMS = {
 }
 
 
-@pytest.mark.parametrize("reflex", [None, SPASTIC_REFLEX], ids=["passive", "reflex"])
-def test_compiled_and_python_loops_agree(monkeypatch: pytest.MonkeyPatch, reflex: object) -> None:
+@pytest.mark.parametrize(
+    ("reflex", "stick_velocity_rad_s"),
+    [(None, 0.0), (SPASTIC_REFLEX, 0.0), (None, 0.005), (SPASTIC_REFLEX, 0.005)],
+    ids=["passive", "reflex", "passive-stick-slip", "reflex-stick-slip"],
+)
+def test_compiled_and_python_loops_agree(
+    monkeypatch: pytest.MonkeyPatch, reflex: object, stick_velocity_rad_s: float
+) -> None:
     torque = np.concatenate([np.full(500, 2.0), np.zeros(4500)])
-    kwargs = {"substeps": 2, "reflex": reflex}
+    kwargs = {"substeps": 2, "reflex": reflex, "stick_velocity_rad_s": stick_velocity_rad_s}
     assert simulator._compiled_loop() is not None  # numba is installed with the identify extra
     compiled = simulate_angles(PARAMS, -0.2, 0.0, torque, 0.001, **kwargs)  # type: ignore[arg-type]
     monkeypatch.setattr(simulator, "_compiled", False)
