@@ -142,7 +142,7 @@ class IdentificationService:
         self._writer()
         record = load_record(self.store, info)
         try:
-            precheck(record, scale=body.scale, trials=body.trials)
+            precheck(record, scale=body.scale, trials=body.trials, reflex=body.reflex)
         except IdentificationError as exc:
             raise field_error(("body",), str(exc)) from None
         options = {"source": "pendulum", **body.model_dump()}

@@ -224,8 +224,14 @@ def _inertia(record: PendulumRecord, scale: str) -> float | None:
     return model.inertia_kgm2
 
 
-def precheck(record: PendulumRecord, *, scale: str = "hold", trials: Sequence[int] | None = None) -> None:
+def precheck(
+    record: PendulumRecord, *, scale: str = "hold", trials: Sequence[int] | None = None, reflex: bool | None = None
+) -> None:
     """The identification's checks on the chosen trials (no fit; milliseconds).
+
+    ``reflex`` as for :func:`analyse`: the checks are those of the model that will be
+    fitted last, the reflex model unless ``reflex`` is False (a spastic swing braked
+    before it reverses passes them; the passive model's need one reversal).
 
     Raises:
         IdentificationError: The reason the data cannot be identified.
@@ -233,7 +239,7 @@ def precheck(record: PendulumRecord, *, scale: str = "hold", trials: Sequence[in
     from control_core.identification import check_pendulum
 
     chosen, _ = _trials(record, trials)
-    options = options_for(record, reflex=False)
+    options = options_for(record, reflex=reflex is not False)
     check_pendulum(chosen, scale=SCALES[scale], inertia_kgm2=_inertia(record, scale), options=options)
 
 

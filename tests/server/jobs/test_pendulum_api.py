@@ -22,6 +22,7 @@ from control_core.contract import SampleFlag
 from control_core.pendulum.marking import PHASE_MASK, PHASE_SHIFT
 from control_core.pendulum.protocol import PendulumPhase, PendulumProtocol
 from control_core.pendulum.simulate import PendulumSimConfig, simulate_pendulum
+from control_core.reflex import SPASTIC_REFLEX
 from control_core.subject import subject_preset
 from server.settings import Settings
 from sessions.store import SessionStore
@@ -207,6 +208,34 @@ def test_traces_that_cannot_be_identified_are_refused_with_the_reason(
     store.finish_session(other, "completed", "exercise completed")
     assert client.post(f"/api/pendulum-tests/{other}/identifications", json={}).status_code == 409
     assert client.get("/api/identifications/99999").status_code == 404
+
+
+def test_a_spastic_swing_braked_before_it_reverses_is_identified_with_its_reflex(
+    srv: ServerThread, client: httpx.Client, subject_id: int
+) -> None:
+    # The reflex brakes the swing before it passes its rest: no direction reversal. The
+    # request's check took the passive model's rule (one reversal) and refused it, even
+    # with "reflex": true, though the reflex model fits it.
+    protocol = PendulumProtocol(trials=1)
+    plant = subject_preset("A").plant()
+    rec = simulate_pendulum(protocol, PendulumSimConfig(plant=plant, reflex=SPASTIC_REFLEX))
+    rows = list(zip(*(rec.columns[name].tolist() for name in rec.columns), strict=True))
+    sid = _stored_test(srv, subject_id, rows, protocol)
+    passive = client.post(f"/api/pendulum-tests/{sid}/identifications", json={"reflex": False})
+    assert passive.status_code == 422
+    assert "0 direction reversal" in passive.json()["detail"][0]["msg"]
+    r = client.post(f"/api/pendulum-tests/{sid}/identifications", json={"reflex": True})
+    assert r.status_code == 202, r.text
+    done = wait_identified(client, r.json()["id"])
+    assert done["status"] == "done", done
+    assert done["result"]["reflex_fitted"]
+    params = done["result"]["identification"]["params"]
+    assert params["K"] == pytest.approx(plant.stiffness_nm_rad, rel=0.05)
+    assert params["reflex_gain"] == pytest.approx(SPASTIC_REFLEX.gain_nm_s_rad, rel=0.05)
+    # Not told which model: the passive one is refused by its own check, the reflex one fits.
+    auto = client.post(f"/api/pendulum-tests/{sid}/identifications", json={})
+    assert auto.status_code == 202, auto.text
+    assert wait_identified(client, auto.json()["id"])["result"]["reflex_fitted"]
 
 
 @pytest.fixture(scope="module")
