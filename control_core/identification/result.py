@@ -54,9 +54,10 @@ class IdentificationResult:
             assumed.
         delay_estimated: True when that delay was not told but estimated (the best of
             those tried).
-        friction_model: The model's friction near rest that was kept
+        friction_model: The model's friction near rest of the fit that was kept
             (:data:`~control_core.identification.model.FRICTION_MODELS`); when both were
-            fitted, the standard errors include the distance to the other one's values.
+            fitted, the standard errors include the distance to the other fits' values
+            (:func:`~control_core.identification.fit.refine_friction`).
     """
 
     params: dict[str, float]
