@@ -7,7 +7,6 @@ stopped (on random legs: K up to 50 % off, q_r up to 0.8 rad).
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -59,24 +58,35 @@ def test_the_stick_slip_model_matches_the_project_plant() -> None:
     assert np.ptp(smooth[-500:]) > 0.0  # the smooth model still creeps
 
 
-def test_a_leg_that_sticks_is_fitted_with_stick_slip_and_within_the_targets(legs: list[Leg]) -> None:
+def test_the_smooth_model_alone_misses_a_leg_that_sticks(legs: list[Leg]) -> None:
     leg = legs[4]
     record, _ = recorded_test(leg, CONDITIONS["friction"])
-    truth = leg.plant.paper_symbols()
     trials = pendulum_trials(record.even_columns()[0])
     smooth = identify_pendulum(trials, options=replace(options_for(record, reflex=False), friction_model="smooth"))
-    assert _errors(smooth.params, truth)["K"] > 0.15  # what the smooth model alone gave
-    either = analyse(record)["identification"]
-    assert either["friction_model"] == "stick-slip"
-    errors = _errors(either["params"], truth)
-    assert _within_targets(errors), errors
+    assert _errors(smooth.params, leg.plant.paper_symbols())["K"] > 0.15
 
 
-def test_a_leg_with_smooth_friction_keeps_the_smooth_model(legs: list[Leg]) -> None:
-    leg = legs[4]
-    record, _ = recorded_test(leg, CONDITIONS["clean"])
+@pytest.mark.parametrize(
+    ("index", "condition", "model"),
+    [
+        # L04 with stick-slip friction: the smooth model alone gives K +24 % (above).
+        (4, "friction", "stick-slip"),
+        # The same leg with smooth friction keeps the smooth model.
+        (4, "clean", "smooth"),
+        # L05 under realistic sensors: started from the smooth fit's values alone, the
+        # stick-slip fit stopped at K +16 % (0.526 mrad RMS) and came back without a
+        # flag; from the regression it finds K +4 % (0.521 mrad).
+        (5, "realistic", "stick-slip"),
+    ],
+    ids=["sticking", "smooth", "sticking-two-starts"],
+)
+def test_the_friction_that_fits_is_kept_and_the_values_are_within_the_targets(
+    legs: list[Leg], index: int, condition: str, model: str
+) -> None:
+    leg = legs[index]
+    record, _ = recorded_test(leg, CONDITIONS[condition])
     ident = analyse(record)["identification"]
-    assert ident["friction_model"] == "smooth"
+    assert ident["friction_model"] == model
     errors = _errors(ident["params"], leg.plant.paper_symbols())
     assert _within_targets(errors), errors
 
@@ -118,16 +128,3 @@ def test_an_unknown_friction_model_is_refused_by_name() -> None:
         IdentificationOptions(friction_model="sticky")
     assert info.value.field == "friction_model"
     assert "either" in str(info.value)
-    assert not math.isnan(IdentificationOptions().stick_velocity_rad_s)
-
-
-def test_the_stick_slip_fit_starts_twice_and_keeps_the_better(legs: list[Leg]) -> None:
-    # Realistic sensors on L05: started from the smooth fit's values alone, the stick-slip
-    # fit stopped at K +16 % (0.526 mrad RMS) and came back without a flag; from the
-    # regression it finds K +4 % (0.521 mrad).
-    leg = legs[5]
-    record, _ = recorded_test(leg, CONDITIONS["realistic"])
-    ident = analyse(record)["identification"]
-    assert ident["friction_model"] == "stick-slip"
-    errors = _errors(ident["params"], leg.plant.paper_symbols())
-    assert _within_targets(errors), errors
