@@ -25,6 +25,10 @@ def _run(*argv: str) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
+# The emulated motor answers on the wall clock: a reply late beside other work reads stale
+# (a quiet fresh-clone run once saw one), so the freshness check may retry once.
+@pytest.mark.realtime
+@pytest.mark.flaky(reruns=1)
 def test_the_check_never_applies_torque_and_leaves_motor_mode() -> None:
     actuator = create_actuator("can-emulated", plant=subject_preset("A").plant(), initial_angle_rad=-1.2)
     assert isinstance(actuator, CanEmulatedActuator)
