@@ -75,8 +75,7 @@ def identify_segments(
     _check_vaf(fit.vaf_percent, options)
     _check_rms(fit.rms_error_rad, options)
     _check_physical(fit.params)
-    result = _refined_result(fit, regression, scale_source, len(releases), len(segments), began)
-    return replace(result, friction_model=friction)
+    return _refined_result(fit, friction, regression, scale_source, len(releases), len(segments), began)
 
 
 SCALED_NAMES: tuple[str, ...] = ("J", "tau_g", "A", "B", "K", "reflex_gain")
@@ -179,7 +178,13 @@ def check_segments(
 
 
 def _refined_result(
-    fit: RefineResult, regression: dict[str, float], scale_source: str, n_releases: int, n_segments: int, began: float
+    fit: RefineResult,
+    friction_model: str,
+    regression: dict[str, float],
+    scale_source: str,
+    n_releases: int,
+    n_segments: int,
+    began: float,
 ) -> IdentificationResult:
     std: dict[str, float | None] = {n: fit.std_errors.get(n) for n in fit.params}
     return IdentificationResult(
@@ -194,6 +199,7 @@ def _refined_result(
         nfev=fit.nfev,
         fit_time_s=time.perf_counter() - began,
         release_start_velocities_rad_s=fit.start_velocities_rad_s[:n_releases],
+        friction_model=friction_model,
     )
 
 
