@@ -26,7 +26,6 @@ import argparse
 import asyncio
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -42,14 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # testbed/ is the repository's, not installed
 
-from testbed.servers import clean_env, wait_until_healthy  # noqa: E402
-
-
-def free_port() -> int:
-    """A free loopback TCP port."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from testbed.servers import clean_env, free_port, wait_until_healthy  # noqa: E402
 
 
 def start_server(db: Path, port: int, *, viewer: bool = True) -> subprocess.Popen[bytes]:

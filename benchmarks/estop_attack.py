@@ -51,7 +51,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # testbed/ is the repository's, not installed
 
-from testbed.servers import clean_env, free_port, wait_until_healthy  # noqa: E402
+from testbed.servers import clean_env, free_ports, wait_until_healthy  # noqa: E402
 
 TOKEN = "estop-attack-benchmark-token"
 AUTH = {"authorization": f"Bearer {TOKEN}"}
@@ -325,7 +325,7 @@ def main() -> int:
     parser.add_argument("--fuzz-heads", type=int, default=100_000)
     parser.add_argument("--attacks", default=",".join(ATTACKS))
     args = parser.parse_args()
-    port, estop_port = free_port(), free_port()
+    port, estop_port = free_ports(2)
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--estop-port", str(estop_port)]

@@ -47,7 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # testbed/ is the repository's, not installed
 
-from testbed.servers import clean_env, wait_until_healthy  # noqa: E402
+from testbed.servers import clean_env, free_ports, wait_until_healthy  # noqa: E402
 
 HOLD = {"kind": "hold", "angle_rad": -1.0, "duration_s": 600}
 TOLERANT = {"max_stall_s": 0.25, "feedback_timeout_s": 0.25}
@@ -183,13 +183,6 @@ KINDS = ("posters", "parsed", "slow", "history")
 """The loads, in the order the benchmark runs them."""
 
 
-def free_port() -> int:
-    """A free loopback TCP port."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def start_server(db: Path, port: int, estop_port: int) -> subprocess.Popen[bytes]:
     """``orthosis serve`` on ``port`` (e-stop listener on ``estop_port``); returns once it answers."""
     cmd = [sys.executable, "-m", "orthosis", "serve", "--port", str(port), "--estop-port", str(estop_port)]
@@ -271,7 +264,7 @@ def main() -> int:
     parser.add_argument("--via", choices=["listener", "app"], default="listener")
     parser.add_argument("--loads", default=",".join(KINDS), help=f"comma-separated, of {', '.join(KINDS)}")
     args = parser.parse_args()
-    port, estop_port = free_port(), free_port()
+    port, estop_port = free_ports(2)
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         proc = start_server(Path(tmp) / "bench.sqlite3", port, estop_port)

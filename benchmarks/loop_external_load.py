@@ -63,7 +63,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # testbed/ is the repository's, not installed
 
-from testbed.servers import clean_env, free_port, wait_until_healthy  # noqa: E402
+from testbed.servers import clean_env, free_ports, wait_until_healthy  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -117,9 +117,9 @@ while True:
 @contextlib.contextmanager
 def server(folder: Path) -> Iterator[httpx.Client]:
     """``orthosis serve --backend sim`` on free loopback ports; a client on it."""
-    port = free_port()
+    port, viser_port = free_ports(2)
     exe = Path(sys.executable).with_name("orthosis")
-    cmd = [str(exe), "serve", "--port", str(port), "--viser-port", str(free_port()), "--estop-port", "0"]
+    cmd = [str(exe), "serve", "--port", str(port), "--viser-port", str(viser_port), "--estop-port", "0"]
     cmd += ["--db", str(folder / "b.sqlite3"), "--backend", "sim"]
     with (folder / "server.log").open("wb") as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=clean_env(), start_new_session=True)

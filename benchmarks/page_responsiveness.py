@@ -28,7 +28,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -42,6 +41,11 @@ import numpy as np
 from playwright.sync_api import Page, sync_playwright
 
 REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))  # testbed/ is the repository's, not installed
+
+from testbed.servers import free_ports  # noqa: E402
+
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 TARGET_INPUT_P95_MS = 50.0
@@ -56,18 +60,12 @@ TRACK_INPUT = """() => {
 }"""
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextlib.contextmanager
 def server(folder: Path) -> Iterator[httpx.Client]:
     """``orthosis serve`` on free loopback ports; a client on it."""
-    port = _free_port()
+    port, viser_port = free_ports(2)
     exe = Path(sys.executable).with_name("orthosis")
-    cmd = [str(exe), "serve", "--port", str(port), "--viser-port", str(_free_port()), "--db", str(folder / "b.sqlite3")]
+    cmd = [str(exe), "serve", "--port", str(port), "--viser-port", str(viser_port), "--db", str(folder / "b.sqlite3")]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     with (folder / "server.log").open("wb") as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)

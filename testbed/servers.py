@@ -63,12 +63,31 @@ def free_port() -> int:
     still take either before the server binds: :func:`port_in_use` tells that refusal
     apart, so a test can start again on other ports.
     """
-    while True:
-        with socket.socket() as s:
+    return free_ports(1)[0]
+
+
+def free_ports(count: int) -> tuple[int, ...]:
+    """``count`` different TCP ports free on 127.0.0.1 right now, each with the one after it free too.
+
+    Each port is held bound until all are chosen, so two of them are never the same (the
+    kernel may hand out a port again as soon as it is released), and none is the one after
+    another (where a server given only ``--port`` puts its e-stop listener).
+    """
+    held: list[socket.socket] = []
+    ports: list[int] = []
+    try:
+        while len(ports) < count:
+            s = socket.socket()
+            held.append(s)
             s.bind(("127.0.0.1", 0))
             port = int(s.getsockname()[1])
-        if port < 65535 and _bindable(port + 1):
-            return port
+            taken = {p for chosen in ports for p in (chosen, chosen + 1)}
+            if port < 65535 and port not in taken and port + 1 not in taken and _bindable(port + 1):
+                ports.append(port)
+    finally:
+        for s in held:
+            s.close()
+    return tuple(ports)
 
 
 def _bindable(port: int) -> bool:

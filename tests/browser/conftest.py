@@ -22,7 +22,7 @@ import httpx
 import pytest
 from playwright.sync_api import Browser, ConsoleMessage, Page, Playwright, expect, sync_playwright
 
-from testbed.servers import free_port, port_in_use
+from testbed.servers import free_ports, port_in_use
 from tests.support import REPO_ROOT
 from tests.support.runtime import STALL_TOLERANT_SAFETY
 
@@ -132,7 +132,7 @@ class ServerProcess:
 
     def _choose_ports(self) -> None:
         """Free loopback ports for the server, its 3D view and its e-stop listener (kept across restarts)."""
-        self.port, self.viser_port, self.estop_port = free_port(), free_port(), free_port()
+        self.port, self.viser_port, self.estop_port = free_ports(3)
         if hasattr(self, "http"):
             self.http.close()
         self.http = httpx.Client(base_url=f"http://127.0.0.1:{self.port}", timeout=10.0)
