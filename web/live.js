@@ -65,6 +65,15 @@ export class Telemetry {
       }
       if (msg.type === "timing") this.onTiming(msg);
       else if (msg.type === "state" || msg.state !== undefined) this.onState(msg);
+      // Read: the server then sends this page at most a few messages ahead of what it has
+      // read, the newest first, so a busy page shows the leg as it is, not seconds late.
+      if (Number.isInteger(msg.seq)) {
+        try {
+          ws.send(JSON.stringify({ type: "ack", seq: msg.seq }));
+        } catch {
+          /* closing: onclose follows */
+        }
+      }
     };
     ws.onclose = () => {
       if (this.ws !== ws) return;

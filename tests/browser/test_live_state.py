@@ -9,12 +9,14 @@ stayed in the top bar of every page; the knee's number stayed as if measured.
 from __future__ import annotations
 
 import re
+import time
 from typing import TYPE_CHECKING
 
 import pytest
 from playwright.sync_api import Page, expect
 
 from tests.browser.helpers import code, open_run, tolerate_machine_stalls, traj_input, wait_running, without_3d_view
+from tests.support.runtime import STALL_TOLERANT_SAFETY
 
 if TYPE_CHECKING:
     from tests.browser.conftest import App
@@ -91,3 +93,44 @@ def test_a_completed_session_says_completed_and_a_safety_stop_stays_on_its_pages
     page.goto("/#/run")
     expect(bar).to_contain_text("E-STOPPED")
     expect(card).to_contain_text("E-STOPPED")
+
+
+SLOW_MESSAGES = """
+// Once the test says so, every telemetry message costs the page's main thread 60 ms (at
+// most 16 a second, of 50): a page on a busy bedside computer, reproduced exactly.
+const Native = window.WebSocket;
+window.WebSocket = class extends Native {
+  constructor(...args) {
+    super(...args);
+    this.addEventListener("message", () => {
+      const t = performance.now();
+      while (window.__slowTelemetry && performance.now() - t < 60) {}
+    });
+  }
+};
+"""
+
+
+def test_a_page_too_busy_to_read_every_message_still_shows_the_state_as_it_is(page: Page, app: App) -> None:
+    # Beside two CPU-bound programs the bar still said "running" 5 s after a Stop: the
+    # server's 50 Hz messages waited in the socket's buffers for a page that read fewer.
+    # With this page reproduced, it did not even show the session running within 10 s.
+    without_3d_view(page)
+    page.add_init_script(SLOW_MESSAGES)
+    subject = app.create_subject(code())
+    open_run(page, subject)
+    page.evaluate("window.__slowTelemetry = true")
+    trajectory = {"kind": "sine", "duration_s": 30}
+    body = {"subject_id": subject["id"], "trajectory": trajectory, "safety": STALL_TOLERANT_SAFETY}
+    r = app.http.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    sid = wait_running(page)
+    page.wait_for_timeout(6000)  # without flow control the page would now be about 4 s behind
+    t0 = time.monotonic()
+    page.keyboard.press("Escape")
+    while app.http.get("/api/status").json()["state"] == "running":
+        assert time.monotonic() - t0 < 1.0, "the page's E-STOP did not reach the server within 1 s"
+        time.sleep(0.01)
+    expect(page.get_by_test_id("bar-state")).to_contain_text("E-STOPPED", timeout=1500)
+    app.wait_idle()
+    assert app.session(sid)["status"] == "estopped"
