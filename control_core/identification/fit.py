@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from control_core.identification.checks import check_release, check_torque_segment
-from control_core.identification.errors import IdentificationError
+from control_core.identification.errors import Cancelled, IdentificationError
 from control_core.identification.intervals import Z_95
 from control_core.identification.model import LOWER_BOUNDS, PARAM_NAMES, REFLEX_NAMES, UPPER_BOUNDS
 from control_core.identification.options import IdentificationOptions
@@ -43,6 +43,7 @@ def identify_segments(
     *,
     inertia_kgm2: float | None = None,
     options: IdentificationOptions = DEFAULT_OPTIONS,
+    cancelled: Cancelled | None = None,
 ) -> IdentificationResult:
     """Fit eq. 1 to free swings plus the segments that carry the scale.
 
@@ -53,10 +54,12 @@ def identify_segments(
         scale_source: One of :data:`SCALE_SOURCES`.
         inertia_kgm2: The anthropometric J (required for "anthropometric J").
         options: Checks, filter and fit settings.
+        cancelled: Asked during the fit; True stops it.
 
     Raises:
         IdentificationError: Bad data (see :mod:`~control_core.identification.checks`),
             no scale, an ill-posed regression, or a VAF below ``min_vaf_percent``.
+        IdentificationCancelledError: ``cancelled`` said so.
     """
     began = time.perf_counter()
     fixed_j = scale_source == "anthropometric J"
@@ -69,7 +72,7 @@ def identify_segments(
         free += list(REFLEX_NAMES)
     if not options.refine:
         return _regression_only(regression, start, segments, dt, scale_source, options, began)
-    fit, friction = refine_friction(start, free, make_windows(segments, dt, options), dt, options)
+    fit, friction = refine_friction(start, free, make_windows(segments, dt, options), dt, options, cancelled=cancelled)
     if friction == "stick-slip" and scale_source == "known-torque segment":
         fit = with_hold_friction_band(fit, scale)
     _check_vaf(fit.vaf_percent, options)
@@ -114,6 +117,8 @@ def refine_friction(
     windows: Sequence[Window],
     dt_s: float,
     options: IdentificationOptions,
+    *,
+    cancelled: Cancelled | None = None,
 ) -> tuple[RefineResult, str]:
     """The refinement with the friction model of ``options``, and the model kept.
 
@@ -131,15 +136,15 @@ def refine_friction(
     intervals.
     """
     if options.friction_model != "either":
-        return refine(start, free, windows, dt_s, options), options.friction_model
-    smooth = refine(start, free, windows, dt_s, replace(options, friction_model="smooth"))
+        return refine(start, free, windows, dt_s, options, cancelled=cancelled), options.friction_model
+    smooth = refine(start, free, windows, dt_s, replace(options, friction_model="smooth"), cancelled=cancelled)
     if not smooth.rms_error_rad <= HOPELESS_RMS_FACTOR * options.max_rms_error_rad:
         return smooth, "smooth"
     sticking = replace(options, friction_model="stick-slip")
     fits = [
         (smooth, "smooth"),
-        (refine(smooth.params, free, windows, dt_s, sticking), "stick-slip"),
-        (refine(start, free, windows, dt_s, sticking), "stick-slip"),
+        (refine(smooth.params, free, windows, dt_s, sticking, cancelled=cancelled), "stick-slip"),
+        (refine(start, free, windows, dt_s, sticking, cancelled=cancelled), "stick-slip"),
     ]
     kept, name = min(fits, key=lambda f: f[0].rms_error_rad)
     widened = {
@@ -308,6 +313,7 @@ def identify_pendulum(
     inertia_kgm2: float | None = None,
     tracking: Segment | None = None,
     options: IdentificationOptions = DEFAULT_OPTIONS,
+    cancelled: Cancelled | None = None,
 ) -> IdentificationResult:
     """Fit eq. 1 to the free swings of pendulum trials.
 
@@ -319,12 +325,15 @@ def identify_pendulum(
         inertia_kgm2: Anthropometric J (for ``scale="anthropometric J"``).
         tracking: A tracking session's segment (for ``scale="tracking session"``).
         options: Checks, filter and fit settings.
+        cancelled: Asked during the fit; True stops it (:class:`IdentificationCancelledError`).
 
     Raises:
         IdentificationError: See :func:`identify_segments`; also no trial.
     """
     releases, scale_segments, source = pendulum_segments(trials, scale, inertia_kgm2, tracking)
-    return identify_segments(releases, scale_segments, source, inertia_kgm2=inertia_kgm2, options=options)
+    return identify_segments(
+        releases, scale_segments, source, inertia_kgm2=inertia_kgm2, options=options, cancelled=cancelled
+    )
 
 
 def pendulum_segments(

@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
+from control_core.identification.errors import Cancelled, stop_if_cancelled
 from control_core.identification.model import LOWER_BOUNDS, UPPER_BOUNDS, simulate_angles
 from control_core.identification.options import IdentificationOptions
 from control_core.identification.regression import derivatives
@@ -136,9 +137,10 @@ class _Problem:
         windows: Sequence[Window],
         dt_s: float,
         options: IdentificationOptions,
+        cancelled: Cancelled | None = None,
     ) -> None:
         self.start, self.names, self.windows = dict(start), list(free), list(windows)
-        self.dt_s, self.options = dt_s, options
+        self.dt_s, self.options, self.cancelled = dt_s, options, cancelled
         self.p = len(self.names)
         sizes = [w.measured_rad.size for w in self.windows]
         self.offsets = np.concatenate(([0], np.cumsum(sizes)))
@@ -167,6 +169,7 @@ class _Problem:
         key = x.tobytes()
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
+        stop_if_cancelled(self.cancelled)
         params = self.params(x)
         sims = [
             _sim_window(params, w, w.q0_rad, float(x[self.p + i]), self.dt_s, self.options)
@@ -183,6 +186,7 @@ class _Problem:
         lower, upper = self.bounds()
         jac = np.zeros((base.size, x.size))
         for j in range(self.p):
+            stop_if_cancelled(self.cancelled)
             xj, h = _stepped(x, j, lower, upper)
             params = self.params(xj)
             moved = [
@@ -242,9 +246,16 @@ def refine(
     windows: Sequence[Window],
     dt_s: float,
     options: IdentificationOptions,
+    *,
+    cancelled: Cancelled | None = None,
 ) -> RefineResult:
-    """Minimise the simulation error over the ``free`` parameters, from ``start``."""
-    problem = _Problem(start, free, windows, dt_s, options)
+    """Minimise the simulation error over the ``free`` parameters, from ``start``.
+
+    Raises:
+        IdentificationCancelledError: ``cancelled`` said so (asked before each simulation of
+            every window and each parameter's column of the Jacobian).
+    """
+    problem = _Problem(start, free, windows, dt_s, options, cancelled)
     fit = least_squares(
         problem.residuals,
         problem.x0(),

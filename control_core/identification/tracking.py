@@ -15,7 +15,7 @@ from typing import Any
 import numpy.typing as npt
 
 from control_core.contract import SAMPLE_FIELDS
-from control_core.identification.errors import IdentificationError
+from control_core.identification.errors import Cancelled, IdentificationError
 from control_core.identification.fit import DEFAULT_OPTIONS, identify_segments
 from control_core.identification.options import IdentificationOptions
 from control_core.identification.result import IdentificationResult
@@ -49,6 +49,7 @@ def identify_tracking(
     *,
     actuator_delay_ticks: int | None = 0,
     options: IdentificationOptions = DEFAULT_OPTIONS,
+    cancelled: Cancelled | None = None,
 ) -> IdentificationResult:
     """Fit eq. 1 to a recorded tracking session alone (torque known, wearer relaxed).
 
@@ -61,6 +62,7 @@ def identify_tracking(
             result says which (``actuator_delay_ticks``, ``delay_estimated``). Told
             nothing, a fit assuming none on a leg driven 1-2 ms late had q_r 0.02-0.04 rad off.
         options: Checks, filter and fit settings.
+        cancelled: Asked during the fits; True stops them (:class:`IdentificationCancelledError`).
 
     Raises:
         IdentificationError: The data cannot be identified at any delay tried (the first
@@ -68,14 +70,15 @@ def identify_tracking(
     """
     columns = samples if isinstance(samples, Mapping) else columns_from_rows(samples)
     if actuator_delay_ticks is not None:
-        return replace(_fit(columns, actuator_delay_ticks, options), actuator_delay_ticks=actuator_delay_ticks)
+        fit = _fit(columns, actuator_delay_ticks, options, cancelled)
+        return replace(fit, actuator_delay_ticks=actuator_delay_ticks)
     began = time.perf_counter()
     best: IdentificationResult | None = None
     refusal: IdentificationError | None = None
     worse = 0  # delays fitted in a row since the best, each following the angle less well
     for delay in range(MAX_DELAY_TICKS + 1):
         try:
-            result = _fit(columns, delay, options)
+            result = _fit(columns, delay, options, cancelled)
         except IdentificationError as exc:
             refusal = refusal or exc
             continue
@@ -92,7 +95,10 @@ def identify_tracking(
 
 
 def _fit(
-    columns: Mapping[str, npt.ArrayLike], delay_ticks: int, options: IdentificationOptions
+    columns: Mapping[str, npt.ArrayLike],
+    delay_ticks: int,
+    options: IdentificationOptions,
+    cancelled: Cancelled | None = None,
 ) -> IdentificationResult:
     segment = segment_from_columns(columns, "tracking", actuator_delay_ticks=delay_ticks)
-    return identify_segments([], [segment], "tracking session", options=options)
+    return identify_segments([], [segment], "tracking session", options=options, cancelled=cancelled)

@@ -21,6 +21,10 @@ version ``identified from session N on <date>`` (``identified from tracking sess
 N on <date>`` for a tracking session), after checking that the values are within what
 a subject may have.
 
+At shutdown the running fit is asked to stop (it stops at its next simulation, within
+a second) and is recorded ``failed``, "the server stopped during the fit". A fit of a
+two-minute tracking session took 90 s; waited for, it held the server's exit that long.
+
 Concurrency: every public method may be called from any thread (the routes' thread
 pool); fits run one at a time.
 """
@@ -36,7 +40,7 @@ from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from typing import Any
 
-from control_core.identification.errors import IdentificationError
+from control_core.identification.errors import IdentificationCancelledError, IdentificationError
 from control_core.runtime.config import PENDULUM_KIND
 from server.build import subject_params
 from server.errors import BusyError, ConflictError, UnavailableError, field_error
@@ -94,7 +98,9 @@ MAX_QUEUED = 4
 
 
 SHUTDOWN_WAIT_S = 60.0
-"""Longest wait at shutdown for the fit that is running (a spastic fit takes seconds)."""
+"""Longest wait at shutdown for the fit that is running to stop (it is asked to: a second)."""
+
+STOPPED_REASON = "the server stopped during the fit; ask for the identification again"
 
 
 class IdentificationService:
@@ -116,6 +122,8 @@ class IdentificationService:
         self._idle = threading.Condition()
         self._running = 0
         """Fits running now (0 or 1): shutdown waits for them."""
+        self._stopping = threading.Event()
+        """Set at shutdown: the running fit stops at its next simulation."""
         failed = roles.identifications.fail_unfinished_identifications() if roles.identifications else 0
         if failed:
             log.warning("%d identification(s) left running by a previous process marked failed", failed)
@@ -147,7 +155,15 @@ class IdentificationService:
             raise field_error(("body",), str(exc)) from None
         options = {"source": "pendulum", **body.model_dump()}
         base = self._base_overrides(info)
-        job = partial(analyse, record, scale=body.scale, reflex=body.reflex, trials=body.trials, base_overrides=base)
+        job = partial(
+            analyse,
+            record,
+            scale=body.scale,
+            reflex=body.reflex,
+            trials=body.trials,
+            base_overrides=base,
+            cancelled=self._stopping.is_set,
+        )
         return self._queue(session_id, options, job)
 
     def start_tracking(self, session_id: int, body: TrackingIdentifyBody) -> IdentificationRecord:
@@ -209,7 +225,9 @@ class IdentificationService:
     def _tracking_job(self, info: SessionInfo, delay_ticks: int | None, base: dict[str, Any]) -> dict[str, Any]:
         """Read the session's samples and fit (on the worker: a long session takes a while to read)."""
         record = load_record(self.store, info)
-        return analyse_tracking(record, actuator_delay_ticks=delay_ticks, base_overrides=base)
+        return analyse_tracking(
+            record, actuator_delay_ticks=delay_ticks, base_overrides=base, cancelled=self._stopping.is_set
+        )
 
     def _base_overrides(self, info: SessionInfo) -> dict[str, Any]:
         if info.subject_id is None:
@@ -226,6 +244,9 @@ class IdentificationService:
             result = job()
         except IdentificationError as exc:
             writer.finish_identification(run_id, IdentificationStatus.REFUSED, str(exc))
+            return
+        except IdentificationCancelledError:
+            writer.finish_identification(run_id, IdentificationStatus.FAILED, STOPPED_REASON)
             return
         except Exception as exc:
             log.exception("identification %d failed", run_id)
@@ -268,7 +289,7 @@ class IdentificationService:
         self._pool.submit(lambda: None).result(timeout=timeout_s)
 
     def shutdown(self, timeout_s: float = SHUTDOWN_WAIT_S) -> bool:
-        """Stop taking fits, drop the queued ones and wait for a running one (up to ``timeout_s``).
+        """Stop taking fits, drop the queued ones, stop a running one and wait for it (up to ``timeout_s``).
 
         No fit may outlive the server: a fit left running in its thread was inside a
         BLAS call when the process next forked (a PostgreSQL ``pg_ctl`` in the tests),
@@ -276,6 +297,7 @@ class IdentificationService:
         The queued fits stay recorded as running and are marked failed at the next
         start. False when the running fit did not end in time (it is logged).
         """
+        self._stopping.set()
         self._pool.shutdown(wait=False, cancel_futures=True)
         with self._idle:
             ended = self._idle.wait_for(lambda: self._running == 0, timeout_s)

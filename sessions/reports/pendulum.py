@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from control_core.contract import PERIOD_S
-from control_core.identification.errors import IdentificationError
+from control_core.identification.errors import Cancelled, IdentificationError
 from control_core.pendulum.indices import PendulumIndexError, pendulum_indices
 from control_core.pendulum.marking import phases_from_flags
 from control_core.pendulum.protocol import PendulumPhase, PendulumProtocol
@@ -244,7 +244,11 @@ def precheck(
 
 
 def _fit(
-    record: PendulumRecord, chosen: list[PendulumTrialData], scale: str, reflex: bool | None
+    record: PendulumRecord,
+    chosen: list[PendulumTrialData],
+    scale: str,
+    reflex: bool | None,
+    cancelled: Cancelled | None = None,
 ) -> tuple[IdentificationResult, IdentificationOptions]:
     from control_core.identification import identify_pendulum
 
@@ -253,7 +257,10 @@ def _fit(
     for i, with_reflex in enumerate(attempts):
         options = options_for(record, reflex=with_reflex)
         try:
-            return identify_pendulum(chosen, scale=SCALES[scale], inertia_kgm2=inertia, options=options), options
+            fit = identify_pendulum(
+                chosen, scale=SCALES[scale], inertia_kgm2=inertia, options=options, cancelled=cancelled
+            )
+            return fit, options
         except IdentificationError:
             if i == len(attempts) - 1:
                 raise
@@ -289,16 +296,20 @@ def analyse(
     trials: Sequence[int] | None = None,
     base_overrides: Mapping[str, Any] | None = None,
     points: int = CURVE_POINTS,
+    cancelled: Cancelled | None = None,
 ) -> dict[str, Any]:
     """Indices, the identified model and the fitted curves (see the module docstring).
 
+    ``cancelled`` is asked during the fit: True stops it.
+
     Raises:
         IdentificationError: The data cannot be identified.
+        IdentificationCancelledError: ``cancelled`` said so.
     """
     from sessions.reports.identification import model_swings
 
     chosen, left_out = _trials(record, trials)
-    result, options = _fit(record, chosen, scale, reflex)
+    result, options = _fit(record, chosen, scale, reflex, cancelled)
     releases = [t.release for t in chosen]
     curves = []
     for t, sim in zip(chosen, model_swings(result, releases, options), strict=True):

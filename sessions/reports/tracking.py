@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from control_core.identification.errors import Cancelled
 from sessions.reports.pendulum import PendulumRecord, out_of_range, proposed_overrides
 
 TRACKING_SOURCE = "tracking"
@@ -23,7 +24,11 @@ TRACKING_SOURCE = "tracking"
 
 
 def analyse_tracking(
-    record: PendulumRecord, *, actuator_delay_ticks: int | None = None, base_overrides: Mapping[str, Any] | None = None
+    record: PendulumRecord,
+    *,
+    actuator_delay_ticks: int | None = None,
+    base_overrides: Mapping[str, Any] | None = None,
+    cancelled: Cancelled | None = None,
 ) -> dict[str, Any]:
     """The identified model of a tracking session and what accepting it would set.
 
@@ -32,6 +37,7 @@ def analyse_tracking(
         actuator_delay_ticks: Ticks between writing a torque and its acting; None: estimated
             (:func:`~control_core.identification.identify_tracking`).
         base_overrides: The subject's overrides, which the identified values replace.
+        cancelled: Asked during the fits; True stops them (``IdentificationCancelledError``).
 
     Raises:
         IdentificationError: The data cannot be identified (``cannot identify: ...``):
@@ -41,7 +47,7 @@ def analyse_tracking(
     from control_core.identification import identify_tracking
 
     columns, filled = record.even_columns()
-    result = identify_tracking(columns, actuator_delay_ticks=actuator_delay_ticks)
+    result = identify_tracking(columns, actuator_delay_ticks=actuator_delay_ticks, cancelled=cancelled)
     model = record.model
     proposed = proposed_overrides(result, base_overrides or {})
     return {

@@ -33,6 +33,12 @@ if TYPE_CHECKING:
 pytestmark = pytest.mark.browser
 
 
+REPORT_TIMEOUT_MS = 30_000
+"""How long a PDF report may take. A server's first report starts its worker process
+(matplotlib and its PDF backend load: 2.9 s of the first report's 3 s on a quiet machine,
+later reports 0.2 s); in a test run on two cores it once took over the page's 10 s."""
+
+
 def test_the_bedside_workflow(page: Page, app: App, screenshots: Path) -> None:
     without_3d_view(page)
     page.set_viewport_size({"width": 1440, "height": 900})
@@ -119,7 +125,7 @@ def test_the_bedside_workflow(page: Page, app: App, screenshots: Path) -> None:
     assert (notes["borg_cr10"], notes["pain_nrs"], notes["therapist_initials"]) == (3, 4, "J.M.")
 
     # 6. The session report (PDF), read back and rendered.
-    with page.expect_download() as dl:
+    with page.expect_download(timeout=REPORT_TIMEOUT_MS) as dl:
         page.get_by_test_id("report-link").click()
     pdf = Path(dl.value.path() or "").read_bytes()
     text = "\n".join(p.extract_text() for p in pypdf.PdfReader(io.BytesIO(pdf)).pages)
@@ -158,7 +164,7 @@ def test_the_bedside_workflow(page: Page, app: App, screenshots: Path) -> None:
     page.get_by_test_id("progress-engineering").locator("summary").click()
     expect(gains.locator(".main-svg").first).to_be_visible(timeout=PLOT_TIMEOUT_MS)
     page.screenshot(path=str(screenshots / "36-progress.png"), full_page=True)
-    with page.expect_download() as dl:
+    with page.expect_download(timeout=REPORT_TIMEOUT_MS) as dl:
         page.get_by_test_id("progress-pdf").click()
     text = "\n".join(p.extract_text() for p in pypdf.PdfReader(dl.value.path() or "").pages)
     assert "progress report" in text and patient in text and "Total knee replacement" in text

@@ -19,6 +19,7 @@ from control_core.identification import (
     simulate_angles,
     tracking,
 )
+from control_core.identification.errors import IdentificationCancelledError
 from control_core.identification.regression import regress
 from control_core.pendulum import PendulumProtocol, PendulumSimConfig, simulate_pendulum
 from control_core.pendulum.recorded import PendulumTrialData, columns_from_rows, pendulum_trials, segment_from_columns
@@ -139,13 +140,27 @@ def test_the_delay_of_a_tracking_session_is_estimated(tracking_b: dict[str, np.n
     assert_close(found.params, PLANT_B, rel=0.01, rel_a=0.03, q_r_rad=0.01)
 
 
+def test_a_fit_asked_to_stop_stops_at_its_next_simulation(tracking_b: dict[str, np.ndarray]) -> None:
+    asked: list[bool] = []
+
+    def cancelled() -> bool:
+        asked.append(len(asked) >= 5)
+        return asked[-1]
+
+    with pytest.raises(IdentificationCancelledError):
+        identify_tracking(tracking_b, actuator_delay_ticks=None, cancelled=cancelled)
+    assert asked == [False] * 5 + [True]  # asked before every simulation, and nothing after the stop
+
+
 def test_the_delay_search_stops_once_the_fit_gets_worse(
     tracking_b: dict[str, np.ndarray], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     fitted: list[int] = []
     fit = tracking._fit
 
-    def counted(columns: dict[str, np.ndarray], delay: int, options: IdentificationOptions) -> IdentificationResult:
+    def counted(
+        columns: dict[str, np.ndarray], delay: int, options: IdentificationOptions, cancelled: object = None
+    ) -> IdentificationResult:
         fitted.append(delay)
         return fit(columns, delay, options)
 
