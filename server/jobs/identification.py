@@ -21,8 +21,9 @@ version ``identified from session N on <date>`` (``identified from tracking sess
 N on <date>`` for a tracking session), after checking that the values are within what
 a subject may have.
 
-At shutdown the running fit is asked to stop (it stops at its next simulation, within
-a second) and is recorded ``failed``, "the server stopped during the fit". A fit of a
+At shutdown the running fit is asked to stop (it stops at its next simulation: within
+a second on a quiet machine, 3.6 s beside two CPU-bound programs) and is recorded
+``failed``, "the server stopped during the fit". A fit of a
 two-minute tracking session took 90 s; waited for, it held the server's exit that long.
 
 Concurrency: every public method may be called from any thread (the routes' thread
@@ -98,7 +99,7 @@ MAX_QUEUED = 4
 
 
 SHUTDOWN_WAIT_S = 60.0
-"""Longest wait at shutdown for the fit that is running to stop (it is asked to: a second)."""
+"""Longest wait at shutdown for the fit that is running to stop (asked to, it stops at its next simulation)."""
 
 STOPPED_REASON = "the server stopped during the fit; ask for the identification again"
 

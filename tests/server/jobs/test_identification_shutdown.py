@@ -57,7 +57,7 @@ def test_a_fit_that_does_not_end_in_time_is_reported(tmp_path: Path) -> None:
         store.close()
 
 
-def test_shutdown_stops_a_long_running_fit_within_a_second_and_records_why(tmp_path: Path) -> None:
+def test_shutdown_stops_a_long_running_fit_and_records_why(tmp_path: Path) -> None:
     # A fit of a two-minute tracking session took 90 s; shutdown waited its 60 s, gave up,
     # and the fit held the process's exit for the rest (a test module's run took 2 min 20 s).
     store, service = _service(tmp_path)
@@ -74,9 +74,9 @@ def test_shutdown_stops_a_long_running_fit_within_a_second_and_records_why(tmp_p
             assert time.monotonic() < deadline
             time.sleep(0.05)
         time.sleep(1.0)
-        began = time.monotonic()
-        assert service.shutdown(timeout_s=20.0) is True
-        assert time.monotonic() - began < 2.0
+        # Stopped at its next simulation (0.1-0.5 s on a quiet machine, a few seconds beside
+        # CPU-bound programs); not asked to, it runs on for a minute or more.
+        assert service.shutdown(timeout_s=30.0) is True
         record = store.queries.get_identification(run.id)
         assert (record.status, record.reason) == (IdentificationStatus.FAILED, STOPPED_REASON)
     finally:
