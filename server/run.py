@@ -122,48 +122,74 @@ def _check_station(url: str) -> str | None:
     return None
 
 
-def check_port(settings: Settings) -> str | None:
-    """The error text when the HTTP port or the e-stop listener's cannot be bound (in use, or not allowed)."""
-    ports = [(settings.port, "--port (ORTHOSIS_PORT)")]
+class PortError(RuntimeError):
+    """A port the server needs cannot be bound (in use, or not allowed); the message says which option changes it."""
+
+
+def _bind(host: str, port: int, option: str) -> socket.socket:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        reason = "is in use (another server?)" if exc.errno == errno.EADDRINUSE else f"cannot be bound: {exc}"
+        raise PortError(f"port {port} on {host} {reason}; choose another with {option}") from None
+    sock.set_inheritable(True)
+    return sock
+
+
+def bind_ports(settings: Settings) -> socket.socket:
+    """The HTTP port's socket, bound now (uvicorn serves on it); the e-stop listener's port probed.
+
+    The HTTP socket is bound before the app starts, not by uvicorn after it: a port free
+    when checked was taken by another program during the seconds of start-up (beside
+    CPU-bound programs), and the server then failed with uvicorn's bind error, after
+    having started.
+
+    Raises:
+        PortError: A port is in use or cannot be bound.
+    """
+    http = _bind(settings.host, settings.port, "--port (ORTHOSIS_PORT)")
     estop = settings.effective_estop_port()
-    if estop != 0:
-        ports.append((estop, "--estop-port (ORTHOSIS_ESTOP_PORT)"))
-    family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
-    for port, option in ports:
-        with socket.socket(family, socket.SOCK_STREAM) as probe:
-            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                probe.bind((settings.host, port))
-            except OSError as exc:
-                reason = "is in use (another server?)" if exc.errno == errno.EADDRINUSE else f"cannot be bound: {exc}"
-                return f"port {port} on {settings.host} {reason}; choose another with {option}"
-    return None
+    if estop != 0:  # bound by the listener's own process as the app starts: probed here
+        try:
+            _bind(settings.host, estop, "--estop-port (ORTHOSIS_ESTOP_PORT)").close()
+        except PortError:
+            http.close()
+            raise
+    return http
 
 
 def serve(settings: Settings, *, log_level: str = "info", access_log: bool = False) -> int:
     """Run the server until SIGTERM / Ctrl+C; returns the exit code."""
     from server.app import create_app  # heavy imports only when serving
 
-    problem = check_port(settings) or check_database(settings)
-    if problem is not None:
-        print(f"error: {problem}", file=sys.stderr)
+    try:
+        sock = bind_ports(settings)
+    except PortError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
+    with sock:
+        problem = check_database(settings)
+        if problem is not None:
+            print(f"error: {problem}", file=sys.stderr)
+            return 2
 
-    logging.basicConfig(level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    app = create_app(settings)
-    config = uvicorn.Config(
-        app,
-        host=settings.host,
-        port=settings.port,
-        log_level=log_level,
-        timeout_graceful_shutdown=3,
-        lifespan="on",
-        access_log=access_log,
-        **uvicorn_options(header_timeout_s=settings.request_timeout_s),
-    )
-    server = _Server(config)
-    print(f"orthosis: http://{settings.host}:{settings.port}/  (3D view at /viser/, API docs at /docs)", flush=True)
-    server.run()
-    if server.signals_received:
-        log.info("stopped by signal %s", list(server.signals_received))
+        logging.basicConfig(level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+        app = create_app(settings)
+        config = uvicorn.Config(
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level=log_level,
+            timeout_graceful_shutdown=3,
+            lifespan="on",
+            access_log=access_log,
+            **uvicorn_options(header_timeout_s=settings.request_timeout_s),
+        )
+        server = _Server(config)
+        print(f"orthosis: http://{settings.host}:{settings.port}/  (3D view at /viser/, API docs at /docs)", flush=True)
+        server.run(sockets=[sock])
     return 0 if server.started else 1

@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import errno
 import socket
+import subprocess
 import time
 from pathlib import Path
 
 import httpx
+import pytest
 
 from sessions.store import SessionStore
+from testbed.servers import clean_env, free_port
+from tests.support import REPO_ROOT
 from tests.support.runtime import STALL_TOLERANT_SAFETY
-from tests.support.servers import run_server_expecting_refusal, start_server, stop
+from tests.support.servers import run_server_expecting_refusal, serve_command, start_server, stop, wait_healthy
 
 SUBJECT = {"code": "OWN01", "body_mass_kg": 70, "height_m": 1.75}
 
@@ -69,3 +74,28 @@ def test_port_in_use_says_which_option_changes_it(tmp_path: Path) -> None:
     assert done.returncode == 2
     assert f"port {port}" in done.stderr and "in use" in done.stderr and "--port" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_the_port_is_the_servers_from_before_its_start_up(tmp_path: Path) -> None:
+    # uvicorn bound the port only after the app's start-up (seconds beside CPU-bound
+    # programs): another program took it meanwhile, and the server failed with uvicorn's
+    # "address already in use" after having started (a fresh-clone run).
+    port = free_port()
+    proc = subprocess.Popen(
+        serve_command(tmp_path / "orthosis.sqlite3", port),
+        cwd=REPO_ROOT,
+        env=clean_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        assert first.startswith("orthosis: http://"), first
+        with socket.socket() as other, pytest.raises(OSError) as refused:
+            other.bind(("127.0.0.1", port))
+        assert refused.value.errno == errno.EADDRINUSE
+        wait_healthy(proc, f"http://127.0.0.1:{port}")
+    finally:
+        stop(proc)
