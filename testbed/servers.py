@@ -114,10 +114,19 @@ class ServerThread:
     """
 
     def __init__(self, settings: Settings, *, start_timeout_s: float = 20.0) -> None:
-        port = settings.port if settings.port not in (0, 8000) else free_port()
+        # Bound here and handed to uvicorn, which would bind only after the app's start-up:
+        # a port chosen free could be taken meanwhile.
+        self._socket = socket.socket()
+        self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._socket.bind(("127.0.0.1", settings.port if settings.port not in (0, 8000) else 0))
+        port = int(self._socket.getsockname()[1])
         estop_port = 0 if settings.estop_port is None else settings.estop_port
         self.settings = settings.with_updates(host="127.0.0.1", port=port, estop_port=estop_port)
-        self.app: FastAPI = create_app(self.settings)
+        try:
+            self.app: FastAPI = create_app(self.settings)
+        except BaseException:
+            self._socket.close()
+            raise
         config = uvicorn.Config(
             self.app,
             host="127.0.0.1",
@@ -128,7 +137,9 @@ class ServerThread:
             **uvicorn_options(header_timeout_s=self.settings.request_timeout_s),
         )
         self.server = uvicorn.Server(config)
-        self._thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)
+        self._thread = threading.Thread(
+            target=self.server.run, kwargs={"sockets": [self._socket]}, name="uvicorn", daemon=True
+        )
         self._start_timeout_s = start_timeout_s
 
     @property
@@ -166,6 +177,7 @@ class ServerThread:
         """Ask uvicorn to exit and wait for the lifespan shutdown to finish."""
         self.server.should_exit = True
         self._thread.join(timeout_s)
+        self._socket.close()
 
     def __enter__(self) -> Self:
         return self.start()
