@@ -14,6 +14,11 @@ no case. :func:`block_std_errors` is the sandwich form with the score summed ove
 blocks of :data:`STD_ERROR_BLOCK_S` (batch means): correlated errors inside a block
 count once. The variance accounted for is ``VAF = 100 (1 - var(e) / var(q))`` over the free
 swings (over all windows when there is none).
+
+When the windows outnumber the model's parameters (a tracking session of more than a few
+windows), the Jacobian is passed sparse and each step solved iteratively (``lsmr``): the
+exact step's SVD of the dense samples-by-unknowns Jacobian grows with the square of the
+windows, and a two-minute session (60 windows) took 48 s for one fit.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy import sparse
 from scipy.optimize import least_squares
 
 from control_core.identification.errors import Cancelled, stop_if_cancelled
@@ -181,10 +187,11 @@ class _Problem:
     def residuals(self, x: FloatArray) -> FloatArray:
         return np.asarray(np.concatenate(self.simulate(x)) - self.measured, dtype=np.float64)
 
-    def jacobian(self, x: FloatArray) -> FloatArray:
+    def _columns(self, x: FloatArray) -> tuple[FloatArray, list[FloatArray]]:
+        """The Jacobian's model columns (every sample) and each window's initial-velocity column (its samples)."""
         base = np.concatenate(self.simulate(x))
         lower, upper = self.bounds()
-        jac = np.zeros((base.size, x.size))
+        model = np.zeros((base.size, self.p))
         for j in range(self.p):
             stop_if_cancelled(self.cancelled)
             xj, h = _stepped(x, j, lower, upper)
@@ -193,15 +200,31 @@ class _Problem:
                 _sim_window(params, w, w.q0_rad, float(x[self.p + i]), self.dt_s, self.options)
                 for i, w in enumerate(self.windows)
             ]
-            jac[:, j] = (np.concatenate(moved) - base) / h
+            model[:, j] = (np.concatenate(moved) - base) / h
         params = self.params(x)
+        starts: list[FloatArray] = []
         for i, w in enumerate(self.windows):
-            rows = slice(int(self.offsets[i]), int(self.offsets[i + 1]))
             col = self.p + i
             xk, h = _stepped(x, col, lower, upper)
             moved_w = _sim_window(params, w, w.q0_rad, float(xk[col]), self.dt_s, self.options)
-            jac[rows, col] = (moved_w - base[rows]) / h
+            starts.append((moved_w - base[int(self.offsets[i]) : int(self.offsets[i + 1])]) / h)
+        return model, starts
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        model, starts = self._columns(x)
+        jac = np.zeros((model.shape[0], x.size))
+        jac[:, : self.p] = model
+        for i, column in enumerate(starts):
+            jac[int(self.offsets[i]) : int(self.offsets[i + 1]), self.p + i] = column
         return jac
+
+    def sparse_jacobian(self, x: FloatArray) -> sparse.csr_matrix:
+        """:meth:`jacobian` as a sparse matrix (each initial velocity moves its own window only)."""
+        model, starts = self._columns(x)
+        rows = np.arange(model.shape[0])
+        window_of = np.repeat(np.arange(len(starts)), np.diff(self.offsets).astype(int))
+        nuisance = sparse.csr_matrix((np.concatenate(starts), (rows, window_of)), shape=(model.shape[0], len(starts)))
+        return sparse.hstack([sparse.csr_matrix(model), nuisance], format="csr")
 
 
 def _stepped(x: FloatArray, j: int, lower: FloatArray, upper: FloatArray) -> tuple[FloatArray, float]:
@@ -256,14 +279,17 @@ def refine(
             every window and each parameter's column of the Jacobian).
     """
     problem = _Problem(start, free, windows, dt_s, options, cancelled)
+    many = len(windows) > len(free)
     fit = least_squares(
         problem.residuals,
         problem.x0(),
-        jac=problem.jacobian,
+        jac=problem.sparse_jacobian if many else problem.jacobian,
         bounds=problem.bounds(),
         x_scale="jac",
         max_nfev=options.max_nfev,
+        tr_solver="lsmr" if many else "exact",
     )
+    jac = fit.jac.toarray() if many else fit.jac
     params = problem.params(fit.x)
     simulated = problem.simulate(fit.x)
     release = [i for i, w in enumerate(windows) if w.is_release] or list(range(len(windows)))
@@ -271,7 +297,7 @@ def refine(
         np.concatenate([windows[i].measured_rad for i in release]), np.concatenate([simulated[i] for i in release])
     )
     m = fit.fun.size
-    se = block_std_errors(fit.jac, fit.fun, round(STD_ERROR_BLOCK_S / dt_s))[: problem.p]
+    se = block_std_errors(jac, fit.fun, round(STD_ERROR_BLOCK_S / dt_s))[: problem.p]
     return RefineResult(
         params=params,
         std_errors={n: float(v) for n, v in zip(problem.names, se, strict=True)},

@@ -20,6 +20,8 @@ from control_core.identification import (
     tracking,
 )
 from control_core.identification.errors import IdentificationCancelledError
+from control_core.identification.model import PARAM_NAMES
+from control_core.identification.refine import _Problem, make_windows
 from control_core.identification.regression import regress
 from control_core.pendulum import PendulumProtocol, PendulumSimConfig, simulate_pendulum
 from control_core.pendulum.recorded import PendulumTrialData, columns_from_rows, pendulum_trials, segment_from_columns
@@ -138,6 +140,19 @@ def test_the_delay_of_a_tracking_session_is_estimated(tracking_b: dict[str, np.n
     found = identify_tracking(acting_late(tracking_b, ticks), actuator_delay_ticks=None)
     assert (found.actuator_delay_ticks, found.delay_estimated) == (ticks, True)
     assert_close(found.params, PLANT_B, rel=0.01, rel_a=0.03, q_r_rad=0.01)
+
+
+def test_the_sparse_jacobian_of_many_windows_is_the_dense_one(tracking_b: dict[str, np.ndarray]) -> None:
+    # Windows beyond the model's parameters are solved with the sparse form (lsmr): a
+    # two-minute session's fit took 44 s with the dense exact step, 11 s so.
+    options = IdentificationOptions(tracking_window_s=0.5)
+    segment = segment_from_columns(tracking_b, "tracking")
+    windows = make_windows([segment], 0.001, options)
+    start = subject_preset("B").plant().paper_symbols()
+    problem = _Problem({n: start[n] for n in PARAM_NAMES}, list(PARAM_NAMES), windows, 0.001, options)
+    assert len(windows) > len(PARAM_NAMES)
+    x = problem.x0()
+    np.testing.assert_array_equal(problem.sparse_jacobian(x).toarray(), problem.jacobian(x))
 
 
 def test_a_fit_asked_to_stop_stops_at_its_next_simulation(tracking_b: dict[str, np.ndarray]) -> None:
