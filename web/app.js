@@ -263,6 +263,9 @@ function onState(msg) {
   liveLimits.track(msg);
   const was = prev && RUNNING.has(prev.state);
   if (was && !RUNNING.has(msg.state) && prev.session_id) sessionEnded(prev.session_id);
+  // A page too busy to read every message is sent the newest state only: a short session
+  // may have begun and ended between two of its messages, unseen running.
+  else if (prev && msg.ending && msg.session_id && msg.session_id !== prev.session_id) sessionEnded(msg.session_id);
 }
 
 async function loadSession(id) {
