@@ -20,7 +20,7 @@ export class PatientsView {
   bind() {
     $("#patient-search").addEventListener("input", debounce(() => this.load(), 250));
     $("#btn-add-patient").addEventListener("click", () => this.edit(null));
-    $("#btn-cancel-patient").addEventListener("click", () => ($("#patient-form").hidden = true));
+    $("#btn-cancel-patient").addEventListener("click", () => this.closeForm());
     $("#patient-form").addEventListener("submit", (ev) => {
       ev.preventDefault();
       this.save();
@@ -87,6 +87,15 @@ export class PatientsView {
     $("#pf-code").focus();
   }
 
+  // Hides the form. A focus inside it goes back to "New patient…", where it came from: left on
+  // a hidden field, the next Tab would go on from there through every row of the list.
+  closeForm() {
+    const form = $("#patient-form");
+    const hadFocus = form.contains(document.activeElement);
+    form.hidden = true;
+    if (hadFocus) $("#btn-add-patient").focus();
+  }
+
   async save() {
     const form = $("#patient-form");
     clearErrors(form, "data-ferror-for");
@@ -97,7 +106,7 @@ export class PatientsView {
     }
     try {
       const saved = this.editing ? await patch(`/api/subjects/${this.editing.id}`, body) : await post("/api/subjects", body);
-      form.hidden = true;
+      this.closeForm();
       this.notify(`Patient ${saved.code} ${this.editing ? "saved" : "created"}.`);
       await this.load();
       this.onChanged(saved);
@@ -113,8 +122,7 @@ export class PatientsView {
 
   async remove(s, { focus = true } = {}) {
     // Asked in the page: a browser dialog would block the page's script, E-STOP included.
-    const form = $("#patient-form");
-    form.hidden = true;
+    this.closeForm();
     this.confirmingId = s.id; // kept open when the list is drawn again meanwhile
     const row = $(`#patients-table tr[data-patient="${s.id}"] td.actions`);
     const cancel = () => {

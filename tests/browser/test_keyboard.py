@@ -16,12 +16,13 @@ if TYPE_CHECKING:
 pytestmark = pytest.mark.browser
 
 
-def tab_to(page: Page, selector: str, limit: int = 120) -> None:
-    """Press Tab until the element of ``selector`` has the focus (it must be reachable in ``limit`` presses)."""
+def tab_to(page: Page, selector: str, limit: int = 120, *, backwards: bool = False) -> None:
+    """Press Tab (Shift+Tab if ``backwards``) until the element of ``selector`` has the focus (it must
+    be reachable in ``limit`` presses)."""
     for _ in range(limit):
         if page.evaluate(f"() => document.activeElement === document.querySelector({selector!r})"):
             return
-        page.keyboard.press("Tab")
+        page.keyboard.press("Shift+Tab" if backwards else "Tab")
     raise AssertionError(f"{selector} is not reachable with Tab")
 
 
@@ -69,6 +70,8 @@ def test_the_records_are_kept_from_the_keyboard(page: Page, app: App) -> None:
     """A new patient, the history filtered to a session, its notes saved and its gains shown, its
     patient's progress: with Tab, the arrows, Enter and Space only."""
     without_3d_view(page)
+    for _ in range(30):  # a clinic's list is long: more rows than the Tab presses allowed
+        app.create_subject(code())
     subject = app.create_subject(code())
     done = app.run_session(subject["id"], duration_s=1.0)
     open_run(page)
@@ -93,11 +96,14 @@ def test_the_records_are_kept_from_the_keyboard(page: Page, app: App) -> None:
     page.keyboard.type("72,5")  # a decimal comma, as typed
     page.keyboard.press("Enter")
     expect(page.get_by_test_id("notice")).to_contain_text(f"Patient {new_code} created")
+    # The focus is back where the form was opened, not on a hidden field: the pages are a few
+    # presses of Shift+Tab away, and not beyond every row of the list.
+    expect(page.locator("#btn-add-patient")).to_be_focused()
     created = [s for s in app.http.get("/api/subjects").json() if s["code"] == new_code]
     assert [s["body_mass_kg"] for s in created] == [72.5]
 
     # History: filtered by its ending, the session opened from its link.
-    tab_to(page, 'nav a[data-nav="history"]')
+    tab_to(page, 'nav a[data-nav="history"]', limit=10, backwards=True)
     page.keyboard.press("Enter")
     expect(page).to_have_url(re.compile(r"#/history$"))
     tab_to(page, "#f-status")
