@@ -14,6 +14,8 @@ Per condition: the median and worst error of each parameter over the legs identi
 the count refused (and why), the count flagged (and why), the results outside the
 targets returned without a flag, the 95 % interval coverage (value +- 1.96 standard
 errors containing the truth), and the fit time (wall and CPU, worst over spastic legs).
+A first fit, not counted, loads the compiled model loops beforehand (``warm_up_s``).
+The process runs one BLAS thread, as the server's fits do (:mod:`orthosis`).
 
 Targets per condition: J, tau_g, B, K within 5 %, A within 20 %, q_r within 0.02 rad
 for every result returned without a flag; no recording refused (every simulated test is
@@ -40,6 +42,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import orthosis  # noqa: F401  (before numpy: one BLAS thread, as the server's fits run)
 from control_core.identification import IdentificationError
 from sessions.reports.pendulum import analyse
 from testbed.sensor_conditions import CONDITIONS, Leg, random_legs, recorded_test
@@ -96,6 +99,19 @@ def run_one(leg: Leg, condition: str) -> dict[str, Any]:
         if se is not None:
             out["covered"][n] = abs(ident["params"][n] - truth[n]) <= 1.96 * se
     return out
+
+
+def warm_up_s(legs: list[Leg]) -> float:
+    """The wall time of a first fit in this process, which loads the compiled model loops once.
+
+    The server's worker pays it once too, at its first identification; counted in a
+    leg's fit time it would be put down to whichever leg came first. A spastic leg
+    under realistic sensors takes every loop (reflex, stick-slip) the legs will need.
+    """
+    leg = next((leg for leg in legs if leg.spastic), legs[0])
+    began = time.perf_counter()
+    run_one(leg, "realistic")
+    return time.perf_counter() - began
 
 
 def summarise(condition: str, results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -164,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     began = time.perf_counter()
     legs = random_legs(args.subjects, args.seed)
+    warm_up = warm_up_s(legs)
+    print(f"first fit in this process (loading the compiled model loops; not counted below): {warm_up:.2f} s")
     summary: dict[str, Any] = {}
     for name in names:
         results = []
@@ -178,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         "subjects": args.subjects,
         "conditions": summary,
         "target_met": {name: s["target_met"] for name, s in summary.items()},
+        "warm_up_s": warm_up,
         "wall_s": time.perf_counter() - began,
     }
     print(json.dumps(out))
