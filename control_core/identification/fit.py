@@ -131,9 +131,21 @@ def refine_friction(
     simulation error is kept, and each standard error grows so that the 95 % interval
     also reaches the values of the other fits (``Z_95 se' = hypot(Z_95 se, largest
     |difference|)``): a real joint's friction near rest is neither model exactly, and how
-    far the answer moves between fits the recording hardly tells apart is part of how
-    sure it is. A recording of a joint whose friction is smooth pays for it in wider
-    intervals.
+    far the answer moves between the fits is part of how sure it is. A recording of a
+    joint whose friction is smooth pays for it in wider intervals. (Counting only the
+    fits whose error is within 10 % of the best was tried: on the benchmark's clean
+    legs the intervals then held the truth 26 % of the time, and a spastic leg's K came
+    out 5.9 % and its q_r 32 mrad off without a flag.)
+
+    A kept stick-slip fit's own standard errors are not taken below those of its
+    residuals through the smooth fit's Jacobian: sticking starts and ends at a tick, so
+    the stick-slip model's error is stepped in the values, and its finite-difference
+    Jacobian says nothing of how well the noise lets the recording pin them (on one
+    random leg under realistic sensors its standard error of q_r was below 0.1 mrad,
+    the interval ± 11 mrad, and the value 28 mrad off). The smooth model is the same
+    joint with the step rounded off, so its Jacobian stands in. (The smooth fit's own
+    standard errors, tried first as the floor, also carry its misfit: the intervals
+    then held the truth 99 % of the time on the benchmark's second seed, not 95 %.)
     """
     if options.friction_model != "either":
         return refine(start, free, windows, dt_s, options, cancelled=cancelled), options.friction_model
@@ -147,11 +159,17 @@ def refine_friction(
         (refine(start, free, windows, dt_s, sticking, cancelled=cancelled), "stick-slip"),
     ]
     kept, name = min(fits, key=lambda f: f[0].rms_error_rad)
+    floor = kept.std_errors if kept is smooth else kept.std_errors_with_jacobian_of(smooth)
     widened = {
-        n: math.hypot(se, max(abs(kept.params[n] - f.params[n]) for f, _ in fits) / Z_95)
+        n: math.hypot(_not_below(se, floor[n]), max(abs(kept.params[n] - f.params[n]) for f, _ in fits) / Z_95)
         for n, se in kept.std_errors.items()
     }
-    return replace(kept, std_errors=widened), name
+    return replace(kept, std_errors=widened, jacobian=None, residuals=None), name
+
+
+def _not_below(se: float, floor: float) -> float:
+    """The larger standard error, a value not known (NaN) taken as unbounded."""
+    return max(math.inf if math.isnan(se) else se, math.inf if math.isnan(floor) else floor)
 
 
 def check_segments(

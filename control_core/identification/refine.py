@@ -24,7 +24,7 @@ windows, and a two-minute session (60 windows) took 48 s for one fit.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -70,6 +70,20 @@ class RefineResult:
     n_samples: int
     nfev: int
     start_velocities_rad_s: tuple[float, ...] = ()
+    jacobian: FloatArray | None = field(default=None, repr=False, compare=False)
+    """The Jacobian at the values (samples x unknowns, the parameters first)."""
+    residuals: FloatArray | None = field(default=None, repr=False, compare=False)
+    """Simulated minus measured angle at the values, every window's samples in turn."""
+    block: int = 1
+    """Samples in a block of :func:`block_std_errors`."""
+
+    def std_errors_with_jacobian_of(self, other: RefineResult) -> dict[str, float]:
+        """Standard errors from these residuals and the Jacobian of ``other``, a fit of the
+        same windows (its parameters first, the same names)."""
+        if self.residuals is None or other.jacobian is None:
+            raise ValueError("both fits must keep their residuals and Jacobian")
+        se = block_std_errors(other.jacobian, self.residuals, self.block)[: len(other.std_errors)]
+        return {n: float(v) for n, v in zip(other.std_errors, se, strict=True)}
 
 
 def make_windows(segments: Sequence[Segment], dt_s: float, options: IdentificationOptions) -> list[Window]:
@@ -297,7 +311,8 @@ def refine(
         np.concatenate([windows[i].measured_rad for i in release]), np.concatenate([simulated[i] for i in release])
     )
     m = fit.fun.size
-    se = block_std_errors(jac, fit.fun, round(STD_ERROR_BLOCK_S / dt_s))[: problem.p]
+    block = round(STD_ERROR_BLOCK_S / dt_s)
+    se = block_std_errors(jac, fit.fun, block)[: problem.p]
     return RefineResult(
         params=params,
         std_errors={n: float(v) for n, v in zip(problem.names, se, strict=True)},
@@ -306,4 +321,7 @@ def refine(
         n_samples=int(m),
         nfev=int(fit.nfev),
         start_velocities_rad_s=tuple(float(v) for v in fit.x[problem.p :]),
+        jacobian=jac,
+        residuals=fit.fun,
+        block=block,
     )

@@ -103,6 +103,21 @@ def test_the_scale_a_sticking_hold_leaves_open_is_in_the_intervals(legs: list[Le
         assert abs(ident["params"][name] - truth[name]) <= Z_95 * ident["std_errors"][name], name
 
 
+def test_the_intervals_of_a_stick_slip_fit_do_not_rest_on_its_stepped_error() -> None:
+    # L24 of seed 2 under realistic sensors: the stick-slip fit's own standard error of
+    # q_r was below 0.1 mrad (its error is stepped in the values), the interval ± 11 mrad,
+    # and q_r 28 mrad off: outside the target, with no flag.
+    leg = random_legs(30, seed=2)[24]
+    record, _ = recorded_test(leg, CONDITIONS["realistic"])
+    ident = analyse(record)["identification"]
+    assert ident["friction_model"] == "stick-slip"
+    truth = leg.plant.paper_symbols()
+    errors = _errors(ident["params"], truth)
+    assert errors["q_r"] > 0.02  # still off: three trials on these sensors do not pin it down
+    assert Z_95 * ident["std_errors"]["q_r"] > 0.02  # and the interval now says so
+    assert any(flag.startswith("q_r uncertain") for flag in ident["flags"]), ident["flags"]
+
+
 def test_the_hold_band_widens_every_scaled_value_by_the_friction_share() -> None:
     params = {"J": 0.3, "tau_g": 12.0, "A": 0.6, "B": 1.0, "K": 3.0, "q_r": -1.2}
     fit = RefineResult(
