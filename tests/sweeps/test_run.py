@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -132,17 +134,27 @@ def test_cli_refuses_to_mix_sweeps_and_resumes(tmp_path: Path, capsys: pytest.Ca
     assert "another configuration" in capsys.readouterr().err
 
 
+@pytest.fixture
+def sigint_as(request: pytest.FixtureRequest) -> Iterator[None]:
+    """SIGINT handled as the test's parameter says (Python's own handler by default), for
+    the test only: a test run started in the background inherits SIGINT ignored."""
+    handler = getattr(request, "param", signal.default_int_handler)
+    before = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+@pytest.mark.usefixtures("sigint_as")
 def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import signal
-
     import sweeps.runner
 
     # A real SIGINT, raised in this process while the second of three chunks is computed (at
     # that chunk, not at a moment of the clock). Python's default handler would raise inside
     # the chunk and lose it; the sweep's handler lets the chunk finish and stops after it.
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "the test needs Python's own handler"
     real_run_chunk = sweeps.runner.run_chunk
 
     def press_ctrl_c_at_chunk_1(config: object, chunk: int, **kwargs: object) -> object:
@@ -165,9 +177,8 @@ def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(
     assert_same_rows(pq.read_table(out / "cases"), run_sweep(parse_config(SMALL), tmp_path / "full").table)
 
 
+@pytest.mark.usefixtures("sigint_as")
 def test_a_second_ctrl_c_stops_inside_the_chunk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import signal
-
     import sweeps.runner
 
     real_run_chunk = sweeps.runner.run_chunk
@@ -182,3 +193,26 @@ def test_a_second_ctrl_c_stops_inside_the_chunk(tmp_path: Path, monkeypatch: pyt
         run_sweep(parse_config(SMALL), tmp_path / "out")
     assert not list((tmp_path / "out" / "cases").glob("*.parquet"))
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+@pytest.mark.parametrize("sigint_as", [signal.SIG_IGN], indirect=True)
+@pytest.mark.usefixtures("sigint_as")
+def test_a_sweep_started_with_ctrl_c_ignored_keeps_ignoring_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A sweep started in the background (nohup, `&` in a script) inherits SIGINT ignored;
+    # a Ctrl+C meant for the terminal's foreground then neither stops nor breaks it.
+    import sweeps.runner
+
+    real_run_chunk = sweeps.runner.run_chunk
+
+    def press_at_chunk_1(config: object, chunk: int, **kwargs: object) -> object:
+        if chunk == 1:
+            signal.raise_signal(signal.SIGINT)
+        return real_run_chunk(config, chunk, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(sweeps.runner, "run_chunk", press_at_chunk_1)
+    cfg = tmp_path / "sweep.toml"
+    cfg.write_text(SMALL, encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--quiet"]) == 0
+    assert len(list((out / "cases").glob("*.parquet"))) == 3
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
