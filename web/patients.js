@@ -87,8 +87,8 @@ export class PatientsView {
     $("#pf-code").focus();
   }
 
-  // Hides the form. A focus inside it goes back to "New patient…", where it came from: left on
-  // a hidden field, the next Tab would go on from there through every row of the list.
+  // Hides the form. A focus inside it goes to "New patient…", above the list: left on a
+  // hidden field, the next Tab would go on from there through every row of the list.
   closeForm() {
     const form = $("#patient-form");
     const hadFocus = form.contains(document.activeElement);

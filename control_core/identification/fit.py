@@ -153,11 +153,13 @@ def refine_friction(
     if not smooth.rms_error_rad <= HOPELESS_RMS_FACTOR * options.max_rms_error_rad:
         return smooth, "smooth"
     sticking = replace(options, friction_model="stick-slip")
-    fits = [
-        (smooth, "smooth"),
-        (refine(smooth.params, free, windows, dt_s, sticking, cancelled=cancelled), "stick-slip"),
-        (refine(start, free, windows, dt_s, sticking, cancelled=cancelled), "stick-slip"),
-    ]
+
+    def stick_slip_from(values: dict[str, float]) -> RefineResult:
+        # Only the smooth fit's Jacobian is used: the others' go at once (a two-minute
+        # session's is 60 MB).
+        return replace(refine(values, free, windows, dt_s, sticking, cancelled=cancelled), jacobian=None)
+
+    fits = [(smooth, "smooth"), (stick_slip_from(smooth.params), "stick-slip"), (stick_slip_from(start), "stick-slip")]
     kept, name = min(fits, key=lambda f: f[0].rms_error_rad)
     floor = kept.std_errors if kept is smooth else kept.std_errors_with_jacobian_of(smooth)
     widened = {
