@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -146,23 +146,33 @@ def sigint_as(request: pytest.FixtureRequest) -> Iterator[None]:
         signal.signal(signal.SIGINT, before)
 
 
+def press_ctrl_c_at(monkeypatch: pytest.MonkeyPatch, at_chunk: int, presses: int = 1) -> Callable[..., object]:
+    """Raise a real SIGINT ``presses`` times in this process as chunk ``at_chunk`` starts (at
+    that chunk, not at a moment of the clock); the real ``run_chunk`` is returned."""
+    import sweeps.runner
+
+    real_run_chunk: Callable[..., object] = sweeps.runner.run_chunk
+
+    def pressing(config: object, chunk: int, **kwargs: object) -> object:
+        if chunk == at_chunk:
+            for _ in range(presses):
+                signal.raise_signal(signal.SIGINT)
+        return real_run_chunk(config, chunk, **kwargs)
+
+    monkeypatch.setattr(sweeps.runner, "run_chunk", pressing)
+    return real_run_chunk
+
+
 @pytest.mark.usefixtures("sigint_as")
 def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     import sweeps.runner
 
-    # A real SIGINT, raised in this process while the second of three chunks is computed (at
-    # that chunk, not at a moment of the clock). Python's default handler would raise inside
-    # the chunk and lose it; the sweep's handler lets the chunk finish and stops after it.
-    real_run_chunk = sweeps.runner.run_chunk
-
-    def press_ctrl_c_at_chunk_1(config: object, chunk: int, **kwargs: object) -> object:
-        if chunk == 1:
-            signal.raise_signal(signal.SIGINT)
-        return real_run_chunk(config, chunk, **kwargs)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(sweeps.runner, "run_chunk", press_ctrl_c_at_chunk_1)
+    # A real SIGINT while the second of three chunks is computed. Python's default handler
+    # would raise inside the chunk and lose it; the sweep's handler lets the chunk finish
+    # and stops after it.
+    real_run_chunk = press_ctrl_c_at(monkeypatch, 1)
     cfg = tmp_path / "sweep.toml"
     cfg.write_text(SMALL, encoding="utf-8")
     out = tmp_path / "out"
@@ -179,16 +189,7 @@ def test_ctrl_c_on_the_command_line_keeps_chunks_and_resume_finishes(
 
 @pytest.mark.usefixtures("sigint_as")
 def test_a_second_ctrl_c_stops_inside_the_chunk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import sweeps.runner
-
-    real_run_chunk = sweeps.runner.run_chunk
-
-    def press_twice_at_chunk_0(config: object, chunk: int, **kwargs: object) -> object:
-        signal.raise_signal(signal.SIGINT)
-        signal.raise_signal(signal.SIGINT)
-        return real_run_chunk(config, chunk, **kwargs)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(sweeps.runner, "run_chunk", press_twice_at_chunk_0)
+    press_ctrl_c_at(monkeypatch, 0, presses=2)
     with pytest.raises(KeyboardInterrupt):
         run_sweep(parse_config(SMALL), tmp_path / "out")
     assert not list((tmp_path / "out" / "cases").glob("*.parquet"))
@@ -200,16 +201,7 @@ def test_a_second_ctrl_c_stops_inside_the_chunk(tmp_path: Path, monkeypatch: pyt
 def test_a_sweep_started_with_ctrl_c_ignored_keeps_ignoring_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # A sweep started in the background (nohup, `&` in a script) inherits SIGINT ignored;
     # a Ctrl+C meant for the terminal's foreground then neither stops nor breaks it.
-    import sweeps.runner
-
-    real_run_chunk = sweeps.runner.run_chunk
-
-    def press_at_chunk_1(config: object, chunk: int, **kwargs: object) -> object:
-        if chunk == 1:
-            signal.raise_signal(signal.SIGINT)
-        return real_run_chunk(config, chunk, **kwargs)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(sweeps.runner, "run_chunk", press_at_chunk_1)
+    press_ctrl_c_at(monkeypatch, 1)
     cfg = tmp_path / "sweep.toml"
     cfg.write_text(SMALL, encoding="utf-8")
     out = tmp_path / "out"
