@@ -199,7 +199,7 @@ def test_a_second_ctrl_c_stops_inside_the_chunk(tmp_path: Path, monkeypatch: pyt
 @pytest.mark.parametrize("sigint_as", [signal.SIG_IGN], indirect=True)
 @pytest.mark.usefixtures("sigint_as")
 def test_a_sweep_started_with_ctrl_c_ignored_keeps_ignoring_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    # A sweep started in the background (nohup, `&` in a script) inherits SIGINT ignored;
+    # A sweep started in the background (`&` in a script, no job control) inherits SIGINT ignored;
     # a Ctrl+C meant for the terminal's foreground then neither stops nor breaks it.
     press_ctrl_c_at(monkeypatch, 1)
     cfg = tmp_path / "sweep.toml"
